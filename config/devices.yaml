@@ -1,0 +1,94 @@
+# Device table of the fivebar CAN bus (issue 5). Loaded and validated by
+# fivebar_ros/can_protocol/devices.py; every error names the key and the bad value.
+#
+# Conventions (device = what goes over the bus, joint = the physical joint of docs/architecture.md):
+#   joint position = direction * device position / gear_ratio + offset        [rad]
+#   joint velocity = direction * device velocity / gear_ratio                 [rad/s]
+#   joint effort   = direction * device torque * gear_ratio                   [N.m]
+#   device torque  = direction * joint effort / gear_ratio                    [N.m]
+# gear_ratio is an EXTERNAL reduction between the device shaft and the joint (1.0 for actuators
+# whose protocol already reports the output shaft, e.g. T-Motor AK in MIT mode).
+# direction and offset are per-robot calibration: check each joint's sign and zero on the robot
+# before the first enable (the defaults below are +1 and 0).
+# limits are joint-side and enforced by the driver on every command, whatever the controller sends:
+#   effort: |effort| <= effort [N.m]; position: [min, max] rad and velocity: |v| <= velocity rad/s
+#   only remove torque that would push further out of the range (restoring torque passes).
+# CAN ids are 11-bit; for protocol fivebar_dbc they must be frames of config/fivebar.dbc of the
+# matching kind (<Device>_<Kind>).
+
+bus:
+  interface: socketcan
+  channel: can0
+  bitrate: 1000000          # bit/s, classic CAN
+
+driver:
+  control_rate: 500.0       # Hz, one TorqueCommand per actuator per period (bus budget basis)
+  command_timeout: 0.020    # s, host watchdog: no fresh effort_command -> zero torque
+  device_timeout: 0.100     # s, a device silent this long is a fault that zeroes every actuator
+  device_command_timeout: 0.050  # s, device-side watchdog written by TimeoutConfig (0 disables)
+  auto_recover: false       # bus-off recovery without ~/recover
+  recover_backoff_initial: 0.1   # s, first auto-recover delay, doubled per failed attempt
+  recover_backoff_max: 5.0       # s
+
+devices:
+  left_motor:
+    kind: actuator
+    protocol: fivebar_dbc
+    joint: left_motor_joint
+    can_ids: {control: 0x011, command: 0x021, timeout_config: 0x031, feedback: 0x101, heartbeat: 0x701}
+    direction: 1
+    offset: 0.0             # rad
+    gear_ratio: 1.0
+    limits: {effort: 6.0, position: [-6.3, 6.3], velocity: 30.0}
+  right_motor:
+    kind: actuator
+    protocol: fivebar_dbc
+    joint: right_motor_joint
+    can_ids: {control: 0x012, command: 0x022, timeout_config: 0x032, feedback: 0x102, heartbeat: 0x702}
+    direction: 1
+    offset: 0.0
+    gear_ratio: 1.0
+    limits: {effort: 6.0, position: [-6.3, 6.3], velocity: 30.0}
+  left_base_encoder:
+    kind: encoder
+    protocol: fivebar_dbc
+    joint: left_base_joint
+    can_ids: {control: 0x013, feedback: 0x103, heartbeat: 0x703}
+    direction: 1
+    offset: 0.0
+    gear_ratio: 1.0
+  right_base_encoder:
+    kind: encoder
+    protocol: fivebar_dbc
+    joint: right_base_joint
+    can_ids: {control: 0x014, feedback: 0x104, heartbeat: 0x704}
+    direction: 1
+    offset: 0.0
+    gear_ratio: 1.0
+  gyro:
+    kind: gyro
+    protocol: fivebar_dbc
+    link: base_link
+    can_ids: {control: 0x015, rate: 0x125, heartbeat: 0x705}
+    direction: 1            # +1: device z = base_link z (counter-clockwise positive, front view)
+    bias: 0.0               # rad/s, subtracted after the direction sign
+    rate_range: 34.9        # rad/s (2000 deg/s); |rate| >= rate_range is flagged as saturated
+    # sensor_msgs/Imu angular_velocity_covariance, row-major 3x3 (or 3 diagonal values), (rad/s)^2.
+    # Only z is measured: x and y are published as 0 with a large variance. orientation_covariance[0]
+    # is -1 (no orientation) and linear acceleration is not measured.
+    angular_velocity_covariance: [1.0e+3, 1.0e+3, 4.0e-6]
+
+# The same two actuators on the MIT mini-cheetah protocol (T-Motor AK in MIT mode), for reference:
+# replace the two actuator entries above with
+#   left_motor:
+#     kind: actuator
+#     protocol: mit
+#     mit_model: AK80-9       # a key of config/mit_models.yaml, matching the motor's firmware
+#     joint: left_motor_joint
+#     can_ids: {command: 0x001, reply: 0x000}   # reply: the firmware's CAN_MASTER id; data[0] = command id
+#     direction: 1
+#     offset: 0.0
+#     gear_ratio: 1.0
+#     limits: {effort: 6.0, position: [-6.3, 6.3], velocity: 30.0}
+#   right_motor: the same with joint right_motor_joint and can_ids {command: 0x002, reply: 0x000}.
+# MIT devices have no heartbeat and no CAN-settable device-side timeout; they reply to each command.

@@ -1,0 +1,1 @@
+"""Command-line tools: fivebar-sim, fivebar-singularity-map, fivebar-trial, fivebar-plot."""

@@ -1,0 +1,256 @@
+"""The paper's control law: COG mode (Eqs. 15-17), shape mode (Eqs. 19-21) and the switch (Sec. 3.4).
+
+Both modes solve Eq. (14), eight equations in ten unknowns (q_ddot, phi_G_ddot, f, and the two
+actuator torques), after fixing two of the unknowns:
+
+- COG mode fixes ``phi_G_ddot = kappa * phi_grav`` (Eq. 17) and the acceleration of one joint
+  (``cog_joint``, theta2 with 0 in the paper's simulation; a PD law toward ``cog_ref`` as an option,
+  Sec. 4.3);
+- shape mode fixes the accelerations of the case's two shape joints by the PD law of Eq. (21).
+
+The 8x8 matrices ``M_G`` and ``M_S`` are built exactly as Eqs. (15) and (19) build them
+(paper-conventions.md): the columns of Eq. (14)'s left-hand side without the two fixed unknowns, plus
+one torque column per actuator (the actuator's generalised force, negated, in the five dynamics rows).
+Their 2-norm condition numbers are computed every step. The solve goes through the SVD: when the
+active matrix's condition number exceeds ``cond_limit`` the step is flagged singular and its singular
+values below ``sigma_max / cond_limit`` are damped (Tikhonov), which bounds the torque; saturation to
+``torque_limit`` is a separate, visible step after the solve.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from fivebar_ros.dynamics import CaseModel, Terms
+from fivebar_ros.errors import ConfigError, InputError
+from fivebar_ros.kinematics import wrap_angle
+
+#: Sec. 4.1 initial and reference shape (theta1..theta4), rad
+PAPER_SHAPE = tuple(math.radians(a) for a in (288.0, 108.0, 72.0, 72.0))
+#: Sec. 4.3: a mode matrix whose condition number exceeds this is a singular configuration
+DEFAULT_COND_LIMIT = 200.0
+#: Sec. 3.4: switch from COG to shape mode once phi_G exceeds this (rad)
+DEFAULT_SWITCH_PHI_G = math.pi / 2
+
+STRATEGIES = ("switching", "cog", "shape", "passive", "idle")
+MODES = ("idle", "cog", "shape", "hold", "fault", "passive")
+
+#: shape joints (1-based theta indices) per arrangement: the actuated joints where both are among
+#: theta1..theta4; where one actuator drives the model coupling theta5 (B, E), the joint of chain B
+#: that completes a pair determining the shape is used instead.
+SHAPE_JOINTS = {"A": (1, 4), "B": (2, 4), "C": (1, 3), "D": (2, 4), "E": (1, 3)}
+
+
+@dataclass(frozen=True)
+class ControlParams:
+    """Parameters of the law (SI, rad). Validated by :meth:`validate`.
+
+    ``kp`` (1/s^2) and ``kd`` (1/s): shape-mode PD of Eq. (21); the defaults (100, 20) make it
+    critically damped at 10 rad/s, well inside a 500 Hz loop. ``cog_kp``/``cog_kd`` are the optional
+    PD gains of the COG-mode joint (0, 0: desired acceleration 0, the paper's simulation).
+    ``torque_limit`` is per actuator (N m). ``switch_delay`` (s) keeps COG mode that long after
+    phi_G first exceeds ``switch_phi_g``.
+    """
+
+    strategy: str = "switching"
+    kappa: float = 0.8
+    kp: float = 100.0
+    kd: float = 20.0
+    theta_ref: tuple[float, float, float, float] = PAPER_SHAPE  # type: ignore[assignment]
+    switch_phi_g: float = DEFAULT_SWITCH_PHI_G
+    switch_delay: float = 0.0
+    cog_joint: int = 2
+    cog_kp: float = 0.0
+    cog_kd: float = 0.0
+    cog_ref: float = PAPER_SHAPE[1]
+    torque_limit: tuple[float, float] = (8.0, 8.0)
+    cond_limit: float = DEFAULT_COND_LIMIT
+
+    def validate(self) -> ControlParams:
+        """Return self, or raise :class:`ConfigError` naming the first bad value."""
+        if self.strategy not in STRATEGIES:
+            raise ConfigError(f"strategy={self.strategy!r} is not one of {STRATEGIES}")
+        finite = {"kappa": self.kappa, "kp": self.kp, "kd": self.kd, "switch_phi_g": self.switch_phi_g,
+                  "switch_delay": self.switch_delay, "cog_kp": self.cog_kp, "cog_kd": self.cog_kd,
+                  "cog_ref": self.cog_ref, "cond_limit": self.cond_limit}
+        for name, value in finite.items():
+            if not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ConfigError(f"{name}={value!r} must be a finite number")
+        for name in ("kp", "kd", "cog_kp", "cog_kd", "switch_delay"):
+            if finite[name] < 0:
+                raise ConfigError(f"{name}={finite[name]!r} must be >= 0")
+        if not 0.0 < self.switch_phi_g < math.pi:
+            raise ConfigError(f"switch_phi_g={self.switch_phi_g!r} must be in (0, pi) rad")
+        if self.cond_limit <= 1.0:
+            raise ConfigError(f"cond_limit={self.cond_limit!r} must be > 1")
+        if self.cog_joint not in (1, 2, 3, 4):
+            raise ConfigError(f"cog_joint={self.cog_joint!r} must be a theta index 1..4")
+        ref = tuple(self.theta_ref)
+        if len(ref) != 4 or not all(math.isfinite(v) for v in ref):
+            raise ConfigError(f"theta_ref={list(ref)!r} must be 4 finite angles (rad)")
+        lim = tuple(self.torque_limit)
+        if len(lim) != 2 or not all(math.isfinite(v) and v > 0 for v in lim):
+            raise ConfigError(f"torque_limit={list(lim)!r} must be 2 positive torques (N m)")
+        return self
+
+    def with_(self, **changes: object) -> ControlParams:
+        """A validated copy with ``changes`` applied."""
+        return replace(self, **changes).validate()  # type: ignore[arg-type]
+
+
+@dataclass
+class StepResult:
+    """One control step. Torques are per actuator (``RobotParams.actuated_joints`` order), N m.
+
+    ``torque_commanded`` is the law's output before saturation; ``torque`` is what is sent.
+    ``cond_g``/``cond_s`` are the condition numbers of M_G and M_S at this state; ``cond`` is the
+    active mode's (nan in modes that solve nothing). ``qdd``/``force`` are the accelerations and
+    constraint force the law solved for; ``phi_g_ddot_achieved`` is the forward-dynamics prediction
+    of phi_G_ddot under the saturated torque.
+    """
+
+    mode: str
+    torque: np.ndarray
+    torque_commanded: np.ndarray
+    saturated: bool
+    singular: bool
+    cond: float
+    cond_g: float
+    cond_s: float
+    phi_g: float
+    phi_g_dot: float
+    phi_grav: float
+    phi_g_ddot_desired: float
+    phi_g_ddot_achieved: float
+    qdd: np.ndarray = field(repr=False)
+    force: np.ndarray = field(repr=False)
+
+
+def saturate(torque: np.ndarray, limit: np.ndarray) -> tuple[np.ndarray, bool]:
+    """Clamp each actuator torque to +-limit (N m); returns (clamped, whether any was clamped)."""
+    out = np.clip(torque, -limit, limit)
+    return out, bool(np.any(out != torque))
+
+
+class ModeMatrices:
+    """Eq. (14)'s left-hand side and the mode matrices M_G and M_S for one state.
+
+    Unknown order of Eq. (14): ``(q_ddot[0..4], phi_G_ddot, -f_x, -f_y)``; the extended system
+    appends the two actuator torques: ``[W Z] (x, tau) = h0`` with ``h0 = (-C-G, -K, -Psi_dot q_dot)``.
+    """
+
+    PHI_G_COL = 5
+
+    def __init__(self, terms: Terms, torque_columns: np.ndarray) -> None:
+        W = np.zeros((8, 10))
+        W[:5, :5] = terms.M
+        W[:5, 6:8] = terms.psi.T
+        W[5, :5] = terms.L
+        W[5, 5] = -1.0
+        W[6:8, :5] = terms.psi
+        W[:5, 8:10] = -torque_columns
+        self.W = W
+        self.h0 = np.concatenate([-(terms.C + terms.G), [-terms.K], -terms.psi_dot_qdot])
+
+    def mode_system(self, fixed: tuple[int, int], values: tuple[float, float]) -> tuple[np.ndarray, np.ndarray, list[int]]:
+        """(matrix, rhs, unknown columns) with the columns ``fixed`` moved to the right at ``values``."""
+        cols = [c for c in range(10) if c not in fixed]
+        rhs = self.h0 - self.W[:, fixed[0]] * values[0] - self.W[:, fixed[1]] * values[1]
+        return self.W[:, cols], rhs, cols
+
+
+def _svd_solve(U: np.ndarray, s: np.ndarray, Vt: np.ndarray, b: np.ndarray, cond_limit: float) -> tuple[np.ndarray, bool]:
+    """Solve through the SVD; damp singular values below s_max/cond_limit (returns x, damped?)."""
+    lam = s[0] / cond_limit
+    damped = bool(s[-1] < lam)
+    inv = s / (s * s + lam * lam) if damped else 1.0 / s
+    return Vt.T @ (inv * (U.T @ b)), damped
+
+
+class SwitchingController:
+    """COG mode, shape mode and the switch between them, for one contact case.
+
+    ``step(t, q, qd)`` is pure with respect to its inputs except for the switch latch (once shape
+    mode is entered it stays, Sec. 3.4) and the delay timer; ``reset()`` clears both.
+    """
+
+    def __init__(self, model: CaseModel, params: ControlParams | None = None) -> None:
+        self.model = model
+        self.params = (params or ControlParams()).validate()
+        arrangement = model.case.arrangement
+        self.shape_joints = tuple(j - 1 for j in SHAPE_JOINTS[arrangement])
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the switch: the next step starts in the strategy's first mode."""
+        self._latched_shape = False
+        self._crossed_at: float | None = None
+
+    def set_params(self, params: ControlParams) -> None:
+        """Replace the parameters (validated); takes effect at the next :meth:`step`."""
+        self.params = params.validate()
+
+    def choose_mode(self, t: float, phi_g: float) -> str:
+        """Sec. 3.4: COG mode while phi_G <= switch_phi_g, shape mode after (+ switch_delay)."""
+        p = self.params
+        if p.strategy in ("cog", "shape", "passive", "idle"):
+            return p.strategy
+        if self._latched_shape:
+            return "shape"
+        if phi_g > p.switch_phi_g:
+            if self._crossed_at is None:
+                self._crossed_at = t
+            if t - self._crossed_at >= p.switch_delay:
+                self._latched_shape = True
+                return "shape"
+        return "cog"
+
+    def step(self, t: float, q: np.ndarray, qd: np.ndarray, terms: Terms | None = None) -> StepResult:
+        """One control step at time ``t`` (s) from the state (q rad, qd rad/s), paper labels."""
+        q = np.asarray(q, dtype=float)
+        qd = np.asarray(qd, dtype=float)
+        if q.shape != (5,) or qd.shape != (5,) or not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
+            raise InputError(f"state must be finite 5-vectors, got q={q.tolist()} qd={qd.tolist()}")
+        p = self.params
+        terms = terms if terms is not None else self.model.terms(q, qd)
+        mode = self.choose_mode(t, terms.phi_g)
+        mats = ModeMatrices(terms, self.model.torque_columns)
+        # both mode matrices every step (Sec. 4.3 reports them along the trajectory)
+        j = p.cog_joint - 1
+        cog_acc = p.cog_kp * float(wrap_angle(p.cog_ref - q[j])) - p.cog_kd * qd[j]
+        phi_g_des = p.kappa * terms.phi_grav
+        a, b = self.shape_joints
+        ref = np.asarray(p.theta_ref)
+        acc_a = p.kp * float(wrap_angle(ref[a] - q[a])) - p.kd * qd[a]
+        acc_b = p.kp * float(wrap_angle(ref[b] - q[b])) - p.kd * qd[b]
+        MG, rG, colsG = mats.mode_system((j, ModeMatrices.PHI_G_COL), (cog_acc, phi_g_des))
+        MS, rS, colsS = mats.mode_system((a, b), (acc_a, acc_b))
+        U, s, Vt = np.linalg.svd(np.stack([MG, MS]))
+        cond_g, cond_s = float(s[0, 0] / s[0, -1]), float(s[1, 0] / s[1, -1])
+        limit = np.asarray(p.torque_limit, dtype=float)
+        zero = np.zeros(2)
+        if mode in ("cog", "shape"):
+            k = 0 if mode == "cog" else 1
+            rhs, cols = (rG, colsG) if k == 0 else (rS, colsS)
+            x, singular = _svd_solve(U[k], s[k], Vt[k], rhs, p.cond_limit)
+            sol = np.empty(10)
+            sol[cols] = x
+            if k == 0:
+                sol[j], sol[5] = cog_acc, phi_g_des
+            else:
+                sol[a], sol[b] = acc_a, acc_b
+            tau_cmd = sol[8:10].copy()
+            cond = cond_g if k == 0 else cond_s
+            desired = phi_g_des if k == 0 else float("nan")
+        else:  # passive, idle: no torque
+            tau_cmd, singular, cond, desired = zero, False, float("nan"), float("nan")
+        tau, saturated = saturate(tau_cmd, limit)
+        # forward dynamics under the torque actually sent: Eq. (14) with tau known
+        fw = np.linalg.solve(mats.W[:, :8], mats.h0 - mats.W[:, 8:10] @ tau)
+        return StepResult(mode=mode, torque=tau, torque_commanded=tau_cmd, saturated=saturated,
+                          singular=singular, cond=cond, cond_g=cond_g, cond_s=cond_s, phi_g=terms.phi_g,
+                          phi_g_dot=terms.phi_g_dot, phi_grav=terms.phi_grav, phi_g_ddot_desired=desired,
+                          phi_g_ddot_achieved=float(fw[5]), qdd=fw[:5], force=-fw[6:8])

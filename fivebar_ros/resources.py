@@ -1,0 +1,88 @@
+"""Where the package's data files (config/*.yaml, the URDF, the DBC) are found at run time.
+
+:func:`config_dir` looks, in order, at
+
+1. the environment variable ``FIVEBAR_CONFIG_DIR`` (an override; it must name a directory),
+2. the ament index: ``<share>/fivebar_ros/config`` of a colcon/ROS install,
+3. the source tree: ``<repo>/config`` next to the ``fivebar_ros`` package directory,
+4. the copy that ``pip install .`` puts into the package: ``fivebar_ros/_config``.
+
+This module never imports rclpy; ``ament_index_python`` is optional.
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from fivebar_ros.errors import ConfigError
+
+ENV_VAR = "FIVEBAR_CONFIG_DIR"
+PACKAGE_NAME = "fivebar_ros"
+
+_PACKAGE_DIR = Path(__file__).resolve().parent
+
+
+def _from_env() -> Path | None:
+    value = os.environ.get(ENV_VAR)
+    if not value:
+        return None
+    path = Path(value).expanduser()
+    if not path.is_dir():
+        raise ConfigError(f"{ENV_VAR}={value!r} is not a directory")
+    return path
+
+
+def _from_ament_index() -> Path | None:
+    try:
+        from ament_index_python.packages import (
+            PackageNotFoundError,
+            get_package_share_directory,
+        )
+    except ImportError:
+        return None
+    try:
+        share = Path(get_package_share_directory(PACKAGE_NAME))
+    except (PackageNotFoundError, LookupError, ValueError):
+        return None
+    path = share / "config"
+    return path if path.is_dir() else None
+
+
+def _candidates() -> list[Path]:
+    # Path(__file__) may be a symlink from a colcon --symlink-install tree into the source tree;
+    # the resolved path finds the source tree's config/ in that case too.
+    return [_PACKAGE_DIR.parent / "config", _PACKAGE_DIR / "_config"]
+
+
+def _has_files(path: Path) -> bool:
+    return path.is_dir() and any(p.is_file() and not p.name.startswith(".") for p in path.iterdir())
+
+
+def config_dir() -> Path:
+    """Return the directory that holds the package's configuration files.
+
+    Raises :class:`~fivebar_ros.errors.ConfigError` naming every place looked at if none exists.
+    """
+    env = _from_env()
+    if env is not None:
+        return env
+    ament = _from_ament_index()
+    if ament is not None:
+        return ament
+    tried = [f"${ENV_VAR} (unset)", f"ament index share/{PACKAGE_NAME}/config (not found)"]
+    for path in _candidates():
+        if _has_files(path):
+            return path
+        tried.append(str(path))
+    raise ConfigError(
+        "fivebar_ros configuration directory not found; looked at: " + ", ".join(tried)
+    )
+
+
+def config_file(name: str) -> Path:
+    """Return the path of one file in :func:`config_dir`, raising ConfigError if it is missing."""
+    path = config_dir() / name
+    if not path.is_file():
+        raise ConfigError(f"configuration file {name!r} not found in {path.parent}")
+    return path
