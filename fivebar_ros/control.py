@@ -170,6 +170,19 @@ def _svd_solve(U: np.ndarray, s: np.ndarray, Vt: np.ndarray, b: np.ndarray, cond
     return Vt.T @ (inv * (U.T @ b)), damped
 
 
+def condition_numbers(terms: Terms, torque_columns: np.ndarray, cog_joint: int, shape_joints: tuple[int, int]
+                      ) -> tuple[float, float]:
+    """2-norm condition numbers of (M_G, M_S) at a state (Sec. 4.3); joints are 0-based theta indices.
+
+    They depend on q only (the fixed accelerations enter the right-hand side, not the matrices).
+    """
+    mats = ModeMatrices(terms, torque_columns)
+    MG, _, _ = mats.mode_system((cog_joint, ModeMatrices.PHI_G_COL), (0.0, 0.0))
+    MS, _, _ = mats.mode_system(shape_joints, (0.0, 0.0))
+    s = np.linalg.svd(np.stack([MG, MS]), compute_uv=False)
+    return float(s[0, 0] / s[0, -1]), float(s[1, 0] / s[1, -1])
+
+
 class SwitchingController:
     """COG mode, shape mode and the switch between them, for one contact case.
 

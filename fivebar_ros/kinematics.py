@@ -148,9 +148,9 @@ def solve_closure(values: tuple[float, float], pair: tuple[int, int], lengths: n
     a0 = sum(edges[e] for e in free[0])
     b0 = sum(edges[e] for e in free[1])
     la, lb, lw = abs(a0), abs(b0), abs(w)
-    if lw < 1e-12:
+    if min(la, lb, lw) < 1e-12:
         raise ClosureError(f"theta{pair[0] + 1}, theta{pair[1] + 1} = {values} put the two free pieces "
-                           "on one point (singular)")
+                           "on one point or fold a piece to zero length (singular)")
     cos_g = (la * la + lw * lw - lb * lb) / (2.0 * la * lw)
     if not -1.0 <= cos_g <= 1.0:
         raise ClosureError(f"theta{pair[0] + 1}, theta{pair[1] + 1} = {[round(v, 6) for v in values]} rad "
@@ -187,14 +187,20 @@ def project_to_closure(theta: np.ndarray, lengths: np.ndarray, weights: np.ndarr
     target = _check(theta)
     w_inv = np.ones(4) if weights is None else 1.0 / np.asarray(weights, dtype=float)
     t = target.copy()
+    if math.hypot(*closure_residual(t, lengths)) < tol:
+        return t  # already closed: it is its own projection
     for _ in range(max_iter):
         c = closure_residual(t, lengths)
-        if math.hypot(c[0], c[1]) < tol:
-            return t
         P = psi(t, lengths)[:, :4]
         PW = P * w_inv
         lam = np.linalg.solve(PW @ P.T, c + P @ (target - t))
-        t = target - w_inv * (P.T @ lam)
+        t_new = target - w_inv * (P.T @ lam)
+        step = float(np.max(np.abs(t_new - t)))
+        t = t_new
+        # stop when the loop closes and the iterate has settled (the correction is then normal to
+        # the manifold at the solution, the optimality condition)
+        if step < 1e-12 and math.hypot(*closure_residual(t, lengths)) < tol:
+            return t
     c = closure_residual(t, lengths)
     if math.hypot(c[0], c[1]) < max(tol, 1e-9):
         return t

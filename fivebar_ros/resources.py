@@ -43,7 +43,7 @@ def _from_ament_index() -> Path | None:
         return None
     try:
         share = Path(get_package_share_directory(PACKAGE_NAME))
-    except (PackageNotFoundError, LookupError, ValueError):
+    except (PackageNotFoundError, LookupError, ValueError, OSError):  # OSError: AMENT_PREFIX_PATH unset
         return None
     path = share / "config"
     return path if path.is_dir() else None

@@ -12,6 +12,9 @@
 
 _fivebar_root="$(cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd)"
 
+# The setup scripts sourced below (ROS, venv, colcon) do not survive `set -u`: lift it meanwhile.
+case $- in *u*) _fivebar_nounset=1; set +u ;; *) _fivebar_nounset=0 ;; esac
+
 # Remove empty and duplicate entries from a colon-separated variable (an empty entry in
 # LD_LIBRARY_PATH or PYTHONPATH means "the current directory").
 _fivebar_clean_path() {
@@ -62,5 +65,6 @@ export FIVEBAR_ROOT="$_fivebar_root"
 export ROS_AUTOMATIC_DISCOVERY_RANGE="${ROS_AUTOMATIC_DISCOVERY_RANGE:-LOCALHOST}"
 export ROS_DOMAIN_ID="${ROS_DOMAIN_ID:-$((1 + $$ % 100))}"
 
-unset _fivebar_root _fivebar_ros_mode _fivebar_var
+[ "$_fivebar_nounset" = 1 ] && set -u
+unset _fivebar_root _fivebar_ros_mode _fivebar_var _fivebar_nounset
 unset -f _fivebar_clean_path

@@ -63,13 +63,17 @@ if [ "$ROS_MODE" = pypi ]; then
 else
   PY="$(command -v python3)"  # /opt/ros/jazzy is built for the system python3
 fi
-if ! "$PY" -c 'import sysconfig, os, sys; sys.exit(not os.path.exists(os.path.join(sysconfig.get_paths()["include"], "Python.h")))'; then
-  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null && [ "$PY" = /usr/bin/python3 ]; then
-    log "installing python3-dev python3-venv with apt-get"
+py_missing=()
+"$PY" -c 'import sysconfig, os, sys; sys.exit(not os.path.exists(os.path.join(sysconfig.get_paths()["include"], "Python.h")))' \
+  || py_missing+=(python3-dev)
+"$PY" -c 'import ensurepip' 2>/dev/null || py_missing+=(python3-venv)
+if [ ${#py_missing[@]} -gt 0 ]; then
+  if [ "$(id -u)" = 0 ] && command -v apt-get >/dev/null && [[ "$PY" == /usr/bin/python3* ]]; then
+    log "installing ${py_missing[*]} with apt-get"
     apt-get update -qq
-    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq python3-dev python3-venv >/dev/null
+    DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${py_missing[@]}" >/dev/null
   else
-    die "$PY has no Python.h (install the Python development headers)"
+    die "$PY lacks ${py_missing[*]} (the Python headers / venv module)"
   fi
 fi
 
@@ -126,8 +130,14 @@ make_venv() {
     done
     command -v colcon >/dev/null || reqs+=("$(pin_of colcon-common-extensions)")
     if [ ${#reqs[@]} -gt 0 ]; then
+      # Keep the distribution's numpy: its compiled ROS modules are built against it.
+      local np_pin=()
+      if "$VENV/bin/python" -c 'import numpy' 2>/dev/null; then
+        "$VENV/bin/python" -c 'import numpy; print("numpy==" + numpy.__version__)' > "$VENV/.numpy-constraint.txt"
+        np_pin=(-c "$VENV/.numpy-constraint.txt")
+      fi
       log "pip install ${reqs[*]}"
-      "$VENV/bin/python" -m pip install --disable-pip-version-check -q "${reqs[@]}" \
+      "$VENV/bin/python" -m pip install --disable-pip-version-check -q "${np_pin[@]}" "${reqs[@]}" \
         2> >(grep -v "$PIP_NOISE" >&2)
     fi
   fi

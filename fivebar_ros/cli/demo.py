@@ -1,0 +1,69 @@
+"""``make demo``: the paper's Figs. 6-8 reproduced offline, written into ``--out`` (default out/).
+
+Writes ``fig6_phi_g.png``, ``fig7_shapes.png``, ``fig8_singularity.png``, one CSV per kappa
+(``sim_kappa_<k>.csv``, the ``fivebar-sim`` columns) and ``summary_offline.txt``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from fivebar_ros.cli.common import load_model, run_cli
+from fivebar_ros.control import DEFAULT_COND_LIMIT, ControlParams, SwitchingController
+from fivebar_ros.plotting import plot_phi_g, plot_shapes, plot_singularity_map
+from fivebar_ros.simulator import RollingSimulator, SimConfig, SimLog, write_csv
+from fivebar_ros.singularity import condition_map
+
+KAPPAS = (1.0, 0.8, 0.1)
+
+
+def summarise(kappa: float, log: SimLog) -> str:
+    """One line: did phi_G pass 90 deg, when did it switch and end."""
+    phi_g = np.degrees(np.asarray(log.phi_g))
+    ends = [e for _, e in log.events if e != "singular"]
+    ts = next((t for t, m in zip(log.t, log.mode, strict=True) if m == "shape"), None)
+    return (f"kappa {kappa:>4}: max phi_G {phi_g.max():7.2f} deg, passed 90 deg: {'yes' if phi_g.max() > 90 else 'no '}, "
+            f"switch {'-' if ts is None else f'{ts:.3f} s'}, end: {ends[0] if ends else 'duration'} at {log.t[-1]:.3f} s, "
+            f"peak |tau| {np.abs(np.asarray(log.torque)).max():.2f} N m, max cond {np.nanmax(log.cond):.1f}")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point."""
+    p = argparse.ArgumentParser(prog="fivebar-demo", description=__doc__)
+    p.add_argument("--out", default="out")
+    p.add_argument("--config", default=None)
+    p.add_argument("--grid", type=int, default=121)
+    args = p.parse_args(argv)
+
+    def run() -> int:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        model = load_model(args.config).case_model("A")
+        runs = []
+        lines = ["Offline reproduction of Figs. 6-8 (case A, Sec. 4.1 initial state, 500 Hz control)"]
+        for kappa in KAPPAS:
+            ctrl = SwitchingController(model, ControlParams(kappa=kappa))
+            log = RollingSimulator(model, ctrl, SimConfig(duration=2.0)).run()
+            write_csv(log, str(out / f"sim_kappa_{kappa:g}.csv"))
+            runs.append((kappa, log))
+            lines.append(summarise(kappa, log))
+            print(lines[-1], flush=True)
+        plot_phi_g([(f"kappa {k:g}", log) for k, log in runs], out / "fig6_phi_g.png")
+        plot_shapes([(f"kappa {k:g}", log, model) for k, log in runs], out / "fig7_shapes.png")
+        t2, t4, cg, cs = condition_map(model, n=args.grid)
+        trajs = [(f"kappa {k:g}", np.asarray(log.q)[:, 1], np.asarray(log.q)[:, 3], np.asarray(log.mode) == "shape")
+                 for k, log in runs if k == 0.1]
+        plot_singularity_map(t2, t4, cg, cs, DEFAULT_COND_LIMIT, out / "fig8_singularity.png", trajs)
+        (out / "summary_offline.txt").write_text("\n".join(lines) + "\n")
+        print(f"wrote {out}/fig6_phi_g.png fig7_shapes.png fig8_singularity.png, CSVs and summary_offline.txt")
+        return 0
+
+    return run_cli(run)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,88 @@
+"""``fivebar-sim``: one offline rolling simulation (Sec. 4), as CSV and/or a phi_G plot.
+
+Defaults are Sec. 4.1's: case (A), shape (288, 108, 72, 72) deg, phi 20 deg, phi_dot 68 deg/s,
+switching strategy with kappa 0.8. Angles on the command line are degrees (flags say ``_deg``);
+everything written is SI (rad, s, N m).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+
+import numpy as np
+
+from fivebar_ros.cli.common import finite_float, floats_deg, load_model, positive_float, run_cli
+from fivebar_ros.control import ControlParams, SwitchingController
+from fivebar_ros.errors import ConfigError
+from fivebar_ros.simulator import PAPER_Q0, PAPER_QD0, RollingSimulator, SimConfig, write_csv
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The CLI's flags."""
+    p = argparse.ArgumentParser(prog="fivebar-sim", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--case", default="A", help="contact case (config/cases.yaml), default A")
+    p.add_argument("--strategy", default="switching", choices=("switching", "cog", "shape", "passive"))
+    p.add_argument("--kappa", type=finite_float, default=0.8, help="Eq. (17) gain (default 0.8)")
+    p.add_argument("--rate", type=positive_float, default=500.0, help="control rate, Hz (default 500)")
+    p.add_argument("--duration", type=positive_float, default=1.5, help="s (default 1.5)")
+    p.add_argument("--slope-deg", type=finite_float, default=0.0, help="floor slope, deg, + uphill")
+    p.add_argument("--init-deg", type=lambda s: floats_deg(s, 5), default=None,
+                   help="initial th1,th2,th3,th4,phi in deg (default 288,108,72,72,20)")
+    p.add_argument("--phi-dot0-deg", type=finite_float, default=math.degrees(PAPER_QD0[4]),
+                   help="initial phi_dot (= phi_G_dot with the shape at rest), deg/s (default 68)")
+    p.add_argument("--kp", type=finite_float, default=ControlParams.kp, help="shape PD Kp, 1/s^2")
+    p.add_argument("--kd", type=finite_float, default=ControlParams.kd, help="shape PD Kd, 1/s")
+    p.add_argument("--switch-delay", type=finite_float, default=0.0, help="s after phi_G > 90 deg")
+    p.add_argument("--torque-limit", type=positive_float, default=ControlParams.torque_limit[0],
+                   help="per actuator, N m")
+    p.add_argument("--physics-dt", type=positive_float, default=1e-3, help="integrator step, s")
+    p.add_argument("--mu", type=positive_float, default=1.0, help="pivot friction coefficient")
+    p.add_argument("--config", default=None, help="config directory (or its robot.yaml)")
+    p.add_argument("--csv", default=None, help="write the run as CSV here")
+    p.add_argument("--plot", default=None, help="write a phi_G plot (PNG) here")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the exit code (2 on a bad flag or configuration)."""
+    args = build_parser().parse_args(argv)
+
+    def run() -> int:
+        model = load_model(args.config)
+        case_model = model.case_model(args.case, math.radians(args.slope_deg))
+        params = ControlParams(strategy="passive" if args.strategy == "passive" else args.strategy,
+                               kappa=args.kappa, kp=args.kp, kd=args.kd, switch_delay=args.switch_delay,
+                               torque_limit=(args.torque_limit, args.torque_limit)).validate()
+        q0 = np.array(args.init_deg) if args.init_deg is not None else PAPER_Q0.copy()
+        qd0 = np.zeros(5)
+        qd0[4] = math.radians(args.phi_dot0_deg)
+        if args.physics_dt > 1.0 / args.rate:
+            raise ConfigError(f"--physics-dt {args.physics_dt} s exceeds the control period {1.0 / args.rate} s")
+        sim = RollingSimulator(case_model, SwitchingController(case_model, params),
+                               SimConfig(rate_hz=args.rate, physics_dt=args.physics_dt, duration=args.duration,
+                                         mu=args.mu))
+        log = sim.run(q0, qd0)
+        if args.csv:
+            write_csv(log, args.csv)
+        if args.plot:
+            from fivebar_ros.plotting import plot_phi_g
+
+            plot_phi_g([(f"case {args.case}, {args.strategy}, kappa {args.kappa:g}", log)], args.plot)
+        phi_g = np.degrees(np.asarray(log.phi_g))
+        ends = [e for _, e in log.events if e != "singular"]
+        ts = next((t for t, m in zip(log.t, log.mode, strict=True) if m == "shape"), None)
+        print(f"case {args.case} strategy {args.strategy} kappa {args.kappa:g}: max phi_G {phi_g.max():.2f} deg, "
+              f"passed 90 deg: {'yes' if phi_g.max() > 90.0 else 'no'}, switch "
+              f"{'-' if ts is None else f'{ts:.3f} s'}, end {ends[0] if ends else 'duration'} at {log.t[-1]:.3f} s, "
+              f"peak |tau| {np.abs(np.asarray(log.torque)).max():.3f} N m, singular steps "
+              f"{sum(e == 'singular' for e in log.event)}")
+        return 0
+
+    return run_cli(run)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,653 @@
+"""Mock driver: the simulated robot (:class:`fivebar_ros.plant.RollingPlant`) behind the driver's ROS
+interface (docs/architecture.md, issue 6).
+
+Topics (relative names, like the real driver):
+
+- publishes ``joint_states`` (sensor_msgs/JointState: left_base_joint, left_motor_joint,
+  right_base_joint, right_motor_joint; position wrapped to (-pi, pi] after encoder quantisation,
+  velocity, measured effort = the torque the actuators apply, 0 on the passive joints),
+  ``imu/data_raw`` (sensor_msgs/Imu, frame base_link: ``angular_velocity.z`` = gyro rate + bias +
+  white noise, clipped at ``gyro_range``; orientation and linear acceleration absent: covariance[0]
+  = -1), ``/diagnostics`` and ``~/ground_truth`` (fivebar_ros/RollingState from
+  ``RollingPlant.ground_truth()``, model labels of the current contact case, stamped like the
+  sensor messages of the same tick, but with no latency, quantisation or noise);
+- subscribes ``effort_command`` (sensor_msgs/JointState: names among left_motor_joint,
+  right_motor_joint, ``effort`` in N m);
+- service ``~/release`` (std_srvs/Trigger): ends the start freeze (below).
+
+QoS: publishers RELIABLE / VOLATILE / KEEP_LAST 10 (compatible with reliable and best-effort
+subscribers); the command subscription BEST_EFFORT / KEEP_LAST 1 (accepts either publisher kind;
+only the newest command matters).
+
+Timing. A physics timer at ``physics_rate_hz`` steps the plant by the *wall* time elapsed (whole
+physics steps, at most ``MAX_CATCHUP_STEPS`` per callback; a larger deficit is dropped, so the plant
+slows down instead of jumping, and the real-time factor shows it). A publish timer at
+``publish_rate_hz`` samples the sensors. Stamps are the node clock at publication (the real driver
+stamps the receive time); with ``sensor_latency`` > 0 the published sample is the newest one
+measured at least that long ago, i.e. older than its stamp by the latency (resolution: one publish
+period). ``dropout_probability`` drops each joint_states and each imu message independently.
+Gyro noise: white, per-sample standard deviation ``gyro_noise_density * sqrt(publish_rate_hz)``, so
+that its integral has the angle random walk ``gyro_noise_density * sqrt(t)``.
+
+Start freeze. The estimator integrates phi from a known start and estimates the gyro bias at rest,
+while the paper's initial state (Sec. 4.1: phi 20 deg, phi_dot 68 deg/s) is not at rest. So after
+activation the plant stays *frozen* at the initial pose with zero rates (the robot held by a hand:
+encoders still, the gyro reading only bias and noise, ground truth with zero rates) until it is
+released: ``start_delay`` s after activation, or, with ``wait_for_release``, when ``~/release`` is
+called (and not before ``start_delay``). At release the initial velocities are applied at once
+(``initial_phi_dot``, ``initial_theta_dot``; projected onto the constraint like the offline
+simulator does) and the plant's time starts at 0, i.e. from then on the run matches ``fivebar-sim``
+started from the same state. The estimator must then be given ``phi0 = initial_phi`` (fivebar-trial
+does so). Diagnostics report ``plant_state`` (frozen|running|fault) and ``release_stamp``.
+
+Commands and watchdog. A command message is rejected (and counted) when it names an unknown joint,
+has a name/effort length mismatch, holds NaN/inf, or carries a stamp older than
+``command_timeout``. An actuator whose newest accepted command is older than ``command_timeout``
+gets zero torque until commands resume (watchdog trips counted). Applied torques are clamped to
+``torque_limit`` (per actuator, left_motor_joint, right_motor_joint order).
+
+Lifecycle. configure: validates the parameters, builds the (frozen) plant, creates publishers,
+subscription, service and diagnostics; activate: starts the physics and publish timers and the
+freeze; deactivate: zero torque (commands forgotten), publishing stops, the physics keeps running
+with zero torque (the robot does not stop because its driver did); cleanup: everything destroyed.
+
+Parameters (each with a descriptor and validated on every set; a rejected set changes nothing):
+structural ones (``initial_*``, ``contact_case``, ``slope``, ``physics_rate_hz``,
+``publish_rate_hz``, ``seed``) take effect at the next configure; ``start_delay`` and
+``wait_for_release`` at the next activate; the sensor and command ones (``encoder_counts``,
+``gyro_*``, ``sensor_latency``, ``dropout_probability``, ``command_timeout``, ``torque_limit``) at
+the next timer tick.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from dataclasses import dataclass, fields, replace
+
+import numpy as np
+import rclpy
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.executors import ExternalShutdownException
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Imu, JointState
+from std_srvs.srv import Trigger
+
+from fivebar_ros import kinematics as kin
+from fivebar_ros.control import PAPER_SHAPE
+from fivebar_ros.dynamics import RobotModel
+from fivebar_ros.errors import ConfigError, FivebarError
+from fivebar_ros.msg import RollingState
+from fivebar_ros.plant import RollingPlant
+
+#: at most this many physics steps per physics callback (the rest of a deficit is dropped)
+MAX_CATCHUP_STEPS = 20
+
+SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
+COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+
+
+@dataclass(frozen=True)
+class MockConfig:
+    """The mock driver's parameters (SI, rad). Defaults: Sec. 4.1 and a MEMS gyro (BMI088-class:
+    noise density 0.014 deg/s/sqrt(Hz) = 2.4e-4 rad/s/sqrt(Hz)); bias 0 (set one to test the
+    estimator's bias estimation: config/params.yaml uses 0.005 rad/s)."""
+
+    initial_theta: tuple[float, ...] = PAPER_SHAPE
+    initial_theta_dot: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+    initial_phi: float = math.radians(20.0)
+    initial_phi_dot: float = math.radians(68.0)
+    contact_case: str = "A"
+    slope: float = 0.0
+    encoder_counts: int = 4096
+    gyro_noise_density: float = 2.4e-4
+    gyro_bias: float = 0.0
+    gyro_range: float = 34.9
+    sensor_latency: float = 0.0
+    dropout_probability: float = 0.0
+    physics_rate_hz: float = 1000.0
+    publish_rate_hz: float = 500.0
+    command_timeout: float = 0.020
+    torque_limit: tuple[float, ...] = (6.0, 6.0)
+    seed: int = 0
+    autostart: bool = False
+    start_delay: float = 0.0
+    wait_for_release: bool = False
+    diagnostics_period: float = 1.0
+
+    def validate(self, model: RobotModel) -> MockConfig:
+        """Return self or raise :class:`ConfigError` naming the first bad value."""
+        def finite(name: str, lo: float, hi: float) -> None:
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
+                raise ConfigError(f"{name}={v!r} must be a finite number in [{lo}, {hi}]")
+
+        for name, lo, hi in (("initial_phi", -math.pi, math.pi), ("initial_phi_dot", -20.0, 20.0),
+                             ("slope", -0.5, 0.5), ("gyro_noise_density", 0.0, 0.1),
+                             ("gyro_bias", -1.0, 1.0), ("gyro_range", 0.1, 200.0),
+                             ("sensor_latency", 0.0, 0.1), ("dropout_probability", 0.0, 0.5),
+                             ("physics_rate_hz", 100.0, 10000.0), ("publish_rate_hz", 1.0, 2000.0),
+                             ("command_timeout", 0.001, 1.0), ("start_delay", 0.0, 600.0),
+                             ("diagnostics_period", 0.05, 60.0)):
+            finite(name, lo, hi)
+        if self.publish_rate_hz > self.physics_rate_hz:
+            raise ConfigError(f"publish_rate_hz={self.publish_rate_hz!r} must not exceed "
+                              f"physics_rate_hz={self.physics_rate_hz!r}")
+        if not (isinstance(self.encoder_counts, int) and 0 <= self.encoder_counts <= 1 << 24):
+            raise ConfigError(f"encoder_counts={self.encoder_counts!r} must be an integer in [0, 2^24] (0: off)")
+        if not (isinstance(self.seed, int) and 0 <= self.seed < 1 << 31):
+            raise ConfigError(f"seed={self.seed!r} must be an integer in [0, 2^31)")
+        for name, n in (("initial_theta", 4), ("initial_theta_dot", 4), ("torque_limit", 2)):
+            v = tuple(getattr(self, name))
+            if len(v) != n or not all(isinstance(x, (int, float)) and math.isfinite(x) for x in v):
+                raise ConfigError(f"{name}={list(v)!r} must be {n} finite numbers")
+        if not all(0.0 < x <= 100.0 for x in self.torque_limit):
+            raise ConfigError(f"torque_limit={list(self.torque_limit)!r} must be in (0, 100] N m")
+        if any(abs(x) > 50.0 for x in self.initial_theta_dot):
+            raise ConfigError(f"initial_theta_dot={list(self.initial_theta_dot)!r} must be within +-50 rad/s")
+        if self.contact_case not in model.cases:
+            raise ConfigError(f"contact_case={self.contact_case!r} is not one of {sorted(model.cases)}")
+        lengths = model.case(self.contact_case).lengths
+        res = float(np.hypot(*kin.closure_residual(np.asarray(self.initial_theta, dtype=float), lengths)))
+        if res > 1e-4:
+            raise ConfigError(f"initial_theta={np.degrees(self.initial_theta).round(3).tolist()} deg does not "
+                              f"close the loop of case {self.contact_case} (residual {res:.3g} m > 1e-4 m)")
+        return self
+
+    @property
+    def q0(self) -> np.ndarray:
+        return np.array([*self.initial_theta, self.initial_phi], dtype=float)
+
+    @property
+    def qd0(self) -> np.ndarray:
+        return np.array([*self.initial_theta_dot, self.initial_phi_dot], dtype=float)
+
+
+def _fp(lo: float, hi: float) -> list[FloatingPointRange]:
+    return [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
+
+
+#: name -> (description, floating-point range or integer range or None)
+_DESCRIPTIONS: dict[str, tuple[str, object]] = {
+    "initial_theta": ("rad, initial model joint angles theta1..theta4 of contact_case (default Sec. 4.1: "
+                      "288, 108, 72, 72 deg); must close the loop. At configure.", None),
+    "initial_theta_dot": ("rad/s, initial theta1..theta4 rates, applied at release. At configure.", None),
+    "initial_phi": ("rad, initial angle of the floor link (default 20 deg). At configure.", _fp(-math.pi, math.pi)),
+    "initial_phi_dot": ("rad/s, initial phi rate applied at release (default 68 deg/s). At configure.", _fp(-20, 20)),
+    "contact_case": ("initial contact case id (config/cases.yaml). At configure.", None),
+    "slope": ("rad, floor slope (positive: gravity pulls along +x of the floor frame). At configure.", _fp(-0.5, 0.5)),
+    "encoder_counts": ("encoder counts per revolution for position quantisation (0: off).",
+                       [IntegerRange(from_value=0, to_value=1 << 24, step=1)]),
+    "gyro_noise_density": ("rad/s/sqrt(Hz), gyro white-noise density.", _fp(0, 0.1)),
+    "gyro_bias": ("rad/s, constant gyro bias added to the true rate.", _fp(-1, 1)),
+    "gyro_range": ("rad/s, gyro full scale: readings are clipped to +-gyro_range.", _fp(0.1, 200)),
+    "sensor_latency": ("s, age of the published sample relative to its stamp (resolution: one publish period).",
+                       _fp(0, 0.1)),
+    "dropout_probability": ("probability that a joint_states or imu message is dropped (independently).",
+                            _fp(0, 0.5)),
+    "physics_rate_hz": ("Hz, plant integration rate (physics timer). At configure.", _fp(100, 10000)),
+    "publish_rate_hz": ("Hz, joint_states/imu/ground_truth rate, <= physics_rate_hz. At configure.", _fp(1, 2000)),
+    "command_timeout": ("s, watchdog: an actuator without a fresh command for this long gets zero torque.",
+                        _fp(0.001, 1.0)),
+    "torque_limit": ("N m, per actuator (left_motor_joint, right_motor_joint): applied torques are clamped.", None),
+    "seed": ("seed of the noise and dropout generator. At configure.",
+             [IntegerRange(from_value=0, to_value=(1 << 31) - 1, step=1)]),
+    "autostart": ("configure and activate at start (tests, trials). Read at start.", None),
+    "start_delay": ("s the plant stays frozen at its initial pose (zero rates) after activation. At activate.",
+                    _fp(0, 600)),
+    "wait_for_release": ("stay frozen until ~/release is called (and start_delay has passed). At activate.", None),
+    "diagnostics_period": ("s between /diagnostics messages. At configure.", _fp(0.05, 60)),
+}
+
+LIVE_FIELDS = ("encoder_counts", "gyro_noise_density", "gyro_bias", "gyro_range", "sensor_latency",
+               "dropout_probability", "command_timeout", "torque_limit")
+
+
+def _percentile(values: list[float] | np.ndarray, p: float) -> float:
+    return float(np.percentile(values, p)) if len(values) else float("nan")
+
+
+class MockDriverNode(LifecycleNode):
+    """The simulated robot behind the driver's interface (see the module docstring)."""
+
+    def __init__(self, node_name: str = "mock_driver", **kwargs: object) -> None:
+        super().__init__(node_name, **kwargs)  # type: ignore[arg-type]
+        self.model = RobotModel.load()
+        self.actuated = tuple(self.model.robot.actuated_joints)
+        self.encoders = tuple(self.model.robot.encoder_joints)
+        self._effort_index = [self.actuated.index(j) if j in self.actuated else -1 for j in self.encoders]
+        defaults = MockConfig()
+        for f in fields(MockConfig):
+            desc, rng = _DESCRIPTIONS[f.name]
+            d = ParameterDescriptor(name=f.name, description=desc)
+            if rng is not None:
+                if isinstance(rng[0], FloatingPointRange):  # type: ignore[index]
+                    d.floating_point_range = rng
+                else:
+                    d.integer_range = rng
+            value = getattr(defaults, f.name)
+            self.declare_parameter(f.name, list(value) if isinstance(value, tuple) else value, d)
+        self.cfg = self._config_from({})
+        try:
+            self.cfg.validate(self.model)
+        except ConfigError as err:
+            raise ConfigError(f"mock_driver: invalid parameter: {err}") from None
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._reset_state()
+
+    # -- parameters ---------------------------------------------------------------------------
+    def _config_from(self, changes: dict[str, object]) -> MockConfig:
+        values: dict[str, object] = {}
+        for f in fields(MockConfig):
+            v = changes[f.name] if f.name in changes else self.get_parameter(f.name).value
+            if f.name in ("initial_theta", "initial_theta_dot", "torque_limit"):
+                v = tuple(float(x) for x in v) if v is not None else ()  # type: ignore[union-attr]
+            elif f.name in ("encoder_counts", "seed") and isinstance(v, bool):
+                v = -1  # a bool is not a count
+            elif isinstance(v, int) and not isinstance(v, bool) and f.type in ("float", float):
+                v = float(v)
+            values[f.name] = v
+        return MockConfig(**values)  # type: ignore[arg-type]
+
+    def _on_set_parameters(self, params: list) -> SetParametersResult:
+        try:
+            changes = {p.name: p.value for p in params if p.name in _DESCRIPTIONS}
+            cfg = self._config_from(changes).validate(self.model)
+        except (ConfigError, TypeError, ValueError) as err:
+            return SetParametersResult(successful=False, reason=str(err))
+        live = {name: getattr(cfg, name) for name in LIVE_FIELDS}
+        self.cfg = replace(self.cfg, **live)
+        self._pending = cfg  # the rest at the next configure / activate
+        return SetParametersResult(successful=True, reason="")
+
+    # -- state --------------------------------------------------------------------------------
+    def _reset_state(self) -> None:
+        self._pending: MockConfig | None = None
+        self.plant: RollingPlant | None = None
+        self.plant_cfg = self.cfg
+        self.frozen = True
+        self.fault = ""
+        self.active = False
+        self._timers: list = []
+        self._pubs: list = []
+        self._cmd = np.zeros(2)
+        self._cmd_time = np.full(2, -math.inf)
+        self._watchdog_active = True
+        self._ever_commanded = False
+        self.applied = np.zeros(2)
+        self.counters = {k: 0 for k in ("commands_accepted", "commands_clamped", "rejected_unknown_name",
+                                        "rejected_nan", "rejected_malformed", "rejected_stale",
+                                        "ignored_inactive", "watchdog_trips", "joint_states_published",
+                                        "imu_published", "joint_states_dropped", "imu_dropped",
+                                        "physics_steps", "physics_overruns", "landings", "fell_back",
+                                        "lift_from_rest")}
+        self._samples: deque = deque()
+        self._release_wall: float | None = None
+        self._release_stamp_ns = 0
+        self._activate_wall = 0.0
+        self._sim_ref = 0.0  # wall time (perf_counter) at which sim time would be 0
+        self._win = {"wall": time.perf_counter(), "sim": 0.0}
+        self._pub_times: list[float] = []
+        self._step_times: list[float] = []
+        self.rtf_window = float("nan")
+        self.rtf_total = float("nan")
+
+    # -- lifecycle ----------------------------------------------------------------------------
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        if self._pending is not None:
+            self.cfg = self._pending
+        counters_keep = None
+        self._reset_state()
+        del counters_keep
+        cfg = self.plant_cfg = self.cfg
+        try:
+            self.plant = self._make_plant(np.zeros(5))
+        except FivebarError as err:
+            self.get_logger().error(f"configure failed: {err}")
+            return TransitionCallbackReturn.FAILURE
+        self.rng = np.random.default_rng(cfg.seed)
+        self.pub_joints = self.create_lifecycle_publisher(JointState, "joint_states", SENSOR_QOS)
+        self.pub_imu = self.create_lifecycle_publisher(Imu, "imu/data_raw", SENSOR_QOS)
+        self.pub_truth = self.create_lifecycle_publisher(RollingState, "~/ground_truth", SENSOR_QOS)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.sub_cmd = self.create_subscription(JointState, "effort_command", self._on_command, COMMAND_QOS)
+        self.srv_release = self.create_service(Trigger, "~/release", self._on_release)
+        self._timers.append(self.create_timer(cfg.diagnostics_period, self._publish_diagnostics))
+        self.get_logger().info(
+            f"configured: case {cfg.contact_case}, slope {cfg.slope:.4g} rad, theta0 "
+            f"{np.degrees(cfg.initial_theta).round(2).tolist()} deg, phi0 {math.degrees(cfg.initial_phi):.2f} deg, "
+            f"phi_dot0 {math.degrees(cfg.initial_phi_dot):.2f} deg/s, physics {cfg.physics_rate_hz:g} Hz, "
+            f"publish {cfg.publish_rate_hz:g} Hz")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        if self._pending is not None:  # start_delay / wait_for_release are read here
+            self.plant_cfg = replace(self.plant_cfg, start_delay=self._pending.start_delay,
+                                     wait_for_release=self._pending.wait_for_release)
+        self.active = True
+        self._activate_wall = time.perf_counter()
+        if not any(t for t in self._timers if getattr(t, "_fivebar_kind", "") == "physics"):
+            t_phys = self.create_timer(1.0 / self.plant_cfg.physics_rate_hz, self._physics_tick)
+            t_phys._fivebar_kind = "physics"  # type: ignore[attr-defined]
+            t_pub = self.create_timer(1.0 / self.plant_cfg.publish_rate_hz, self._publish_tick)
+            t_pub._fivebar_kind = "publish"  # type: ignore[attr-defined]
+            self._timers += [t_phys, t_pub]
+        how = "until ~/release" if self.plant_cfg.wait_for_release else f"for {self.plant_cfg.start_delay:g} s"
+        if self.frozen:
+            self.get_logger().info(f"activated: plant frozen at its initial pose {how}")
+        return super().on_activate(state)
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.active = False
+        self._zero_commands()
+        self.get_logger().info("deactivated: zero torque; the plant keeps running unactuated")
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._destroy_entities()
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.active = False
+        self._zero_commands()
+        self._destroy_entities()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _destroy_entities(self) -> None:
+        for t in self._timers:
+            self.destroy_timer(t)
+        self._timers = []
+        for name in ("pub_joints", "pub_imu", "pub_truth"):
+            pub = getattr(self, name, None)
+            if pub is not None:
+                self.destroy_lifecycle_publisher(pub)
+                setattr(self, name, None)
+        for name, destroy in (("pub_diag", self.destroy_publisher), ("sub_cmd", self.destroy_subscription),
+                              ("srv_release", self.destroy_service)):
+            ent = getattr(self, name, None)
+            if ent is not None:
+                destroy(ent)
+                setattr(self, name, None)
+        self.plant = None
+
+    # -- plant --------------------------------------------------------------------------------
+    def _make_plant(self, qd0: np.ndarray) -> RollingPlant:
+        c = self.plant_cfg
+        return RollingPlant(self.model, c.contact_case, c.slope, c.q0, qd0, 1.0 / c.physics_rate_hz)
+
+    def release(self) -> bool:
+        """End the freeze: the plant starts from the initial state with its initial velocities."""
+        if not self.frozen or self.plant is None or self.fault:
+            return False
+        self.plant = self._make_plant(self.plant_cfg.qd0)
+        self.frozen = False
+        now = time.perf_counter()
+        self._release_wall = self._sim_ref = now
+        self._win = {"wall": now, "sim": 0.0}
+        self._release_stamp_ns = self.get_clock().now().nanoseconds
+        self.get_logger().info("plant released: rolling from the initial state")
+        return True
+
+    def _on_release(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        if not self.active:
+            response.success, response.message = False, "not active"
+        elif not self.frozen:
+            response.success, response.message = False, "already released"
+        elif time.perf_counter() - self._activate_wall < self.plant_cfg.start_delay:
+            response.success, response.message = False, f"start_delay {self.plant_cfg.start_delay:g} s not over"
+        else:
+            response.success = self.release()
+            response.message = "released" if response.success else f"cannot release: {self.fault or 'no plant'}"
+        return response
+
+    def _zero_commands(self) -> None:
+        self._cmd[:] = 0.0
+        self._cmd_time[:] = -math.inf
+        self.applied = np.zeros(2)
+
+    def applied_torque(self, now: float) -> np.ndarray:
+        """The torques the actuators apply now: fresh commands clamped, zero where stale (watchdog)."""
+        fresh = (now - self._cmd_time) <= self.cfg.command_timeout
+        stale = not bool(np.all(fresh))
+        if stale and not self._watchdog_active:
+            self.counters["watchdog_trips"] += 1
+            if self.active:
+                self.get_logger().warning(f"watchdog: no fresh effort_command for {self.cfg.command_timeout:g} s "
+                                          f"on {[j for j, f in zip(self.actuated, fresh, strict=True) if not f]}: "
+                                          "zero torque")
+        elif not stale and self._watchdog_active and self._ever_commanded:
+            self.get_logger().info("watchdog: commands resumed")
+        self._watchdog_active = stale
+        if not self.active:
+            return np.zeros(2)
+        lim = np.asarray(self.cfg.torque_limit, dtype=float)
+        return np.where(fresh, np.clip(self._cmd, -lim, lim), 0.0)
+
+    def _physics_tick(self) -> None:
+        now = time.perf_counter()
+        self.applied = self.applied_torque(now)
+        if self.plant is None or self.fault:
+            return
+        c = self.plant_cfg
+        if self.frozen:
+            if (self.active and not c.wait_for_release and now - self._activate_wall >= c.start_delay):
+                self.release()
+            return
+        dt = 1.0 / c.physics_rate_hz
+        deficit = (now - self._sim_ref) - self.plant.t
+        n = int(round(deficit / dt))
+        if n <= 0:
+            return
+        if n > MAX_CATCHUP_STEPS:
+            self.counters["physics_overruns"] += 1
+            self._sim_ref += (n - MAX_CATCHUP_STEPS) * dt  # drop the rest: the plant slows down
+            n = MAX_CATCHUP_STEPS
+        t0 = time.perf_counter()
+        try:
+            events = self.plant.step(self.applied, n * dt)
+        except (FivebarError, np.linalg.LinAlgError) as err:
+            self.fault = f"plant step failed at t={self.plant.t:.4f} s: {err}"
+            self.get_logger().error(self.fault)
+            return
+        self._step_times.append((time.perf_counter() - t0) / n)
+        self.counters["physics_steps"] += n
+        for ev in events:
+            key = {"landed": "landings"}.get(ev, ev)
+            if key in self.counters:
+                self.counters[key] += 1
+            self.get_logger().info(f"plant event {ev} at t={self.plant.t:.4f} s (case {self.plant.case.name})")
+
+    # -- commands -----------------------------------------------------------------------------
+    def _on_command(self, msg: JointState) -> None:
+        if not self.active:
+            self.counters["ignored_inactive"] += 1
+            return
+        names, effort = list(msg.name), list(msg.effort)
+        if not names or len(names) != len(effort):
+            self.counters["rejected_malformed"] += 1
+            return
+        if any(n not in self.actuated for n in names) or len(set(names)) != len(names):
+            self.counters["rejected_unknown_name"] += 1
+            self.get_logger().warning(f"effort_command rejected: names {names} not a set of {list(self.actuated)}",
+                                      throttle_duration_sec=1.0)
+            return
+        if not all(math.isfinite(e) for e in effort):
+            self.counters["rejected_nan"] += 1
+            self.get_logger().warning(f"effort_command rejected: non-finite effort {effort}", throttle_duration_sec=1.0)
+            return
+        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        if stamp_ns > 0 and (self.get_clock().now().nanoseconds - stamp_ns) * 1e-9 > self.cfg.command_timeout:
+            self.counters["rejected_stale"] += 1
+            return
+        now = time.perf_counter()
+        lim = self.cfg.torque_limit
+        for n, e in zip(names, effort, strict=True):
+            i = self.actuated.index(n)
+            self._cmd[i], self._cmd_time[i] = e, now
+            if abs(e) > lim[i]:
+                self.counters["commands_clamped"] += 1
+        self.counters["commands_accepted"] += 1
+        self._ever_commanded = True
+
+    # -- sensors ------------------------------------------------------------------------------
+    def _measure(self) -> tuple[np.ndarray, np.ndarray, float, dict]:
+        """(encoder positions, rates, gyro reading, truth) now, with noise, bias and quantisation."""
+        assert self.plant is not None
+        s = self.plant.sensors()
+        truth = self.plant.ground_truth()
+        pos, vel, gyro = s.position, s.velocity, s.gyro_rate
+        if self.frozen:
+            vel = np.zeros_like(vel)
+            gyro = 0.0
+            truth["qd"] = np.zeros(5)
+            truth["phi_g_dot"] = 0.0
+            truth["com_dot"] = np.zeros(2)
+        c = self.cfg
+        if c.encoder_counts > 0:
+            res = 2.0 * math.pi / c.encoder_counts
+            pos = np.round(pos / res) * res
+        pos = kin.wrap_angle(pos)
+        sigma = c.gyro_noise_density * math.sqrt(self.plant_cfg.publish_rate_hz)
+        gyro = gyro + c.gyro_bias + (sigma * float(self.rng.standard_normal()) if sigma > 0 else 0.0)
+        gyro = min(max(gyro, -c.gyro_range), c.gyro_range)
+        return pos, vel, gyro, truth
+
+    def _publish_tick(self) -> None:
+        if self.plant is None or not self.active:
+            return
+        wall = time.perf_counter()
+        self._pub_times.append(wall)
+        stamp = self.get_clock().now().to_msg()
+        pos, vel, gyro, truth = self._measure()
+        effort = np.array([self.applied[i] if i >= 0 else 0.0 for i in self._effort_index])
+        self._samples.append((wall, pos, vel, effort, gyro))
+        while len(self._samples) > 1 and wall - self._samples[1][0] >= self.cfg.sensor_latency - 1e-6:
+            self._samples.popleft()
+        _, pos, vel, effort, gyro = self._samples[0]
+        if wall - self._samples[0][0] < self.cfg.sensor_latency - 1e-6:
+            return  # nothing old enough yet (start-up with latency)
+        p_drop = self.cfg.dropout_probability
+        if p_drop > 0 and self.rng.random() < p_drop:
+            self.counters["joint_states_dropped"] += 1
+        else:
+            js = JointState()
+            js.header.stamp = stamp
+            js.name = list(self.encoders)
+            js.position = pos.tolist()
+            js.velocity = vel.tolist()
+            js.effort = effort.tolist()
+            self.pub_joints.publish(js)
+            self.counters["joint_states_published"] += 1
+        if p_drop > 0 and self.rng.random() < p_drop:
+            self.counters["imu_dropped"] += 1
+        else:
+            imu = Imu()
+            imu.header.stamp = stamp
+            imu.header.frame_id = "base_link"
+            imu.angular_velocity.z = float(gyro)
+            var = (self.cfg.gyro_noise_density ** 2) * self.plant_cfg.publish_rate_hz
+            imu.angular_velocity_covariance = [1e3, 0.0, 0.0, 0.0, 1e3, 0.0, 0.0, 0.0, var]
+            imu.orientation_covariance[0] = -1.0
+            imu.linear_acceleration_covariance[0] = -1.0
+            self.pub_imu.publish(imu)
+            self.counters["imu_published"] += 1
+        self.pub_truth.publish(self._truth_msg(truth, stamp))
+
+    def _truth_msg(self, truth: dict, stamp: object) -> RollingState:
+        assert self.plant is not None
+        case = self.plant.case
+        q, qd = truth["q"], truth["qd"]
+        m = RollingState()
+        m.header.stamp = stamp
+        m.header.frame_id = "floor"
+        m.valid = True
+        m.contact_case = case.name
+        m.floor_link = case.floor_link
+        m.pivot_joint = case.pivot_joint
+        m.phi, m.phi_dot = float(q[4]), float(qd[4])
+        m.phi_g, m.phi_g_dot = float(truth["phi_g"]), float(truth["phi_g_dot"])
+        m.cog_x, m.cog_y = (float(v) for v in truth["com"])
+        m.cog_x_dot, m.cog_y_dot = (float(v) for v in truth["com_dot"])
+        m.theta = [float(v) for v in q[:4]]
+        m.theta_dot = [float(v) for v in qd[:4]]
+        m.closure_residual = float(truth["residual"])
+        return m
+
+    # -- diagnostics --------------------------------------------------------------------------
+    def timing_stats(self) -> dict[str, float]:
+        """Real-time factor and publish-period jitter since the last call (then reset the window)."""
+        now = time.perf_counter()
+        sim = self.plant.t if (self.plant is not None and not self.frozen) else 0.0
+        wall_d = now - self._win["wall"]
+        if not self.frozen and wall_d > 0:
+            self.rtf_window = (sim - self._win["sim"]) / wall_d
+            if self._release_wall is not None and now > self._release_wall:
+                self.rtf_total = sim / (now - self._release_wall)
+        self._win = {"wall": now, "sim": sim}
+        nominal = 1.0 / self.plant_cfg.publish_rate_hz
+        periods = np.diff(self._pub_times) if len(self._pub_times) > 2 else np.array([])
+        steps = self._step_times
+        out = {"rtf_window": self.rtf_window, "rtf_total": self.rtf_total,
+               "sim_lag": (now - self._sim_ref - sim) if not self.frozen else 0.0,
+               "publish_period_mean": float(np.mean(periods)) if len(periods) else float("nan"),
+               "publish_jitter_p99": _percentile(np.abs(periods - nominal), 99) if len(periods) else float("nan"),
+               "publish_jitter_max": float(np.max(np.abs(periods - nominal))) if len(periods) else float("nan"),
+               "physics_step_time_median": _percentile(steps, 50),
+               "physics_step_time_p99": _percentile(steps, 99)}
+        self._pub_times = self._pub_times[-1:]
+        self._step_times = []
+        return out
+
+    def _publish_diagnostics(self) -> None:
+        if self.pub_diag is None:
+            return
+        stats = self.timing_stats()
+        st = DiagnosticStatus()
+        st.name = f"{self.get_name()}: plant"
+        st.hardware_id = "mock_driver (fivebar_ros.plant.RollingPlant)"
+        state = "fault" if self.fault else ("frozen" if self.frozen else "running")
+        if self.fault:
+            st.level, st.message = DiagnosticStatus.ERROR, self.fault
+        elif self.active and self._watchdog_active and self._ever_commanded:
+            st.level, st.message = DiagnosticStatus.WARN, "command watchdog: zero torque"
+        elif not self.frozen and math.isfinite(self.rtf_window) and self.rtf_window < 0.95:
+            st.level, st.message = DiagnosticStatus.WARN, f"plant slower than real time (RTF {self.rtf_window:.3f})"
+        else:
+            st.level, st.message = DiagnosticStatus.OK, state
+        values = {"plant_state": state, "active": str(self.active).lower(),
+                  "release_stamp": str(self._release_stamp_ns),
+                  "sim_time": f"{self.plant.t:.6f}" if self.plant is not None else "nan",
+                  "contact_case": self.plant.case.name if self.plant is not None else "",
+                  "watchdog_active": str(self._watchdog_active).lower(),
+                  "applied_torque": " ".join(f"{v:.6g}" for v in self.applied)}
+        values.update({k: f"{v:.6g}" for k, v in stats.items()})
+        values.update({k: str(v) for k, v in self.counters.items()})
+        st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        arr = DiagnosticArray()
+        arr.header.stamp = self.get_clock().now().to_msg()
+        arr.status = [st]
+        self.pub_diag.publish(arr)
+
+
+def main(args: list[str] | None = None) -> None:
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = MockDriverNode()
+        if node.get_parameter("autostart").value:
+            node.trigger_configure()
+            node.trigger_activate()
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()

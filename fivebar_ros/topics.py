@@ -1,0 +1,47 @@
+"""The node suite's topics: one list shared by ``fivebar-trial`` (its recorder), the bag tools and
+``launch/bringup.launch.py`` (``record:=true`` runs ``ros2 bag record`` of the same list).
+
+ROS-free. Names are the fully qualified names the suite uses in the root namespace with the default
+node names (``driver``/``mock_driver``, ``estimator``, ``controller``); private topics (``~/...``)
+resolve under the node's name.
+"""
+
+from __future__ import annotations
+
+#: default node names (scripts/nodes/* and the launch file keep them)
+NODE_DRIVER = "driver"
+NODE_MOCK_DRIVER = "mock_driver"
+NODE_ESTIMATOR = "estimator"
+NODE_CONTROLLER = "controller"
+
+JOINT_STATES = "/joint_states"
+IMU = "/imu/data_raw"
+EFFORT_COMMAND = "/effort_command"
+ROLLING_STATE = "/rolling_state"
+GROUND_TRUTH = f"/{NODE_MOCK_DRIVER}/ground_truth"
+CONTROLLER_STATUS = f"/{NODE_CONTROLLER}/status"
+DIAGNOSTICS = "/diagnostics"
+PARAMETER_EVENTS = "/parameter_events"
+
+#: every topic of the suite -> its ROS 2 message type (rosbag2 spelling ``pkg/msg/Name``)
+SUITE_TOPICS: dict[str, str] = {
+    JOINT_STATES: "sensor_msgs/msg/JointState",
+    IMU: "sensor_msgs/msg/Imu",
+    EFFORT_COMMAND: "sensor_msgs/msg/JointState",
+    ROLLING_STATE: "fivebar_ros/msg/RollingState",
+    GROUND_TRUTH: "fivebar_ros/msg/RollingState",
+    CONTROLLER_STATUS: "fivebar_ros/msg/ControllerStatus",
+    DIAGNOSTICS: "diagnostic_msgs/msg/DiagnosticArray",
+    PARAMETER_EVENTS: "rcl_interfaces/msg/ParameterEvent",
+}
+
+#: topics that exist only with the mock driver (not on the robot)
+MOCK_ONLY_TOPICS: tuple[str, ...] = (GROUND_TRUTH,)
+
+#: the custom message types of this package (their .msg text lives in msg/)
+CUSTOM_TYPES: tuple[str, ...] = ("fivebar_ros/msg/RollingState", "fivebar_ros/msg/ControllerStatus")
+
+
+def suite_topics(robot: bool = False) -> dict[str, str]:
+    """The topics to record: all of :data:`SUITE_TOPICS`, minus the mock-only ones with ``robot``."""
+    return {t: m for t, m in SUITE_TOPICS.items() if not (robot and t in MOCK_ONLY_TOPICS)}

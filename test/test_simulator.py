@@ -1,0 +1,135 @@
+"""Rolling simulator: the paper's Fig. 6 result, energy conservation, events, CLI."""
+
+from __future__ import annotations
+
+import csv
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from fivebar_ros.control import ControlParams, SwitchingController
+from fivebar_ros.dynamics import RobotModel
+from fivebar_ros.errors import ConfigError, InputError
+from fivebar_ros.simulator import CSV_COLUMNS, PAPER_Q0, RollingSimulator, SimConfig
+
+
+@pytest.fixture(scope="module")
+def model() -> RobotModel:
+    return RobotModel.load()
+
+
+def run(model: RobotModel, kappa: float, **kw: object):  # type: ignore[no-untyped-def]
+    cm = model.case_model("A", kw.pop("slope", 0.0))  # type: ignore[arg-type]
+    sim = RollingSimulator(cm, SwitchingController(cm, ControlParams(kappa=kappa)), SimConfig(duration=2.0, **kw))  # type: ignore[arg-type]
+    return sim.run()
+
+
+@pytest.fixture(scope="module")
+def fig6(model: RobotModel):  # type: ignore[no-untyped-def]
+    return {k: run(model, k) for k in (1.0, 0.8, 0.1)}
+
+
+def test_fig6_kappa_1_fails_to_pass_90_deg(fig6) -> None:  # type: ignore[no-untyped-def]
+    log = fig6[1.0]
+    assert max(log.phi_g) < math.radians(90.0)
+    assert log.first("fell_back") is not None and "shape" not in log.mode
+
+
+@pytest.mark.parametrize("kappa", [0.8, 0.1])
+def test_fig6_kappa_below_1_passes_90_deg_and_lands(fig6, kappa: float) -> None:  # type: ignore[no-untyped-def]
+    log = fig6[kappa]
+    assert max(log.phi_g) > math.radians(90.0)
+    t_switch = next(t for t, m in zip(log.t, log.mode, strict=True) if m == "shape")
+    k = log.t.index(t_switch)
+    assert log.phi_g[k] > math.radians(90.0) >= log.phi_g[k - 1]  # Sec. 3.4: switch at 90 deg
+    assert log.first("landed") is not None and log.first("fell_back") is None
+    # after the switch phi_G keeps growing: gravity now accelerates the roll
+    assert log.phi_g[-1] > log.phi_g[k]
+
+
+def test_fig7_smaller_kappa_changes_the_shape_more(fig6) -> None:  # type: ignore[no-untyped-def]
+    def max_shape_change(log) -> float:  # type: ignore[no-untyped-def]
+        q = np.asarray(log.q)[:, :4]
+        return float(np.max(np.abs(np.mod(q - PAPER_Q0[:4] + math.pi, 2 * math.pi) - math.pi)))
+
+    assert max_shape_change(fig6[0.1]) > max_shape_change(fig6[0.8]) > max_shape_change(fig6[1.0])
+
+
+def test_loop_stays_closed(fig6) -> None:  # type: ignore[no-untyped-def]
+    for log in fig6.values():
+        assert max(log.residual) < 1e-9
+
+
+def test_passive_run_conserves_energy(model: RobotModel) -> None:
+    """Zero torque, 1 s, RK4 at 0.5 ms: total energy to 1e-6 relative, closure below 1e-9 m.
+
+    Energy is kinetic plus potential with the potential zero at the pivot's height; the chain
+    collapses under gravity (no actuator holds it), so the test covers large joint motions. Events
+    are not stopping here (the collapsing chain slips and touches the floor).
+    """
+    cm = model.case_model("A")
+    log = RollingSimulator(cm, None, SimConfig(duration=1.0, physics_dt=5e-4, rate_hz=2000.0,
+                                                stop_on_event=False)).run()
+    energy = np.asarray(log.energy)
+    assert log.t[-1] == pytest.approx(1.0)
+    assert (energy.max() - energy.min()) / abs(energy[0]) < 1e-6
+    assert max(log.residual) < 1e-9
+    # the motion is not trivial: the shape moves by radians
+    assert np.ptp(np.asarray(log.q)[:, 1]) > 1.0
+
+
+def test_low_friction_slips_and_reaction_is_logged(model: RobotModel) -> None:
+    log = run(model, 0.8, mu=0.05)
+    assert log.first("slip") is not None
+    n = np.asarray(log.reaction)
+    assert n.shape[1] == 2 and n[0, 1] > 0  # normal force pushes up at the start
+
+
+def test_uphill_slope_decelerates_more(model: RobotModel) -> None:
+    flat, up = run(model, 1.0), run(model, 1.0, slope=math.radians(5.0))
+    assert max(up.phi_g) < max(flat.phi_g)
+
+
+def test_bad_settings_raise(model: RobotModel) -> None:
+    with pytest.raises(ConfigError, match="physics_dt"):
+        SimConfig(physics_dt=0.01, rate_hz=500.0).validate()
+    cm = model.case_model("A")
+    bad = PAPER_Q0.copy()
+    bad[0] += 0.3
+    with pytest.raises(InputError, match="does not close"):
+        RollingSimulator(cm, None).run(bad)
+
+
+def _cli(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "fivebar_ros.cli.sim", *args], capture_output=True, text=True,
+                          timeout=120)
+
+
+def test_cli_writes_the_documented_csv(tmp_path) -> None:  # type: ignore[no-untyped-def]
+    out = tmp_path / "run.csv"
+    png = tmp_path / "run.png"
+    res = _cli("--kappa", "0.8", "--duration", "1.5", "--csv", str(out), "--plot", str(png))
+    assert res.returncode == 0, res.stderr
+    assert "passed 90 deg: yes" in res.stdout
+    rows = list(csv.reader(out.open()))
+    assert tuple(rows[0]) == CSV_COLUMNS
+    data = rows[1:]
+    assert {r[1] for r in data} <= {"cog", "shape", "passive"}
+    assert data[-1][-1] == "landed"
+    t = [float(r[0]) for r in data]
+    assert t[1] - t[0] == pytest.approx(1 / 500.0)
+    # tau on passive joints of case A (theta2, theta3) is zero
+    assert all(float(r[15]) == 0.0 and float(r[16]) == 0.0 for r in data)
+    assert png.stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("args", [["--kappa", "nan"], ["--case", "Z"], ["--init-deg", "1,2,3"],
+                                  ["--init-deg", "280,108,72,72,20"], ["--rate", "0"], ["--bogus"],
+                                  ["--config", "/nonexistent"]])
+def test_cli_bad_input_exits_2_with_a_message(args: list[str]) -> None:
+    res = _cli(*args)
+    assert res.returncode == 2, (res.returncode, res.stdout, res.stderr)
+    assert "error" in res.stderr and "Traceback" not in res.stderr
