@@ -23,10 +23,10 @@ import math
 from dataclasses import dataclass, field, replace
 
 import numpy as np
+from scipy.linalg import lapack
 
 from fivebar_ros.dynamics import CaseModel, Terms
-from fivebar_ros.errors import ConfigError, InputError
-from fivebar_ros.kinematics import wrap_angle
+from fivebar_ros.errors import ConfigError, InputError, SingularError
 
 #: Sec. 4.1 initial and reference shape (theta1..theta4), rad
 PAPER_SHAPE = tuple(math.radians(a) for a in (288.0, 108.0, 72.0, 72.0))
@@ -131,8 +131,13 @@ class StepResult:
 
 def saturate(torque: np.ndarray, limit: np.ndarray) -> tuple[np.ndarray, bool]:
     """Clamp each actuator torque to +-limit (N m); returns (clamped, whether any was clamped)."""
-    out = np.clip(torque, -limit, limit)
-    return out, bool(np.any(out != torque))
+    out = np.minimum(np.maximum(torque, -limit), limit)
+    return out, bool((out != torque).any())
+
+
+def _wrap(a: float) -> float:
+    """Angle error wrapped to (-pi, pi] (rad)."""
+    return math.pi - (math.pi - a) % (2.0 * math.pi)
 
 
 class ModeMatrices:
@@ -153,21 +158,47 @@ class ModeMatrices:
         W[6:8, :5] = terms.psi
         W[:5, 8:10] = -torque_columns
         self.W = W
-        self.h0 = np.concatenate([-(terms.C + terms.G), [-terms.K], -terms.psi_dot_qdot])
+        h0 = np.empty(8)
+        h0[:5] = -(terms.C + terms.G)
+        h0[5] = -terms.K
+        h0[6:8] = -terms.psi_dot_qdot
+        self.h0 = h0
 
-    def mode_system(self, fixed: tuple[int, int], values: tuple[float, float]) -> tuple[np.ndarray, np.ndarray, list[int]]:
+    @staticmethod
+    def unknown_columns(fixed: tuple[int, int]) -> np.ndarray:
+        """The 8 columns of ``[W Z]`` that stay unknown when the two ``fixed`` ones are given."""
+        return np.array([c for c in range(10) if c not in fixed])
+
+    def mode_system(self, fixed: tuple[int, int], values: tuple[float, float],
+                    cols: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(matrix, rhs, unknown columns) with the columns ``fixed`` moved to the right at ``values``."""
-        cols = [c for c in range(10) if c not in fixed]
-        rhs = self.h0 - self.W[:, fixed[0]] * values[0] - self.W[:, fixed[1]] * values[1]
-        return self.W[:, cols], rhs, cols
+        cols = self.unknown_columns(fixed) if cols is None else cols
+        W = self.W
+        rhs = self.h0 - W[:, fixed[0]] * values[0] - W[:, fixed[1]] * values[1]
+        return W[:, cols], rhs, cols
 
 
-def _svd_solve(U: np.ndarray, s: np.ndarray, Vt: np.ndarray, b: np.ndarray, cond_limit: float) -> tuple[np.ndarray, bool]:
-    """Solve through the SVD; damp singular values below s_max/cond_limit (returns x, damped?)."""
+def solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Dense solve through LAPACK's dgesv (numpy's wrapper costs 4x more per call at this size)."""
+    _lu, _piv, x, info = lapack.dgesv(A, b)
+    if info != 0:
+        raise SingularError(f"exactly singular {A.shape[0]}x{A.shape[1]} system (LAPACK info {info})")
+    return x
+
+
+def singular_values(A: np.ndarray) -> np.ndarray:
+    """Singular values of A, largest first (LAPACK dgesdd)."""
+    s, info = lapack.dgesdd(A, compute_uv=0)[1::2]
+    if info != 0:
+        raise SingularError(f"SVD did not converge (LAPACK info {info})")
+    return s
+
+
+def _damped_solve(A: np.ndarray, b: np.ndarray, cond_limit: float) -> np.ndarray:
+    """Tikhonov-damped solve: singular values below s_max/cond_limit are damped, bounding |x|."""
+    U, s, Vt = np.linalg.svd(A)
     lam = s[0] / cond_limit
-    damped = bool(s[-1] < lam)
-    inv = s / (s * s + lam * lam) if damped else 1.0 / s
-    return Vt.T @ (inv * (U.T @ b)), damped
+    return Vt.T @ ((s / (s * s + lam * lam)) * (U.T @ b))
 
 
 def condition_numbers(terms: Terms, torque_columns: np.ndarray, cog_joint: int, shape_joints: tuple[int, int]
@@ -195,6 +226,8 @@ class SwitchingController:
         self.params = (params or ControlParams()).validate()
         arrangement = model.case.arrangement
         self.shape_joints = tuple(j - 1 for j in SHAPE_JOINTS[arrangement])
+        self._col_cache: dict[tuple[int, int], np.ndarray] = {}
+        self._limit = np.asarray(self.params.torque_limit, dtype=float)
         self.reset()
 
     def reset(self) -> None:
@@ -205,6 +238,7 @@ class SwitchingController:
     def set_params(self, params: ControlParams) -> None:
         """Replace the parameters (validated); takes effect at the next :meth:`step`."""
         self.params = params.validate()
+        self._limit = np.asarray(self.params.torque_limit, dtype=float)
 
     def choose_mode(self, t: float, phi_g: float) -> str:
         """Sec. 3.4: COG mode while phi_G <= switch_phi_g, shape mode after (+ switch_delay)."""
@@ -225,45 +259,47 @@ class SwitchingController:
         """One control step at time ``t`` (s) from the state (q rad, qd rad/s), paper labels."""
         q = np.asarray(q, dtype=float)
         qd = np.asarray(qd, dtype=float)
-        if q.shape != (5,) or qd.shape != (5,) or not (np.all(np.isfinite(q)) and np.all(np.isfinite(qd))):
+        if q.shape != (5,) or qd.shape != (5,) or not (np.isfinite(q).all() and np.isfinite(qd).all()):
             raise InputError(f"state must be finite 5-vectors, got q={q.tolist()} qd={qd.tolist()}")
         p = self.params
         terms = terms if terms is not None else self.model.terms(q, qd)
         mode = self.choose_mode(t, terms.phi_g)
         mats = ModeMatrices(terms, self.model.torque_columns)
-        # both mode matrices every step (Sec. 4.3 reports them along the trajectory)
         j = p.cog_joint - 1
-        cog_acc = p.cog_kp * float(wrap_angle(p.cog_ref - q[j])) - p.cog_kd * qd[j]
-        phi_g_des = p.kappa * terms.phi_grav
         a, b = self.shape_joints
-        ref = np.asarray(p.theta_ref)
-        acc_a = p.kp * float(wrap_angle(ref[a] - q[a])) - p.kd * qd[a]
-        acc_b = p.kp * float(wrap_angle(ref[b] - q[b])) - p.kd * qd[b]
-        MG, rG, colsG = mats.mode_system((j, ModeMatrices.PHI_G_COL), (cog_acc, phi_g_des))
-        MS, rS, colsS = mats.mode_system((a, b), (acc_a, acc_b))
-        U, s, Vt = np.linalg.svd(np.stack([MG, MS]))
-        cond_g, cond_s = float(s[0, 0] / s[0, -1]), float(s[1, 0] / s[1, -1])
-        limit = np.asarray(p.torque_limit, dtype=float)
-        zero = np.zeros(2)
+        ref = p.theta_ref
+        cog_acc = p.cog_kp * _wrap(p.cog_ref - q[j]) - p.cog_kd * qd[j]
+        phi_g_des = p.kappa * terms.phi_grav
+        acc_a = p.kp * _wrap(ref[a] - q[a]) - p.kd * qd[a]  # Eq. (21)
+        acc_b = p.kp * _wrap(ref[b] - q[b]) - p.kd * qd[b]
+        fixed_g = (j, ModeMatrices.PHI_G_COL)
+        MG, rG, colsG = mats.mode_system(fixed_g, (cog_acc, phi_g_des), self._cols(fixed_g))
+        MS, rS, colsS = mats.mode_system((a, b), (acc_a, acc_b), self._cols((a, b)))
+        # both condition numbers every step (Sec. 4.3 reports them along the trajectory)
+        sg, ss = singular_values(MG), singular_values(MS)
+        cond_g, cond_s = float(sg[0] / sg[-1]), float(ss[0] / ss[-1])
+        singular = False
         if mode in ("cog", "shape"):
-            k = 0 if mode == "cog" else 1
-            rhs, cols = (rG, colsG) if k == 0 else (rS, colsS)
-            x, singular = _svd_solve(U[k], s[k], Vt[k], rhs, p.cond_limit)
-            sol = np.empty(10)
-            sol[cols] = x
-            if k == 0:
-                sol[j], sol[5] = cog_acc, phi_g_des
-            else:
-                sol[a], sol[b] = acc_a, acc_b
-            tau_cmd = sol[8:10].copy()
-            cond = cond_g if k == 0 else cond_s
-            desired = phi_g_des if k == 0 else float("nan")
+            cog = mode == "cog"
+            A, rhs, cols = (MG, rG, colsG) if cog else (MS, rS, colsS)
+            cond = cond_g if cog else cond_s
+            singular = cond > p.cond_limit
+            x = _damped_solve(A, rhs, p.cond_limit) if singular else solve(A, rhs)
+            tau_cmd = x[6:8].copy()  # the torque columns are the last two unknowns
+            desired = phi_g_des if cog else float("nan")
         else:  # passive, idle: no torque
-            tau_cmd, singular, cond, desired = zero, False, float("nan"), float("nan")
-        tau, saturated = saturate(tau_cmd, limit)
+            tau_cmd, cond, desired = np.zeros(2), float("nan"), float("nan")
+        # saturation: a separate step on the law's output
+        tau, saturated = saturate(tau_cmd, self._limit)
         # forward dynamics under the torque actually sent: Eq. (14) with tau known
-        fw = np.linalg.solve(mats.W[:, :8], mats.h0 - mats.W[:, 8:10] @ tau)
+        fw = solve(mats.W[:, :8], mats.h0 - mats.W[:, 8:10] @ tau)
         return StepResult(mode=mode, torque=tau, torque_commanded=tau_cmd, saturated=saturated,
                           singular=singular, cond=cond, cond_g=cond_g, cond_s=cond_s, phi_g=terms.phi_g,
                           phi_g_dot=terms.phi_g_dot, phi_grav=terms.phi_grav, phi_g_ddot_desired=desired,
                           phi_g_ddot_achieved=float(fw[5]), qdd=fw[:5], force=-fw[6:8])
+
+    def _cols(self, fixed: tuple[int, int]) -> np.ndarray:
+        cols = self._col_cache.get(fixed)
+        if cols is None:
+            cols = self._col_cache[fixed] = ModeMatrices.unknown_columns(fixed)
+        return cols

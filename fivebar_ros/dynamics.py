@@ -33,6 +33,8 @@ from fivebar_ros.robot import RobotParams
 # index of Pinocchio coordinate i, PAPER_FROM_PIN[a] the Pinocchio index of paper coordinate a.
 PIN_FROM_PAPER = np.array([4, 1, 0, 2, 3])
 PAPER_FROM_PIN = np.argsort(PIN_FROM_PAPER)
+# flat indices that read the paper-ordered, symmetric M out of Pinocchio's upper-triangular one
+_M_TAKE = np.array([[min(i, j) * 5 + max(i, j) for j in PAPER_FROM_PIN] for i in PAPER_FROM_PIN])
 
 #: names of the loop vertices in the world-position output of :meth:`CaseModel.vertices`
 VERTEX_NAMES = ("pivot", "theta1", "coupling", "theta4", "theta3")
@@ -161,16 +163,19 @@ class CaseModel:
     # -- terms -------------------------------------------------------------------------------
     def terms(self, q: np.ndarray, qd: np.ndarray) -> Terms:
         """All terms of Eqs. (8), (12)-(14) and (18) at (q, q_dot)."""
-        self.check_state(q, qd)
-        qp, vp = self.to_pin(q), self.to_pin(qd)
+        q = np.asarray(q, dtype=float)
+        qd = np.asarray(qd, dtype=float)
+        if q.shape != (5,) or qd.shape != (5,) or not (np.isfinite(q).all() and np.isfinite(qd).all()):
+            self.check_state(q, qd)
+        qp, vp = q[PIN_FROM_PAPER], qd[PIN_FROM_PAPER]
         model, data = self.model, self.data
+        # computeAllTerms: M (upper triangle), nle, g, Jcom, com, vcom and the centroidal inertia in
+        # one pass; centerOfMass with zero acceleration then gives the COG drift acceleration
         pin.computeAllTerms(model, data, qp, vp)
-        ix = np.ix_(PAPER_FROM_PIN, PAPER_FROM_PIN)
-        M = np.triu(data.M) + np.triu(data.M, 1).T
-        M = M[ix]
-        G = data.g[PAPER_FROM_PIN].copy()
+        M = data.M.take(_M_TAKE)
+        G = data.g[PAPER_FROM_PIN]
         C = data.nle[PAPER_FROM_PIN] - G
-        jcom = data.Jcom[:2, PAPER_FROM_PIN].copy()
+        jcom = data.Jcom[:2, PAPER_FROM_PIN]
         inertia_g = float(data.Ig.inertia[2, 2])
         pin.centerOfMass(model, data, qp, vp, self._zero)
         com = data.com[0][:2].copy()
@@ -194,19 +199,17 @@ class CaseModel:
         K = (x * drift[1] - y * drift[0]) / r2 - 2.0 * (x * xd + y * yd) * cross / (r2 * r2)
         gx, gy = self.gravity_vector
         phi_grav = self.mass * (x * gy - y * gx) / (inertia_g + self.mass * r2)  # Eq. (18)
-        theta, theta_dot = np.asarray(q[:4], dtype=float), np.asarray(qd[:4], dtype=float)
-        return Terms(M=M, C=C, G=G, psi=kin.psi(theta, self.lengths),
-                     psi_dot_qdot=kin.psi_dot_qdot(theta, theta_dot, self.lengths), L=L, K=float(K),
+        _res, P, pdq = kin.closure_terms(q[:4], qd[:4], self.lengths)
+        return Terms(M=M, C=C, G=G, psi=P, psi_dot_qdot=pdq, L=L, K=float(K),
                      com=com, com_dot=com_dot, jcom=jcom, com_drift=drift, phi_g=phi_g,
                      phi_g_dot=phi_g_dot, phi_grav=float(phi_grav), inertia_g=inertia_g, mass=self.mass)
 
     def mass_and_bias(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Only M and C + G (paper order): the cheaper call the simulator's integrator needs."""
-        qp, vp = self.to_pin(q), self.to_pin(qd)
+        qp, vp = q[PIN_FROM_PAPER], qd[PIN_FROM_PAPER]
         M = pin.crba(self.model, self.data, qp)
-        M = np.triu(M) + np.triu(M, 1).T
         nle = pin.nonLinearEffects(self.model, self.data, qp, vp)
-        return M[np.ix_(PAPER_FROM_PIN, PAPER_FROM_PIN)], nle[PAPER_FROM_PIN]
+        return M.take(_M_TAKE), nle[PAPER_FROM_PIN]
 
     def com(self, q: np.ndarray) -> np.ndarray:
         """Centre of gravity in the floor frame (m)."""

@@ -83,6 +83,26 @@ def psi_dot_qdot(theta: np.ndarray, theta_dot: np.ndarray, lengths: np.ndarray) 
     ])
 
 
+def closure_terms(theta: np.ndarray, theta_dot: np.ndarray, lengths: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(residual, Psi, Psi_dot q_dot) in one pass: the same values as :func:`closure_residual`,
+    :func:`psi` and :func:`psi_dot_qdot`, with the trigonometry computed once (hot path)."""
+    t1, t2, t3, t4 = theta
+    d1, d2, d3, d4 = theta_dot
+    l1, l2, l3, l4, l5 = lengths
+    s12, c12 = math.sin(t1 + t2), math.cos(t1 + t2)
+    s34, c34 = math.sin(t3 + t4), math.cos(t3 + t4)
+    s2, c2, s3, c3 = math.sin(t2), math.cos(t2), math.sin(t3), math.cos(t3)
+    w12, w34 = (d1 + d2) ** 2, (d3 + d4) ** 2
+    a1s, a1c, a2s, a2c = l1 * s12, l1 * c12, l2 * s2, l2 * c2
+    b5s, b5c, b4s, b4c = l5 * s34, l5 * c34, l4 * s3, l4 * c3
+    residual = np.array([a1c + a2c - l3 - b5c - b4c, a1s + a2s - b5s - b4s])
+    P = np.array([[-a1s, -a1s - a2s, b5s + b4s, b5s, 0.0], [a1c, a1c + a2c, -b5c - b4c, -b5c, 0.0]])
+    d22, d33 = d2 * d2, d3 * d3
+    pdq = np.array([-a1c * w12 - a2c * d22 + b5c * w34 + b4c * d33, -a1s * w12 - a2s * d22 + b5s * w34 + b4s * d33])
+    return residual, P, pdq
+
+
 def _edges(theta: np.ndarray, lengths: np.ndarray) -> list[complex]:
     """The loop as five edge vectors (complex, x'y'): pivot -> th1 joint -> tip -> th4 -> th3 -> pivot."""
     t1, t2, t3, t4 = theta

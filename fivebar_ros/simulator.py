@@ -22,7 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fivebar_ros import kinematics as kin
-from fivebar_ros.control import PAPER_SHAPE, StepResult, SwitchingController
+from fivebar_ros.control import PAPER_SHAPE, StepResult, SwitchingController, solve
 from fivebar_ros.dynamics import CaseModel
 from fivebar_ros.errors import ConfigError, InputError
 
@@ -106,21 +106,24 @@ class RollingSimulator:
         self.config = (config or SimConfig()).validate()
         self.lengths = model.lengths
         self.torque_columns = model.torque_columns
+        self._kkt = np.zeros((7, 7))
+        self._rhs = np.zeros(7)
+        self._last_M: np.ndarray | None = None
 
     # -- plant -------------------------------------------------------------------------------
     def accelerations(self, q: np.ndarray, qd: np.ndarray, tau_model: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Constrained forward dynamics: (q_ddot rad/s^2, constraint force f N), Baumgarte-stabilised."""
         M, bias = self.model.mass_and_bias(q, qd)
-        theta, theta_dot = q[:4], qd[:4]
-        P = kin.psi(theta, self.lengths)
+        c, P, pdq = kin.closure_terms(q[:4], qd[:4], self.lengths)
         w = self.config.baumgarte_omega
-        c = kin.closure_residual(theta, self.lengths)
-        gamma = -kin.psi_dot_qdot(theta, theta_dot, self.lengths) - 2.0 * w * (P @ qd) - w * w * c
-        kkt = np.zeros((7, 7))
+        kkt, rhs = self._kkt, self._rhs
         kkt[:5, :5] = M
         kkt[:5, 5:] = P.T
         kkt[5:, :5] = P
-        sol = np.linalg.solve(kkt, np.concatenate([tau_model - bias, gamma]))
+        rhs[:5] = tau_model - bias
+        rhs[5:] = -pdq - 2.0 * w * (P @ qd) - w * w * c
+        sol = solve(kkt, rhs)
+        self._last_M = M
         return sol[:5], -sol[5:]
 
     def rk4(self, q: np.ndarray, qd: np.ndarray, tau_model: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -136,14 +139,21 @@ class RollingSimulator:
         vn = qd + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
         return qn, vn
 
-    def project(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Back onto the manifold: theta by least squares, q_dot by the mass-weighted projection."""
+    def project(self, q: np.ndarray, qd: np.ndarray, M: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """Back onto the manifold: theta by least squares, q_dot by the mass-weighted projection.
+
+        ``M`` is the metric of the velocity projection; the inertia of the last RK4 stage (a step
+        away) serves as well as the exact one, since any positive metric projects onto the same
+        tangent space and the correction itself is at round-off level.
+        """
         q = q.copy()
         q[:4] = kin.project_to_closure(q[:4], self.lengths, tol=1e-13)
-        M, _ = self.model.mass_and_bias(q, qd)
+        if M is None:
+            M, _ = self.model.mass_and_bias(q, qd)
         P = kin.psi(q[:4], self.lengths)
-        MiPt = np.linalg.solve(M, P.T)
-        qd = qd - MiPt @ np.linalg.solve(P @ MiPt, P @ qd)
+        MiPt = solve(M, P.T)
+        S = P @ MiPt
+        qd = qd - MiPt @ solve(S, P @ qd)
         return q, qd
 
     # -- run ---------------------------------------------------------------------------------
@@ -229,7 +239,7 @@ class RollingSimulator:
                 break
             for _ in range(n_sub):
                 q, qd = self.rk4(q, qd, tau_model, dt)
-                q, qd = self.project(q, qd)
+                q, qd = self.project(q, qd, self._last_M)
         return log
 
 

@@ -121,7 +121,7 @@ def test_mode_matrices_are_built_from_eq14_columns(model: RobotModel) -> None:
     mats = ModeMatrices(t, cm.torque_columns)
     MG, _, cols = mats.mode_system((1, 5), (0.0, 0.0))
     # Eq. (15): (w1 w3 w4 w5 w7 w8 z1 z4): theta2 and phi_G columns removed, torques on theta1, theta4
-    assert cols == [0, 2, 3, 4, 6, 7, 8, 9]
+    assert list(cols) == [0, 2, 3, 4, 6, 7, 8, 9]
     assert MG[:, 6] == pytest.approx(-np.eye(8)[0]) and MG[:, 7] == pytest.approx(-np.eye(8)[3])
     assert MG[5, :4] == pytest.approx([t.L[0], t.L[2], t.L[3], t.L[4]])
 

@@ -59,7 +59,7 @@ class BusBudget:
         return self.load > WARN_LOAD
 
     def summary(self) -> str:
-        """One line for a log, e.g. ``bus load 40.7% (406600 bit/s of 1000000, 2550 frames/s)``."""
+        """One line for a log, e.g. ``bus load 40.7% (406600 bit/s of 1000000, 3550 frames/s, ...)``."""
         text = (
             f"bus load {100.0 * self.load:.1f}% ({self.bits_per_second:.0f} bit/s of {self.bitrate}, "
             f"{self.frames_per_second:.0f} frames/s, worst-case stuffed 11-bit frames)"

@@ -337,6 +337,8 @@ class DbcCodec:
             raw = message.decode(data, decode_choices=False, scaling=True, allow_truncated=False, allow_excess=False)
         except Exception as exc:  # cantools DecodeError and friends
             raise frame_error(msg, f"cannot decode as {message.name}: {exc}") from exc
+        if not isinstance(raw, dict):  # containers are not used by this DBC
+            raise frame_error(msg, f"{message.name} decoded to {type(raw).__name__}, not signals")
         values: dict[str, float] = {k: float(v) for k, v in raw.items()}  # type: ignore[arg-type]
         kind = self._kinds[msg.arbitration_id]
 

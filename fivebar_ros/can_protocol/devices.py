@@ -371,7 +371,7 @@ def _parse_device(name: str, raw: Any, models: Mapping[str, MitModel], src: str)
     model: MitModel | None = None
     if protocol == PROTOCOL_MIT:
         model_name = raw.get("mit_model")
-        if model_name not in models:
+        if not isinstance(model_name, str) or model_name not in models:
             raise DeviceConfigError(f"{where}.mit_model: {model_name!r} is not one of {sorted(models)}")
         model = models[model_name]
         assert limits is not None

@@ -271,6 +271,7 @@ class MockDriverNode(LifecycleNode):
         self.frozen = True
         self.fault = ""
         self.active = False
+        self._started = False
         self._timers: list = []
         self._pubs: list = []
         self._cmd = np.zeros(2)
@@ -299,9 +300,7 @@ class MockDriverNode(LifecycleNode):
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         if self._pending is not None:
             self.cfg = self._pending
-        counters_keep = None
         self._reset_state()
-        del counters_keep
         cfg = self.plant_cfg = self.cfg
         try:
             self.plant = self._make_plant(np.zeros(5))
@@ -329,12 +328,10 @@ class MockDriverNode(LifecycleNode):
                                      wait_for_release=self._pending.wait_for_release)
         self.active = True
         self._activate_wall = time.perf_counter()
-        if not any(t for t in self._timers if getattr(t, "_fivebar_kind", "") == "physics"):
-            t_phys = self.create_timer(1.0 / self.plant_cfg.physics_rate_hz, self._physics_tick)
-            t_phys._fivebar_kind = "physics"  # type: ignore[attr-defined]
-            t_pub = self.create_timer(1.0 / self.plant_cfg.publish_rate_hz, self._publish_tick)
-            t_pub._fivebar_kind = "publish"  # type: ignore[attr-defined]
-            self._timers += [t_phys, t_pub]
+        if not self._started:  # the physics keeps running after a deactivate: timers made once
+            self._timers.append(self.create_timer(1.0 / self.plant_cfg.physics_rate_hz, self._physics_tick))
+            self._timers.append(self.create_timer(1.0 / self.plant_cfg.publish_rate_hz, self._publish_tick))
+            self._started = True
         how = "until ~/release" if self.plant_cfg.wait_for_release else f"for {self.plant_cfg.start_delay:g} s"
         if self.frozen:
             self.get_logger().info(f"activated: plant frozen at its initial pose {how}")

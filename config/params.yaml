@@ -1,0 +1,29 @@
+# Parameters of the fivebar_ros node suite, loaded with `--ros-args --params-file config/params.yaml`
+# (fivebar-trial, launch/bringup.launch.py, the integration tests). One section per node name.
+# Units: SI, angles in rad. Each node's parameters are described (descriptors) and validated on set.
+
+mock_driver:
+  ros__parameters:
+    # Sec. 4.1 initial state, case A model labels: theta (288, 108, 72, 72) deg, phi 20 deg,
+    # phi_dot 68 deg/s (applied at release, after the start freeze; see fivebar_ros/nodes/mock_driver.py)
+    initial_theta: [5.026548245743669, 1.8849555921538759, 1.2566370614359172, 1.2566370614359172]
+    initial_theta_dot: [0.0, 0.0, 0.0, 0.0]
+    initial_phi: 0.3490658503988659
+    initial_phi_dot: 1.1868238913561442
+    contact_case: "A"
+    slope: 0.0
+    encoder_counts: 4096                # counts/rev (0: no quantisation)
+    gyro_noise_density: 2.4e-4          # rad/s/sqrt(Hz) (BMI088-class MEMS gyro, 0.014 deg/s/sqrt(Hz))
+    gyro_bias: 0.005                    # rad/s (0.29 deg/s), for the estimator to estimate at rest
+    gyro_range: 34.9                    # rad/s (2000 deg/s), as config/devices.yaml
+    sensor_latency: 0.0                 # s
+    dropout_probability: 0.0
+    physics_rate_hz: 1000.0
+    publish_rate_hz: 500.0
+    command_timeout: 0.020              # s, as the real driver (config/devices.yaml)
+    torque_limit: [6.0, 6.0]            # N m, as the actuators' limits in config/devices.yaml
+    seed: 0
+    autostart: false                    # fivebar-trial and the tests pass autostart:=true
+    start_delay: 1.5                    # s frozen after activation (the estimator needs 1 s at rest)
+    wait_for_release: false             # fivebar-trial: true, and it calls ~/release when all is ready
+    diagnostics_period: 1.0             # s
