@@ -279,6 +279,7 @@ class SwitchingController:
         sg, ss = singular_values(MG), singular_values(MS)
         cond_g, cond_s = float(sg[0] / sg[-1]), float(ss[0] / ss[-1])
         singular = False
+        sol: np.ndarray | None = None
         if mode in ("cog", "shape"):
             cog = mode == "cog"
             A, rhs, cols = (MG, rG, colsG) if cog else (MS, rS, colsS)
@@ -287,16 +288,22 @@ class SwitchingController:
             x = _damped_solve(A, rhs, p.cond_limit) if singular else solve(A, rhs)
             tau_cmd = x[6:8].copy()  # the torque columns are the last two unknowns
             desired = phi_g_des if cog else float("nan")
+            if not singular:
+                sol = np.empty(10)
+                sol[cols] = x
+                sol[list(fixed_g if cog else (a, b))] = (cog_acc, phi_g_des) if cog else (acc_a, acc_b)
         else:  # passive, idle: no torque
             tau_cmd, cond, desired = np.zeros(2), float("nan"), float("nan")
         # saturation: a separate step on the law's output
         tau, saturated = saturate(tau_cmd, self._limit)
-        # forward dynamics under the torque actually sent: Eq. (14) with tau known
-        fw = solve(mats.W[:, :8], mats.h0 - mats.W[:, 8:10] @ tau)
+        if sol is None or saturated:
+            # forward dynamics under the torque actually sent: Eq. (14) with tau known (an exact
+            # mode solve already is that, unless saturation or damping changed the torque)
+            sol = solve(mats.W[:, :8], mats.h0 - mats.W[:, 8:10] @ tau)
         return StepResult(mode=mode, torque=tau, torque_commanded=tau_cmd, saturated=saturated,
                           singular=singular, cond=cond, cond_g=cond_g, cond_s=cond_s, phi_g=terms.phi_g,
                           phi_g_dot=terms.phi_g_dot, phi_grav=terms.phi_grav, phi_g_ddot_desired=desired,
-                          phi_g_ddot_achieved=float(fw[5]), qdd=fw[:5], force=-fw[6:8])
+                          phi_g_ddot_achieved=float(sol[5]), qdd=sol[:5], force=-sol[6:8])
 
     def _cols(self, fixed: tuple[int, int]) -> np.ndarray:
         cols = self._col_cache.get(fixed)

@@ -69,7 +69,7 @@ def read_urdf_geometry(urdf_path: str | Path, robot: RobotParams) -> dict[str, t
     return out
 
 
-@dataclass
+@dataclass(slots=True)
 class Terms:
     """Every model term of one state, in the paper's coordinates and SI units.
 
@@ -113,6 +113,7 @@ class CaseModel:
         self.g = float(gravity)
         self.slope = float(slope)
         self.gravity_vector = np.array([self.g * math.sin(slope), -self.g * math.cos(slope)])
+        self._g_xy = (float(self.gravity_vector[0]), float(self.gravity_vector[1]))
         self.lengths = case.lengths
         self.model = self._build()
         self.data = self.model.createData()
@@ -165,12 +166,12 @@ class CaseModel:
         """All terms of Eqs. (8), (12)-(14) and (18) at (q, q_dot)."""
         q = np.asarray(q, dtype=float)
         qd = np.asarray(qd, dtype=float)
-        if q.shape != (5,) or qd.shape != (5,) or not (np.isfinite(q).all() and np.isfinite(qd).all()):
+        if q.shape != (5,) or qd.shape != (5,) or not (math.isfinite(q.sum()) and math.isfinite(qd.sum())):
             self.check_state(q, qd)
         qp, vp = q[PIN_FROM_PAPER], qd[PIN_FROM_PAPER]
         model, data = self.model, self.data
-        # computeAllTerms: M (upper triangle), nle, g, Jcom, com, vcom and the centroidal inertia in
-        # one pass; centerOfMass with zero acceleration then gives the COG drift acceleration
+        # computeAllTerms: M (upper triangle), nle, g, Jcom and the centroidal inertia in one pass;
+        # centerOfMass with zero acceleration then gives COG, its rate and its drift acceleration
         pin.computeAllTerms(model, data, qp, vp)
         M = data.M.take(_M_TAKE)
         G = data.g[PAPER_FROM_PIN]
@@ -178,31 +179,23 @@ class CaseModel:
         jcom = data.Jcom[:2, PAPER_FROM_PIN]
         inertia_g = float(data.Ig.inertia[2, 2])
         pin.centerOfMass(model, data, qp, vp, self._zero)
-        com = data.com[0][:2].copy()
-        com_dot = data.vcom[0][:2].copy()
-        drift = data.acom[0][:2].copy()
-        return self._assemble(q, qd, M, C, G, jcom, com, com_dot, drift, inertia_g)
-
-    def _assemble(self, q: np.ndarray, qd: np.ndarray, M: np.ndarray, C: np.ndarray, G: np.ndarray,
-                  jcom: np.ndarray, com: np.ndarray, com_dot: np.ndarray, drift: np.ndarray,
-                  inertia_g: float) -> Terms:
-        x, y = com
-        xd, yd = com_dot
+        x, y, _ = data.com[0].tolist()
+        xd, yd, _ = data.vcom[0].tolist()
+        ax, ay, _ = data.acom[0].tolist()
         r2 = x * x + y * y
         if r2 < 1e-12:
-            raise ModelError(f"centre of gravity on the pivot (q={np.asarray(q).tolist()}): phi_G undefined")
+            raise ModelError(f"centre of gravity on the pivot (q={q.tolist()}): phi_G undefined")
         cross = x * yd - y * xd
-        phi_g = math.atan2(y, x)
-        phi_g_dot = cross / r2
         # Eq. (12): d2/dt2 atan2(y, x) = (x yddot - y xddot)/r^2 - 2 (r . rdot)(r x rdot)/r^4
         L = (x * jcom[1] - y * jcom[0]) / r2
-        K = (x * drift[1] - y * drift[0]) / r2 - 2.0 * (x * xd + y * yd) * cross / (r2 * r2)
-        gx, gy = self.gravity_vector
+        K = (x * ay - y * ax) / r2 - 2.0 * (x * xd + y * yd) * cross / (r2 * r2)
+        gx, gy = self._g_xy
         phi_grav = self.mass * (x * gy - y * gx) / (inertia_g + self.mass * r2)  # Eq. (18)
         _res, P, pdq = kin.closure_terms(q[:4], qd[:4], self.lengths)
-        return Terms(M=M, C=C, G=G, psi=P, psi_dot_qdot=pdq, L=L, K=float(K),
-                     com=com, com_dot=com_dot, jcom=jcom, com_drift=drift, phi_g=phi_g,
-                     phi_g_dot=phi_g_dot, phi_grav=float(phi_grav), inertia_g=inertia_g, mass=self.mass)
+        return Terms(M=M, C=C, G=G, psi=P, psi_dot_qdot=pdq, L=L, K=K, com=np.array([x, y]),
+                     com_dot=np.array([xd, yd]), jcom=jcom, com_drift=np.array([ax, ay]),
+                     phi_g=math.atan2(y, x), phi_g_dot=cross / r2, phi_grav=phi_grav, inertia_g=inertia_g,
+                     mass=self.mass)
 
     def mass_and_bias(self, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Only M and C + G (paper order): the cheaper call the simulator's integrator needs."""

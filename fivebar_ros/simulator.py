@@ -147,7 +147,7 @@ class RollingSimulator:
         tangent space and the correction itself is at round-off level.
         """
         q = q.copy()
-        q[:4] = kin.project_to_closure(q[:4], self.lengths, tol=1e-13)
+        q[:4] = kin.project_to_closure(q[:4], self.lengths, tol=1e-11)
         if M is None:
             M, _ = self.model.mass_and_bias(q, qd)
         P = kin.psi(q[:4], self.lengths)

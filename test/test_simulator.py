@@ -133,3 +133,47 @@ def test_cli_bad_input_exits_2_with_a_message(args: list[str]) -> None:
     res = _cli(*args)
     assert res.returncode == 2, (res.returncode, res.stdout, res.stderr)
     assert "error" in res.stderr and "Traceback" not in res.stderr
+
+
+def test_control_rate_choice_is_converged(model: RobotModel) -> None:
+    """500 Hz (the default) gives the phi_G trajectory of 2 kHz to 0.25 deg over the Fig. 6 run (the
+    zero-order hold's error is first order in the period: 250 Hz is about 3x further off; measured
+    0.14 and 0.46 deg, the largest at the end, where the roll past 90 deg amplifies differences)."""
+    cm = model.case_model("A")
+
+    def phi_g_at(rate: float) -> np.ndarray:
+        sim = RollingSimulator(cm, SwitchingController(cm, ControlParams(kappa=0.8)),
+                               SimConfig(duration=1.0, rate_hz=rate, physics_dt=min(1e-3, 1 / rate)))
+        log = sim.run()
+        return np.interp(np.linspace(0, 1.0, 101), log.t, log.phi_g)
+
+    fine = phi_g_at(2000.0)
+    err_500 = np.degrees(np.abs(phi_g_at(500.0) - fine)).max()
+    err_250 = np.degrees(np.abs(phi_g_at(250.0) - fine)).max()
+    assert err_500 < 0.25
+    assert err_250 > 2.0 * err_500
+
+
+def test_shape_pd_gains_hold_the_shape_critically_damped(model: RobotModel) -> None:
+    """Kp = 100, Kd = 20 (critically damped at 10 rad/s): a 5 deg step of theta1's reference settles
+    to 2% in about 0.58 s (4 / zeta w_n = 0.4 s plus the one-sided settling of a double pole) without
+    overshoot beyond 1%, while the robot rolls (shape-only strategy)."""
+    cm = model.case_model("A")
+    ref = list(PAPER_Q0[:4])
+    ref[0] += math.radians(5.0)
+    sim = RollingSimulator(cm, SwitchingController(cm, ControlParams(strategy="shape", theta_ref=tuple(ref))),
+                           SimConfig(duration=0.9, rate_hz=500.0))
+    log = sim.run()
+    err = np.degrees(np.asarray(log.q)[:, 0] - ref[0])
+    t = np.asarray(log.t)
+    assert err[0] == pytest.approx(-5.0, abs=1e-6)
+    assert np.abs(err[t >= 0.6]).max() < 0.1  # within 2% of the step
+    assert err.max() < 0.05  # no overshoot
+
+
+def test_lift_off_is_detected_from_the_normal_force(model: RobotModel) -> None:
+    cm = model.case_model("A")
+    sim = RollingSimulator(cm, None)
+    assert sim.check_events(PAPER_Q0, None, np.array([0.0, 10.0])) == ""
+    assert sim.check_events(PAPER_Q0, None, np.array([0.0, -1.0])) == "lift_off"
+    assert sim.check_events(PAPER_Q0, None, np.array([20.0, 10.0])) == "slip"
