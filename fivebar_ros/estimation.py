@@ -15,8 +15,9 @@ Filter, in order of the data flow:
   Gyro samples are averaged while the robot is at rest: every encoder within
   ``bias.rest_angle_tolerance`` of its value at the start of the window and every raw gyro rate below
   ``bias.rest_rate_max``; motion or a gap longer than ``max_sample_gap`` restarts the window. When
-  ``bias.samples`` gyro samples are in the window, the bias is their mean and tracking starts at the next
-  joint sample. ``bias.samples = 0`` uses ``bias.fixed`` (a calibration) and starts at once. The bias
+  ``bias.samples`` gyro samples are in the window, the bias is their mean and tracking starts at that
+  joint sample (which needs a gyro sample within ``max_sample_gap``); estimates before are invalid
+  (``failed_input`` ``init``). ``bias.samples = 0`` uses ``bias.fixed`` (a calibration) and starts at once. The bias
   is then constant (no online re-estimation while rolling).
 - **phi.** ``alpha`` starts where ``phi = phi0`` in the initial case (given the encoders), then is
   integrated from the bias-corrected gyro rate by the trapezoidal rule between consecutive accepted
@@ -35,7 +36,8 @@ Filter, in order of the data flow:
   (``min (e - m)' W (e - m)`` subject to ``closure(A e + b) = 0``, Gauss-Newton, ``W =
   diag(encoder_weights)``, inverse variances), their rates onto its tangent space with the same
   weights. Rates are the JointState velocities when given, otherwise the slope at the newest stamp of
-  a least-squares quadratic through the last ``velocity_window`` positions (irregular stamps allowed).
+  a least-squares quadratic through the last ``velocity_window`` positions (irregular stamps allowed;
+  default 25 samples: noise and lag balanced for 4096-count encoders at 1 kHz, see the tests).
   ``closure_residual`` is the norm of the *measured* (unprojected) residual; above
   ``closure_tolerance`` the estimate is invalid (a slipped encoder or a wrong offset).
 - **phi_G.** Eq. (11) and its rate from :meth:`fivebar_ros.dynamics.CaseModel.phi_g` (COG Jacobian).
@@ -318,6 +320,7 @@ class Estimator:
         self._last_raw = np.zeros(4)  # newest encoder positions as received (rad), for unwrapping
         self._imu_pending = ""
         self._latched = ""
+        self._init_note = ""  # why the bias window last restarted, for the next estimate
 
     def update_settings(self, settings: EstimatorSettings) -> None:
         """Replace the settings (validated) without re-initialising.
@@ -384,8 +387,8 @@ class Estimator:
                 self._restart_bias_window()
             if abs(rate) > s.bias.rest_rate_max:
                 self._restart_bias_window()
-                self.last_problem["init"] = (f"gyro rate {rate:.4g} rad/s above rest_rate_max "
-                                             f"{s.bias.rest_rate_max:.4g}: robot not at rest")
+                self._init_note = (f"; robot not at rest: gyro rate {rate:.4g} rad/s > rest_rate_max "
+                                   f"{s.bias.rest_rate_max:.4g}, window restarted")
             else:
                 self._bias_sum += rate
                 self._bias_n += 1
@@ -537,8 +540,8 @@ class Estimator:
         if np.any(moved > s.bias.rest_angle_tolerance):
             self._restart_bias_window()
             self._rest_ref = enc_hat
-            self.last_problem["init"] = (f"encoders moved {float(moved.max()):.4g} rad > rest_angle_tolerance "
-                                         f"{s.bias.rest_angle_tolerance:.4g}: robot not at rest")
+            self._init_note = (f"; robot not at rest: encoders moved {float(moved.max()):.4g} rad > "
+                               f"rest_angle_tolerance {s.bias.rest_angle_tolerance:.4g}, window restarted")
         row = self.case.A[4]
         alpha = (self._phi0 - self.case.b[4] - row[:4] @ enc_hat) / row[4]
         need = s.bias.samples
@@ -546,7 +549,8 @@ class Estimator:
         if self._bias_n < need or not gyro_ok:
             what = (f"{self._bias_n}/{need} gyro samples at rest" if self._bias_n < need
                     else "waiting for a gyro sample")
-            return self._invalid(est, "init", f"initialising: estimating the gyro bias ({what})")
+            note, self._init_note = self._init_note, ""
+            return self._invalid(est, "init", f"initialising: estimating the gyro bias ({what}){note}")
         if need:
             self._bias = self._bias_sum / self._bias_n
         self._initialising = False

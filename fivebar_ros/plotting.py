@@ -16,16 +16,12 @@ from fivebar_ros.dynamics import CaseModel  # noqa: E402
 from fivebar_ros.simulator import SimLog  # noqa: E402
 
 
-def _switch_time(log: SimLog) -> float | None:
-    return next((t for t, m in zip(log.t, log.mode, strict=True) if m == "shape"), None)
-
-
 def plot_phi_g(runs: Sequence[tuple[str, SimLog]], path: str | Path, title: str = "Fig. 6: COG angle") -> None:
     """phi_G against time for each run, the 90 deg line and each run's switch to shape mode."""
     fig, ax = plt.subplots(figsize=(7, 4.5))
     for label, log in runs:
         (line,) = ax.plot(log.t, np.degrees(log.phi_g), label=label)
-        ts = _switch_time(log)
+        ts = log.switch_time
         if ts is not None:
             k = log.t.index(ts)
             ax.plot([ts], [math.degrees(log.phi_g[k])], "o", color=line.get_color())

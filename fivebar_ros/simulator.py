@@ -95,6 +95,23 @@ class SimLog:
         """Time of the first ``name`` event, or None."""
         return next((t for t, e in self.events if e == name), None)
 
+    @property
+    def switch_time(self) -> float | None:
+        """Time of the first shape-mode step, or None."""
+        return next((t for t, m in zip(self.t, self.mode, strict=True) if m == "shape"), None)
+
+    def summary(self) -> str:
+        """One line: did phi_G pass 90 deg, when it switched and how the run ended, peak torque."""
+        phi_g = np.degrees(np.asarray(self.phi_g))
+        ends = [e for _, e in self.events if e != "singular"]
+        ts = self.switch_time
+        cond = np.asarray(self.cond, dtype=float)
+        max_cond = f"{np.nanmax(cond):.1f}" if np.any(np.isfinite(cond)) else "-"
+        return (f"max phi_G {phi_g.max():7.2f} deg, passed 90 deg: {'yes' if phi_g.max() > 90 else 'no '}, "
+                f"switch {'-' if ts is None else f'{ts:.3f} s'}, end: {ends[0] if ends else 'duration'} at "
+                f"{self.t[-1]:.3f} s, peak |tau| {np.abs(np.asarray(self.torque)).max():.2f} N m, max cond {max_cond}, "
+                f"singular steps {sum(e == 'singular' for e in self.event)}")
+
 
 class RollingSimulator:
     """Integrates one contact case under a controller (or none: ``controller=None`` is passive)."""

@@ -16,7 +16,8 @@ float64 phi_dot             # rad/s
 float64 phi_g               # rad, angle of the COG about the pivot from the floor (paper's phi_G, Eq. 11)
 float64 phi_g_dot           # rad/s
 
-float64 cog_x               # m, COG position relative to the pivot, along the floor (rolling direction)
+float64 cog_x               # m, COG relative to the pivot, along the floor; the robot tips towards -x
+                            # (cog_x < 0 once phi_g > pi/2)
 float64 cog_y               # m, COG position relative to the pivot, normal to the floor (up)
 float64 cog_x_dot           # m/s
 float64 cog_y_dot           # m/s
@@ -24,4 +25,5 @@ float64 cog_y_dot           # m/s
 float64[4] theta            # rad, model joint angles theta1..theta4 of the active case
 float64[4] theta_dot        # rad/s, their rates
 
-float64 closure_residual    # m, norm of the loop-closure residual of theta
+float64 closure_residual    # m, loop-closure residual of the measured joint angles, before the
+                            # projection that gives theta (the estimator's consistency check)

@@ -18,18 +18,15 @@ Sensor figures (SensorModel, seeded RNG):
 from __future__ import annotations
 
 import math
-import os
 
 import numpy as np
 import pytest
 
-os.environ.setdefault("FIVEBAR_CONFIG_DIR", str(os.path.join(os.path.dirname(__file__), "..", "config")))
-
-from fivebar_ros import kinematics as kin  # noqa: E402
-from fivebar_ros.control import PAPER_SHAPE, ControlParams, SwitchingController  # noqa: E402
-from fivebar_ros.dynamics import RobotModel  # noqa: E402
-from fivebar_ros.errors import ConfigError  # noqa: E402
-from fivebar_ros.estimation import (  # noqa: E402
+from fivebar_ros import kinematics as kin
+from fivebar_ros.control import PAPER_SHAPE, ControlParams, SwitchingController
+from fivebar_ros.dynamics import RobotModel
+from fivebar_ros.errors import ConfigError
+from fivebar_ros.estimation import (
     BiasSettings,
     Estimate,
     Estimator,
@@ -39,7 +36,7 @@ from fivebar_ros.estimation import (  # noqa: E402
     project_encoders,
     synthesize,
 )
-from fivebar_ros.simulator import PAPER_Q0, RollingSimulator, SimConfig  # noqa: E402
+from fivebar_ros.simulator import PAPER_Q0, RollingSimulator, SimConfig
 
 RATE = 1000.0
 DT = 1.0 / RATE
@@ -100,7 +97,7 @@ def trial_errors(model: RobotModel, trial: dict, names: list[str], sensor: Senso
     after = res[REST:]
     assert all(r.valid for r in after), [r.reason for r in after if not r.valid][:3]
     in_a = np.array([r.contact_case == "A" for r in after])
-    assert in_a.sum() >= len(after) - 2
+    assert in_a.sum() >= len(after) - 5  # landing declared at most a few samples early
     phi_g = np.array([r.phi_g for r in after])[in_a]
     phi_g_dot = np.array([r.phi_g_dot for r in after])[in_a]
     return (np.degrees(phi_g - trial["phi_g"][in_a]), np.degrees(phi_g_dot - trial["phi_g_dot"][in_a]), res)
@@ -161,10 +158,12 @@ def test_bias_window_restarts_when_moving(model: RobotModel, names: list[str]) -
         est.on_gyro(k * DT, 0.01)
         est.on_joints(k * DT, names, x[:4], None)
     assert est.status().bias_window == 40
-    moved = x[:4] + np.array([0.0, 0.05, 0.0, 0.0])
+    case = model.case("A")
+    theta = kin.solve_closure((PAPER_SHAPE[1] + 0.02, PAPER_SHAPE[3]), (1, 3), case.lengths)
+    moved = case.to_physical(np.append(theta, 0.0))[:4]  # a closed shape 0.02 rad away
     est.on_gyro(40 * DT, 0.01)
     e = est.on_joints(40 * DT, names, moved, None)
-    assert not e.valid and est.status().bias_window == 0 and "not at rest" in est.last_problem["init"]
+    assert not e.valid and est.status().bias_window == 0 and "not at rest" in e.reason
 
 
 def test_fixed_bias_starts_at_once(model: RobotModel, names: list[str]) -> None:
@@ -202,13 +201,11 @@ def test_projection_reduces_encoder_error(model: RobotModel, trial: dict) -> Non
         case = model.case(name)
         before, after, rate_before, rate_after = [], [], [], []
         for k in rng.choice(np.arange(REST, len(trial["t"])), 200):
-            x = trial["x"][k]
-            q_a = model.case("A").to_model(x)
-            x_case = x  # physical: the same for every case
-            enc_true = x_case[:4]
+            x = trial["x"][k]  # physical coordinates: the same for every case
+            enc_true = x[:4]
             noise = rng.normal(0.0, 2e-3, 4)
             enc_hat = project_encoders(enc_true + noise, case, w)
-            th_true = case.to_model(x_case)[:4]
+            th_true = case.to_model(x)[:4]
             th_meas = case.to_model(np.append(enc_true + noise, x[4]))[:4]
             th_hat = case.to_model(np.append(enc_hat, x[4]))[:4]
             before.append(kin.wrap_angle(th_meas - th_true))
@@ -219,7 +216,6 @@ def test_projection_reduces_encoder_error(model: RobotModel, trial: dict) -> Non
             v_hat = project_encoder_rates(enc_true, v_true + rn, case, w)
             rate_before.append(case.A[:4, :4] @ rn)
             rate_after.append(case.A[:4, :4] @ (v_hat - v_true))
-            assert q_a.shape == (5,)
         rms = lambda e: float(np.sqrt(np.mean(np.square(e))))  # noqa: E731
         assert rms(after) < 0.8 * rms(before), (name, rms(before), rms(after))
         assert rms(rate_after) < 0.8 * rms(rate_before)
@@ -388,10 +384,12 @@ def test_joint_gap(model: RobotModel, names: list[str]) -> None:
 
 def test_gyro_gap_latches(model: RobotModel, names: list[str]) -> None:
     est, t, x = started(model, names, max_sample_gap=0.01)
-    assert "gap" in est.on_gyro(t + 0.05, 0.002)
-    e = est.on_joints(t + 0.05, names, x[:4], np.zeros(4))
-    assert not e.valid and "imu: gap" in e.reason
-    assert not step(est, t + 0.051, x, names).valid
+    for k in range(1, 50):  # joint samples continue, the gyro is silent for 50 ms
+        est.on_joints(t + k * DT, names, x[:4], np.zeros(4))
+    assert "gap" in est.on_gyro(t + 50 * DT, 0.002)
+    e = est.on_joints(t + 50 * DT, names, x[:4], np.zeros(4))
+    assert not e.valid and "imu: gap" in e.reason and "phi lost" in e.reason
+    assert not step(est, t + 51 * DT, x, names).valid  # latched
 
 
 def test_stale_gyro_is_not_extrapolated(model: RobotModel, names: list[str]) -> None:

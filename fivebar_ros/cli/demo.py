@@ -15,20 +15,10 @@ import numpy as np
 from fivebar_ros.cli.common import load_model, run_cli
 from fivebar_ros.control import DEFAULT_COND_LIMIT, ControlParams, SwitchingController
 from fivebar_ros.plotting import plot_phi_g, plot_shapes, plot_singularity_map
-from fivebar_ros.simulator import RollingSimulator, SimConfig, SimLog, write_csv
+from fivebar_ros.simulator import RollingSimulator, SimConfig, write_csv
 from fivebar_ros.singularity import condition_map
 
 KAPPAS = (1.0, 0.8, 0.1)
-
-
-def summarise(kappa: float, log: SimLog) -> str:
-    """One line: did phi_G pass 90 deg, when did it switch and end."""
-    phi_g = np.degrees(np.asarray(log.phi_g))
-    ends = [e for _, e in log.events if e != "singular"]
-    ts = next((t for t, m in zip(log.t, log.mode, strict=True) if m == "shape"), None)
-    return (f"kappa {kappa:>4}: max phi_G {phi_g.max():7.2f} deg, passed 90 deg: {'yes' if phi_g.max() > 90 else 'no '}, "
-            f"switch {'-' if ts is None else f'{ts:.3f} s'}, end: {ends[0] if ends else 'duration'} at {log.t[-1]:.3f} s, "
-            f"peak |tau| {np.abs(np.asarray(log.torque)).max():.2f} N m, max cond {np.nanmax(log.cond):.1f}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -50,7 +40,7 @@ def main(argv: list[str] | None = None) -> int:
             log = RollingSimulator(model, ctrl, SimConfig(duration=2.0)).run()
             write_csv(log, str(out / f"sim_kappa_{kappa:g}.csv"))
             runs.append((kappa, log))
-            lines.append(summarise(kappa, log))
+            lines.append(f"kappa {kappa:>4}: {log.summary()}")
             print(lines[-1], flush=True)
         plot_phi_g([(f"kappa {k:g}", log) for k, log in runs], out / "fig6_phi_g.png")
         plot_shapes([(f"kappa {k:g}", log, model) for k, log in runs], out / "fig7_shapes.png")

@@ -71,14 +71,7 @@ def main(argv: list[str] | None = None) -> int:
             from fivebar_ros.plotting import plot_phi_g
 
             plot_phi_g([(f"case {args.case}, {args.strategy}, kappa {args.kappa:g}", log)], args.plot)
-        phi_g = np.degrees(np.asarray(log.phi_g))
-        ends = [e for _, e in log.events if e != "singular"]
-        ts = next((t for t, m in zip(log.t, log.mode, strict=True) if m == "shape"), None)
-        print(f"case {args.case} strategy {args.strategy} kappa {args.kappa:g}: max phi_G {phi_g.max():.2f} deg, "
-              f"passed 90 deg: {'yes' if phi_g.max() > 90.0 else 'no'}, switch "
-              f"{'-' if ts is None else f'{ts:.3f} s'}, end {ends[0] if ends else 'duration'} at {log.t[-1]:.3f} s, "
-              f"peak |tau| {np.abs(np.asarray(log.torque)).max():.3f} N m, singular steps "
-              f"{sum(e == 'singular' for e in log.event)}")
+        print(f"case {args.case} strategy {args.strategy} kappa {args.kappa:g}: {log.summary()}")
         return 0
 
     return run_cli(run)

@@ -29,11 +29,13 @@ apply from the next sample.
 from __future__ import annotations
 
 import math
+import sys
 from typing import Any
 
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
+from rclpy.exceptions import InvalidParameterValueException
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from rclpy.parameter import Parameter
@@ -249,12 +251,18 @@ def main(args: list[str] | None = None) -> None:
     """Entry point of ``lib/fivebar_ros/estimator`` (``ros2 run fivebar_ros estimator``)."""
     rclpy.init(args=args)
     node = None
+    failed = False
     try:
         node = EstimatorNode()
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except (FivebarError, InvalidParameterValueException) as exc:  # bad parameters or config: no traceback
+        print(f"estimator: {exc}", file=sys.stderr)
+        failed = True
     finally:
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
+    if failed:
+        sys.exit(1)

@@ -386,6 +386,7 @@ class MockDriverNode(LifecycleNode):
         self._win = {"wall": now, "sim": 0.0}
         self._release_stamp_ns = self.get_clock().now().nanoseconds
         self.get_logger().info("plant released: rolling from the initial state")
+        self._publish_diagnostics()  # release_stamp on /diagnostics at once
         return True
 
     def _on_release(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:

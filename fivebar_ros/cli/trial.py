@@ -1,0 +1,684 @@
+"""``fivebar-trial``: one rolling trial with the node suite as processes, recorded and reported.
+
+Starts ``mock_driver`` (or, with ``--robot``, the real ``driver`` and no simulator), ``estimator`` and
+``controller`` from ``install/fivebar_ros/lib/fivebar_ros`` (what ``ros2 run`` starts), each in its own
+process with ``--ros-args --params-file config/params.yaml`` and ``-p`` overrides, with DDS kept on
+this machine (``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST``) on a ROS domain of its own. An in-process
+rclpy recorder subscribes every topic of the suite (:data:`fivebar_ros.topics.SUITE_TOPICS`) with raw
+(serialized CDR) subscriptions whose QoS matches the publishers', and the bag is written with
+:mod:`fivebar_ros.bag` (MCAP, definitions embedded) into ``--out DIR/bag``; then plots and a summary
+(:mod:`fivebar_ros.trial_report`) go into ``--out DIR``, and the nodes' logs into ``DIR/logs``.
+
+Sequence (mock): start the processes; configure+activate the lifecycle drivers; the mock driver
+(``wait_for_release:=true``) holds the plant frozen at the initial state while the estimator
+(``phi0:=initial_phi``) estimates the gyro bias; once the estimate is valid the controller is
+configured+activated, and when its first command arrives the plant is released (``~/release``) and
+``t = 0``. The trial runs ``--duration`` s, or until 0.3 s after a landing or a fall-back; then the
+controller is deactivated (it commands zero torque), every process gets SIGINT, and the exit codes
+go into the summary. With ``--robot`` there is no release: the robot must rest at ``phi0`` until the
+estimate is valid, and ``t = 0`` is the controller's activation.
+
+This module imports rclpy (lazily, in the functions that need it): it needs the colcon build.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+from fivebar_ros.control import STRATEGIES
+from fivebar_ros.topics import (
+    CONTROLLER_STATUS,
+    EFFORT_COMMAND,
+    GROUND_TRUTH,
+    NODE_CONTROLLER,
+    NODE_DRIVER,
+    NODE_ESTIMATOR,
+    NODE_MOCK_DRIVER,
+    ROLLING_STATE,
+    suite_topics,
+)
+
+PACKAGE = "fivebar_ros"
+#: seconds kept recording after a landing or a fall-back
+AFTER_END = 0.3
+
+
+def log(msg: str) -> None:
+    print(f"[trial] {msg}", flush=True)
+
+
+# -- where things are ------------------------------------------------------------------------------
+def install_prefix() -> Path:
+    """The colcon install prefix of fivebar_ros ($FIVEBAR_INSTALL_PREFIX, AMENT_PREFIX_PATH, install/)."""
+    override = os.environ.get("FIVEBAR_INSTALL_PREFIX")
+    if override:
+        return Path(override)
+    for entry in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+        if entry and (Path(entry) / "share/ament_index/resource_index/packages" / PACKAGE).is_file():
+            return Path(entry)
+    default = Path(__file__).resolve().parents[2] / "install" / PACKAGE
+    if default.is_dir():
+        return default
+    raise FileNotFoundError("fivebar_ros is not built: run `make setup` and `source scripts/env.sh`")
+
+
+def node_executable(name: str) -> Path:
+    path = install_prefix() / "lib" / PACKAGE / name
+    if not (path.is_file() and os.access(path, os.X_OK)):
+        raise FileNotFoundError(f"node executable {path} is missing or not executable (make setup)")
+    return path
+
+
+def default_params_file() -> Path:
+    from fivebar_ros.resources import config_dir
+
+    return config_dir() / "params.yaml"
+
+
+def unique_domain_id() -> int:
+    """A ROS domain id for this run (1..101, from the pid; Fast DDS's safe range on Linux)."""
+    return 1 + os.getpid() % 101
+
+
+def ros_value(value: Any) -> str:
+    """A Python value as a ``-p name:=value`` literal (YAML)."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return repr(value)
+    if isinstance(value, (list, tuple)):
+        return "[" + ",".join(ros_value(v) for v in value) + "]"
+    return str(value)
+
+
+def load_params(path: Path) -> dict[str, dict[str, Any]]:
+    """node name -> its ros__parameters in a params file."""
+    import yaml
+
+    raw = yaml.safe_load(path.read_text(encoding="utf-8")) or {}
+    return {str(k).lstrip("/"): dict((v or {}).get("ros__parameters", {})) for k, v in raw.items()
+            if isinstance(v, dict)}
+
+
+# -- processes -------------------------------------------------------------------------------------
+class NodeProcess:
+    """One node executable in its own process (stdout and stderr into ``logs/<name>.log``)."""
+
+    def __init__(self, name: str, executable: str, params_file: Path | None, overrides: dict[str, Any],
+                 env: dict[str, str], log_dir: Path, node_name: str | None = None) -> None:
+        self.name = name
+        self.node_name = node_name or name
+        exe = Path(executable) if os.sep in executable else node_executable(executable)
+        self.cmd = [str(exe), "--ros-args"]
+        if node_name and node_name != executable:
+            self.cmd += ["-r", f"__node:={node_name}"]
+        if params_file is not None:
+            self.cmd += ["--params-file", str(params_file)]
+        for k, v in overrides.items():
+            self.cmd += ["-p", f"{k}:={ros_value(v)}"]
+        self.log_path = log_dir / f"{name}.log"
+        log_dir.mkdir(parents=True, exist_ok=True)
+        self._log = open(self.log_path, "wb")  # noqa: SIM115 - closed in wait()
+        self.proc = subprocess.Popen(self.cmd, stdout=self._log, stderr=subprocess.STDOUT, env=env,
+                                     start_new_session=True)
+        self.returncode: int | None = None
+
+    @property
+    def pid(self) -> int:
+        return self.proc.pid
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def signal(self, sig: int) -> None:
+        if self.alive():
+            self.proc.send_signal(sig)
+
+    def wait(self, timeout: float) -> int | None:
+        try:
+            self.returncode = self.proc.wait(timeout=timeout)
+        except subprocess.TimeoutExpired:
+            return None
+        self._log.close()
+        return self.returncode
+
+    def stop(self, timeout: float = 10.0, interrupted: bool = False) -> int:
+        """SIGINT (unless ``interrupted``: sent already), then SIGTERM and SIGKILL if it does not exit
+        in time; returns the exit code (negative: killed by that signal)."""
+        for sig, t in ((signal.SIGINT, timeout), (signal.SIGTERM, 3.0), (signal.SIGKILL, 3.0)):
+            if not (interrupted and sig == signal.SIGINT):
+                self.signal(sig)
+            code = self.wait(t)
+            if code is not None:
+                return code
+        return self.proc.returncode if self.proc.returncode is not None else -9
+
+    def tail(self, n: int = 15) -> str:
+        try:
+            return "\n".join(self.log_path.read_text(errors="replace").splitlines()[-n:])
+        except OSError:
+            return ""
+
+
+def suite_env(domain_id: int) -> dict[str, str]:
+    env = dict(os.environ)
+    env["ROS_DOMAIN_ID"] = str(domain_id)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+# -- the in-process recorder and orchestrator -----------------------------------------------------
+def _import_type(msgtype: str) -> Any:
+    import importlib
+
+    pkg, _, name = msgtype.split("/")
+    return getattr(importlib.import_module(f"{pkg}.msg"), name)
+
+
+class Recorder:
+    """An rclpy node recording the suite's topics (raw CDR + receive time) and driving the suite
+    (lifecycle transitions, parameters, the mock's release). Spins in a background thread."""
+
+    def __init__(self, topics: dict[str, str], name: str = "fivebar_trial_recorder") -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        if not rclpy.ok():
+            rclpy.init()
+        self.rclpy = rclpy
+        self.node = rclpy.create_node(name)
+        self.topics = dict(topics)
+        self.records: list[tuple[str, int, bytes]] = []
+        self.latest: dict[str, tuple[int, bytes]] = {}
+        self.counts: dict[str, int] = {t: 0 for t in topics}
+        self.qos: dict[str, Any] = {}
+        self.subs: dict[str, Any] = {}
+        self.recording = True
+        self._lock = threading.Lock()
+        self._types = {t: _import_type(m) for t, m in topics.items()}
+        self.node.create_timer(0.1, self._discover)
+        self.executor = SingleThreadedExecutor()
+        self.executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        from rclpy.executors import ExternalShutdownException
+
+        try:
+            self.executor.spin()
+        except (ExternalShutdownException, KeyboardInterrupt):
+            pass
+        except Exception:  # noqa: BLE001 - shutting down the context while spinning
+            if self.rclpy.ok():
+                raise
+
+    def _discover(self) -> None:
+        """Subscribe each topic once a publisher exists, with a QoS compatible with all of them."""
+        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+        from fivebar_ros.bag import qos_profile
+
+        for topic in self.topics:
+            if topic in self.subs:
+                continue
+            infos = [i for i in self.node.get_publishers_info_by_topic(topic) if i.node_name != self.node.get_name()]
+            if not infos:
+                continue
+            reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
+            latched = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
+            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
+                             reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
+                             durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
+            self.qos[topic] = [qos_profile(reliable, 10, latched)]
+            self.subs[topic] = self.node.create_subscription(
+                self._types[topic], topic, lambda data, t=topic: self._on_raw(t, data), qos, raw=True)
+
+    def _on_raw(self, topic: str, data: bytes) -> None:
+        t_ns = self.node.get_clock().now().nanoseconds
+        with self._lock:
+            self.latest[topic] = (t_ns, data)
+            self.counts[topic] += 1
+            if self.recording:
+                self.records.append((topic, t_ns, bytes(data)))
+
+    def latest_msg(self, topic: str) -> Any:
+        """The newest message of ``topic`` deserialized, or None."""
+        from rclpy.serialization import deserialize_message
+
+        with self._lock:
+            item = self.latest.get(topic)
+        return None if item is None else deserialize_message(item[1], self._types[topic])
+
+    def subscribed(self, topics: list[str]) -> bool:
+        return all(t in self.subs for t in topics)
+
+    # -- calls (from the main thread; the executor thread completes the futures)
+    def _wait(self, future: Any, timeout: float) -> Any:
+        end = time.monotonic() + timeout
+        while not future.done():
+            if time.monotonic() > end:
+                future.cancel()
+                return None
+            time.sleep(0.002)
+        return future.result()
+
+    def call(self, srv_type: Any, name: str, request: Any, timeout: float = 5.0) -> Any:
+        client = self.node.create_client(srv_type, name)
+        try:
+            if not client.wait_for_service(timeout_sec=timeout):
+                return None
+            return self._wait(client.call_async(request), timeout)
+        finally:
+            self.node.destroy_client(client)
+
+    def has_service(self, name: str) -> bool:
+        return any(n == name for n, _ in self.node.get_service_names_and_types())
+
+    def lifecycle(self, node: str, transition: str, timeout: float = 10.0) -> bool:
+        """Trigger ``configure``/``activate``/``deactivate``/... on a lifecycle node."""
+        from lifecycle_msgs.msg import Transition
+        from lifecycle_msgs.srv import ChangeState
+
+        req = ChangeState.Request()
+        req.transition.id = getattr(Transition, f"TRANSITION_{transition.upper()}")
+        res = self.call(ChangeState, f"/{node}/change_state", req, timeout)
+        return bool(res is not None and res.success)
+
+    def lifecycle_state(self, node: str, timeout: float = 2.0) -> str | None:
+        from lifecycle_msgs.srv import GetState
+
+        res = self.call(GetState, f"/{node}/get_state", GetState.Request(), timeout)
+        return None if res is None else res.current_state.label
+
+    def get_parameters(self, node: str, names: list[str] | None = None, timeout: float = 5.0) -> dict[str, Any]:
+        """All (or ``names``) parameters of ``node`` as Python values."""
+        from rcl_interfaces.srv import GetParameters, ListParameters
+        from rclpy.parameter import parameter_value_to_python
+
+        if names is None:
+            res = self.call(ListParameters, f"/{node}/list_parameters", ListParameters.Request(), timeout)
+            if res is None:
+                return {}
+            names = [n for n in res.result.names if n != "use_sim_time" and not n.startswith("qos_overrides")]
+        res = self.call(GetParameters, f"/{node}/get_parameters", GetParameters.Request(names=names), timeout)
+        if res is None:
+            return {}
+        out = {}
+        for n, v in zip(names, res.values, strict=True):
+            val = parameter_value_to_python(v)
+            out[n] = list(val) if hasattr(val, "__len__") and not isinstance(val, str) else val
+        return out
+
+    def set_parameters(self, node: str, values: dict[str, Any], timeout: float = 5.0) -> list[tuple[bool, str]]:
+        """Set parameters through ``/<node>/set_parameters`` (what ``ros2 param set`` calls)."""
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+
+        req = SetParameters.Request(parameters=[Parameter(k, value=v).to_parameter_msg() for k, v in values.items()])
+        res = self.call(SetParameters, f"/{node}/set_parameters", req, timeout)
+        if res is None:
+            return [(False, "no response")] * len(values)
+        return [(r.successful, r.reason) for r in res.results]
+
+    def stop_recording(self) -> list[tuple[str, int, bytes]]:
+        with self._lock:
+            self.recording = False
+            return list(self.records)
+
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        self.rclpy.try_shutdown()
+        self._thread.join(timeout=2.0)
+
+
+def wait_until(cond: Callable[[], bool], timeout: float, what: str, procs: list[NodeProcess] | None = None,
+               period: float = 0.02) -> None:
+    """Poll ``cond``; raise TimeoutError naming ``what`` (and a dead process' log tail)."""
+    end = time.monotonic() + timeout
+    while not cond():
+        for p in procs or []:
+            if not p.alive():
+                raise RuntimeError(f"{p.name} exited with code {p.proc.returncode} while waiting for {what}:\n"
+                                   f"{p.tail()}")
+        if time.monotonic() > end:
+            raise TimeoutError(f"timed out after {timeout:g} s waiting for {what}")
+        time.sleep(period)
+
+
+# -- one trial -------------------------------------------------------------------------------------
+class Trial:
+    """The suite as processes plus the recorder, one trial in steps (module docstring):
+    :meth:`start`, :meth:`bring_up`, :meth:`go`, :meth:`run_for`, :meth:`stop`, :meth:`write`,
+    :meth:`close`. ``executables`` maps a node name to another executable path (tests).
+    """
+
+    def __init__(self, out: Path, robot: bool = False, params_file: Path | None = None,
+                 overrides: dict[str, dict[str, Any]] | None = None, domain_id: int | None = None,
+                 quiet: bool = False, executables: dict[str, str] | None = None) -> None:
+        self.out = Path(out)
+        self.executables = dict(executables or {})
+        self.robot = robot
+        self.params_file = Path(params_file) if params_file is not None else default_params_file()
+        self.overrides = {k: dict(v) for k, v in (overrides or {}).items()}
+        self.domain_id = domain_id if domain_id is not None else unique_domain_id()
+        self.quiet = quiet
+        self.driver_name = NODE_DRIVER if robot else NODE_MOCK_DRIVER
+        self.file_params = load_params(self.params_file) if self.params_file.is_file() else {}
+        self.procs: dict[str, NodeProcess] = {}
+        self.recorder: Recorder | None = None
+        self.meta: dict[str, Any] = {"robot": robot, "domain_id": self.domain_id, "params_file": str(self.params_file)}
+        self.t_release: float | None = None  # monotonic
+        self.exit_codes: dict[str, int] = {}
+
+    def say(self, msg: str) -> None:
+        if not self.quiet:
+            log(msg)
+
+    def node_params(self, node: str) -> dict[str, Any]:
+        """The params file's values for ``node`` with this trial's overrides on top."""
+        return {**self.file_params.get(node, {}), **self.overrides.get(node, {})}
+
+    def start(self) -> None:
+        """Set the DDS environment, start the recorder and the node processes."""
+        os.environ["ROS_DOMAIN_ID"] = str(self.domain_id)
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        env = suite_env(self.domain_id)
+        if not self.robot:
+            mock = self.node_params(NODE_MOCK_DRIVER)
+            self.overrides.setdefault(NODE_MOCK_DRIVER, {}).setdefault("wait_for_release", True)
+            self.overrides[NODE_MOCK_DRIVER].setdefault("autostart", False)
+            est = self.overrides.setdefault(NODE_ESTIMATOR, {})
+            est.setdefault("phi0", float(mock.get("initial_phi", math.radians(20.0))))
+            est.setdefault("contact_case", str(mock.get("contact_case", "A")))
+        self.recorder = Recorder(suite_topics(self.robot))
+        logs = self.out / "logs"
+        for name in (self.driver_name, NODE_ESTIMATOR, NODE_CONTROLLER):
+            self.procs[name] = NodeProcess(name, self.executables.get(name, name), self.params_file if self.params_file.is_file() else None,
+                                           self.overrides.get(name, {}), env, logs)
+        self.say(f"domain {self.domain_id}: started " + ", ".join(f"{n} (pid {p.pid})" for n, p in self.procs.items()))
+
+    @property
+    def proc_list(self) -> list[NodeProcess]:
+        return list(self.procs.values())
+
+    def _is_lifecycle(self, node: str, timeout: float) -> bool:
+        assert self.recorder is not None
+        end = time.monotonic() + timeout
+        while time.monotonic() < end:
+            if self.recorder.has_service(f"/{node}/change_state"):
+                return True
+            if self.recorder.has_service(f"/{node}/get_parameters"):
+                # a plain node is up; give a lifecycle node a little longer to show its services
+                time.sleep(0.3)
+                return self.recorder.has_service(f"/{node}/change_state")
+            for p in self.proc_list:
+                if not p.alive():
+                    raise RuntimeError(f"{p.name} exited with code {p.proc.returncode}:\n{p.tail()}")
+            time.sleep(0.05)
+        raise TimeoutError(f"node /{node} did not come up within {timeout:g} s")
+
+    def activate(self, node: str) -> None:
+        rec = self.recorder
+        assert rec is not None
+        state = rec.lifecycle_state(node)
+        if state == "unconfigured" and not rec.lifecycle(node, "configure"):
+            raise RuntimeError(f"/{node}: configure failed:\n{self.procs[node].tail()}")
+        if rec.lifecycle_state(node) == "inactive" and not rec.lifecycle(node, "activate"):
+            raise RuntimeError(f"/{node}: activate failed:\n{self.procs[node].tail()}")
+
+    def bring_up(self, timeout: float = 60.0) -> None:
+        """Drivers and estimator active, the estimate valid, the controller configured (inactive)."""
+        rec = self.recorder
+        assert rec is not None
+        t_start = time.monotonic()
+        self.lifecycle_nodes = {n: self._is_lifecycle(n, timeout) for n in self.procs}
+        for n in (self.driver_name, NODE_ESTIMATOR):
+            if self.lifecycle_nodes[n]:
+                self.activate(n)
+        if self.lifecycle_nodes[NODE_CONTROLLER] and rec.lifecycle_state(NODE_CONTROLLER) == "unconfigured":
+            if not rec.lifecycle(NODE_CONTROLLER, "configure"):
+                raise RuntimeError(f"/controller: configure failed:\n{self.procs[NODE_CONTROLLER].tail()}")
+        self.say(f"nodes up in {time.monotonic() - t_start:.1f} s; waiting for the estimator (gyro bias at rest)")
+        wait_until(lambda: (m := rec.latest_msg(ROLLING_STATE)) is not None and m.valid, timeout,
+                   "a valid rolling_state", self.proc_list)
+        wait_until(lambda: rec.subscribed([t for t in rec.topics if t != EFFORT_COMMAND and
+                                           not t.endswith("/status")]), 10.0, "the recorder's subscriptions",
+                   self.proc_list)
+        self.meta["controller"] = rec.get_parameters(NODE_CONTROLLER)
+        self.meta[self.driver_name] = rec.get_parameters(self.driver_name)
+        self.meta["estimator"] = rec.get_parameters(NODE_ESTIMATOR)
+        self.say(f"estimate valid after {time.monotonic() - t_start:.1f} s")
+
+    def go(self, timeout: float = 10.0) -> None:
+        """Activate the controller and (mock) release the plant: t = 0."""
+        from std_srvs.srv import Trigger
+
+        rec = self.recorder
+        assert rec is not None
+        n0 = rec.counts.get(EFFORT_COMMAND, 0)
+        if self.lifecycle_nodes.get(NODE_CONTROLLER):
+            self.activate(NODE_CONTROLLER)
+        wait_until(lambda: rec.subscribed([EFFORT_COMMAND, CONTROLLER_STATUS]) and rec.counts[EFFORT_COMMAND] > n0,
+                   timeout, "the controller's first effort_command", self.proc_list, period=0.001)
+        if not self.robot:
+            end = time.monotonic() + timeout
+            while True:
+                res = rec.call(Trigger, f"/{NODE_MOCK_DRIVER}/release", Trigger.Request(), 2.0)
+                if res is not None and res.success:
+                    break
+                if time.monotonic() > end:
+                    raise RuntimeError(f"mock_driver release failed: {getattr(res, 'message', 'no response')}")
+                time.sleep(0.05)
+        self.t_release = time.monotonic()
+        self.meta["release_wall"] = time.time()
+        self.say("released: t = 0" if not self.robot else "controller active: t = 0")
+
+    def progress_line(self) -> str:
+        rec = self.recorder
+        assert rec is not None
+        t = time.monotonic() - (self.t_release or time.monotonic())
+        gt = rec.latest_msg(GROUND_TRUTH) if not self.robot else None
+        est = rec.latest_msg(ROLLING_STATE)
+        st = rec.latest_msg(CONTROLLER_STATUS)
+        parts = [f"t {t:5.2f} s"]
+        if gt is not None:
+            parts.append(f"phi_G {math.degrees(gt.phi_g):6.1f} deg (case {gt.contact_case})")
+        if est is not None:
+            parts.append(f"estimate {math.degrees(est.phi_g):6.1f} deg" + ("" if est.valid else f" INVALID {est.reason}"))
+        if st is not None:
+            tau = ", ".join(f"{v:+.2f}" for v in st.torque_saturated)
+            parts.append(f"mode {st.mode_name} tau ({tau}) N m" + (f" {st.fault_text}" if st.fault_text else ""))
+        return " | ".join(parts)
+
+    def run_for(self, duration: float, progress_period: float = 0.25, stop_on_end: bool = True) -> str:
+        """Record for ``duration`` s after t = 0 (or until AFTER_END s after a landing/fall-back)."""
+        rec = self.recorder
+        assert rec is not None and self.t_release is not None
+        case0 = None
+        end_at = self.t_release + duration
+        reason = "duration"
+        next_print = time.monotonic()
+        while time.monotonic() < end_at:
+            for p in self.proc_list:
+                if not p.alive():
+                    self.say(f"{p.name} exited with code {p.proc.returncode}")
+                    return f"{p.name} exited"
+            src = rec.latest_msg(GROUND_TRUTH) if not self.robot else rec.latest_msg(ROLLING_STATE)
+            if src is not None and stop_on_end and reason == "duration":
+                case0 = case0 or src.contact_case
+                if src.contact_case != case0 and src.contact_case:
+                    reason = "landed"
+                elif not self.robot and time.monotonic() - self.t_release > 0.05 and src.phi <= 1e-9:
+                    reason = "fell back"
+                if reason != "duration":
+                    self.say(f"{reason} at t {time.monotonic() - self.t_release:.2f} s")
+                    end_at = min(end_at, time.monotonic() + AFTER_END)
+            if time.monotonic() >= next_print:
+                self.say(self.progress_line())
+                next_print += progress_period
+            time.sleep(0.01)
+        return reason
+
+    def stop(self, timeout: float = 10.0) -> dict[str, int]:
+        """Deactivate the controller (zero torque), SIGINT every process, stop the recorder."""
+        rec = self.recorder
+        if rec is not None and self.lifecycle_nodes_ok(NODE_CONTROLLER):
+            try:  # (an rclpy lifecycle node raises on a transition invalid in its state: ask first)
+                if rec.lifecycle_state(NODE_CONTROLLER) == "active":
+                    rec.lifecycle(NODE_CONTROLLER, "deactivate", 3.0)
+                    time.sleep(0.05)
+            except Exception:  # noqa: BLE001 - best effort: the processes are stopped anyway
+                pass
+        for p in self.proc_list:
+            p.signal(signal.SIGINT)
+        for name, p in self.procs.items():
+            self.exit_codes[name] = p.stop(timeout, interrupted=True)
+        self.say("stopped: " + ", ".join(f"{n} exit {c}" for n, c in self.exit_codes.items()))
+        return self.exit_codes
+
+    def lifecycle_nodes_ok(self, node: str) -> bool:
+        return bool(getattr(self, "lifecycle_nodes", {}).get(node)) and self.procs[node].alive()
+
+    def write(self) -> Path:
+        """Write the bag (out/bag) with the trial metadata; returns its path."""
+        from fivebar_ros.bag import TRIAL_KEY, write_bag
+
+        assert self.recorder is not None
+        records = self.recorder.stop_recording()
+        bag_dir = self.out / "bag"
+        if bag_dir.exists():
+            import shutil
+
+            shutil.rmtree(bag_dir)
+        topics = {t: m for t, m in self.recorder.topics.items() if t in self.recorder.subs}
+        write_bag(bag_dir, topics, records, qos=self.recorder.qos,
+                  custom_data={TRIAL_KEY: json.dumps(self.meta, default=str)})
+        self.say(f"bag {bag_dir}: " + ", ".join(f"{t} {self.recorder.counts.get(t, 0)}" for t in topics))
+        return bag_dir
+
+    def close(self) -> None:
+        for p in self.proc_list:
+            if p.alive():
+                p.stop(3.0)
+        if self.recorder is not None:
+            self.recorder.close()
+            self.recorder = None
+
+
+def trial_settings(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
+    """The ``-p`` overrides the flags ask for, per node."""
+    ov: dict[str, dict[str, Any]] = {NODE_CONTROLLER: {}, NODE_MOCK_DRIVER: {}, NODE_ESTIMATOR: {}, NODE_DRIVER: {}}
+    if args.kappa is not None:
+        ov[NODE_CONTROLLER]["kappa"] = float(args.kappa)
+    if args.strategy is not None:
+        ov[NODE_CONTROLLER]["strategy"] = args.strategy
+    if args.case is not None:
+        ov[NODE_MOCK_DRIVER]["contact_case"] = args.case
+        ov[NODE_ESTIMATOR]["contact_case"] = args.case
+    if args.slope_deg is not None:
+        ov[NODE_MOCK_DRIVER]["slope"] = math.radians(args.slope_deg)
+    for item in args.param or []:
+        try:
+            node, rest = item.split(":", 1)
+            name, value = rest.split(":=", 1)
+        except ValueError:
+            raise SystemExit(f"--param {item!r}: expected NODE:NAME:=VALUE") from None
+        import yaml
+
+        ov.setdefault(node, {})[name] = yaml.safe_load(value)
+    return ov
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="fivebar-trial", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--kappa", type=float, default=None, help="controller kappa (default: the params file's)")
+    p.add_argument("--strategy", choices=STRATEGIES, default=None, help="controller strategy")
+    p.add_argument("--duration", type=float, default=1.5, help="s recorded after t = 0 (default 1.5)")
+    p.add_argument("--out", default=None, help="output directory (default out/trial_<time>)")
+    p.add_argument("--robot", action="store_true", help="the real driver, no simulator")
+    p.add_argument("--case", default=None, help="initial contact case (default: the params file's, A)")
+    p.add_argument("--slope-deg", type=float, default=None, help="floor slope in deg (mock only)")
+    p.add_argument("--params-file", default=None, help="params file (default config/params.yaml)")
+    p.add_argument("--param", action="append", metavar="NODE:NAME:=VALUE", help="extra -p override (repeat)")
+    p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: from the pid)")
+    p.add_argument("--ready-timeout", type=float, default=60.0, help="s to wait for the suite (default 60)")
+    p.add_argument("--no-plots", action="store_true", help="summary only")
+    p.add_argument("--no-offline", action="store_true", help="skip the offline-simulator comparison")
+    p.add_argument("--quiet", action="store_true", help="no progress lines")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    if not (args.duration > 0 and math.isfinite(args.duration)):
+        print("error: --duration must be > 0", file=sys.stderr)
+        return 2
+    if args.robot and args.slope_deg is not None:
+        print("error: --slope-deg is a simulator setting (not with --robot)", file=sys.stderr)
+        return 2
+    out = Path(args.out or f"out/trial_{time.strftime('%Y%m%d_%H%M%S')}")
+    out.mkdir(parents=True, exist_ok=True)
+    overrides = trial_settings(args)
+    if args.robot:
+        overrides.pop(NODE_MOCK_DRIVER, None)
+    else:
+        overrides.pop(NODE_DRIVER, None)
+    trial = Trial(out, robot=args.robot, params_file=Path(args.params_file) if args.params_file else None,
+                  overrides=overrides, domain_id=args.domain_id, quiet=args.quiet)
+    code = 0
+    bag = None
+    try:
+        trial.start()
+        trial.bring_up(args.ready_timeout)
+        mock = trial.meta.get(NODE_MOCK_DRIVER, {})
+        ctrl = trial.meta.get("controller", {})
+        trial.meta.update({
+            "kappa": ctrl.get("kappa"), "strategy": ctrl.get("strategy"), "duration": args.duration,
+            "case": mock.get("contact_case", args.case or "A"), "slope": mock.get("slope", 0.0),
+            "slope_deg": math.degrees(mock.get("slope", 0.0))})
+        if mock:
+            trial.meta["q0"] = [*mock.get("initial_theta", []), mock.get("initial_phi")]
+            trial.meta["qd0"] = [*mock.get("initial_theta_dot", [0.0] * 4), mock.get("initial_phi_dot")]
+        trial.go()
+        end = trial.run_for(args.duration)
+        trial.meta["end"] = end
+    except (RuntimeError, TimeoutError, FileNotFoundError) as err:
+        print(f"error: {err}", file=sys.stderr)
+        code = 1
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        code = 130
+    finally:
+        try:
+            trial.stop()
+        finally:
+            bag = trial.write() if trial.recorder is not None and trial.recorder.records else None
+            trial.close()
+    if bag is None:
+        return code or 1
+    from fivebar_ros.trial_report import report, summary_text
+
+    summary = report(bag, out, extra={"processes": trial.exit_codes, "end": trial.meta.get("end")},
+                     plots=not args.no_plots, offline=not args.no_offline)
+    print(summary_text(summary), end="")
+    log(f"wrote {out}/summary.json, summary.txt" + ("" if args.no_plots else ", phi_g.png, torques.png, shapes.png"))
+    return code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,114 @@
+"""Bring up the fivebar_ros node suite on a machine with a full ROS 2 Jazzy install.
+
+    ros2 launch fivebar_ros bringup.launch.py                      # robot: driver, estimator, controller
+    ros2 launch fivebar_ros bringup.launch.py use_mock:=true       # simulated robot (mock_driver)
+    ros2 launch fivebar_ros bringup.launch.py record:=true bag:=trial1
+
+A thin mirror of what ``fivebar-trial`` starts (fivebar_ros/cli/trial.py): the same executables, the
+same params file (``params_file``, default share/fivebar_ros/config/params.yaml), the estimator's
+``phi0`` set to the mock driver's ``initial_phi`` with ``use_mock:=true``, and, with ``record:=true``,
+``ros2 bag record`` (MCAP) of the suite's topics from :func:`fivebar_ros.topics.suite_topics`, the
+list the trial's recorder uses.
+
+Lifecycle: with ``autostart:=true`` (default) the driver (or mock driver) is configured and
+activated, and the controller configured; the controller is activated too when
+``activate_controller:=true`` (default with ``use_mock:=true``, not on the robot: there, activate it
+with ``ros2 lifecycle set /controller activate`` once the robot rests and the estimate is valid).
+The mock driver releases its plant ``start_delay`` s after activation (params file), or on
+``ros2 service call /mock_driver/release std_srvs/srv/Trigger`` with ``wait_for_release:=true``.
+
+Not runnable on the PyPI-wheel machines (no launch, launch_ros, ros2cli there);
+test/test_launch_files.py checks what can be checked without them.
+"""
+
+from __future__ import annotations
+
+import os
+
+import yaml
+from ament_index_python.packages import get_package_share_directory
+from launch import LaunchDescription
+from launch.actions import DeclareLaunchArgument, EmitEvent, ExecuteProcess, OpaqueFunction, RegisterEventHandler
+from launch.events import matches_action
+from launch.substitutions import LaunchConfiguration
+from launch_ros.actions import LifecycleNode, Node
+from launch_ros.event_handlers import OnStateTransition
+from launch_ros.events.lifecycle import ChangeState
+from lifecycle_msgs.msg import Transition
+
+from fivebar_ros.topics import NODE_CONTROLLER, NODE_DRIVER, NODE_ESTIMATOR, NODE_MOCK_DRIVER, suite_topics
+
+PACKAGE = "fivebar_ros"
+#: the node executables this file starts (lib/fivebar_ros/<name>)
+EXECUTABLES = (NODE_DRIVER, NODE_MOCK_DRIVER, NODE_ESTIMATOR, NODE_CONTROLLER)
+#: the params file, relative to the package share directory
+PARAMS_FILE = os.path.join("config", "params.yaml")
+
+
+def _true(text: str) -> bool:
+    return text.strip().lower() in ("1", "true", "yes", "on")
+
+
+def _lifecycle_up(node: LifecycleNode, activate: bool) -> list:
+    """configure now; activate when it reaches inactive (if ``activate``)."""
+    actions: list = [EmitEvent(event=ChangeState(lifecycle_node_matcher=matches_action(node),
+                                                 transition_id=Transition.TRANSITION_CONFIGURE))]
+    if activate:
+        actions.insert(0, RegisterEventHandler(OnStateTransition(
+            target_lifecycle_node=node, goal_state="inactive",
+            entities=[EmitEvent(event=ChangeState(lifecycle_node_matcher=matches_action(node),
+                                                  transition_id=Transition.TRANSITION_ACTIVATE))])))
+    return actions
+
+
+def _setup(context, *args, **kwargs) -> list:  # noqa: ANN001, ANN002, ANN003 - launch's OpaqueFunction API
+    use_mock = _true(LaunchConfiguration("use_mock").perform(context))
+    record = _true(LaunchConfiguration("record").perform(context))
+    autostart = _true(LaunchConfiguration("autostart").perform(context))
+    act_ctrl = LaunchConfiguration("activate_controller").perform(context).strip().lower()
+    activate_controller = use_mock if act_ctrl in ("", "auto") else _true(act_ctrl)
+    params_file = LaunchConfiguration("params_file").perform(context)
+    bag = LaunchConfiguration("bag").perform(context)
+
+    with open(params_file, encoding="utf-8") as fh:
+        params = yaml.safe_load(fh) or {}
+    driver_name = NODE_MOCK_DRIVER if use_mock else NODE_DRIVER
+    estimator_overrides = {}
+    if use_mock:
+        mock = (params.get(NODE_MOCK_DRIVER) or {}).get("ros__parameters", {})
+        estimator_overrides = {"phi0": float(mock.get("initial_phi", 0.0)),
+                               "contact_case": str(mock.get("contact_case", "A"))}
+
+    driver = LifecycleNode(package=PACKAGE, executable=driver_name, name=driver_name, namespace="",
+                           parameters=[params_file], output="screen")
+    estimator = Node(package=PACKAGE, executable=NODE_ESTIMATOR, name=NODE_ESTIMATOR,
+                     parameters=[params_file, estimator_overrides], output="screen")
+    controller = LifecycleNode(package=PACKAGE, executable=NODE_CONTROLLER, name=NODE_CONTROLLER, namespace="",
+                               parameters=[params_file], output="screen")
+    actions: list = [driver, estimator, controller]
+    if autostart:
+        actions += _lifecycle_up(driver, activate=True)
+        actions += _lifecycle_up(controller, activate=activate_controller)
+    if record:
+        cmd = ["ros2", "bag", "record", "-s", "mcap"]
+        if bag:
+            cmd += ["-o", bag]
+        cmd += list(suite_topics(robot=not use_mock))
+        actions.append(ExecuteProcess(cmd=cmd, output="screen"))
+    return actions
+
+
+def generate_launch_description() -> LaunchDescription:
+    share = get_package_share_directory(PACKAGE)
+    return LaunchDescription([
+        DeclareLaunchArgument("use_mock", default_value="false", description="mock_driver instead of driver"),
+        DeclareLaunchArgument("record", default_value="false", description="ros2 bag record the suite's topics"),
+        DeclareLaunchArgument("bag", default_value="", description="bag directory for record:=true"),
+        DeclareLaunchArgument("params_file", default_value=os.path.join(share, PARAMS_FILE),
+                              description="params file of the suite"),
+        DeclareLaunchArgument("autostart", default_value="true",
+                              description="configure+activate the driver, configure the controller"),
+        DeclareLaunchArgument("activate_controller", default_value="auto",
+                              description="activate the controller too (auto: only with use_mock)"),
+        OpaqueFunction(function=_setup),
+    ])
