@@ -27,3 +27,25 @@ mock_driver:
     start_delay: 1.5                    # s frozen after activation (the estimator needs 1 s at rest)
     wait_for_release: false             # fivebar-trial: true, and it calls ~/release when all is ready
     diagnostics_period: 1.0             # s
+
+controller:
+  ros__parameters:
+    # fivebar_ros/nodes/controller.py; live sets take effect at the next cycle boundary.
+    strategy: "switching"               # switching | cog | shape | idle | passive (idle, passive: zero torque)
+    kappa: 0.8                          # COG mode: desired phi_G_ddot = kappa * phi_grav (Eq. 17); Sec. 5 uses 0.8
+    kp: 100.0                           # 1/s^2, shape-mode PD of Eq. (21) (critically damped at 10 rad/s)
+    kd: 20.0                            # 1/s
+    theta_ref: [5.026548245743669, 1.8849555921538759, 1.2566370614359172, 1.2566370614359172]  # rad, (288, 108, 72, 72) deg
+    switch_phi_g: 1.5707963267948966    # rad (pi/2): COG mode while phi_G <= this (Sec. 3.4)
+    switch_delay: 0.0                   # s
+    cog_joint: 2                        # theta index whose acceleration COG mode fixes (theta2, the paper)
+    cog_kp: 0.0                         # 1/s^2 (0, 0: desired acceleration 0, the paper's simulation)
+    cog_kd: 0.0                         # 1/s
+    cog_ref: 1.8849555921538759         # rad (108 deg)
+    torque_limit: [6.0, 6.0]            # N m per actuator (left_motor_joint, right_motor_joint), = devices.yaml
+    cond_limit: 200.0                   # Sec. 4.3: above this M_G / M_S is singular (damped fallback)
+    input_timeout: 0.05                 # s, rolling_state older than this: zero torque, FAULT
+    contact_case: ""                    # "": from the estimator; otherwise a fixed case of cases.yaml
+    slope: 0.0                          # rad, floor slope of the model
+    rate_hz: 500.0                      # Hz (holds 1000)
+    autostart: false                    # configure + activate at start; the tests and trials pass autostart:=true

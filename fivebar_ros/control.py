@@ -66,7 +66,7 @@ class ControlParams:
     cog_kp: float = 0.0
     cog_kd: float = 0.0
     cog_ref: float = PAPER_SHAPE[1]
-    torque_limit: tuple[float, float] = (8.0, 8.0)
+    torque_limit: tuple[float, float] = (6.0, 6.0)  # N m, the actuators of config/devices.yaml
     cond_limit: float = DEFAULT_COND_LIMIT
 
     def validate(self) -> ControlParams:

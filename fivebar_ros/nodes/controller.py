@@ -1,0 +1,735 @@
+"""Controller node: the switching control law (fivebar_ros.control) on ROS topics at a fixed rate.
+
+A lifecycle node (``rclpy.lifecycle``) called ``controller``. Unconfigured or inactive it commands
+nothing; active, a timer at ``rate_hz`` runs one control step on the newest ``rolling_state`` and
+publishes ``effort_command`` and ``~/status`` every cycle. Deactivate and shutdown publish one
+zero-torque command first (shutdown also from the inactive state, as the last word to the driver).
+
+Topics (relative names, so namespaces and remapping work):
+
+- subscribes ``rolling_state`` (fivebar_ros/RollingState): theta1..theta4, phi and their rates in the
+  active case's model labels are the whole state the law needs (q, q_dot); ``contact_case`` gives
+  the case and the landing. No other input is needed: the law evaluates phi_G and every model term
+  from (q, q_dot) itself.
+- publishes ``effort_command`` (sensor_msgs/JointState): header stamped at the start of the cycle,
+  ``name`` the actuated physical joints (robot.yaml ``actuated_joints``: left_motor_joint,
+  right_motor_joint), ``effort`` in N m, ``position`` and ``velocity`` empty.
+- publishes ``~/status`` (fivebar_ros/ControllerStatus) every cycle, the same stamp. Scalars that
+  were not computed in a cycle (e.g. phi_G in a FAULT cycle, phi_g_ddot_desired in shape mode) are
+  NaN; the torque arrays never are.
+- service ``~/reset`` (std_srvs/Trigger): ends the HOLD after a landing and restarts the rolling step
+  (switch latch cleared, contact case taken again from the next input); applied at the next cycle.
+
+QoS: ``effort_command`` reliable, keep-last 1, volatile: only the newest command matters, and a
+reliable writer matches both reliable and best-effort readers (the driver and the mock driver).
+``rolling_state`` is subscribed best-effort, keep-last 1, volatile: it matches reliable and
+best-effort estimators alike and never queues an old state behind the newest. ``~/status`` reliable,
+keep-last 10.
+
+Parameters (:data:`PARAMETERS`; each has a descriptor with description and range, every set is
+validated by :meth:`ControlParams.validate` and the node's own checks, and a rejected set changes
+nothing and says why). Accepted sets are staged and swapped in at the start of the next cycle, never
+half-way through a step. ``autostart`` (read-only, default false, the convention on the robot) makes
+:func:`main` configure and activate the node at start (launch files of tests and trials set it true).
+
+Safety, checked every cycle in this order (the first that applies decides the cycle):
+
+1. no ``rolling_state`` yet (FAULT_INPUT_MISSING), older than ``input_timeout`` by its header stamp
+   (FAULT_INPUT_TIMEOUT), ``valid`` false, a NaN/inf in theta/phi or their rates, a stamp more than
+   ``input_timeout`` in the future, an unknown or unexpected contact case (FAULT_INPUT_INVALID):
+   zero torque, mode FAULT, ``fault_text`` names the value. Recovery is automatic: the first cycle
+   whose newest input is fresh and valid controls again (the rolling step, its case and its switch
+   latch are kept across the fault).
+2. landing: the input's contact case is the step's ``next`` case (cases.yaml): the rolling step ends,
+   mode HOLD with zero torque (the robot rests on its new link; the node stops commanding torque), and
+   it stays in HOLD, whatever the inputs, until ``~/reset`` or a deactivate/activate.
+3. the law raises (model not evaluable, e.g. the COG on the pivot): zero torque, FAULT_MODEL.
+4. singular step (the active mode matrix's condition number above ``cond_limit``): the law's fallback,
+   a Tikhonov-damped solve that bounds the torque, then saturation; the mode stays COG/SHAPE and
+   ``fault_code`` is FAULT_SINGULAR with the condition number in ``fault_text``.
+5. torques are clamped to ``torque_limit`` (per actuator, N m; ``saturated`` and both the commanded
+   and the sent torques are in the status), and a final guard replaces any non-finite torque by zero
+   (FAULT_MODEL): a NaN is never published.
+
+Contact case: ``contact_case`` '' takes it from the estimator; the first valid input after
+activation (or ``~/reset``) fixes the rolling step's case, and an input in any case other than that
+one or its ``next`` is FAULT_INPUT_INVALID. A non-empty ``contact_case`` fixes it (an input in
+another case than it or its ``next`` is FAULT_INPUT_INVALID; an empty one is accepted).
+
+Execution: every callback (timer, subscription, parameter and lifecycle services) is short and
+non-blocking; a single-threaded executor is enough. The timer callback measures its own compute
+time (``compute_time``: cycle start to just before publishing). Shutdown order in :func:`main`:
+SIGINT/SIGTERM wake the executor through a guard condition; the node takes the lifecycle shutdown
+transition (timer cancelled, one zero-torque command published, publishers disabled), spin returns,
+then ``destroy_node`` and ``rclpy.try_shutdown``. A second signal exits at once. (rclpy's own signal
+handler would shut the context down before a last command could go out, so it is not installed.)
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import signal
+import socket
+import sys
+import threading
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+import rclpy
+from rcl_interfaces.msg import (
+    FloatingPointRange,
+    IntegerRange,
+    ParameterDescriptor,
+    ParameterType,
+    SetParametersResult,
+)
+from rclpy.exceptions import InvalidParameterValueException
+from rclpy.executors import ExternalShutdownException
+from rclpy.lifecycle import LifecycleNode, LifecyclePublisher, LifecycleState, TransitionCallbackReturn
+from rclpy.parameter import Parameter
+from rclpy.publisher import Publisher
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.signals import SignalHandlerOptions
+from sensor_msgs.msg import JointState
+from std_srvs.srv import Trigger
+
+from fivebar_ros.control import PAPER_SHAPE, STRATEGIES, ControlParams, StepResult, SwitchingController
+from fivebar_ros.dynamics import CaseModel, RobotModel
+from fivebar_ros.errors import ConfigError, FivebarError
+from fivebar_ros.msg import ControllerStatus, RollingState
+from fivebar_ros.nodes.convert import StateArrays, rolling_state_to_arrays, stamp_ns
+
+NANO = 1_000_000_000
+#: highest accepted rate_hz (Hz)
+MAX_RATE_HZ = 2000.0
+
+#: effort_command: reliable keep-last 1 (newest command only; matches reliable and best-effort readers)
+COMMAND_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1,
+                         durability=DurabilityPolicy.VOLATILE)
+#: rolling_state: best-effort keep-last 1 (matches any writer; never an old state behind the newest)
+STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=1,
+                       durability=DurabilityPolicy.VOLATILE)
+#: ~/status: reliable keep-last 10
+STATUS_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10,
+                        durability=DurabilityPolicy.VOLATILE)
+
+CS = ControllerStatus
+MODE_CODES = {"idle": CS.MODE_IDLE, "passive": CS.MODE_IDLE, "cog": CS.MODE_COG, "shape": CS.MODE_SHAPE,
+              "hold": CS.MODE_HOLD, "fault": CS.MODE_FAULT}
+
+_D = ControlParams()
+#: default torque limit per actuator (N m): the joints' effort limit in config/devices.yaml, so
+#: that the saturation the status reports is the one the driver would otherwise apply silently
+DEFAULT_TORQUE_LIMIT = (6.0, 6.0)
+DEFAULT_INPUT_TIMEOUT = 0.05  # s
+DEFAULT_RATE_HZ = 500.0
+
+
+def _frange(lo: float, hi: float) -> dict[str, Any]:
+    return {"floating_point_range": [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]}
+
+
+def _irange(lo: int, hi: int) -> dict[str, Any]:
+    return {"integer_range": [IntegerRange(from_value=lo, to_value=hi, step=1)]}
+
+
+_DOUBLE = ParameterType.PARAMETER_DOUBLE
+#: name -> (default, descriptor fields). SI units, angles in rad.
+PARAMETERS: dict[str, tuple[Any, dict[str, Any]]] = {
+    "strategy": (_D.strategy, dict(
+        type=ParameterType.PARAMETER_STRING, additional_constraints=f"one of {list(STRATEGIES)}",
+        description="switching: COG mode then shape mode (Sec. 3.4); cog / shape: one mode alone; "
+                    "idle / passive: zero torque")),
+    "kappa": (_D.kappa, dict(type=_DOUBLE, **_frange(-5.0, 5.0),
+                             description="dimensionless, COG mode: desired phi_G_ddot = kappa * phi_grav (Eq. 17)")),
+    "kp": (_D.kp, dict(type=_DOUBLE, **_frange(0.0, 1.0e4),
+                       description="1/s^2, shape-mode PD stiffness of Eq. (21)")),
+    "kd": (_D.kd, dict(type=_DOUBLE, **_frange(0.0, 1.0e3),
+                       description="1/s, shape-mode PD damping of Eq. (21)")),
+    "theta_ref": (list(PAPER_SHAPE), dict(
+        type=ParameterType.PARAMETER_DOUBLE_ARRAY, additional_constraints="4 finite angles (rad)",
+        description="rad, shape reference theta1..theta4 (model labels of the case), default Sec. 4.1's "
+                    "(288, 108, 72, 72) deg")),
+    "switch_phi_g": (_D.switch_phi_g, dict(type=_DOUBLE, **_frange(0.0, math.pi),
+                                           additional_constraints="open interval (0, pi)",
+                                           description="rad, COG mode while phi_G <= this, shape mode after")),
+    "switch_delay": (_D.switch_delay, dict(type=_DOUBLE, **_frange(0.0, 10.0),
+                                           description="s, COG mode kept this long after phi_G first "
+                                                       "exceeds switch_phi_g")),
+    "cog_joint": (_D.cog_joint, dict(type=ParameterType.PARAMETER_INTEGER, **_irange(1, 4),
+                                     description="theta index (1..4) whose acceleration COG mode fixes "
+                                                 "(2 in the paper)")),
+    "cog_kp": (_D.cog_kp, dict(type=_DOUBLE, **_frange(0.0, 1.0e4),
+                               description="1/s^2, PD stiffness of the COG-mode joint toward cog_ref "
+                                           "(0: desired acceleration 0, the paper)")),
+    "cog_kd": (_D.cog_kd, dict(type=_DOUBLE, **_frange(0.0, 1.0e3),
+                               description="1/s, PD damping of the COG-mode joint")),
+    "cog_ref": (_D.cog_ref, dict(type=_DOUBLE, **_frange(-2.0 * math.pi, 2.0 * math.pi),
+                                 description="rad, reference of the COG-mode joint")),
+    "torque_limit": (list(DEFAULT_TORQUE_LIMIT), dict(
+        type=ParameterType.PARAMETER_DOUBLE_ARRAY,
+        additional_constraints="2 positive torques (N m), per actuated joint in effort_command order",
+        description="N m, per-actuator saturation (left_motor_joint, right_motor_joint)")),
+    "cond_limit": (_D.cond_limit, dict(type=_DOUBLE, **_frange(1.0, 1.0e9), additional_constraints="> 1",
+                                       description="above this condition number of M_G / M_S a step is "
+                                                   "singular (damped fallback, FAULT_SINGULAR)")),
+    "input_timeout": (DEFAULT_INPUT_TIMEOUT, dict(
+        type=_DOUBLE, **_frange(1.0e-3, 10.0),
+        description="s, a rolling_state older than this (header stamp) is a fault: zero torque")),
+    "contact_case": ("", dict(type=ParameterType.PARAMETER_STRING,
+                              description="'' : contact case from the estimator; otherwise a fixed case "
+                                          "of config/cases.yaml")),
+    "slope": (0.0, dict(type=_DOUBLE, **_frange(-1.5, 1.5),
+                        description="rad, floor slope of the model (positive: rises in the rolling "
+                                    "direction)")),
+    "rate_hz": (DEFAULT_RATE_HZ, dict(type=_DOUBLE, **_frange(1.0, MAX_RATE_HZ),
+                                      description="Hz, control rate (one step per timer period)")),
+    "autostart": (False, dict(type=ParameterType.PARAMETER_BOOL, read_only=True,
+                              description="configure and activate at start (main); false on the robot")),
+}
+#: the parameters that make up :class:`ControlParams`
+CONTROL_FIELDS = ("strategy", "kappa", "kp", "kd", "theta_ref", "switch_phi_g", "switch_delay", "cog_joint",
+                  "cog_kp", "cog_kd", "cog_ref", "torque_limit", "cond_limit")
+
+
+@dataclass(frozen=True)
+class NodeSettings:
+    """Everything the parameters configure: the law's parameters plus the node's own (SI units)."""
+
+    control: ControlParams
+    rate_hz: float
+    input_timeout: float
+    contact_case: str
+    slope: float
+
+    @property
+    def period(self) -> float:
+        """Control period (s)."""
+        return 1.0 / self.rate_hz
+
+
+def _finite_in(name: str, value: Any, lo: float, hi: float, open_lo: bool = False) -> float:
+    v = float(value)
+    if not math.isfinite(v) or v > hi or v < lo or (open_lo and v == lo):
+        bound = "(" if open_lo else "["
+        raise ConfigError(f"{name}={value!r} must be a finite number in {bound}{lo}, {hi}]")
+    return v
+
+
+def settings_from_values(values: dict[str, Any], cases: dict[str, Any] | list[str]) -> NodeSettings:
+    """Parameter values -> validated :class:`NodeSettings`; :class:`ConfigError` names a bad value."""
+    try:
+        control = ControlParams(
+            strategy=str(values["strategy"]), kappa=float(values["kappa"]), kp=float(values["kp"]),
+            kd=float(values["kd"]), theta_ref=tuple(float(v) for v in values["theta_ref"]),  # type: ignore[arg-type]
+            switch_phi_g=float(values["switch_phi_g"]), switch_delay=float(values["switch_delay"]),
+            cog_joint=int(values["cog_joint"]), cog_kp=float(values["cog_kp"]), cog_kd=float(values["cog_kd"]),
+            cog_ref=float(values["cog_ref"]),
+            torque_limit=tuple(float(v) for v in values["torque_limit"]),  # type: ignore[arg-type]
+            cond_limit=float(values["cond_limit"]),
+        ).validate()
+    except (TypeError, ValueError) as exc:
+        if isinstance(exc, ConfigError):
+            raise
+        raise ConfigError(f"bad controller parameter: {exc}") from exc
+    case = str(values["contact_case"])
+    if case and case not in cases:
+        raise ConfigError(f"contact_case={case!r} is not '' or one of {sorted(cases)}")
+    return NodeSettings(
+        control=control,
+        rate_hz=_finite_in("rate_hz", values["rate_hz"], 0.0, MAX_RATE_HZ, open_lo=True),
+        input_timeout=_finite_in("input_timeout", values["input_timeout"], 0.0, 10.0, open_lo=True),
+        contact_case=case,
+        slope=_finite_in("slope", values["slope"], -1.5, 1.5),
+    )
+
+
+@dataclass
+class _Input:
+    """The newest rolling_state: its stamp (int ns), the message and its numpy form."""
+
+    stamp_ns: int
+    msg: RollingState
+    state: StateArrays
+
+
+@dataclass
+class CycleOutput:
+    """What one cycle decided (torques per actuated joint, N m)."""
+
+    mode: str
+    torque: np.ndarray
+    fault_code: int = CS.FAULT_NONE
+    fault_text: str = ""
+    result: StepResult | None = None
+    contact_case: str = ""
+    input_age: float = float("nan")
+    phi_g: float = float("nan")
+
+
+@dataclass
+class CycleRecord:
+    """Timing of one cycle for benchmarks (:attr:`ControllerNode.cycle_hook`).
+
+    ``start``/``end``: ``time.perf_counter()`` at the callback's entry and after both publishes (s);
+    ``stamp_ns``: the cycle's header stamp; ``input_stamp_ns``: the header stamp of the input used
+    (0 if none); ``publish_ns``: ``time.time_ns()`` just after the effort command was published;
+    ``compute``: the status' compute_time (s).
+    """
+
+    start: float
+    end: float
+    stamp_ns: int
+    input_stamp_ns: int
+    publish_ns: int
+    compute: float
+
+
+def _nonfinite_field(state: StateArrays) -> str | None:
+    """Name of the first non-finite field the law uses, e.g. ``theta[1]=nan``, or None."""
+    for label, arr in (("theta", state.q[:4]), ("theta_dot", state.qd[:4])):
+        for i, v in enumerate(arr.tolist()):
+            if not math.isfinite(v):
+                return f"{label}[{i}]={v!r}"
+    for label, v in (("phi", float(state.q[4])), ("phi_dot", float(state.qd[4]))):
+        if not math.isfinite(v):
+            return f"{label}={v!r}"
+    return None
+
+
+class ControllerNode(LifecycleNode):
+    """The switching controller as a lifecycle node (module docstring). ``kwargs`` go to LifecycleNode.
+
+    ``model``: a loaded :class:`RobotModel` (default: the package's config). ``cycle_hook``: called
+    with a :class:`CycleRecord` after every cycle (benchmarks; None: no cost).
+    """
+
+    def __init__(self, model: RobotModel | None = None, node_name: str = "controller", **kwargs: Any) -> None:
+        super().__init__(node_name, **kwargs)
+        try:
+            self.model = model if model is not None else RobotModel.load()
+            self.joint_names = list(self.model.robot.actuated_joints)
+            for name, (default, fields) in PARAMETERS.items():
+                fields = dict(fields)
+                if name == "contact_case":
+                    fields["additional_constraints"] = f"'' or one of {sorted(self.model.cases)}"
+                self.declare_parameter(name, default, ParameterDescriptor(name=name, **fields))
+            self.settings = settings_from_values(self._values(), self.model.cases)
+            self._models = self._build_models(self.settings.slope)
+        except BaseException:
+            self.destroy_node()  # a bad parameter or config: leave no half-built node behind
+            raise
+        self._staged: tuple[NodeSettings, dict[str, CaseModel]] | None = None
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.cycle_hook: Callable[[CycleRecord], None] | None = None
+        self._effort_pub: LifecyclePublisher | None = None
+        self._status_pub: LifecyclePublisher | None = None
+        self._step_case: str | None = None  # the rolling step's contact case (None: from the next input)
+        self._ctrl: SwitchingController | None = None  # the law for _ctrl_case
+        self._ctrl_case: str | None = None
+        self._landed = False
+        self._reset_requested = False
+        self._epoch_ns = 0  # ns, node clock at activation: the law's time origin
+        self._timer: Any = None
+        self._sub: Any = None
+        self._reset_srv: Any = None
+        self._signal_gc: Any = None
+        self._latest: _Input | None = None
+        self._active = False
+        self._cmd_msg = JointState()
+        self._cmd_msg.name = self.joint_names
+        self._status_msg = CS()
+        self._status_msg.joint_names = self.joint_names
+        self._reset_cycle_state()
+        self._last_report: tuple[int, str] = (-1, "")
+
+    # -- parameters --------------------------------------------------------------------------------
+    def _values(self, changes: dict[str, Any] | None = None) -> dict[str, Any]:
+        values = {name: self.get_parameter(name).value for name in PARAMETERS}
+        values.update(changes or {})
+        return values
+
+    def _build_models(self, slope: float) -> dict[str, CaseModel]:
+        return {name: self.model.case_model(name, slope) for name in self.model.cases}
+
+    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
+        """Validate the whole new set; stage it for the next cycle boundary only if all is acceptable."""
+        changes = {p.name: p.value for p in params if p.name in PARAMETERS}
+        if not changes:
+            return SetParametersResult(successful=True)
+        try:
+            settings = settings_from_values(self._values(changes), self.model.cases)
+        except (FivebarError, TypeError, ValueError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        pending = self._staged[0] if self._staged is not None else self.settings
+        models = self._staged[1] if self._staged is not None else self._models
+        if settings.slope != pending.slope:
+            try:
+                models = self._build_models(settings.slope)
+            except FivebarError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        self._staged = (settings, models)
+        return SetParametersResult(successful=True)
+
+    def _swap_staged(self) -> None:
+        """Cycle boundary: apply the staged parameters (called at the start of a cycle)."""
+        if self._staged is None:
+            return
+        (new, models), self._staged = self._staged, None
+        old, self.settings = self.settings, new
+        if models is not self._models or new.contact_case != old.contact_case:
+            self._models = models
+            self._ctrl, self._ctrl_case = None, None  # rebuilt for the step's case by the next step
+            if new.contact_case != old.contact_case:
+                self._step_case, self._landed = None, False
+        elif self._ctrl is not None and new.control != old.control:
+            self._ctrl.set_params(new.control)
+        if self._timer is not None and new.rate_hz != old.rate_hz:
+            self._timer.timer_period_ns = int(round(NANO / new.rate_hz))
+
+    # -- lifecycle ---------------------------------------------------------------------------------
+    def _reset_cycle_state(self) -> None:
+        self._step_case = None
+        self._ctrl = None
+        self._ctrl_case = None
+        self._landed = False
+        self._reset_requested = False
+        self._epoch_ns = self.get_clock().now().nanoseconds
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Create the publishers (disabled until activation), the subscription and ``~/reset``."""
+        self._effort_pub = self.create_lifecycle_publisher(JointState, "effort_command", COMMAND_QOS)
+        self._status_pub = self.create_lifecycle_publisher(ControllerStatus, "~/status", STATUS_QOS)
+        self._sub = self.create_subscription(RollingState, "rolling_state", self._on_rolling_state, STATE_QOS)
+        self._reset_srv = self.create_service(Trigger, "~/reset", self._on_reset)
+        self.get_logger().info(f"configured: {len(self.model.cases)} contact cases, actuated {self.joint_names}")
+        return super().on_configure(state)
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Enable the publishers and start the control timer (a fresh rolling step)."""
+        self._swap_staged()
+        self._reset_cycle_state()
+        self._last_report = (-1, "")
+        ret = super().on_activate(state)
+        self._timer = self.create_timer(self.settings.period, self._on_cycle)
+        self._active = True
+        s = self.settings
+        self.get_logger().info(f"active: {s.rate_hz:g} Hz, strategy {s.control.strategy}, contact case "
+                               f"{s.contact_case or 'from rolling_state'}")
+        return ret
+
+    def _stop_timer(self) -> None:
+        if self._timer is not None:
+            self.destroy_timer(self._timer)
+            self._timer = None
+        self._active = False
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Stop the timer, publish one zero-torque command, then disable the publishers."""
+        self._stop_timer()
+        self.publish_zero("deactivated")
+        self.get_logger().info("inactive: zero torque sent, commanding nothing")
+        return super().on_deactivate(state)
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Destroy what on_configure created."""
+        self._destroy_interfaces()
+        return super().on_cleanup(state)
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Stop the timer and publish one zero-torque command (also from inactive), then clean up."""
+        self._stop_timer()
+        if self._effort_pub is not None:
+            self.publish_zero("shutdown", force=True)
+        ret = super().on_shutdown(state)
+        self._destroy_interfaces()
+        return ret
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        """Best effort: stop and send zero torque; back to unconfigured."""
+        self._stop_timer()
+        if self._effort_pub is not None:
+            try:
+                self.publish_zero("error", force=True)
+            except Exception:  # noqa: BLE001 - nothing more to do in the error state
+                pass
+        self._destroy_interfaces()
+        return TransitionCallbackReturn.SUCCESS
+
+    def _destroy_interfaces(self) -> None:
+        for pub in (self._effort_pub, self._status_pub):
+            if pub is not None:
+                self.destroy_lifecycle_publisher(pub)
+        if self._sub is not None:
+            self.destroy_subscription(self._sub)
+        if self._reset_srv is not None:
+            self.destroy_service(self._reset_srv)
+        self._effort_pub = self._status_pub = self._sub = self._reset_srv = None
+        self._latest = None
+
+    @property
+    def is_active(self) -> bool:
+        """True while the control timer runs (lifecycle state active)."""
+        return self._active
+
+    # -- inputs ------------------------------------------------------------------------------------
+    def _on_rolling_state(self, msg: RollingState) -> None:
+        self._latest = _Input(stamp_ns(msg.header.stamp), msg, rolling_state_to_arrays(msg))
+
+    def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        self._reset_requested = True
+        response.success = True
+        response.message = ("rolling step restarts at the next cycle" if self._active
+                            else "not active: the next activation starts a fresh rolling step")
+        return response
+
+    # -- the cycle ---------------------------------------------------------------------------------
+    def _on_cycle(self) -> None:
+        t_start = time.perf_counter()
+        now_ns = self.get_clock().now().nanoseconds
+        self._swap_staged()
+        if self._reset_requested:
+            self._reset_requested = False
+            self._step_case, self._ctrl, self._ctrl_case, self._landed = None, None, None, False
+            self.get_logger().info("reset: new rolling step")
+        out = self.decide(now_ns)
+        compute = time.perf_counter() - t_start
+        publish_ns = self._publish(now_ns, out, compute)
+        if self.cycle_hook is not None:
+            latest = self._latest
+            self.cycle_hook(CycleRecord(t_start, time.perf_counter(), now_ns,
+                                        latest.stamp_ns if latest is not None else 0, publish_ns, compute))
+
+    def _fault(self, code: int, text: str, **kw: Any) -> CycleOutput:
+        return CycleOutput(mode="fault", torque=np.zeros(2), fault_code=code, fault_text=text, **kw)
+
+    def decide(self, now_ns: int) -> CycleOutput:
+        """One cycle's decision at ``now_ns`` (node clock, ns) from the newest input: checks, law, guard."""
+        s = self.settings
+        latest = self._latest
+        if latest is None:
+            return self._fault(CS.FAULT_INPUT_MISSING, "no rolling_state received yet",
+                               contact_case=s.contact_case)
+        age = (now_ns - latest.stamp_ns) * 1e-9
+        st = latest.state
+        kw: dict[str, Any] = {"input_age": age, "contact_case": st.contact_case or s.contact_case,
+                              "phi_g": st.phi_g}
+        if age > s.input_timeout:
+            return self._fault(CS.FAULT_INPUT_TIMEOUT, f"rolling_state is {age:.4f} s old "
+                               f"(input_timeout {s.input_timeout:g} s)", **kw)
+        if age < -s.input_timeout:
+            return self._fault(CS.FAULT_INPUT_INVALID, f"rolling_state stamp is {-age:.4f} s in the future "
+                               f"(beyond input_timeout {s.input_timeout:g} s)", **kw)
+        if not st.valid:
+            return self._fault(CS.FAULT_INPUT_INVALID,
+                               f"rolling_state.valid is false: {st.reason or '(no reason given)'}", **kw)
+        bad = _nonfinite_field(st)
+        if bad is not None:
+            return self._fault(CS.FAULT_INPUT_INVALID, f"rolling_state.{bad}", **kw)
+        case_in = st.contact_case
+        if case_in and case_in not in self.model.cases:
+            return self._fault(CS.FAULT_INPUT_INVALID, f"rolling_state.contact_case={case_in!r} is not one of "
+                               f"{sorted(self.model.cases)}", **kw)
+        step_case = s.contact_case or self._step_case
+        if step_case is None and not case_in:
+            return self._fault(CS.FAULT_INPUT_INVALID, "rolling_state.contact_case is empty and the "
+                               "contact_case parameter is ''", **kw)
+        if self._landed:
+            return CycleOutput(mode="hold", torque=np.zeros(2), **kw)
+        if step_case is not None and case_in == self.model.cases[step_case].next_case:
+            self._landed = True
+            self.get_logger().info(f"landed: contact case {step_case} -> {case_in}; rolling step ended, "
+                                   "HOLD with zero torque until ~/reset")
+            return CycleOutput(mode="hold", torque=np.zeros(2), **kw)
+        if step_case is None:
+            step_case = self._step_case = case_in
+        elif case_in and case_in != step_case:
+            nxt = self.model.cases[step_case].next_case
+            return self._fault(CS.FAULT_INPUT_INVALID, f"rolling_state.contact_case={case_in!r} is neither the "
+                               f"rolling step's case {step_case!r} nor its landing case {nxt!r}", **kw)
+        kw["contact_case"] = step_case
+        if self._ctrl is None or self._ctrl_case != step_case:
+            self._ctrl = SwitchingController(self._models[step_case], s.control)
+            self._ctrl_case = step_case
+        try:
+            res = self._ctrl.step((now_ns - self._epoch_ns) * 1e-9, st.q, st.qd)
+        except (FivebarError, ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
+            return self._fault(CS.FAULT_MODEL, f"control law failed: {exc}", **kw)
+        kw["phi_g"] = res.phi_g
+        limit = np.asarray(s.control.torque_limit, dtype=float)
+        torque = np.clip(np.asarray(res.torque, dtype=float), -limit, limit)
+        if not np.isfinite(torque).all():
+            return self._fault(CS.FAULT_MODEL, f"control law returned a non-finite torque {res.torque.tolist()}",
+                               result=res, **kw)
+        out = CycleOutput(mode=res.mode, torque=torque, result=res, **kw)
+        if res.singular:
+            out.fault_code = CS.FAULT_SINGULAR
+            out.fault_text = (f"condition_number {res.cond:.4g} > cond_limit {s.control.cond_limit:g}: damped "
+                              "solve")
+        return out
+
+    # -- output ------------------------------------------------------------------------------------
+    def _publish(self, now_ns: int, out: CycleOutput, compute: float, force: bool = False) -> int:
+        """Publish the command and the status of one cycle; returns time.time_ns() after the command.
+
+        The two messages are allocated once and refilled (publish serialises at once).
+        """
+        sec, nsec = divmod(now_ns, NANO)
+        t0, t1 = float(out.torque[0]), float(out.torque[1])
+        # final guard: a NaN or inf is never published
+        t0 = t0 if math.isfinite(t0) else 0.0
+        t1 = t1 if math.isfinite(t1) else 0.0
+        cmd = self._cmd_msg
+        cmd.header.stamp.sec, cmd.header.stamp.nanosec = sec, nsec
+        cmd.effort = [t0, t1]
+        if self._effort_pub is not None:
+            if force:
+                Publisher.publish(self._effort_pub, cmd)  # bypass the lifecycle gate (shutdown)
+            else:
+                self._effort_pub.publish(cmd)
+        publish_ns = time.time_ns()
+        s = self.settings
+        res = out.result
+        st = self._status_msg
+        st.header.stamp.sec, st.header.stamp.nanosec = sec, nsec
+        st.mode = MODE_CODES[out.mode]
+        st.mode_name = "idle" if out.mode == "passive" else out.mode
+        st.strategy = s.control.strategy
+        st.contact_case = out.contact_case
+        st.kappa = float(s.control.kappa)
+        st.phi_g = float(out.phi_g)
+        st.cond_limit = float(s.control.cond_limit)
+        st.torque_saturated = [t0, t1]
+        if res is not None:
+            st.phi_g_ddot_desired = float(res.phi_g_ddot_desired)
+            st.phi_g_ddot_achieved = float(res.phi_g_ddot_achieved)
+            st.phi_grav = float(res.phi_grav)
+            st.condition_number = float(res.cond)
+            c0, c1 = float(res.torque_commanded[0]), float(res.torque_commanded[1])
+            st.torque_commanded = [c0 if math.isfinite(c0) else 0.0, c1 if math.isfinite(c1) else 0.0]
+            st.saturated = bool(res.saturated)
+        else:
+            nan = math.nan
+            st.phi_g_ddot_desired = st.phi_g_ddot_achieved = st.phi_grav = st.condition_number = nan
+            st.torque_commanded = [0.0, 0.0]
+            st.saturated = False
+        st.compute_time = float(compute)
+        st.input_age = float(out.input_age)
+        st.fault_code = out.fault_code
+        st.fault_text = out.fault_text
+        if self._status_pub is not None:
+            if force:
+                Publisher.publish(self._status_pub, st)
+            else:
+                self._status_pub.publish(st)
+        self._report(out)
+        return publish_ns
+
+    def _report(self, out: CycleOutput) -> None:
+        """Log fault and mode changes once each (never per cycle)."""
+        key = (out.fault_code, out.mode)
+        if key == self._last_report:
+            return
+        self._last_report = key
+        if out.fault_code == CS.FAULT_NONE:
+            self.get_logger().info(f"mode {out.mode}")
+        else:
+            self.get_logger().warn(f"mode {out.mode}: {out.fault_text}")
+
+    def publish_zero(self, reason: str, force: bool = False) -> None:
+        """Publish one zero-torque command and an idle status now (``force``: even when not active)."""
+        out = CycleOutput(mode="idle", torque=np.zeros(2), contact_case=self.settings.contact_case)
+        self._last_report = (-1, reason)
+        self._publish(self.get_clock().now().nanoseconds, out, 0.0, force=force)
+
+    # -- signals -----------------------------------------------------------------------------------
+    def shutdown_on_signal(self) -> Callable[[], None]:
+        """A guard-condition trigger that takes the lifecycle shutdown (zero torque) and stops spinning.
+
+        Returns the thread-safe trigger; :func:`main` has it called on SIGINT/SIGTERM.
+        """
+
+        def on_signal() -> None:
+            self.get_logger().info("signal: shutting down (zero torque first)")
+            if self._effort_pub is not None or self._active:
+                try:
+                    self.trigger_shutdown()
+                except Exception as exc:  # noqa: BLE001 - already finalized: nothing to send
+                    self.get_logger().warn(f"lifecycle shutdown failed: {exc}")
+            raise KeyboardInterrupt
+
+        self._signal_gc = self.create_guard_condition(on_signal)
+        return self._signal_gc.trigger
+
+
+class _SignalWaker:
+    """SIGINT/SIGTERM -> a guard-condition trigger, without rclpy's handler (which ends the context).
+
+    Python's handlers (no-ops here) run in the main thread only, which may be blocked in the
+    executor's wait; so the signal number goes through ``signal.set_wakeup_fd`` to a socket that a
+    thread reads, and that thread wakes the executor. A second signal exits at once (status 128+n).
+    Construct in the main thread.
+    """
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self) -> None:
+        self._rsock, self._wsock = socket.socketpair()
+        self._wsock.setblocking(False)
+        signal.set_wakeup_fd(self._wsock.fileno(), warn_on_full_buffer=False)
+        for sig in self.SIGNALS:
+            signal.signal(sig, lambda *_: None)
+
+    def start(self, trigger: Callable[[], None]) -> None:
+        """Call ``trigger`` (thread-safe) on the first signal, from a daemon thread."""
+
+        def run() -> None:
+            self._rsock.recv(1)
+            trigger()
+            sig = self._rsock.recv(1)
+            os._exit(128 + (sig[0] if sig else 0))
+
+        threading.Thread(target=run, name="controller-signals", daemon=True).start()
+
+
+def main(args: list[str] | None = None) -> None:
+    """Entry point of ``lib/fivebar_ros/controller`` (``ros2 run fivebar_ros controller``).
+
+    ``autostart`` true configures and activates the node at once; otherwise it waits, unconfigured,
+    for the lifecycle services. Exit status 1 on bad parameters or configuration.
+    """
+    waker = _SignalWaker()  # before rclpy.init: see the module docstring for the shutdown order
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    node = None
+    failed = False
+    try:
+        node = ControllerNode()
+        waker.start(node.shutdown_on_signal())
+        if node.get_parameter("autostart").value:
+            if (node.trigger_configure() != TransitionCallbackReturn.SUCCESS
+                    or node.trigger_activate() != TransitionCallbackReturn.SUCCESS):
+                raise ConfigError("autostart: configure/activate failed")
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    except (FivebarError, InvalidParameterValueException) as exc:  # bad parameters or config: no traceback
+        print(f"controller: {exc}", file=sys.stderr)
+        failed = True
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    if failed:
+        sys.exit(1)
+
+
+__all__ = ["ControllerNode", "CycleOutput", "CycleRecord", "NodeSettings", "PARAMETERS", "main",
+           "settings_from_values"]
+
+
+if __name__ == "__main__":
+    main()
