@@ -13,8 +13,9 @@ The 8x8 matrices ``M_G`` and ``M_S`` are built exactly as Eqs. (15) and (19) bui
 one torque column per actuator (the actuator's generalised force, negated, in the five dynamics rows).
 Their 2-norm condition numbers are computed every step. The solve goes through the SVD: when the
 active matrix's condition number exceeds ``cond_limit`` the step is flagged singular and its singular
-values below ``sigma_max / cond_limit`` are damped (Tikhonov), which bounds the torque; saturation to
-``torque_limit`` is a separate, visible step after the solve.
+values below ``sigma_max / cond_limit`` are raised to that value (the solve of the nearest matrix whose
+condition number is ``cond_limit``), which bounds the torque; saturation to ``torque_limit`` is a
+separate, visible step after the solve.
 """
 
 from __future__ import annotations
@@ -195,10 +196,13 @@ def singular_values(A: np.ndarray) -> np.ndarray:
 
 
 def _damped_solve(A: np.ndarray, b: np.ndarray, cond_limit: float) -> np.ndarray:
-    """Tikhonov-damped solve: singular values below s_max/cond_limit are damped, bounding |x|."""
+    """Solve with the spectrum clamped: singular values below s_max/cond_limit are raised to it.
+
+    The effective condition number is then cond_limit, so |x| <= |b| cond_limit / s_max, and the
+    result is continuous where cond crosses the limit (at the limit it is the exact solve).
+    """
     U, s, Vt = np.linalg.svd(A)
-    lam = s[0] / cond_limit
-    return Vt.T @ ((s / (s * s + lam * lam)) * (U.T @ b))
+    return Vt.T @ ((U.T @ b) / np.maximum(s, s[0] / cond_limit))
 
 
 def condition_numbers(terms: Terms, torque_columns: np.ndarray, cog_joint: int, shape_joints: tuple[int, int]
@@ -298,8 +302,12 @@ class SwitchingController:
         tau, saturated = saturate(tau_cmd, self._limit)
         if sol is None or saturated:
             # forward dynamics under the torque actually sent: Eq. (14) with tau known (an exact
-            # mode solve already is that, unless saturation or damping changed the torque)
-            sol = solve(mats.W[:, :8], mats.h0 - mats.W[:, 8:10] @ tau)
+            # mode solve already is that, unless saturation or damping changed the torque); a
+            # loop that has lost rank (Psi singular) has no prediction, the torque stays defined
+            try:
+                sol = solve(mats.W[:, :8], mats.h0 - mats.W[:, 8:10] @ tau)
+            except SingularError:
+                sol = np.full(10, np.nan)
         return StepResult(mode=mode, torque=tau, torque_commanded=tau_cmd, saturated=saturated,
                           singular=singular, cond=cond, cond_g=cond_g, cond_s=cond_s, phi_g=terms.phi_g,
                           phi_g_dot=terms.phi_g_dot, phi_grav=terms.phi_grav, phi_g_ddot_desired=desired,

@@ -272,18 +272,21 @@ class Harness:
                                 and s.mode in (CS.MODE_COG, CS.MODE_SHAPE), timeout=timeout,
                                 what="control on valid inputs")
 
+    def client(self, srv_type: Any, name: str) -> Any:
+        """A service client of the probe, created once and ready."""
+        clients = self.__dict__.setdefault("_clients", {})
+        if name not in clients:
+            clients[name] = self.probe.create_client(srv_type, name)
+            assert clients[name].wait_for_service(5.0), name
+        return clients[name]
+
     def lifecycle(self, transition: int) -> bool:
-        client = self.probe.create_client(ChangeState, "/controller/change_state")
-        assert client.wait_for_service(5.0)
+        client = self.client(ChangeState, "/controller/change_state")
         res = self.call(client.call_async(ChangeState.Request(transition=Transition(id=transition))))
-        self.probe.destroy_client(client)
         return bool(res.success)
 
     def state(self) -> str:
-        client = self.probe.create_client(GetState, "/controller/get_state")
-        assert client.wait_for_service(5.0)
-        res = self.call(client.call_async(GetState.Request()))
-        self.probe.destroy_client(client)
+        res = self.call(self.client(GetState, "/controller/get_state").call_async(GetState.Request()))
         return str(res.current_state.label)
 
 
@@ -499,6 +502,7 @@ def test_missing_input_zero_from_the_first_cycle(make_harness: Callable[..., Har
     node = h.node
     h.wait_for(lambda: node._effort_pub.get_subscription_count() and node._status_pub.get_subscription_count(),
                what="the probe's subscriptions")  # so that the first cycle's messages arrive
+    h.client(ChangeState, "/controller/change_state")  # discovered before the clock starts
     t_activate = time.time_ns()
     assert h.lifecycle(Transition.TRANSITION_ACTIVATE)
     h.wait_for(lambda: len(h.commands) >= 3 and len(h.statuses) >= 3, what="commands")

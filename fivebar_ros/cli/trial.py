@@ -52,6 +52,8 @@ from fivebar_ros.topics import (
 PACKAGE = "fivebar_ros"
 #: seconds kept recording after a landing or a fall-back
 AFTER_END = 0.3
+#: nice increment of the trial process (recorder) after the nodes are started
+RECORDER_NICE = 5
 
 
 def log(msg: str) -> None:
@@ -198,7 +200,8 @@ class Recorder:
         if not rclpy.ok():
             rclpy.init()
         self.rclpy = rclpy
-        self.node = rclpy.create_node(name)
+        # no parameter services: fewer entities in every executor wait (the recorder has no parameters)
+        self.node = rclpy.create_node(name, start_parameter_services=False)
         self.topics = dict(topics)
         self.records: list[tuple[str, int, bytes]] = []
         self.latest: dict[str, tuple[int, bytes]] = {}
@@ -383,6 +386,7 @@ class Trial:
         self.meta: dict[str, Any] = {"robot": robot, "domain_id": self.domain_id, "params_file": str(self.params_file)}
         self.t_release: float | None = None  # monotonic
         self.exit_codes: dict[str, int] = {}
+        self._niced = False
 
     def say(self, msg: str) -> None:
         if not self.quiet:
@@ -404,11 +408,19 @@ class Trial:
             est = self.overrides.setdefault(NODE_ESTIMATOR, {})
             est.setdefault("phi0", float(mock.get("initial_phi", math.radians(20.0))))
             est.setdefault("contact_case", str(mock.get("contact_case", "A")))
-        self.recorder = Recorder(suite_topics(self.robot))
         logs = self.out / "logs"
         for name in (self.driver_name, NODE_ESTIMATOR, NODE_CONTROLLER):
-            self.procs[name] = NodeProcess(name, self.executables.get(name, name), self.params_file if self.params_file.is_file() else None,
+            self.procs[name] = NodeProcess(name, self.executables.get(name, name),
+                                           self.params_file if self.params_file.is_file() else None,
                                            self.overrides.get(name, {}), env, logs)
+        if RECORDER_NICE and not self._niced:
+            # the nodes first: on 2 cores the recorder (which DDS buffers for) yields to the control loop
+            try:
+                os.nice(RECORDER_NICE)
+                self._niced = True
+            except OSError:
+                pass
+        self.recorder = Recorder(suite_topics(self.robot))
         self.say(f"domain {self.domain_id}: started " + ", ".join(f"{n} (pid {p.pid})" for n, p in self.procs.items()))
 
     @property
@@ -591,6 +603,7 @@ def trial_settings(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
         ov[NODE_ESTIMATOR]["contact_case"] = args.case
     if args.slope_deg is not None:
         ov[NODE_MOCK_DRIVER]["slope"] = math.radians(args.slope_deg)
+        ov[NODE_CONTROLLER]["slope"] = math.radians(args.slope_deg)  # the law's model of the floor
     for item in args.param or []:
         try:
             node, rest = item.split(":", 1)

@@ -19,10 +19,14 @@ QoS: publishers RELIABLE / VOLATILE / KEEP_LAST 10 (compatible with reliable and
 subscribers); the command subscription BEST_EFFORT / KEEP_LAST 1 (accepts either publisher kind;
 only the newest command matters).
 
-Timing. A physics timer at ``physics_rate_hz`` steps the plant by the *wall* time elapsed (whole
-physics steps, at most ``MAX_CATCHUP_STEPS`` per callback; a larger deficit is dropped, so the plant
-slows down instead of jumping, and the real-time factor shows it). A publish timer at
-``publish_rate_hz`` samples the sensors. Stamps are the node clock at publication (the real driver
+Timing. A physics tick at ``physics_rate_hz`` steps the plant by the *wall* time elapsed (whole
+physics steps, at most ``MAX_STEPS_PER_TICK`` per tick, so a deficit is caught up over the next
+ticks; a deficit above ``MAX_LAG`` is dropped: the plant slows down instead of jumping, and the
+real-time factor in /diagnostics shows it). A publish tick at ``publish_rate_hz`` samples the
+sensors. With ``clock`` = thread (default) both ticks run in a dedicated thread on absolute
+deadlines; with ``clock`` = timers they are two rclpy timers on the node's executor, which costs
+about twice the CPU (an executor wake-up is ~0.15 ms of Python here) and more jitter
+(fivebar_ros/bench/mock_bench.py measures both). Stamps are the node clock at publication (the real driver
 stamps the receive time); with ``sensor_latency`` > 0 the published sample is the newest one
 measured at least that long ago, i.e. older than its stamp by the latency (resolution: one publish
 period). ``dropout_probability`` drops each joint_states and each imu message independently.
@@ -61,7 +65,10 @@ the next timer tick.
 
 from __future__ import annotations
 
+import gc
 import math
+import sys
+import threading
 import time
 from collections import deque
 from dataclasses import dataclass, fields, replace
@@ -83,8 +90,15 @@ from fivebar_ros.errors import ConfigError, FivebarError
 from fivebar_ros.msg import RollingState
 from fivebar_ros.plant import RollingPlant
 
-#: at most this many physics steps per physics callback (the rest of a deficit is dropped)
-MAX_CATCHUP_STEPS = 20
+#: at most this many physics steps per physics tick: a deficit is caught up over several ticks, so
+#: that one late tick does not delay the next publication by a burst of steps
+MAX_STEPS_PER_TICK = 4
+#: a deficit larger than this (s) is dropped: the plant slows down instead (real-time factor < 1)
+MAX_LAG = 0.05
+#: s, sys.setswitchinterval with the clock thread (CPython's default is 0.005)
+GIL_SWITCH_INTERVAL = 2e-4
+#: values of the ``clock`` parameter
+CLOCKS = ("thread", "timers")
 
 SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
 COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
@@ -117,6 +131,7 @@ class MockConfig:
     start_delay: float = 0.0
     wait_for_release: bool = False
     diagnostics_period: float = 1.0
+    clock: str = "thread"
 
     def validate(self, model: RobotModel) -> MockConfig:
         """Return self or raise :class:`ConfigError` naming the first bad value."""
@@ -148,6 +163,8 @@ class MockConfig:
             raise ConfigError(f"torque_limit={list(self.torque_limit)!r} must be in (0, 100] N m")
         if any(abs(x) > 50.0 for x in self.initial_theta_dot):
             raise ConfigError(f"initial_theta_dot={list(self.initial_theta_dot)!r} must be within +-50 rad/s")
+        if self.clock not in CLOCKS:
+            raise ConfigError(f"clock={self.clock!r} is not one of {CLOCKS}")
         if self.contact_case not in model.cases:
             raise ConfigError(f"contact_case={self.contact_case!r} is not one of {sorted(model.cases)}")
         lengths = model.case(self.contact_case).lengths
@@ -200,6 +217,8 @@ _DESCRIPTIONS: dict[str, tuple[str, object]] = {
                     _fp(0, 600)),
     "wait_for_release": ("stay frozen until ~/release is called (and start_delay has passed). At activate.", None),
     "diagnostics_period": ("s between /diagnostics messages. At configure.", _fp(0.05, 60)),
+    "clock": ("what runs the physics and publish ticks: 'thread' (a dedicated loop on absolute deadlines, "
+              "default) or 'timers' (two rclpy timers on the node's executor). At configure.", None),
 }
 
 LIVE_FIELDS = ("encoder_counts", "gyro_noise_density", "gyro_bias", "gyro_range", "sensor_latency",
@@ -236,6 +255,7 @@ class MockDriverNode(LifecycleNode):
         except ConfigError as err:
             raise ConfigError(f"mock_driver: invalid parameter: {err}") from None
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        self._lock = threading.Lock()  # plant swaps (release) vs. the clock's ticks
         self._reset_state()
 
     # -- parameters ---------------------------------------------------------------------------
@@ -273,6 +293,9 @@ class MockDriverNode(LifecycleNode):
         self.active = False
         self._started = False
         self._timers: list = []
+        self._clock_thread: threading.Thread | None = None
+        self._clock_stop = threading.Event()
+        self.publish_missed = 0
         self._pubs: list = []
         self._cmd = np.zeros(2)
         self._cmd_time = np.full(2, -math.inf)
@@ -315,6 +338,8 @@ class MockDriverNode(LifecycleNode):
         self.sub_cmd = self.create_subscription(JointState, "effort_command", self._on_command, COMMAND_QOS)
         self.srv_release = self.create_service(Trigger, "~/release", self._on_release)
         self._timers.append(self.create_timer(cfg.diagnostics_period, self._publish_diagnostics))
+        gc.collect()
+        gc.freeze()  # the model and plant are long-lived: keep them out of later GC passes (shorter pauses)
         self.get_logger().info(
             f"configured: case {cfg.contact_case}, slope {cfg.slope:.4g} rad, theta0 "
             f"{np.degrees(cfg.initial_theta).round(2).tolist()} deg, phi0 {math.degrees(cfg.initial_phi):.2f} deg, "
@@ -328,9 +353,17 @@ class MockDriverNode(LifecycleNode):
                                      wait_for_release=self._pending.wait_for_release)
         self.active = True
         self._activate_wall = time.perf_counter()
-        if not self._started:  # the physics keeps running after a deactivate: timers made once
-            self._timers.append(self.create_timer(1.0 / self.plant_cfg.physics_rate_hz, self._physics_tick))
-            self._timers.append(self.create_timer(1.0 / self.plant_cfg.publish_rate_hz, self._publish_tick))
+        if not self._started:  # the physics keeps running after a deactivate: started once
+            if self.plant_cfg.clock == "timers":
+                self._timers.append(self.create_timer(1.0 / self.plant_cfg.physics_rate_hz, self._physics_tick))
+                self._timers.append(self.create_timer(1.0 / self.plant_cfg.publish_rate_hz, self._publish_tick))
+            else:
+                self._clock_stop.clear()
+                # a thread waiting for the GIL gets it after this long (default 5 ms): the command
+                # callbacks on the executor thread must not wait behind a catching-up clock
+                sys.setswitchinterval(GIL_SWITCH_INTERVAL)
+                self._clock_thread = threading.Thread(target=self._clock_loop, name="mock_driver_clock", daemon=True)
+                self._clock_thread.start()
             self._started = True
         how = "until ~/release" if self.plant_cfg.wait_for_release else f"for {self.plant_cfg.start_delay:g} s"
         if self.frozen:
@@ -353,7 +386,52 @@ class MockDriverNode(LifecycleNode):
         self._destroy_entities()
         return TransitionCallbackReturn.SUCCESS
 
+    def _stop_clock(self) -> None:
+        self._clock_stop.set()
+        th, self._clock_thread = self._clock_thread, None
+        if th is not None and th is not threading.current_thread():
+            th.join(timeout=2.0)
+
+    def destroy_node(self) -> None:
+        self._stop_clock()
+        super().destroy_node()
+
+    def _clock_loop(self) -> None:
+        """The physics and publish ticks on absolute deadlines (``clock`` = thread).
+
+        Sleeps to the next deadline (time.sleep: clock_nanosleep); a publish deadline missed by
+        more than a period is skipped (counted in ``publish_missed``), the physics catches up by
+        wall time in :meth:`_physics_tick`.
+        """
+        c = self.plant_cfg
+        dt_p, dt_o = 1.0 / c.physics_rate_hz, 1.0 / c.publish_rate_hz
+        next_p = next_o = time.perf_counter()
+        while not self._clock_stop.is_set():
+            try:
+                now = time.perf_counter()
+                if now >= next_p:
+                    self._physics_tick()
+                    next_p += dt_p
+                    if next_p < now:
+                        next_p += dt_p * math.ceil((now - next_p) / dt_p)
+                if now >= next_o:
+                    self._publish_tick()
+                    next_o += dt_o
+                    if next_o < now:
+                        skipped = math.ceil((now - next_o) / dt_o)
+                        self.publish_missed += skipped
+                        next_o += dt_o * skipped
+                # always give up the GIL (the executor thread takes the commands); never busy-run
+                time.sleep(max(0.0, min(next_p, next_o) - time.perf_counter()))
+            except Exception as err:  # noqa: BLE001 - the context goes away on shutdown
+                if not rclpy.ok() or self._clock_stop.is_set():
+                    return
+                self.fault = f"clock loop: {type(err).__name__}: {err}"
+                self.get_logger().error(self.fault)
+                return
+
     def _destroy_entities(self) -> None:
+        self._stop_clock()
         for t in self._timers:
             self.destroy_timer(t)
         self._timers = []
@@ -379,12 +457,14 @@ class MockDriverNode(LifecycleNode):
         """End the freeze: the plant starts from the initial state with its initial velocities."""
         if not self.frozen or self.plant is None or self.fault:
             return False
-        self.plant = self._make_plant(self.plant_cfg.qd0)
-        self.frozen = False
-        now = time.perf_counter()
-        self._release_wall = self._sim_ref = now
-        self._win = {"wall": now, "sim": 0.0}
-        self._release_stamp_ns = self.get_clock().now().nanoseconds
+        plant = self._make_plant(self.plant_cfg.qd0)
+        with self._lock:
+            self.plant = plant
+            self.frozen = False
+            now = time.perf_counter()
+            self._release_wall = self._sim_ref = now
+            self._win = {"wall": now, "sim": 0.0}
+            self._release_stamp_ns = self.get_clock().now().nanoseconds
         self.get_logger().info("plant released: rolling from the initial state")
         self._publish_diagnostics()  # release_stamp on /diagnostics at once
         return True
@@ -435,28 +515,30 @@ class MockDriverNode(LifecycleNode):
                 self.release()
             return
         dt = 1.0 / c.physics_rate_hz
-        deficit = (now - self._sim_ref) - self.plant.t
-        n = int(round(deficit / dt))
-        if n <= 0:
-            return
-        if n > MAX_CATCHUP_STEPS:
-            self.counters["physics_overruns"] += 1
-            self._sim_ref += (n - MAX_CATCHUP_STEPS) * dt  # drop the rest: the plant slows down
-            n = MAX_CATCHUP_STEPS
-        t0 = time.perf_counter()
-        try:
-            events = self.plant.step(self.applied, n * dt)
-        except (FivebarError, np.linalg.LinAlgError) as err:
-            self.fault = f"plant step failed at t={self.plant.t:.4f} s: {err}"
-            self.get_logger().error(self.fault)
-            return
-        self._step_times.append((time.perf_counter() - t0) / n)
+        with self._lock:
+            plant = self.plant
+            lag = (now - self._sim_ref) - plant.t
+            if lag > MAX_LAG:
+                self.counters["physics_overruns"] += 1
+                self._sim_ref += lag - MAX_LAG  # drop the excess: the plant slows down
+                lag = MAX_LAG
+            n = min(int(round(lag / dt)), MAX_STEPS_PER_TICK)
+            if n <= 0:
+                return
+            t0 = time.perf_counter()
+            try:
+                events = plant.step(self.applied, n * dt)
+            except (FivebarError, np.linalg.LinAlgError) as err:
+                self.fault = f"plant step failed at t={plant.t:.4f} s: {err}"
+                self.get_logger().error(self.fault)
+                return
+            self._step_times.append((time.perf_counter() - t0) / n)
         self.counters["physics_steps"] += n
         for ev in events:
             key = {"landed": "landings"}.get(ev, ev)
             if key in self.counters:
                 self.counters[key] += 1
-            self.get_logger().info(f"plant event {ev} at t={self.plant.t:.4f} s (case {self.plant.case.name})")
+            self.get_logger().info(f"plant event {ev} at t={plant.t:.4f} s (case {plant.case.name})")
 
     # -- commands -----------------------------------------------------------------------------
     def _on_command(self, msg: JointState) -> None:
@@ -518,8 +600,9 @@ class MockDriverNode(LifecycleNode):
             return
         wall = time.perf_counter()
         self._pub_times.append(wall)
-        stamp = self.get_clock().now().to_msg()
-        pos, vel, gyro, truth = self._measure()
+        with self._lock:
+            stamp = self.get_clock().now().to_msg()
+            pos, vel, gyro, truth = self._measure()
         effort = np.array([self.applied[i] if i >= 0 else 0.0 for i in self._effort_index])
         self._samples.append((wall, pos, vel, effort, gyro))
         while len(self._samples) > 1 and wall - self._samples[1][0] >= self.cfg.sensor_latency - 1e-6:
@@ -593,6 +676,7 @@ class MockDriverNode(LifecycleNode):
                "publish_period_mean": float(np.mean(periods)) if len(periods) else float("nan"),
                "publish_jitter_p99": _percentile(np.abs(periods - nominal), 99) if len(periods) else float("nan"),
                "publish_jitter_max": float(np.max(np.abs(periods - nominal))) if len(periods) else float("nan"),
+               "publish_missed": float(self.publish_missed),
                "physics_step_time_median": _percentile(steps, 50),
                "physics_step_time_p99": _percentile(steps, 99)}
         self._pub_times = self._pub_times[-1:]

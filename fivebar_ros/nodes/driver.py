@@ -1,0 +1,846 @@
+"""The driver node (issue 5): the CAN bus to topics, the only code that touches the hardware.
+
+A lifecycle node (``ros2 run fivebar_ros driver``) over :class:`fivebar_ros.driver_core.DriverCore`
+(the ROS-free policy: command checks and clamps, watchdog, faults, diagnostics) and a python-can bus.
+
+Lifecycle
+---------
+
+- configure: load the device table (``device_table``, default config/devices.yaml), override its
+  bus and timing with the parameters, compute and log the bus budget (a warning above 50 %), open
+  the bus (``can_interface``, ``can_channel``, ``bitrate``; error frames on), create the ROS
+  entities and start the two threads (below). Frames are decoded from here on; nothing is
+  published and every effort command is rejected until activate.
+- activate: the enable sequence (DBC: TimeoutConfig = the device-side watchdog, Control ENABLE,
+  zero torque; MIT: enter motor mode FF..FC, zero torque), then publishing starts.
+- deactivate: publishing stops; zero torque, then disable (DBC Control DISABLE; MIT FF..FD).
+- cleanup, shutdown, errorprocessing, ``destroy_node``: zero torque + disable, stop the threads,
+  close the bus, destroy the entities. ``main`` destroys the node on every way out (SIGINT,
+  SIGTERM, an external shutdown, an exception anywhere): the motors are left disabled.
+
+Topics and services (relative names)
+------------------------------------
+
+- ``joint_states`` (sensor_msgs/JointState): every encoder joint in device-table order, position
+  rad, velocity rad/s, measured effort N.m (NaN where the device has no torque sensor), one message
+  per complete sample (every encoder heard since the previous one), stamped with the receive time
+  of the sample's newest frame.
+- ``imu/data_raw`` (sensor_msgs/Imu): frame_id = the gyro's link (base_link), angular_velocity.z,
+  angular_velocity_covariance from the device table, orientation_covariance[0] = -1 and
+  linear_acceleration_covariance[0] = -1 (not measured), one message per gyro frame, stamped with
+  its receive time.
+- ``/diagnostics`` (diagnostic_msgs/DiagnosticArray): DriverCore's per-device, bus and command
+  statuses plus a ``fivebar_driver: node`` status (lifecycle state, publication counts, frame ->
+  joint_states latency, thread health), every ``diagnostics_period`` s and on change (enabled,
+  bus state, fault set, watchdog; at most every 50 ms). Published from configure to cleanup.
+- subscribes ``effort_command`` (sensor_msgs/JointState: actuated joints' names and efforts, N.m,
+  header stamp within ``command_timeout`` of now).
+- ``~/clear_faults`` (std_srvs/Trigger): clear latched faults (CLEAR_FAULTS to DBC devices);
+  a fault still present latches again. ``~/recover`` (std_srvs/Trigger): recover a bus-off bus
+  now (restart on socketcan via ``ip link set <ch> type can restart`` where permitted, else
+  relying on the interface's ``restart-ms``; then the bus is reopened). With ``auto_recover`` the
+  same happens with exponential backoff.
+
+QoS: ``joint_states`` and ``imu/data_raw`` RELIABLE, VOLATILE, KEEP_LAST 10: the estimator subscribes
+RELIABLE (a reliable subscription does not match a best-effort publisher), and best-effort
+subscribers (plotting tools) match it too. ``effort_command`` is subscribed BEST_EFFORT, KEEP_LAST
+1: it matches reliable and best-effort controllers, and only the newest command matters (a stale
+one is rejected anyway). ``/diagnostics`` RELIABLE depth 10, as diagnostic_aggregator expects.
+
+Concurrency
+-----------
+
+Three threads share the node; DriverCore is internally locked (one RLock), and every bus send goes
+through ``_tx_lock``, held while frames are computed *and* sent, so that each sequence (enable, a
+command, a tick's zero frames, zero + disable) reaches the bus whole and in order (lock order:
+``_tx_lock`` then the core's lock, never the reverse).
+
+1. The executor thread (``rclpy.spin``): lifecycle transitions, ``effort_command``, the services,
+   the diagnostics timer and the diagnostics guard condition; all in one
+   MutuallyExclusiveCallbackGroup.
+2. The reader thread: ``bus.recv`` -> ``DriverCore.on_frame`` (receive time = the node clock when
+   ``recv`` returns) -> ``complete_sample`` / ``gyro_sample`` -> publish. It publishes directly
+   (rclpy's ``Publisher.publish`` is thread-safe): no hand-off, so the frame -> topic latency is one
+   decode and one publish (measured by fivebar_ros/bench/driver_bench.py).
+3. The tick thread, every control period (1 / ``control_rate_hz``): ``DriverCore.tick`` (device
+   timeouts, command watchdog, zero torque while faulted), automatic recovery, the bus-state poll
+   of interfaces that report one, and the diagnostics change check, which hands off to the
+   executor through a guard condition. It runs outside the executor so that a slow callback can
+   never delay the watchdog: a stale command is zeroed within ``command_timeout`` + one period.
+
+Shutdown order (``_teardown``): stop publishing; zero torque + disable frames (under ``_tx_lock``:
+the core is then disabled, so no tick or late command can send torque after them); stop and join
+the tick and reader threads (the reader's ``recv`` times out within 50 ms); close the bus; destroy
+the ROS entities. It is idempotent and needs no ROS context (the frames go out even after a signal
+has shut rclpy down).
+
+Parameters (descriptors with ranges; every set is validated and a rejected set changes nothing;
+the values are read at the next configure): ``can_interface`` (a python-can interface, default
+socketcan; on socketcan the bitrate is the interface's, set with ``ip link``, and the parameter only
+feeds the budget), ``can_channel`` (can0), ``bitrate`` (1000000), ``device_table`` (empty: the
+installed config/devices.yaml), ``command_timeout`` (0.020 s, >= one control period),
+``device_timeout`` (0.100 s, >= two control periods), ``auto_recover`` (false),
+``control_rate_hz`` (500: tick rate and bus budget), ``diagnostics_period`` (1 s),
+``allow_unstamped_commands`` (false), ``autostart`` (configure and activate at start, read once).
+The node clock must be the system clock (no ``use_sim_time``): frame receive times, command stamps
+and every timeout use it.
+"""
+
+from __future__ import annotations
+
+import atexit
+import math
+import signal
+import subprocess
+import sys
+import threading
+import time
+import traceback
+from collections import deque
+from dataclasses import dataclass, fields, replace
+from typing import Any
+
+import can
+import numpy as np
+import rclpy
+from builtin_interfaces.msg import Time
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
+from rclpy.executors import ExternalShutdownException
+from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from sensor_msgs.msg import Imu, JointState
+from std_srvs.srv import Trigger
+
+from fivebar_ros.can_protocol.devices import BusConfig, DeviceTable, load_device_table
+from fivebar_ros.driver_core import DriverCore, GyroSample, JointSample
+from fivebar_ros.errors import ConfigError, FivebarError
+
+NS_PER_S = 1_000_000_000
+
+SENSOR_QOS = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
+    durability=DurabilityPolicy.VOLATILE,
+)
+COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
+
+TX_TIMEOUT = 0.005
+"""s a send may block (a full transmit queue); then it counts as a tx error."""
+RX_POLL = 0.05
+"""s the reader thread blocks in ``recv``: the longest it takes to notice a stop."""
+DIAG_MIN_INTERVAL_NS = 50_000_000
+"""On-change diagnostics at most this often."""
+BUS_STATE_POLL_NS = 100_000_000
+LATENCY_WINDOW = 4096
+
+
+@dataclass(frozen=True)
+class DriverParams:
+    """The driver's parameters (see the module docstring)."""
+
+    can_interface: str = "socketcan"
+    can_channel: str = "can0"
+    bitrate: int = 1_000_000
+    device_table: str = ""
+    command_timeout: float = 0.020
+    device_timeout: float = 0.100
+    auto_recover: bool = False
+    control_rate_hz: float = 500.0
+    diagnostics_period: float = 1.0
+    allow_unstamped_commands: bool = False
+    autostart: bool = False
+
+    def validate(self) -> DriverParams:
+        """Return self or raise :class:`ConfigError` naming the bad value."""
+        if self.can_interface not in can.VALID_INTERFACES:
+            raise ConfigError(f"can_interface={self.can_interface!r} is not a python-can interface "
+                              f"({', '.join(sorted(can.VALID_INTERFACES))})")
+        if not self.can_channel.strip():
+            raise ConfigError("can_channel must not be empty")
+        for name, lo, hi in (("command_timeout", 0.001, 1.0), ("device_timeout", 0.005, 10.0),
+                             ("control_rate_hz", 1.0, 2000.0), ("diagnostics_period", 0.05, 60.0)):
+            value = getattr(self, name)
+            if not (math.isfinite(value) and lo <= value <= hi):
+                raise ConfigError(f"{name}={value!r} must be in [{lo}, {hi}]")
+        if not 10_000 <= self.bitrate <= 1_000_000:
+            raise ConfigError(f"bitrate={self.bitrate!r} must be in [10000, 1000000] bit/s")
+        period = 1.0 / self.control_rate_hz
+        if self.command_timeout < period:
+            raise ConfigError(f"command_timeout={self.command_timeout!r} s is shorter than one control period "
+                              f"({period:.4g} s at control_rate_hz={self.control_rate_hz!r})")
+        if self.device_timeout < 2.0 * period:
+            raise ConfigError(f"device_timeout={self.device_timeout!r} s is shorter than two control periods "
+                              f"({2 * period:.4g} s)")
+        if self.device_table:
+            load_device_table(self.device_table)  # raises DeviceConfigError naming the problem
+        return self
+
+
+def _fp(lo: float, hi: float) -> list[FloatingPointRange]:
+    return [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
+
+
+_DESCRIPTIONS: dict[str, tuple[str, Any]] = {
+    "can_interface": ("python-can interface (socketcan on the robot; virtual in tests). At configure.", None),
+    "can_channel": ("python-can channel, e.g. can0. At configure.", None),
+    "bitrate": ("bit/s; the bus budget basis (socketcan: set the real bitrate with ip link). At configure.",
+                [IntegerRange(from_value=10_000, to_value=1_000_000, step=1)]),
+    "device_table": ("path of the device table YAML; empty: config/devices.yaml. At configure.", None),
+    "command_timeout": ("s, watchdog: an actuator without a fresh effort_command gets zero torque. At configure.",
+                        _fp(0.001, 1.0)),
+    "device_timeout": ("s, a device silent this long while enabled is a latched fault. At configure.",
+                       _fp(0.005, 10.0)),
+    "auto_recover": ("recover from bus-off with exponential backoff without ~/recover. At configure.", None),
+    "control_rate_hz": ("Hz, watchdog tick rate and bus-budget basis. At configure.", _fp(1.0, 2000.0)),
+    "diagnostics_period": ("s between periodic /diagnostics messages. At configure.", _fp(0.05, 60.0)),
+    "allow_unstamped_commands": ("accept effort_command messages with a zero stamp. At configure.", None),
+    "autostart": ("configure and activate at start. Read once, at start.", None),
+}
+
+
+def stamp_msg(ns: int) -> Time:
+    """builtin_interfaces/Time of an integer ns time."""
+    return Time(sec=int(ns // NS_PER_S), nanosec=int(ns % NS_PER_S))
+
+
+def joint_state_msg(sample: JointSample) -> JointState:
+    """sensor_msgs/JointState of a complete joint sample."""
+    msg = JointState()
+    msg.header.stamp = stamp_msg(sample.stamp_ns)
+    msg.name = list(sample.names)
+    msg.position = list(sample.position)
+    msg.velocity = list(sample.velocity)
+    msg.effort = list(sample.effort)
+    return msg
+
+
+def imu_msg(sample: GyroSample) -> Imu:
+    """sensor_msgs/Imu of a gyro sample: angular velocity z only (orientation and acceleration absent)."""
+    msg = Imu()
+    msg.header.stamp = stamp_msg(sample.stamp_ns)
+    msg.header.frame_id = sample.link
+    msg.angular_velocity.z = float(sample.rate)
+    msg.angular_velocity_covariance = [float(v) for v in sample.covariance]
+    msg.orientation_covariance = [-1.0] + [0.0] * 8
+    msg.linear_acceleration_covariance = [-1.0] + [0.0] * 8
+    return msg
+
+
+def diagnostic_array(statuses: list[dict[str, Any]], stamp_ns: int) -> DiagnosticArray:
+    """diagnostic_msgs/DiagnosticArray of DriverCore-style plain-dict statuses."""
+    arr = DiagnosticArray()
+    arr.header.stamp = stamp_msg(stamp_ns)
+    for d in statuses:
+        st = DiagnosticStatus()
+        st.level = bytes([int(d["level"])])
+        st.name = str(d["name"])
+        st.message = str(d["message"])
+        st.hardware_id = str(d["hardware_id"])
+        st.values = [KeyValue(key=str(k), value=str(v)) for k, v in d["values"].items()]
+        arr.status.append(st)
+    return arr
+
+
+class DriverStats:
+    """Node-side counters and the frame -> publication latency window (thread-safe)."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self.counts: dict[str, int] = dict.fromkeys(
+            ("joint_states_published", "imu_published", "publish_errors", "rx_errors", "handler_errors",
+             "tx_errors", "tick_overruns", "tick_errors", "bus_resets", "diagnostics_published"), 0)
+        self.publish_latency_ns: deque[int] = deque(maxlen=LATENCY_WINDOW)
+        self.wire_latency_ns: deque[int] = deque(maxlen=LATENCY_WINDOW)
+
+    def add(self, key: str, n: int = 1) -> None:
+        with self._lock:
+            self.counts[key] += n
+
+    def latency(self, ns: int, wire_ns: int | None) -> None:
+        with self._lock:
+            self.publish_latency_ns.append(ns)
+            if wire_ns is not None:
+                self.wire_latency_ns.append(wire_ns)
+
+    def snapshot(self) -> tuple[dict[str, int], list[int], list[int]]:
+        with self._lock:
+            return dict(self.counts), list(self.publish_latency_ns), list(self.wire_latency_ns)
+
+    def reset_latency(self) -> None:
+        with self._lock:
+            self.publish_latency_ns.clear()
+            self.wire_latency_ns.clear()
+
+
+def _pct_us(values: list[int], p: float) -> str:
+    return f"{np.percentile(values, p) / 1e3:.1f}" if values else "n/a"
+
+
+class DriverNode(LifecycleNode):
+    """The CAN driver as a lifecycle node (see the module docstring)."""
+
+    def __init__(self, node_name: str = "driver", **kwargs: Any) -> None:
+        super().__init__(node_name, **kwargs)
+        defaults = DriverParams()
+        for f in fields(DriverParams):
+            desc, rng = _DESCRIPTIONS[f.name]
+            d = ParameterDescriptor(name=f.name, description=desc)
+            if rng is not None:
+                if isinstance(rng[0], FloatingPointRange):
+                    d.floating_point_range = rng
+                else:
+                    d.integer_range = rng
+            self.declare_parameter(f.name, getattr(defaults, f.name), d)
+        try:
+            self.params = self._params_from({}).validate()
+        except (FivebarError, TypeError, ValueError) as err:
+            raise ConfigError(f"{node_name}: invalid parameter: {err}") from None
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+
+        self.group = MutuallyExclusiveCallbackGroup()
+        self.stats = DriverStats()
+        self.core: DriverCore | None = None
+        self.table: DeviceTable | None = None
+        self._bus: can.BusABC | None = None
+        self._tx_lock = threading.RLock()
+        self._stop = threading.Event()
+        self._threads: list[threading.Thread] = []
+        self._publishing = False
+        self._state_label = "unconfigured"
+        self._pub_joints: Any = None
+        self._pub_imu: Any = None
+        self._pub_diag: Any = None
+        self._sub_cmd: Any = None
+        self._services: list[Any] = []
+        self._timer_diag: Any = None
+        self._diag_gc: Any = None
+        self._diag_signature: tuple[Any, ...] | None = None
+        self._diag_pending = False
+        self._diag_last_change_ns = 0
+        self._last_bus_state: can.BusState | None = None
+        self._next_state_poll_ns = 0
+        self.last_recovery = ""
+        self._torn_down = True
+
+    # --- parameters ----------------------------------------------------------------------------
+
+    def _params_from(self, changes: dict[str, Any]) -> DriverParams:
+        values: dict[str, Any] = {}
+        for f in fields(DriverParams):
+            values[f.name] = changes[f.name] if f.name in changes else self.get_parameter(f.name).value
+        return DriverParams(**values)
+
+    def _on_set_parameters(self, params: list[Any]) -> SetParametersResult:
+        changes = {p.name: p.value for p in params if p.name in _DESCRIPTIONS}
+        if not changes:
+            return SetParametersResult(successful=True)
+        try:
+            candidate = self._params_from(changes).validate()
+        except (FivebarError, TypeError, ValueError) as err:
+            return SetParametersResult(successful=False, reason=str(err))
+        self.params = candidate
+        if self._state_label in ("inactive", "active"):
+            self.get_logger().info(f"parameters {sorted(changes)} take effect at the next configure")
+        return SetParametersResult(successful=True)
+
+    # --- lifecycle -----------------------------------------------------------------------------
+
+    def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
+        try:
+            return self._configure()
+        except Exception:  # noqa: BLE001 - rclpy would swallow it; log, then errorprocessing
+            self.get_logger().error(f"configure raised:\n{traceback.format_exc()}")
+            return TransitionCallbackReturn.ERROR
+
+    def _configure(self) -> TransitionCallbackReturn:
+        p = self.params
+        log = self.get_logger()
+        try:
+            table = load_device_table(p.device_table or None)
+            table = replace(
+                table,
+                bus=BusConfig(interface=p.can_interface, channel=p.can_channel, bitrate=p.bitrate),
+                driver=replace(table.driver, control_rate=p.control_rate_hz, command_timeout=p.command_timeout,
+                               device_timeout=p.device_timeout, auto_recover=p.auto_recover),
+            )
+            core = DriverCore(table, command_timeout=p.command_timeout, device_timeout=p.device_timeout,
+                              auto_recover=p.auto_recover, allow_zero_stamp=p.allow_unstamped_commands)
+        except FivebarError as err:
+            log.error(f"configure failed: {err}")
+            return TransitionCallbackReturn.FAILURE
+        budget = core.bus_budget(p.control_rate_hz, p.bitrate)
+        log.info(f"{budget.summary()} at {p.control_rate_hz:g} Hz, {len(budget.frames)} periodic frames")
+        if budget.warning:
+            log.warning(f"bus budget above 50%: {budget.summary()}")
+        try:
+            bus = self._open_bus(p)
+        except Exception as err:  # noqa: BLE001 - python-can raises many types for a missing device
+            log.error(f"configure failed: cannot open CAN bus {p.can_interface}:{p.can_channel}: {err}")
+            return TransitionCallbackReturn.FAILURE
+        if p.can_interface == "socketcan":
+            log.info("socketcan: the bitrate is the interface's (ip link set ... type can bitrate ... "
+                     "restart-ms 100); the bitrate parameter only feeds the bus budget")
+        self.table, self.core, self._bus = table, core, bus
+        self.stats = DriverStats()
+        self.last_recovery = ""
+        self._diag_signature = None
+        self._last_bus_state = None
+
+        g = self.group
+        self._pub_joints = self.create_lifecycle_publisher(JointState, "joint_states", SENSOR_QOS, callback_group=g)
+        self._pub_imu = self.create_lifecycle_publisher(Imu, "imu/data_raw", SENSOR_QOS, callback_group=g)
+        self._pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS, callback_group=g)
+        self._sub_cmd = self.create_subscription(JointState, "effort_command", self._on_command, COMMAND_QOS,
+                                                 callback_group=g)
+        self._services = [
+            self.create_service(Trigger, "~/clear_faults", self._on_clear_faults, callback_group=g),
+            self.create_service(Trigger, "~/recover", self._on_recover, callback_group=g),
+        ]
+        self._timer_diag = self.create_timer(p.diagnostics_period, self.publish_diagnostics, callback_group=g)
+        self._diag_gc = self.create_guard_condition(self.publish_diagnostics, callback_group=g)
+
+        self._stop.clear()
+        self._torn_down = False
+        self._threads = [
+            threading.Thread(target=self._reader_loop, name="driver-can-reader", daemon=True),
+            threading.Thread(target=self._tick_loop, name="driver-tick", daemon=True),
+        ]
+        for t in self._threads:
+            t.start()
+        self._state_label = "inactive"
+        devices = ", ".join(f"{d.name} ({d.protocol} {d.kind.value})" for d in table.devices.values())
+        log.info(f"configured: {p.can_interface}:{p.can_channel}, {devices}; command_timeout "
+                 f"{p.command_timeout:g} s, device_timeout {p.device_timeout:g} s, auto_recover {p.auto_recover}")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        try:
+            core = self.core
+            assert core is not None
+            now = self.now_ns()
+            with self._tx_lock:
+                self._send(core.enable_frames(now), now)
+            ret = super().on_activate(state)
+            self._publishing = True
+            self._state_label = "active"
+            streaming = {d.name for d in core.table.devices.values() if not d.is_actuator}  # actuators reply
+            unheard = [d["name"].split(": ", 1)[-1] for d in core.diagnostics(now)
+                       if d["values"].get("last_seen_age_s") == "never" and d["name"].split(": ", 1)[-1] in streaming]
+            if unheard:
+                self.get_logger().warning(f"activated, but never heard from {unheard} (device_timeout applies)")
+            self.get_logger().info("activated: actuators enabled (zero torque until the first effort_command)")
+            self._request_diagnostics()
+            return ret
+        except Exception:  # noqa: BLE001
+            self.get_logger().error(f"activate raised:\n{traceback.format_exc()}")
+            return TransitionCallbackReturn.ERROR
+
+    def on_deactivate(self, state: LifecycleState) -> TransitionCallbackReturn:
+        try:
+            self._publishing = False
+            self.safe_stop("deactivate")
+            self._state_label = "inactive"
+            self._request_diagnostics()
+            return super().on_deactivate(state)
+        except Exception:  # noqa: BLE001
+            self.get_logger().error(f"deactivate raised:\n{traceback.format_exc()}")
+            return TransitionCallbackReturn.ERROR
+
+    def on_cleanup(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._teardown("cleanup")
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_shutdown(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self._teardown("shutdown")
+        self._state_label = "finalized"
+        return TransitionCallbackReturn.SUCCESS
+
+    def on_error(self, state: LifecycleState) -> TransitionCallbackReturn:
+        self.get_logger().error(f"error processing from {state.label}: motors disabled, bus closed")
+        self._teardown("error")
+        return TransitionCallbackReturn.SUCCESS
+
+    def destroy_node(self) -> None:
+        """Zero torque + disable and close the bus before the ROS entities go."""
+        self._teardown("destroy")
+        super().destroy_node()
+
+    # --- safe stop -----------------------------------------------------------------------------
+
+    def safe_stop(self, reason: str) -> bool:
+        """Send zero torque then disable to every actuator (no ROS needed). True if sent."""
+        core, bus = self.core, self._bus
+        if core is None or bus is None:
+            return False
+        with self._tx_lock:
+            now = self.now_ns()
+            frames = core.disable_frames()
+            sent = self._send(frames, now)
+        try:
+            self.get_logger().info(f"{reason}: zero torque + disable sent ({sent}/{len(frames)} frames)")
+        except Exception:  # noqa: BLE001 - logging after the context is gone
+            pass
+        return sent == len(frames)
+
+    def _teardown(self, reason: str) -> None:
+        if self._torn_down:
+            return
+        self._publishing = False
+        self.safe_stop(reason)
+        self._torn_down = True
+        self._stop.set()
+        for t in self._threads:
+            if t is not threading.current_thread():
+                t.join(timeout=2.0)
+        self._threads = []
+        with self._tx_lock:
+            bus, self._bus = self._bus, None
+            if bus is not None:
+                try:
+                    bus.shutdown()
+                except Exception:  # noqa: BLE001
+                    pass
+        for timer in (self._timer_diag,):
+            if timer is not None:
+                self.destroy_timer(timer)
+        if self._diag_gc is not None:
+            self.destroy_guard_condition(self._diag_gc)
+        for srv in self._services:
+            self.destroy_service(srv)
+        if self._sub_cmd is not None:
+            self.destroy_subscription(self._sub_cmd)
+        for pub in (self._pub_joints, self._pub_imu):
+            if pub is not None:
+                self.destroy_lifecycle_publisher(pub)
+        if self._pub_diag is not None:
+            self.destroy_publisher(self._pub_diag)
+        self._timer_diag = self._diag_gc = self._sub_cmd = None
+        self._pub_joints = self._pub_imu = self._pub_diag = None
+        self._services = []
+        self._state_label = "unconfigured"
+
+    # --- bus -----------------------------------------------------------------------------------
+
+    @staticmethod
+    def _open_bus(p: DriverParams) -> can.BusABC:
+        kwargs: dict[str, Any] = {"receive_own_messages": False}
+        if p.can_interface == "socketcan":
+            kwargs["ignore_rx_error_frames"] = False  # error frames give the bus state
+        else:
+            kwargs["bitrate"] = p.bitrate
+        return can.Bus(interface=p.can_interface, channel=p.can_channel, **kwargs)
+
+    def _send(self, frames: list[can.Message], now_ns: int) -> int:
+        """Send ``frames`` in order (caller holds ``_tx_lock``); failures are counted. Returns the number sent."""
+        bus = self._bus
+        if bus is None or not frames:
+            return 0
+        sent = 0
+        for msg in frames:
+            try:
+                bus.send(msg, timeout=TX_TIMEOUT)
+                sent += 1
+            except (can.CanError, OSError, ValueError) as exc:
+                self.stats.add("tx_errors")
+                if self.core is not None:
+                    self.core.on_send_error(exc, now_ns)
+                self._warn(f"CAN send failed (id 0x{msg.arbitration_id:03X}): {exc}")
+        return sent
+
+    def _reset_bus(self) -> tuple[bool, str]:
+        """Restart (socketcan: netlink via ip, where permitted) and reopen the bus."""
+        p = self.params if self.table is None else replace(
+            self.params, can_interface=self.table.bus.interface, can_channel=self.table.bus.channel,
+            bitrate=self.table.bus.bitrate)
+        notes = []
+        with self._tx_lock:
+            old, self._bus = self._bus, None
+            if old is not None:
+                try:
+                    old.shutdown()
+                except Exception:  # noqa: BLE001
+                    pass
+            if p.can_interface == "socketcan":
+                notes.append(_socketcan_restart(p.can_channel))
+            try:
+                self._bus = self._open_bus(p)
+            except Exception as err:  # noqa: BLE001
+                return False, f"; reopen failed: {err}"
+        self.stats.add("bus_resets")
+        return True, "; bus reopened" + ("; " + "; ".join(notes) if notes else "")
+
+    def _recover(self, now_ns: int, manual: bool) -> tuple[bool, str]:
+        core = self.core
+        if core is None:
+            return False, "not configured"
+        decision = core.recover(now_ns, manual=manual)
+        if not decision.reset_bus:
+            return decision.message.startswith("bus is active"), decision.message
+        ok, detail = self._reset_bus()
+        self.last_recovery = decision.message + detail
+        self._warn(f"{'manual' if manual else 'automatic'} recovery: {self.last_recovery}", throttle=False)
+        return ok, self.last_recovery
+
+    # --- threads -------------------------------------------------------------------------------
+
+    def _reader_loop(self) -> None:
+        while not self._stop.is_set():
+            bus = self._bus
+            if bus is None:
+                self._stop.wait(RX_POLL)
+                continue
+            try:
+                msg = bus.recv(timeout=RX_POLL)
+            except Exception as exc:  # noqa: BLE001 - a closed or failing bus
+                if self._stop.is_set():
+                    break
+                if bus is not self._bus:
+                    continue  # replaced by a reset meanwhile
+                self.stats.add("rx_errors")
+                self._warn(f"CAN receive failed: {exc}")
+                self._stop.wait(0.01)
+                continue
+            if msg is None:
+                continue
+            now = self.now_ns()
+            try:
+                self._on_frame(msg, now)
+            except Exception:  # noqa: BLE001 - one bad frame must not stop the reader
+                self.stats.add("handler_errors")
+                self._warn(f"frame handling failed:\n{traceback.format_exc()}")
+
+    def _on_frame(self, msg: can.Message, now: int) -> None:
+        core = self.core
+        if core is None:
+            return
+        kind = core.on_frame(msg, now)
+        if kind == "joint":
+            sample = core.complete_sample()
+            if sample is not None and self._publishing:
+                self._publish(self._pub_joints, joint_state_msg(sample), "joint_states_published", sample.stamp_ns, msg)
+        elif kind == "gyro":
+            gyro = core.gyro_sample()
+            if gyro is not None and self._publishing:
+                self._publish(self._pub_imu, imu_msg(gyro), "imu_published", None, msg)
+
+    def _publish(self, pub: Any, ros_msg: Any, counter: str, stamp_ns: int | None, frame: can.Message) -> None:
+        if pub is None:
+            return
+        try:
+            pub.publish(ros_msg)
+        except Exception as exc:  # noqa: BLE001 - e.g. the context shut down by a signal
+            self.stats.add("publish_errors")
+            self._warn(f"publish failed: {exc}")
+            return
+        self.stats.add(counter)
+        if stamp_ns is not None:
+            done = self.now_ns()
+            wire = None
+            if frame.timestamp:
+                wire = done - int(frame.timestamp * NS_PER_S)
+            self.stats.latency(done - stamp_ns, wire)
+
+    def _tick_loop(self) -> None:
+        period = 1.0 / self.params.control_rate_hz
+        next_t = time.monotonic()
+        while not self._stop.is_set():
+            now = self.now_ns()
+            core = self.core
+            try:
+                if core is not None:
+                    with self._tx_lock:
+                        self._send(core.tick(now), now)
+                    if core.recovery_due(now):
+                        self._recover(now, manual=False)
+                    self._poll_bus_state(core, now)
+                    self._check_diagnostics_change(core, now)
+            except Exception:  # noqa: BLE001 - the watchdog thread must keep running
+                self.stats.add("tick_errors")
+                self._warn(f"tick failed:\n{traceback.format_exc()}")
+            next_t += period
+            delay = next_t - time.monotonic()
+            if delay < -period:
+                self.stats.add("tick_overruns")
+                next_t = time.monotonic()
+            elif delay > 0.0:
+                self._stop.wait(delay)
+
+    def _poll_bus_state(self, core: DriverCore, now: int) -> None:
+        """Interfaces that report a controller state (pcan, kvaser, ...) feed it to the core on change."""
+        bus = self._bus
+        if bus is None or now < self._next_state_poll_ns or type(bus).state is can.BusABC.state:
+            return
+        self._next_state_poll_ns = now + BUS_STATE_POLL_NS
+        try:
+            state = bus.state
+        except Exception:  # noqa: BLE001
+            return
+        if state != self._last_bus_state:
+            self._last_bus_state = state
+            core.set_bus_state(state, now)
+
+    # --- diagnostics ---------------------------------------------------------------------------
+
+    def _check_diagnostics_change(self, core: DriverCore, now: int) -> None:
+        signature = (self._state_label, core.enabled, core.bus_health, tuple(core.fault_reasons()),
+                     core.watchdog_active(now))
+        if signature != self._diag_signature:
+            self._diag_signature = signature
+            self._diag_pending = True
+        if self._diag_pending and now - self._diag_last_change_ns >= DIAG_MIN_INTERVAL_NS:
+            self._diag_pending = False
+            self._diag_last_change_ns = now
+            self._request_diagnostics()
+
+    def _request_diagnostics(self) -> None:
+        gc = self._diag_gc
+        if gc is not None:
+            try:
+                gc.trigger()
+            except Exception:  # noqa: BLE001 - destroyed or context gone
+                pass
+
+    def node_status(self, now: int) -> dict[str, Any]:
+        """The node's own diagnostics status (plain dict, like DriverCore's)."""
+        counts, latency, wire = self.stats.snapshot()
+        threads_ok = all(t.is_alive() for t in self._threads) and bool(self._threads)
+        if not threads_ok and not self._torn_down:
+            level, message = 2, "a driver thread died: restart the node"
+        elif counts["tx_errors"] or counts["rx_errors"]:
+            level, message = 1, f"{self._state_label}; CAN tx errors {counts['tx_errors']}, rx errors {counts['rx_errors']}"
+        else:
+            level, message = 0, self._state_label
+        bus = self.table.bus if self.table is not None else BusConfig()
+        values: dict[str, Any] = {
+            "lifecycle_state": self._state_label,
+            "publishing": str(self._publishing).lower(),
+            **counts,
+            "frame_to_publish_latency_median_us": _pct_us(latency, 50),
+            "frame_to_publish_latency_p99_us": _pct_us(latency, 99),
+            "wire_to_publish_latency_median_us": _pct_us(wire, 50),
+            "threads_alive": str(threads_ok).lower(),
+            "last_recovery": self.last_recovery or "none",
+        }
+        return {"name": "fivebar_driver: node", "hardware_id": f"{bus.interface}:{bus.channel}", "level": level,
+                "message": message, "values": values}
+
+    def publish_diagnostics(self) -> None:
+        """Publish DriverCore's statuses and the node's (executor thread: timer and guard condition)."""
+        core, pub = self.core, self._pub_diag
+        if core is None or pub is None:
+            return
+        now = self.now_ns()
+        statuses = core.diagnostics(now) + [self.node_status(now)]
+        pub.publish(diagnostic_array(statuses, now))
+        self.stats.add("diagnostics_published")
+
+    # --- callbacks -----------------------------------------------------------------------------
+
+    def _on_command(self, msg: JointState) -> None:
+        core = self.core
+        if core is None:
+            return
+        now = self.now_ns()
+        stamp = int(msg.header.stamp.sec) * NS_PER_S + int(msg.header.stamp.nanosec)
+        accepted = core.counters["commands_accepted"]
+        with self._tx_lock:
+            self._send(core.command_frames(list(msg.name), list(msg.effort), stamp, now), now)
+        if core.counters["commands_accepted"] == accepted and self._publishing:
+            self._warn(f"effort_command rejected: {core.last_rejection}")
+
+    def _on_clear_faults(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        core = self.core
+        if core is None:
+            response.success, response.message = False, "not configured"
+            return response
+        now = self.now_ns()
+        before = core.fault_reasons()
+        with self._tx_lock:
+            frames = core.clear_faults(now)
+            self._send(frames, now)
+        after = core.fault_reasons()
+        response.success = True
+        response.message = (f"cleared {len(before)} fault(s) ({'; '.join(before) or 'none'}); {len(frames)} "
+                            f"CLEAR_FAULTS frames sent; still present: {'; '.join(after) or 'none'}")
+        self.get_logger().info(f"~/clear_faults: {response.message}")
+        self._request_diagnostics()
+        return response
+
+    def _on_recover(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
+        ok, message = self._recover(self.now_ns(), manual=True)
+        response.success, response.message = ok, message
+        self._request_diagnostics()
+        return response
+
+    # --- helpers -------------------------------------------------------------------------------
+
+    def now_ns(self) -> int:
+        """The node clock, ns (the one clock of receive times, stamps and timeouts)."""
+        return self.get_clock().now().nanoseconds
+
+    def _warn(self, text: str, throttle: bool = True) -> None:
+        try:
+            if throttle:
+                self.get_logger().warning(text, throttle_duration_sec=1.0)
+            else:
+                self.get_logger().warning(text)
+        except Exception:  # noqa: BLE001 - logging after the context is gone
+            pass
+
+
+def _socketcan_restart(channel: str) -> str:
+    """``ip link set <channel> type can restart`` (needs CAP_NET_ADMIN); returns what happened."""
+    try:
+        done = subprocess.run(["ip", "link", "set", channel, "type", "can", "restart"], capture_output=True,
+                              text=True, timeout=2.0, check=False)
+    except (OSError, subprocess.TimeoutExpired) as err:
+        return f"ip link restart not run ({err}); relying on restart-ms"
+    if done.returncode != 0:
+        return f"ip link restart failed ({done.stderr.strip() or done.returncode}); relying on restart-ms"
+    return "ip link restart done"
+
+
+def _install_sigterm_fallback() -> None:
+    """rclpy's default handlers turn SIGTERM into an external shutdown; if they were not installed
+    for SIGTERM, raise KeyboardInterrupt in the main thread instead (the same way out of spin)."""
+    from rclpy.signals import SignalHandlerOptions, get_current_signal_handlers_options
+
+    if get_current_signal_handlers_options() in (SignalHandlerOptions.ALL, SignalHandlerOptions.SIGTERM):
+        return
+
+    def handler(signum: int, frame: object) -> None:
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    signal.signal(signal.SIGTERM, handler)
+
+
+def main(args: list[str] | None = None) -> None:
+    """``ros2 run fivebar_ros driver``: spin the node; every way out leaves the motors disabled."""
+    # The reader thread shares the GIL with the executor: a short switch interval bounds how long a
+    # received frame waits for it (the default 5 ms would be 2.5 control periods).
+    sys.setswitchinterval(0.0005)
+    rclpy.init(args=args)
+    _install_sigterm_fallback()
+    node: DriverNode | None = None
+    try:
+        node = DriverNode()
+        atexit.register(node.safe_stop, "exit")
+        if node.params.autostart:
+            if node.trigger_configure() != TransitionCallbackReturn.SUCCESS:
+                node.get_logger().error("autostart: configure failed; staying unconfigured")
+            elif node.trigger_activate() != TransitionCallbackReturn.SUCCESS:
+                node.get_logger().error("autostart: activate failed")
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()  # zero torque + disable, threads, bus, then the ROS entities
+            atexit.unregister(node.safe_stop)
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    main()
