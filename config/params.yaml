@@ -27,6 +27,8 @@ mock_driver:
     start_delay: 1.5                    # s frozen after activation (the estimator needs 1 s at rest)
     wait_for_release: false             # fivebar-trial: true, and it calls ~/release when all is ready
     diagnostics_period: 1.0             # s
+    clock: "thread"                     # thread (dedicated loop, default) | timers (rclpy timers)
+    realtime_priority: 0                # SCHED_FIFO of the clock thread (0: off); fivebar-trial uses chrt -f
 
 controller:
   ros__parameters:
@@ -48,4 +50,21 @@ controller:
     contact_case: ""                    # "": from the estimator; otherwise a fixed case of cases.yaml
     slope: 0.0                          # rad, floor slope of the model
     rate_hz: 500.0                      # Hz (holds 1000)
+    autostart: false                    # configure + activate at start; the tests and trials pass autostart:=true
+
+driver:
+  ros__parameters:
+    # fivebar_ros/nodes/driver.py; every value is read at the next configure (a set while configured
+    # is validated and stored). Timing defaults as config/devices.yaml's driver section.
+    can_interface: "socketcan"          # python-can interface (tests and demos: virtual; never udp_multicast)
+    can_channel: "can0"
+    bitrate: 1000000                    # bit/s, bus-budget basis (socketcan: set with ip link ... bitrate)
+    device_table: ""                    # "": the installed config/devices.yaml
+    command_timeout: 0.020              # s, watchdog: no fresh effort_command -> zero torque (>= 1 period)
+    device_timeout: 0.100               # s, a device silent this long while enabled: latched fault (>= 2 periods)
+    auto_recover: false                 # bus-off recovery with backoff without ~/recover
+    control_rate_hz: 500.0              # Hz, watchdog tick and bus budget
+    diagnostics_period: 1.0             # s (/diagnostics also on change, at most every 50 ms)
+    allow_unstamped_commands: false     # accept effort_command with a zero stamp
+    realtime_priority: 0                # SCHED_FIFO of the tick and reader threads (0: off)
     autostart: false                    # configure + activate at start; the tests and trials pass autostart:=true

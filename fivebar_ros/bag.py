@@ -19,7 +19,7 @@ import os
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import yaml
@@ -34,7 +34,7 @@ from fivebar_ros.topics import CUSTOM_TYPES
 
 PACKAGE = "fivebar_ros"
 #: rosbag2 metadata format version written (Jazzy writes 9)
-BAG_VERSION = 9
+BAG_VERSION: Literal[9] = 9
 #: key of the bag's custom_data entry holding the trial settings (JSON)
 TRIAL_KEY = "fivebar_trial"
 

@@ -126,12 +126,15 @@ def _default_model() -> RobotModel:
 class EmulatorEvent:
     """One frame a device acted on: ``kind`` is enable, disable, clear_faults, timeout_config,
     torque, set_zero or ignored; ``value`` the torque (device N.m; 0 for ZERO_TORQUE; MIT: the
-    feed-forward torque) or the timeout (s)."""
+    feed-forward torque) or the timeout (s). ``t`` is when the emulator handled it
+    (``time.monotonic()``), ``wire`` the frame's bus timestamp (``time.time()`` base; the virtual
+    interface stamps the sender's send time, socketcan the kernel's receive time)."""
 
     t: float
     device: str
     kind: str
     value: float = 0.0
+    wire: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -309,6 +312,7 @@ class RobotEmulator:
         self._bus_off_until_restart = True
         self._bus_off_queues: set[int] = set()
         self._last_step = 0.0
+        self._rx_wire = 0.0
 
     # --- lifecycle -------------------------------------------------------------------------
 
@@ -532,7 +536,7 @@ class RobotEmulator:
         return value
 
     def _event(self, emu: _Emu, kind: str, value: float = 0.0) -> None:
-        self._events.append(EmulatorEvent(time.monotonic(), emu.device.name, kind, float(value)))
+        self._events.append(EmulatorEvent(time.monotonic(), emu.device.name, kind, float(value), self._rx_wire))
 
     # --- internals: the loop ---------------------------------------------------------------
 
@@ -646,6 +650,7 @@ class RobotEmulator:
 
     def _on_frame(self, msg: can.Message, now: float) -> None:
         self.frames_received += 1
+        self._rx_wire = float(msg.timestamp)
         if self._bus_off or msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id:
             return
         emu = self._rx.get(msg.arbitration_id)

@@ -193,9 +193,15 @@ def offline_reference(trial: dict[str, Any], duration: float | None = None):  # 
     return sim.run(np.asarray(trial["q0"], dtype=float), np.asarray(trial["qd0"], dtype=float))
 
 
+#: s before the first end event (landing, fall-back) of either run where the phi_G comparison stops:
+#: near an impact phi_G moves fast and a few ms of event timing dominate; the event times are
+#: compared instead (``offline_end_time``)
+END_MARGIN = 0.05
+
+
 def compare_offline(data: TrialData, log: Any) -> dict[str, Any]:
     """phi_G of the trial (ground truth, else estimate) against the offline run, on the offline
-    run's grid up to the first end event of either (deg)."""
+    run's grid up to :data:`END_MARGIN` s before the first end event of either (deg)."""
     name, s = data.phi_g_source
     if s is None or not len(s) or log is None:
         return {}
@@ -203,15 +209,27 @@ def compare_offline(data: TrialData, log: Any) -> dict[str, Any]:
     pg_sim = np.asarray(log.phi_g)
     ends = [t for t, e in log.events if e in ("landed", "fell_back", "lift_off", "slip")]
     t_end = min([t_sim[-1], *ends])
+    # the trial's samples in its first contact case only (phi_G jumps at a landing: no interpolation
+    # across it), up to its last such sample
+    after = s.t >= 0.0
+    if not after.any():
+        return {}
+    cases = s.values["contact_case"]
+    ok = (cases == cases[after][0]) & np.isfinite(s.values["phi_g"])
+    if "valid" in s.values:
+        ok &= s.values["valid"].astype(bool)
     trial_end = _case_change(s)
     if trial_end is not None:
-        t_end = min(t_end, trial_end)
-    t_end = min(t_end, float(s.t[-1]))
+        ok &= s.t < trial_end
+    if ok.sum() < 2:
+        return {}
+    t_end = min(t_end, float(s.t[ok][-1]))
+    fell = s.t[ok & (s.values["phi"] <= math.radians(0.05))] if "phi" in s.values else np.array([])
+    fell = fell[fell > 0.05]
+    if ends or trial_end is not None or len(fell):
+        t_end = min(t_end, *(ends or [math.inf]), trial_end or math.inf, *(fell[:1] if len(fell) else [math.inf]))
+        t_end -= END_MARGIN
     m = (t_sim >= 0.0) & (t_sim <= t_end)
-    if "valid" in s.values:
-        ok = s.values["valid"].astype(bool) & np.isfinite(s.values["phi_g"])
-    else:
-        ok = np.isfinite(s.values["phi_g"])
     if m.sum() < 2 or ok.sum() < 2:
         return {}
     pg_trial = np.interp(t_sim[m], s.t[ok], s.values["phi_g"][ok])
@@ -220,7 +238,10 @@ def compare_offline(data: TrialData, log: Any) -> dict[str, Any]:
             "rms_deg": float(np.sqrt(np.mean(err * err))),
             "offline_max_phi_g_deg": float(np.max(pg_sim) * DEG),
             "offline_passed_90": bool(np.max(pg_sim) > math.pi / 2),
-            "offline_end": next((e for _, e in log.events if e != "singular"), "duration")}
+            "offline_end": next((e for _, e in log.events if e != "singular"), "duration"),
+            "offline_end_time": float(next((t for t, e in log.events if e != "singular"), t_sim[-1])),
+            "offline_switch_time": next((float(t) for t, mo in zip(log.t, log.mode, strict=True) if mo == "shape"),
+                                        None)}
 
 
 def summarize(data: TrialData, offline: bool = True) -> dict[str, Any]:
@@ -250,7 +271,8 @@ def summarize(data: TrialData, offline: bool = True) -> dict[str, Any]:
             out["fell_back_time"] = _first(s.t, fell)
     if data.truth is not None and data.estimate is not None and len(data.estimate) and len(data.truth):
         e, g = data.estimate, data.truth
-        end = _case_change(g)
+        ends_g = [v for v in (_case_change(g), out.get("fell_back_time")) if v is not None]
+        end = min(ends_g) if ends_g else None  # the rolling step (see rolling_step_end)
         ok = e.values["valid"].astype(bool) & (e.t >= 0.0) & (e.t <= (end if end is not None else np.inf))
         ok &= (e.t >= g.t[0]) & (e.t <= g.t[-1])
         if ok.sum() > 1:
@@ -261,11 +283,15 @@ def summarize(data: TrialData, offline: bool = True) -> dict[str, Any]:
             if len(err):
                 out["estimate_phi_g_error_deg"] = {"max_abs": float(np.max(np.abs(err))),
                                                    "rms": float(np.sqrt(np.mean(err * err)))}
+    # the rolling step: from t0 to the landing or the fall-back (the robot rests after either)
+    ends = [v for v in (out.get("landing_time"), out.get("fell_back_time")) if v is not None]
+    t_end = min(ends) if ends else math.inf
+    out["rolling_step_end"] = t_end if ends else None
     if data.status is not None and len(data.status):
         st = data.status
         mode = st.values["mode"]
         out["switch_time"] = _first(st.t, (mode == "shape") & (st.t >= 0.0))
-        active = np.isin(mode, ACTIVE_MODES) & (st.t >= 0.0)
+        active = np.isin(mode, ACTIVE_MODES) & (st.t >= 0.0) & (st.t <= t_end)
         cond, lim = st.values["cond"], st.values["cond_limit"]
         okc = active & np.isfinite(cond)
         if okc.any():
@@ -283,14 +309,16 @@ def summarize(data: TrialData, offline: bool = True) -> dict[str, Any]:
     lim_c = ctrl.get("torque_limit")
     lim_d = trial.get("mock_driver", {}).get("torque_limit")
     out["torque_limit"] = {"controller": lim_c, "driver": lim_d}
-    if data.command is not None and len(data.command):
-        eff = data.command.values["effort"][data.command.t >= 0.0]
-        if len(eff):
-            out["peak_torque_commanded"] = [float(np.nanmax(np.abs(eff[:, i]))) for i in range(2)]
-    if data.measured is not None and len(data.measured):
-        eff = data.measured.values["effort"][data.measured.t >= 0.0]
-        if len(eff):
-            out["peak_torque_applied"] = [float(np.nanmax(np.abs(eff[:, i]))) for i in range(2)]
+    for key, series in (("commanded", data.command), ("applied", data.measured)):
+        if series is None or not len(series):
+            continue
+        during = (series.t >= 0.0) & (series.t <= t_end)
+        eff = series.values["effort"]
+        if during.any():
+            out[f"peak_torque_{key}"] = [float(np.nanmax(np.abs(eff[during, i]))) for i in range(2)]
+        after = series.t > t_end
+        if after.any():
+            out[f"peak_torque_{key}_after_step"] = float(np.nanmax(np.abs(eff[after])))
     peaks = out.get("peak_torque_commanded") or out.get("peak_torque_applied")
     out["peak_torque"] = max(peaks) if peaks else None
     if offline and trial and not trial.get("robot", False):
@@ -314,7 +342,8 @@ def summary_text(summary: dict[str, Any]) -> str:
              f"phi_G ({s.get('phi_g_source', '-')}): max {f(s.get('max_phi_g_deg'), '{:.2f}', ' deg')}, "
              f"passed 90 deg: {'yes' if s.get('passed_90') else 'no'} (at {f(s.get('t_passed_90'), unit=' s')})",
              f"switch to shape mode: {f(s.get('switch_time'), unit=' s')}; landing: "
-             f"{f(s.get('landing_time'), unit=' s')}; fell back: {f(s.get('fell_back_time'), unit=' s')}",
+             f"{f(s.get('landing_time'), unit=' s')}; fell back: {f(s.get('fell_back_time'), unit=' s')} "
+             "(figures below: the rolling step, t = 0 to the landing or the fall-back)",
              f"peak torque: {f(s.get('peak_torque'), unit=' N m')} (commanded "
              f"{s.get('peak_torque_commanded', '-')}, applied {s.get('peak_torque_applied', '-')}; limits "
              f"controller {s['torque_limit']['controller']}, driver {s['torque_limit']['driver']}); saturated "
@@ -401,6 +430,7 @@ def plot_torques(data: TrialData, path: Path, summary: dict[str, Any]) -> None:
         ax.legend(fontsize=7)
     ax.set_ylabel("cond")
     ax.set_xlabel("t [s]")
+    ax.set_xlim(left=-0.1)
     ax.grid(True, alpha=0.3)
     fig.suptitle("torques against their limits; condition number against cond_limit")
     fig.tight_layout()

@@ -73,7 +73,7 @@ def test_launch_records_the_suite_topics() -> None:
     assert not stray, f"topic literals in the launch file instead of fivebar_ros.topics: {stray}"
     # the same list fivebar-trial's recorder subscribes
     trial_src = (REPO / "fivebar_ros" / "cli" / "trial.py").read_text()
-    assert "Recorder(suite_topics(self.robot))" in trial_src
+    assert "Recorder(suite_topics(self.robot)" in trial_src
 
 
 def _published_topics() -> dict[str, set[str]]:

@@ -9,6 +9,12 @@ rclpy recorder subscribes every topic of the suite (:data:`fivebar_ros.topics.SU
 :mod:`fivebar_ros.bag` (MCAP, definitions embedded) into ``--out DIR/bag``; then plots and a summary
 (:mod:`fivebar_ros.trial_report`) go into ``--out DIR``, and the nodes' logs into ``DIR/logs``.
 
+Scheduling: where SCHED_FIFO is permitted (``--no-realtime`` turns it off) the mock driver's clock
+thread gets it (``realtime_priority:=10``); the trial process lowers its own priority (nice +5)
+after starting the nodes. On a loaded 2-core machine this keeps the simulated sensor stream regular
+(mock_bench measures it). The estimator gets ``max_sample_gap:=0.05`` unless the params file sets
+one (:data:`TRIAL_MAX_SAMPLE_GAP`).
+
 Sequence (mock): start the processes; configure+activate the lifecycle drivers; the mock driver
 (``wait_for_release:=true``) holds the plant frozen at the initial state while the estimator
 (``phi0:=initial_phi``) estimates the gyro bias; once the estimate is valid the controller is
@@ -54,6 +60,38 @@ PACKAGE = "fivebar_ros"
 AFTER_END = 0.3
 #: nice increment of the trial process (recorder) after the nodes are started
 RECORDER_NICE = 5
+#: the estimator's max_sample_gap in mock trials unless the params file sets one (s): this machine
+#: stalls even a SCHED_FIFO thread for up to ~20 ms every 5-20 s (a 1 ms sleeper measured 14-21 ms
+#: maxima per 20 s, idle or loaded), and the estimator drops its phi integral at a larger gap
+TRIAL_MAX_SAMPLE_GAP = 0.05
+#: SCHED_FIFO priority of the mock driver's clock thread with ``realtime`` (its realtime_priority).
+#: Only that thread (~0.4 core): the whole suite under SCHED_FIFO is ~1.7 cores of real-time load on
+#: 2 cores, and the kernel's RT throttling (95 % per second) then stalls it for 50 ms at a time.
+MOCK_RT_PRIORITY = 10
+
+
+def realtime_available() -> bool:
+    """Whether this process may give a thread SCHED_FIFO (probed in a child process)."""
+    probe = "import os; os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(1))"
+    try:
+        return subprocess.run([sys.executable, "-c", probe], capture_output=True, timeout=10).returncode == 0
+    except (OSError, subprocess.SubprocessError):
+        return False
+
+
+_NICED = False
+
+
+def _nice_once() -> None:
+    """Lower this process' priority once (after the nodes are started: they keep theirs): on 2 cores
+    the recorder, for which DDS buffers, yields to the control loop."""
+    global _NICED
+    if RECORDER_NICE and not _NICED:
+        try:
+            os.nice(RECORDER_NICE)
+        except OSError:
+            pass
+        _NICED = True
 
 
 def log(msg: str) -> None:
@@ -190,18 +228,32 @@ def _import_type(msgtype: str) -> Any:
 
 
 class Recorder:
-    """An rclpy node recording the suite's topics (raw CDR + receive time) and driving the suite
-    (lifecycle transitions, parameters, the mock's release). Spins in a background thread."""
+    """Records the suite's topics (raw CDR + receive time) and drives the suite (lifecycle
+    transitions, parameters, the mock's release).
 
-    def __init__(self, topics: dict[str, str], name: str = "fivebar_trial_recorder") -> None:
+    Two rclpy nodes: ``fivebar_trial`` (service clients, graph discovery) spins in a background
+    executor thread; ``fivebar_trial_recorder`` holds the raw subscriptions and is never spun: a drain
+    thread takes every queued message of every subscription each ``DRAIN_PERIOD`` s (rclpy's
+    executor costs ~0.1 ms of Python per message; draining the DDS queues costs a tenth of it, which
+    matters on 2 cores). The bag time of a message is its DDS receive time.
+    """
+
+    DRAIN_PERIOD = 0.005
+
+    def __init__(self, topics: dict[str, str], domain_id: int, name: str = "fivebar_trial") -> None:
         import rclpy
         from rclpy.executors import SingleThreadedExecutor
 
-        if not rclpy.ok():
-            rclpy.init()
+        # a context of its own, on the suite's domain: the host process may use rclpy otherwise
+        # (tests); discovery stays on this machine
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
         self.rclpy = rclpy
-        # no parameter services: fewer entities in every executor wait (the recorder has no parameters)
-        self.node = rclpy.create_node(name, start_parameter_services=False)
+        # no parameter services: fewer entities in every executor wait (these nodes have no parameters)
+        self.node = rclpy.create_node(name, context=self.context, start_parameter_services=False)
+        self.rec_node = rclpy.create_node(f"{name}_recorder", context=self.context,
+                                          start_parameter_services=False)
         self.topics = dict(topics)
         self.records: list[tuple[str, int, bytes]] = []
         self.latest: dict[str, tuple[int, bytes]] = {}
@@ -210,12 +262,17 @@ class Recorder:
         self.subs: dict[str, Any] = {}
         self.recording = True
         self._lock = threading.Lock()
+        self._stop = threading.Event()
         self._types = {t: _import_type(m) for t, m in topics.items()}
+        self._clients: dict[tuple[Any, str], Any] = {}
+        self._own = {self.node.get_name(), self.rec_node.get_name()}
         self.node.create_timer(0.1, self._discover)
-        self.executor = SingleThreadedExecutor()
+        self.executor = SingleThreadedExecutor(context=self.context)
         self.executor.add_node(self.node)
         self._thread = threading.Thread(target=self._spin, daemon=True)
         self._thread.start()
+        self._drainer = threading.Thread(target=self._drain_loop, daemon=True)
+        self._drainer.start()
 
     def _spin(self) -> None:
         from rclpy.executors import ExternalShutdownException
@@ -225,7 +282,7 @@ class Recorder:
         except (ExternalShutdownException, KeyboardInterrupt):
             pass
         except Exception:  # noqa: BLE001 - shutting down the context while spinning
-            if self.rclpy.ok():
+            if self.context.ok():
                 raise
 
     def _discover(self) -> None:
@@ -237,20 +294,39 @@ class Recorder:
         for topic in self.topics:
             if topic in self.subs:
                 continue
-            infos = [i for i in self.node.get_publishers_info_by_topic(topic) if i.node_name != self.node.get_name()]
+            infos = [i for i in self.node.get_publishers_info_by_topic(topic) if i.node_name not in self._own]
             if not infos:
                 continue
             reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
             latched = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
-            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=200,
+            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=500,
                              reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
                              durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
             self.qos[topic] = [qos_profile(reliable, 10, latched)]
-            self.subs[topic] = self.node.create_subscription(
-                self._types[topic], topic, lambda data, t=topic: self._on_raw(t, data), qos, raw=True)
+            self.subs[topic] = self.rec_node.create_subscription(
+                self._types[topic], topic, lambda data: None, qos, raw=True)
 
-    def _on_raw(self, topic: str, data: bytes) -> None:
-        t_ns = self.node.get_clock().now().nanoseconds
+    def _drain_loop(self) -> None:
+        clock = self.rec_node.get_clock()
+        while not self._stop.is_set():
+            t_next = time.monotonic() + self.DRAIN_PERIOD
+            try:
+                for topic, sub in list(self.subs.items()):
+                    while True:
+                        with sub.handle:
+                            taken = sub.handle.take_message(sub.msg_type, True)
+                        if taken is None:
+                            break
+                        data, info = taken
+                        t_ns = int(info.get("received_timestamp") or 0) or clock.now().nanoseconds
+                        self._on_raw(topic, data, t_ns)
+            except Exception:  # noqa: BLE001 - the context goes away at shutdown
+                if self._stop.is_set() or not self.context.ok():
+                    return
+                raise
+            time.sleep(max(0.0, t_next - time.monotonic()))
+
+    def _on_raw(self, topic: str, data: bytes, t_ns: int) -> None:
         with self._lock:
             self.latest[topic] = (t_ns, data)
             self.counts[topic] += 1
@@ -279,13 +355,14 @@ class Recorder:
         return future.result()
 
     def call(self, srv_type: Any, name: str, request: Any, timeout: float = 5.0) -> Any:
-        client = self.node.create_client(srv_type, name)
-        try:
-            if not client.wait_for_service(timeout_sec=timeout):
-                return None
-            return self._wait(client.call_async(request), timeout)
-        finally:
-            self.node.destroy_client(client)
+        """Call a service (clients are kept: a new client must be discovered first, ~0.1 s)."""
+        key = (srv_type, name)
+        client = self._clients.get(key)
+        if client is None:
+            client = self._clients[key] = self.node.create_client(srv_type, name)
+        if not client.wait_for_service(timeout_sec=timeout):
+            return None
+        return self._wait(client.call_async(request), timeout)
 
     def has_service(self, name: str) -> bool:
         return any(n == name for n, _ in self.node.get_service_names_and_types())
@@ -337,14 +414,18 @@ class Recorder:
         return [(r.successful, r.reason) for r in res.results]
 
     def stop_recording(self) -> list[tuple[str, int, bytes]]:
+        time.sleep(2 * self.DRAIN_PERIOD)  # what is queued now
         with self._lock:
             self.recording = False
             return list(self.records)
 
     def close(self) -> None:
+        self._stop.set()
+        self._drainer.join(timeout=2.0)
         self.executor.shutdown(timeout_sec=1.0)
+        self.rec_node.destroy_node()
         self.node.destroy_node()
-        self.rclpy.try_shutdown()
+        self.rclpy.try_shutdown(context=self.context)
         self._thread.join(timeout=2.0)
 
 
@@ -371,8 +452,11 @@ class Trial:
 
     def __init__(self, out: Path, robot: bool = False, params_file: Path | None = None,
                  overrides: dict[str, dict[str, Any]] | None = None, domain_id: int | None = None,
-                 quiet: bool = False, executables: dict[str, str] | None = None) -> None:
+                 quiet: bool = False, executables: dict[str, str] | None = None, nice: bool = True,
+                 realtime: bool = True) -> None:
         self.out = Path(out)
+        self.nice = nice
+        self.realtime = realtime and realtime_available()
         self.executables = dict(executables or {})
         self.robot = robot
         self.params_file = Path(params_file) if params_file is not None else default_params_file()
@@ -386,7 +470,6 @@ class Trial:
         self.meta: dict[str, Any] = {"robot": robot, "domain_id": self.domain_id, "params_file": str(self.params_file)}
         self.t_release: float | None = None  # monotonic
         self.exit_codes: dict[str, int] = {}
-        self._niced = False
 
     def say(self, msg: str) -> None:
         if not self.quiet:
@@ -398,8 +481,6 @@ class Trial:
 
     def start(self) -> None:
         """Set the DDS environment, start the recorder and the node processes."""
-        os.environ["ROS_DOMAIN_ID"] = str(self.domain_id)
-        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
         env = suite_env(self.domain_id)
         if not self.robot:
             mock = self.node_params(NODE_MOCK_DRIVER)
@@ -408,20 +489,20 @@ class Trial:
             est = self.overrides.setdefault(NODE_ESTIMATOR, {})
             est.setdefault("phi0", float(mock.get("initial_phi", math.radians(20.0))))
             est.setdefault("contact_case", str(mock.get("contact_case", "A")))
+            if self.realtime:
+                self.overrides[NODE_MOCK_DRIVER].setdefault("realtime_priority", MOCK_RT_PRIORITY)
+            if "max_sample_gap" not in self.file_params.get(NODE_ESTIMATOR, {}):
+                est.setdefault("max_sample_gap", TRIAL_MAX_SAMPLE_GAP)
         logs = self.out / "logs"
         for name in (self.driver_name, NODE_ESTIMATOR, NODE_CONTROLLER):
             self.procs[name] = NodeProcess(name, self.executables.get(name, name),
                                            self.params_file if self.params_file.is_file() else None,
                                            self.overrides.get(name, {}), env, logs)
-        if RECORDER_NICE and not self._niced:
-            # the nodes first: on 2 cores the recorder (which DDS buffers for) yields to the control loop
-            try:
-                os.nice(RECORDER_NICE)
-                self._niced = True
-            except OSError:
-                pass
-        self.recorder = Recorder(suite_topics(self.robot))
-        self.say(f"domain {self.domain_id}: started " + ", ".join(f"{n} (pid {p.pid})" for n, p in self.procs.items()))
+        if self.nice:
+            _nice_once()
+        self.recorder = Recorder(suite_topics(self.robot), self.domain_id)
+        self.meta["realtime"] = self.realtime
+        self.say(("mock clock SCHED_FIFO, " if self.realtime and not self.robot else "") + f"domain {self.domain_id}: started " + ", ".join(f"{n} (pid {p.pid})" for n, p in self.procs.items()))
 
     @property
     def proc_list(self) -> list[NodeProcess]:
@@ -458,21 +539,28 @@ class Trial:
         assert rec is not None
         t_start = time.monotonic()
         self.lifecycle_nodes = {n: self._is_lifecycle(n, timeout) for n in self.procs}
-        for n in (self.driver_name, NODE_ESTIMATOR):
-            if self.lifecycle_nodes[n]:
-                self.activate(n)
+        # the controller's (CPU-heavy) configure first, so that the estimator's bias window at rest
+        # and the driver's first samples do not compete with it for the 2 cores
         if self.lifecycle_nodes[NODE_CONTROLLER] and rec.lifecycle_state(NODE_CONTROLLER) == "unconfigured":
             if not rec.lifecycle(NODE_CONTROLLER, "configure"):
                 raise RuntimeError(f"/controller: configure failed:\n{self.procs[NODE_CONTROLLER].tail()}")
+        self.meta["controller"] = rec.get_parameters(NODE_CONTROLLER)
+        self.meta["estimator"] = rec.get_parameters(NODE_ESTIMATOR)
+        for n in (self.driver_name, NODE_ESTIMATOR):
+            if self.lifecycle_nodes[n]:
+                self.activate(n)
         self.say(f"nodes up in {time.monotonic() - t_start:.1f} s; waiting for the estimator (gyro bias at rest)")
-        wait_until(lambda: (m := rec.latest_msg(ROLLING_STATE)) is not None and m.valid, timeout,
-                   "a valid rolling_state", self.proc_list)
+        try:
+            wait_until(lambda: (m := rec.latest_msg(ROLLING_STATE)) is not None and m.valid, timeout,
+                       "a valid rolling_state", self.proc_list)
+        except TimeoutError as err:
+            m = rec.latest_msg(ROLLING_STATE)
+            why = "no rolling_state received" if m is None else f"the newest says: {m.reason}"
+            raise TimeoutError(f"{err} ({why}); see {self.out / 'logs'}") from None
         wait_until(lambda: rec.subscribed([t for t in rec.topics if t != EFFORT_COMMAND and
                                            not t.endswith("/status")]), 10.0, "the recorder's subscriptions",
                    self.proc_list)
-        self.meta["controller"] = rec.get_parameters(NODE_CONTROLLER)
         self.meta[self.driver_name] = rec.get_parameters(self.driver_name)
-        self.meta["estimator"] = rec.get_parameters(NODE_ESTIMATOR)
         self.say(f"estimate valid after {time.monotonic() - t_start:.1f} s")
 
     def go(self, timeout: float = 10.0) -> None:
@@ -633,6 +721,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-plots", action="store_true", help="summary only")
     p.add_argument("--no-offline", action="store_true", help="skip the offline-simulator comparison")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
+    p.add_argument("--no-realtime", action="store_true", help="no SCHED_FIFO for the mock driver's clock")
     return p
 
 
@@ -652,7 +741,7 @@ def main(argv: list[str] | None = None) -> int:
     else:
         overrides.pop(NODE_DRIVER, None)
     trial = Trial(out, robot=args.robot, params_file=Path(args.params_file) if args.params_file else None,
-                  overrides=overrides, domain_id=args.domain_id, quiet=args.quiet)
+                  overrides=overrides, domain_id=args.domain_id, quiet=args.quiet, realtime=not args.no_realtime)
     code = 0
     bag = None
     try:

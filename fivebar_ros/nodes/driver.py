@@ -35,8 +35,10 @@ Topics and services (relative names)
   bus state, fault set, watchdog; at most every 50 ms). Published from configure to cleanup.
 - subscribes ``effort_command`` (sensor_msgs/JointState: actuated joints' names and efforts, N.m,
   header stamp within ``command_timeout`` of now).
-- ``~/clear_faults`` (std_srvs/Trigger): clear latched faults (CLEAR_FAULTS to DBC devices);
-  a fault still present latches again. ``~/recover`` (std_srvs/Trigger): recover a bus-off bus
+- ``~/clear_faults`` (std_srvs/Trigger): clear latched faults (CLEAR_FAULTS to DBC devices),
+  and once more 20 ms (at least three control periods) later, after the frames that were already
+  in flight (a device still faulty, or still silent after a fresh ``device_timeout``, latches
+  again; on a badly overloaded computer a frame may be later still: call it again). ``~/recover`` (std_srvs/Trigger): recover a bus-off bus
   now (restart on socketcan via ``ip link set <ch> type can restart`` where permitted, else
   relying on the interface's ``restart-ms``; then the bus is reopened). With ``auto_recover`` the
   same happens with exponential backoff.
@@ -81,7 +83,8 @@ feeds the budget), ``can_channel`` (can0), ``bitrate`` (1000000), ``device_table
 installed config/devices.yaml), ``command_timeout`` (0.020 s, >= one control period),
 ``device_timeout`` (0.100 s, >= two control periods), ``auto_recover`` (false),
 ``control_rate_hz`` (500: tick rate and bus budget), ``diagnostics_period`` (1 s),
-``allow_unstamped_commands`` (false), ``autostart`` (configure and activate at start, read once).
+``allow_unstamped_commands`` (false), ``realtime_priority`` (0: off; else SCHED_FIFO for the tick
+and reader threads, where permitted), ``autostart`` (configure and activate at start, read once).
 The node clock must be the system clock (no ``use_sim_time``): frame receive times, command stamps
 and every timeout use it.
 """
@@ -90,6 +93,7 @@ from __future__ import annotations
 
 import atexit
 import math
+import os
 import signal
 import subprocess
 import sys
@@ -150,6 +154,7 @@ class DriverParams:
     control_rate_hz: float = 500.0
     diagnostics_period: float = 1.0
     allow_unstamped_commands: bool = False
+    realtime_priority: int = 0
     autostart: bool = False
 
     def validate(self) -> DriverParams:
@@ -164,6 +169,8 @@ class DriverParams:
             value = getattr(self, name)
             if not (math.isfinite(value) and lo <= value <= hi):
                 raise ConfigError(f"{name}={value!r} must be in [{lo}, {hi}]")
+        if isinstance(self.realtime_priority, bool) or not 0 <= self.realtime_priority <= 99:
+            raise ConfigError(f"realtime_priority={self.realtime_priority!r} must be an integer in [0, 99] (0: off)")
         if not 10_000 <= self.bitrate <= 1_000_000:
             raise ConfigError(f"bitrate={self.bitrate!r} must be in [10000, 1000000] bit/s")
         period = 1.0 / self.control_rate_hz
@@ -196,6 +203,9 @@ _DESCRIPTIONS: dict[str, tuple[str, Any]] = {
     "control_rate_hz": ("Hz, watchdog tick rate and bus-budget basis. At configure.", _fp(1.0, 2000.0)),
     "diagnostics_period": ("s between periodic /diagnostics messages. At configure.", _fp(0.05, 60.0)),
     "allow_unstamped_commands": ("accept effort_command messages with a zero stamp. At configure.", None),
+    "realtime_priority": ("SCHED_FIFO priority of the tick and reader threads (0: normal scheduling; needs "
+                          "CAP_SYS_NICE or an rtprio limit). At configure.",
+                          [IntegerRange(from_value=0, to_value=99, step=1)]),
     "autostart": ("configure and activate at start. Read once, at start.", None),
 }
 
@@ -253,6 +263,7 @@ class DriverStats:
              "tx_errors", "tick_overruns", "tick_errors", "bus_resets", "diagnostics_published"), 0)
         self.publish_latency_ns: deque[int] = deque(maxlen=LATENCY_WINDOW)
         self.wire_latency_ns: deque[int] = deque(maxlen=LATENCY_WINDOW)
+        self.tick_lateness: deque[tuple[float, float]] = deque(maxlen=LATENCY_WINDOW)  # (time.time(), s)
 
     def add(self, key: str, n: int = 1) -> None:
         with self._lock:
@@ -263,6 +274,15 @@ class DriverStats:
             self.publish_latency_ns.append(ns)
             if wire_ns is not None:
                 self.wire_latency_ns.append(wire_ns)
+
+    def tick(self, wall: float, lateness: float) -> None:
+        with self._lock:
+            self.tick_lateness.append((wall, lateness))
+
+    def ticks(self) -> list[tuple[float, float]]:
+        """Recent ticks: (time.time() after its frames were sent, how late that was behind the schedule, s)."""
+        with self._lock:
+            return list(self.tick_lateness)
 
     def snapshot(self) -> tuple[dict[str, int], list[int], list[int]]:
         with self._lock:
@@ -313,7 +333,7 @@ class DriverNode(LifecycleNode):
         self._pub_imu: Any = None
         self._pub_diag: Any = None
         self._sub_cmd: Any = None
-        self._services: list[Any] = []
+        self._trigger_services: list[Any] = []
         self._timer_diag: Any = None
         self._diag_gc: Any = None
         self._diag_signature: tuple[Any, ...] | None = None
@@ -383,6 +403,7 @@ class DriverNode(LifecycleNode):
             log.info("socketcan: the bitrate is the interface's (ip link set ... type can bitrate ... "
                      "restart-ms 100); the bitrate parameter only feeds the bus budget")
         self.table, self.core, self._bus = table, core, bus
+        self._torn_down = False  # from here on, errorprocessing and cleanup close the bus
         self.stats = DriverStats()
         self.last_recovery = ""
         self._diag_signature = None
@@ -394,7 +415,7 @@ class DriverNode(LifecycleNode):
         self._pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", DIAGNOSTICS_QOS, callback_group=g)
         self._sub_cmd = self.create_subscription(JointState, "effort_command", self._on_command, COMMAND_QOS,
                                                  callback_group=g)
-        self._services = [
+        self._trigger_services = [
             self.create_service(Trigger, "~/clear_faults", self._on_clear_faults, callback_group=g),
             self.create_service(Trigger, "~/recover", self._on_recover, callback_group=g),
         ]
@@ -402,7 +423,6 @@ class DriverNode(LifecycleNode):
         self._diag_gc = self.create_guard_condition(self.publish_diagnostics, callback_group=g)
 
         self._stop.clear()
-        self._torn_down = False
         self._threads = [
             threading.Thread(target=self._reader_loop, name="driver-can-reader", daemon=True),
             threading.Thread(target=self._tick_loop, name="driver-tick", daemon=True),
@@ -507,7 +527,7 @@ class DriverNode(LifecycleNode):
                 self.destroy_timer(timer)
         if self._diag_gc is not None:
             self.destroy_guard_condition(self._diag_gc)
-        for srv in self._services:
+        for srv in self._trigger_services:
             self.destroy_service(srv)
         if self._sub_cmd is not None:
             self.destroy_subscription(self._sub_cmd)
@@ -518,7 +538,7 @@ class DriverNode(LifecycleNode):
             self.destroy_publisher(self._pub_diag)
         self._timer_diag = self._diag_gc = self._sub_cmd = None
         self._pub_joints = self._pub_imu = self._pub_diag = None
-        self._services = []
+        self._trigger_services = []
         self._state_label = "unconfigured"
 
     # --- bus -----------------------------------------------------------------------------------
@@ -585,7 +605,18 @@ class DriverNode(LifecycleNode):
 
     # --- threads -------------------------------------------------------------------------------
 
+    def _set_priority(self) -> None:
+        prio = self.params.realtime_priority
+        if prio <= 0:
+            return
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))  # this thread only (Linux)
+        except (OSError, AttributeError) as err:
+            self._warn(f"realtime_priority {prio} for {threading.current_thread().name}: {err}; normal scheduling",
+                       throttle=False)
+
     def _reader_loop(self) -> None:
+        self._set_priority()
         while not self._stop.is_set():
             bus = self._bus
             if bus is None:
@@ -643,6 +674,7 @@ class DriverNode(LifecycleNode):
             self.stats.latency(done - stamp_ns, wire)
 
     def _tick_loop(self) -> None:
+        self._set_priority()
         period = 1.0 / self.params.control_rate_hz
         next_t = time.monotonic()
         while not self._stop.is_set():
@@ -652,6 +684,8 @@ class DriverNode(LifecycleNode):
                 if core is not None:
                     with self._tx_lock:
                         self._send(core.tick(now), now)
+                    # how far behind its schedule this tick's frames went out (OS and GIL delays)
+                    self.stats.tick(time.time(), time.monotonic() - next_t)
                     if core.recovery_due(now):
                         self._recover(now, manual=False)
                     self._poll_bus_state(core, now)
@@ -705,6 +739,7 @@ class DriverNode(LifecycleNode):
     def node_status(self, now: int) -> dict[str, Any]:
         """The node's own diagnostics status (plain dict, like DriverCore's)."""
         counts, latency, wire = self.stats.snapshot()
+        lateness = [late for _, late in self.stats.ticks()]
         threads_ok = all(t.is_alive() for t in self._threads) and bool(self._threads)
         if not threads_ok and not self._torn_down:
             level, message = 2, "a driver thread died: restart the node"
@@ -720,6 +755,8 @@ class DriverNode(LifecycleNode):
             "frame_to_publish_latency_median_us": _pct_us(latency, 50),
             "frame_to_publish_latency_p99_us": _pct_us(latency, 99),
             "wire_to_publish_latency_median_us": _pct_us(wire, 50),
+            "tick_lateness_p99_us": _pct_us([round(x * 1e9) for x in lateness], 99),
+            "tick_lateness_max_us": f"{max(lateness) * 1e6:.1f}" if lateness else "n/a",
             "threads_alive": str(threads_ok).lower(),
             "last_recovery": self.last_recovery or "none",
         }
@@ -760,6 +797,10 @@ class DriverNode(LifecycleNode):
         with self._tx_lock:
             frames = core.clear_faults(now)
             self._send(frames, now)
+        # Frames the devices sent before CLEAR_FAULTS reached them still report the fault and would
+        # latch it again: clear once more after they are in (a device still faulty re-latches anyway).
+        time.sleep(max(0.02, 3.0 / self.params.control_rate_hz))
+        core.clear_faults(self.now_ns())
         after = core.fault_reasons()
         response.success = True
         response.message = (f"cleared {len(before)} fault(s) ({'; '.join(before) or 'none'}); {len(frames)} "
@@ -835,6 +876,11 @@ def main(args: list[str] | None = None) -> None:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except Exception:
+        if rclpy.ok():
+            raise
+        # A signal shut the context down while the executor was rebuilding its wait set
+        # (rclpy raises RCLError "context is not valid" then): the same orderly way out.
     finally:
         if node is not None:
             node.destroy_node()  # zero torque + disable, threads, bus, then the ROS entities

@@ -17,7 +17,9 @@ Topics (relative names, like the real driver):
 
 QoS: publishers RELIABLE / VOLATILE / KEEP_LAST 10 (compatible with reliable and best-effort
 subscribers); the command subscription BEST_EFFORT / KEEP_LAST 1 (accepts either publisher kind;
-only the newest command matters).
+only the newest command matters). With ``clock`` = thread the command subscription lives on an
+internal node ``<name>_io`` (same namespace, topic resolved by this node so remapping applies) that
+no executor spins: the clock thread takes the commands itself at every physics tick.
 
 Timing. A physics tick at ``physics_rate_hz`` steps the plant by the *wall* time elapsed (whole
 physics steps, at most ``MAX_STEPS_PER_TICK`` per tick, so a deficit is caught up over the next
@@ -25,8 +27,9 @@ ticks; a deficit above ``MAX_LAG`` is dropped: the plant slows down instead of j
 real-time factor in /diagnostics shows it). A publish tick at ``publish_rate_hz`` samples the
 sensors. With ``clock`` = thread (default) both ticks run in a dedicated thread on absolute
 deadlines; with ``clock`` = timers they are two rclpy timers on the node's executor, which costs
-about twice the CPU (an executor wake-up is ~0.15 ms of Python here) and more jitter
-(fivebar_ros/bench/mock_bench.py measures both). Stamps are the node clock at publication (the real driver
+more CPU (an executor wake-up is ~0.15 ms of Python here; fivebar_ros/bench/mock_bench.py measures
+both). ``realtime_priority`` > 0 gives the clock thread SCHED_FIFO (if permitted; fivebar-trial
+instead starts the whole suite under ``chrt -f``). Stamps are the node clock at publication (the real driver
 stamps the receive time); with ``sensor_latency`` > 0 the published sample is the newest one
 measured at least that long ago, i.e. older than its stamp by the latency (resolution: one publish
 period). ``dropout_probability`` drops each joint_states and each imu message independently.
@@ -51,13 +54,14 @@ gets zero torque until commands resume (watchdog trips counted). Applied torques
 ``torque_limit`` (per actuator, left_motor_joint, right_motor_joint order).
 
 Lifecycle. configure: validates the parameters, builds the (frozen) plant, creates publishers,
-subscription, service and diagnostics; activate: starts the physics and publish timers and the
+subscription, service and diagnostics; activate: starts the clock (thread or timers) and the
 freeze; deactivate: zero torque (commands forgotten), publishing stops, the physics keeps running
 with zero torque (the robot does not stop because its driver did); cleanup: everything destroyed.
 
 Parameters (each with a descriptor and validated on every set; a rejected set changes nothing):
 structural ones (``initial_*``, ``contact_case``, ``slope``, ``physics_rate_hz``,
-``publish_rate_hz``, ``seed``) take effect at the next configure; ``start_delay`` and
+``publish_rate_hz``, ``seed``, ``clock``, ``realtime_priority``, ``diagnostics_period``) take
+effect at the next configure; ``start_delay`` and
 ``wait_for_release`` at the next activate; the sensor and command ones (``encoder_counts``,
 ``gyro_*``, ``sensor_latency``, ``dropout_probability``, ``command_timeout``, ``torque_limit``) at
 the next timer tick.
@@ -67,6 +71,7 @@ from __future__ import annotations
 
 import gc
 import math
+import os
 import sys
 import threading
 import time
@@ -77,6 +82,7 @@ import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
+from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -132,6 +138,7 @@ class MockConfig:
     wait_for_release: bool = False
     diagnostics_period: float = 1.0
     clock: str = "thread"
+    realtime_priority: int = 0
 
     def validate(self, model: RobotModel) -> MockConfig:
         """Return self or raise :class:`ConfigError` naming the first bad value."""
@@ -163,6 +170,8 @@ class MockConfig:
             raise ConfigError(f"torque_limit={list(self.torque_limit)!r} must be in (0, 100] N m")
         if any(abs(x) > 50.0 for x in self.initial_theta_dot):
             raise ConfigError(f"initial_theta_dot={list(self.initial_theta_dot)!r} must be within +-50 rad/s")
+        if not (isinstance(self.realtime_priority, int) and 0 <= self.realtime_priority <= 99):
+            raise ConfigError(f"realtime_priority={self.realtime_priority!r} must be an integer in [0, 99] (0: off)")
         if self.clock not in CLOCKS:
             raise ConfigError(f"clock={self.clock!r} is not one of {CLOCKS}")
         if self.contact_case not in model.cases:
@@ -219,6 +228,9 @@ _DESCRIPTIONS: dict[str, tuple[str, object]] = {
     "diagnostics_period": ("s between /diagnostics messages. At configure.", _fp(0.05, 60)),
     "clock": ("what runs the physics and publish ticks: 'thread' (a dedicated loop on absolute deadlines, "
               "default) or 'timers' (two rclpy timers on the node's executor). At configure.", None),
+    "realtime_priority": ("SCHED_FIFO priority of the clock thread (clock = thread; 0: normal scheduling). "
+                          "Needs CAP_SYS_NICE; without it a warning and normal scheduling. At configure.",
+                          [IntegerRange(from_value=0, to_value=99, step=1)]),
 }
 
 LIVE_FIELDS = ("encoder_counts", "gyro_noise_density", "gyro_bias", "gyro_range", "sensor_latency",
@@ -256,6 +268,8 @@ class MockDriverNode(LifecycleNode):
             raise ConfigError(f"mock_driver: invalid parameter: {err}") from None
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._lock = threading.Lock()  # plant swaps (release) vs. the clock's ticks
+        self._io_node = None
+        self.sub_cmd = None
         self._reset_state()
 
     # -- parameters ---------------------------------------------------------------------------
@@ -265,7 +279,7 @@ class MockDriverNode(LifecycleNode):
             v = changes[f.name] if f.name in changes else self.get_parameter(f.name).value
             if f.name in ("initial_theta", "initial_theta_dot", "torque_limit"):
                 v = tuple(float(x) for x in v) if v is not None else ()  # type: ignore[union-attr]
-            elif f.name in ("encoder_counts", "seed") and isinstance(v, bool):
+            elif f.name in ("encoder_counts", "seed", "realtime_priority") and isinstance(v, bool):
                 v = -1  # a bool is not a count
             elif isinstance(v, int) and not isinstance(v, bool) and f.type in ("float", float):
                 v = float(v)
@@ -335,7 +349,17 @@ class MockDriverNode(LifecycleNode):
         self.pub_imu = self.create_lifecycle_publisher(Imu, "imu/data_raw", SENSOR_QOS)
         self.pub_truth = self.create_lifecycle_publisher(RollingState, "~/ground_truth", SENSOR_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.sub_cmd = self.create_subscription(JointState, "effort_command", self._on_command, COMMAND_QOS)
+        if cfg.clock == "thread":
+            # the clock thread takes the commands itself (each physics tick) from a subscription on an
+            # internal node that no executor spins: no executor wake-up per command and no GIL
+            # hand-over between threads. The topic is resolved by this node (namespace, remapping).
+            self._io_node = rclpy.create_node(f"{self.get_name()}_io", namespace=self.get_namespace(),
+                                              context=self.context, start_parameter_services=False,
+                                              enable_rosout=False)
+            self.sub_cmd = self._io_node.create_subscription(
+                JointState, self.resolve_topic_name("effort_command"), lambda msg: None, COMMAND_QOS)
+        else:
+            self.sub_cmd = self.create_subscription(JointState, "effort_command", self._on_command, COMMAND_QOS)
         self.srv_release = self.create_service(Trigger, "~/release", self._on_release)
         self._timers.append(self.create_timer(cfg.diagnostics_period, self._publish_diagnostics))
         gc.collect()
@@ -404,6 +428,11 @@ class MockDriverNode(LifecycleNode):
         wall time in :meth:`_physics_tick`.
         """
         c = self.plant_cfg
+        if c.realtime_priority > 0:
+            try:
+                os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(c.realtime_priority))
+            except (OSError, AttributeError) as err:
+                self.get_logger().warning(f"realtime_priority {c.realtime_priority}: {err}; normal scheduling")
         dt_p, dt_o = 1.0 / c.physics_rate_hz, 1.0 / c.publish_rate_hz
         next_p = next_o = time.perf_counter()
         while not self._clock_stop.is_set():
@@ -440,6 +469,10 @@ class MockDriverNode(LifecycleNode):
             if pub is not None:
                 self.destroy_lifecycle_publisher(pub)
                 setattr(self, name, None)
+        io, self._io_node = self._io_node, None
+        if io is not None:
+            io.destroy_node()  # with its command subscription
+            self.sub_cmd = None
         for name, destroy in (("pub_diag", self.destroy_publisher), ("sub_cmd", self.destroy_subscription),
                               ("srv_release", self.destroy_service)):
             ent = getattr(self, name, None)
@@ -504,7 +537,21 @@ class MockDriverNode(LifecycleNode):
         lim = np.asarray(self.cfg.torque_limit, dtype=float)
         return np.where(fresh, np.clip(self._cmd, -lim, lim), 0.0)
 
+    def _take_commands(self) -> None:
+        """Take the queued effort_command messages (clock = thread)."""
+        sub = self.sub_cmd
+        if sub is None:
+            return
+        while True:
+            with sub.handle:
+                taken = sub.handle.take_message(sub.msg_type, False)
+            if taken is None:
+                return
+            self._on_command(taken[0])
+
     def _physics_tick(self) -> None:
+        if self._io_node is not None:
+            self._take_commands()
         now = time.perf_counter()
         self.applied = self.applied_torque(now)
         if self.plant is None or self.fault:
@@ -725,6 +772,11 @@ def main(args: list[str] | None = None) -> None:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RCLError:
+        # SIGINT/SIGTERM: rclpy's handler shuts the context down, and a wait set being built at that
+        # moment raises RCLError ("context is not valid") instead of ExternalShutdownException
+        if rclpy.ok():
+            raise
     finally:
         if node is not None:
             node.destroy_node()

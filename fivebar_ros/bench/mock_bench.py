@@ -1,0 +1,157 @@
+"""Mock-driver benchmark: real-time factor and publish-period jitter at 1 kHz physics while the whole
+suite runs (mock_driver + estimator + controller as processes, and the fivebar-trial recorder).
+
+For each ``clock`` mode of the mock driver (``thread``: its dedicated loop, the default; ``timers``:
+two rclpy timers), and for ``thread`` with SCHED_FIFO (``realtime_priority``, what fivebar-trial uses
+where permitted), one trial is run (Sec. 4.1 start, kappa 0.8) and ``--seconds`` s are measured
+after the release (after a landing the plant keeps integrating at 1 kHz with the controller holding):
+
+- real-time factor: plant time advanced / wall time (the mock's own measure, /diagnostics
+  ``rtf_total``) and its worst 1 s window;
+- publish period of ``joint_states`` from its header stamps (stamped at publication): median,
+  p99 and max absolute deviation from the nominal 2 ms, and the publications missed;
+- the mock's physics step time (median, p99) as a fraction of the 1 ms physics period;
+- CPU per process (fraction of one core) and the load average before the run: other jobs on this
+  2-core machine show up there and in the figures.
+
+Run: ``python -m fivebar_ros.bench.mock_bench [--seconds 5] [--clock thread timers] [--json PATH]``
+(needs the colcon build: ``source scripts/env.sh``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+PHYSICS_HZ = 1000.0
+PUBLISH_HZ = 500.0
+
+
+def _cpu_seconds(pid: int) -> float:
+    with open(f"/proc/{pid}/stat", encoding="ascii") as fh:
+        fields = fh.read().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def _mock_diagnostics(bag: Any) -> list[dict[str, str]]:
+    out = []
+    for msg in bag["/diagnostics"].messages:
+        for st in msg.status:
+            if st.name.endswith(": plant"):
+                out.append({kv.key: kv.value for kv in st.values})
+    return out
+
+
+def run_once(clock: str, seconds: float, out: Path, rt: int = 0) -> dict[str, Any]:
+    """One suite run with the mock's ``clock``; returns the figures."""
+    from fivebar_ros.bag import read_bag
+    from fivebar_ros.cli.trial import Trial
+
+    load_before = os.getloadavg()
+    trial = Trial(out, overrides={"mock_driver": {"clock": clock, "physics_rate_hz": PHYSICS_HZ,
+                                                  "publish_rate_hz": PUBLISH_HZ, "diagnostics_period": 1.0,
+                                                  "realtime_priority": rt}},
+                  quiet=True, realtime=False)
+    cpu: dict[str, float] = {}
+    try:
+        trial.start()
+        trial.bring_up()
+        trial.go()
+        pids = {n: p.pid for n, p in trial.procs.items()}
+        pids["recorder (trial)"] = os.getpid()
+        c0 = {n: _cpu_seconds(p) for n, p in pids.items()}
+        w0 = time.monotonic()
+        t_release = time.time()
+        trial.run_for(seconds, stop_on_end=False)
+        wall = time.monotonic() - w0
+        cpu = {n: (_cpu_seconds(p) - c0[n]) / wall for n, p in pids.items()}
+    finally:
+        trial.stop()
+        bag_path = trial.write()
+        trial.close()
+    bag = read_bag(bag_path, topics=["/joint_states", "/diagnostics"])
+    stamps = bag["/joint_states"].stamp
+    sel = stamps >= t_release
+    periods = np.diff(stamps[sel])
+    nominal = 1.0 / PUBLISH_HZ
+    dev = np.abs(periods - nominal)
+    diags = [d for d in _mock_diagnostics(bag) if d.get("plant_state") == "running"]
+    last = diags[-1] if diags else {}
+    windows = [float(d["rtf_window"]) for d in diags[1:] if d.get("rtf_window") not in (None, "nan")]
+
+    def f(key: str) -> float:
+        try:
+            return float(last[key])
+        except (KeyError, ValueError):
+            return math.nan
+
+    expected = (stamps[sel][-1] - stamps[sel][0]) * PUBLISH_HZ if sel.sum() > 1 else math.nan
+    return {
+        "clock": clock + (f"+SCHED_FIFO {rt}" if rt else ""),
+        "seconds": seconds, "load_average_before": list(load_before),
+        "rtf_total": f("rtf_total"), "rtf_worst_window": min(windows) if windows else math.nan,
+        "physics_overruns": f("physics_overruns"),
+        "physics_step_median_frac": f("physics_step_time_median") * PHYSICS_HZ,
+        "physics_step_p99_frac": f("physics_step_time_p99") * PHYSICS_HZ,
+        "publish_period_median_ms": float(np.median(periods) * 1e3) if len(periods) else math.nan,
+        "publish_jitter_median_ms": float(np.median(dev) * 1e3) if len(dev) else math.nan,
+        "publish_jitter_p99_ms": float(np.percentile(dev, 99) * 1e3) if len(dev) else math.nan,
+        "publish_jitter_max_ms": float(np.max(dev) * 1e3) if len(dev) else math.nan,
+        "gaps_over_10ms": int(np.sum(periods > 0.010)),
+        "published": int(sel.sum()), "expected": float(expected),
+        "cpu_cores": {k: round(v, 3) for k, v in cpu.items()},
+    }
+
+
+def report(rows: list[dict[str, Any]]) -> str:
+    lines = [f"mock driver at {PHYSICS_HZ:g} Hz physics / {PUBLISH_HZ:g} Hz publish, whole suite running "
+             f"({os.cpu_count()} cores)"]
+    for r in rows:
+        cpu = ", ".join(f"{k} {v:.2f}" for k, v in r["cpu_cores"].items())
+        lines += [
+            f"- clock={r['clock']}: real-time factor {r['rtf_total']:.4f} (worst 1 s window "
+            f"{r['rtf_worst_window']:.4f}, overruns {r['physics_overruns']:g}); physics step "
+            f"{r['physics_step_median_frac']:.0%} median / {r['physics_step_p99_frac']:.0%} p99 of the 1 ms period",
+            f"  joint_states period: median {r['publish_period_median_ms']:.3f} ms, |jitter| median "
+            f"{r['publish_jitter_median_ms']:.3f} / p99 {r['publish_jitter_p99_ms']:.3f} / max "
+            f"{r['publish_jitter_max_ms']:.2f} ms, gaps > 10 ms: {r['gaps_over_10ms']}, published "
+            f"{r['published']} of {r['expected']:.0f}",
+            f"  CPU (cores): {cpu}; load average before {r['load_average_before'][0]:.2f}"]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(prog="mock_bench", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--seconds", type=float, default=5.0, help="s measured after the release (default 5)")
+    p.add_argument("--clock", nargs="+", default=["thread", "timers"], choices=("thread", "timers"))
+    p.add_argument("--rt", type=int, default=10,
+                   help="also run clock=thread with this SCHED_FIFO priority, as fivebar-trial does where "
+                        "permitted (default 10; 0: no)")
+
+    p.add_argument("--json", default=None, help="also write the figures as JSON here")
+    args = p.parse_args(argv)
+    rows = []
+    with tempfile.TemporaryDirectory(prefix="fivebar-mock-bench-") as tmp:
+        for clock in args.clock:
+            rows.append(run_once(clock, args.seconds, Path(tmp) / clock))
+        from fivebar_ros.cli.trial import realtime_available
+
+        if args.rt and realtime_available():
+            rows.append(run_once("thread", args.seconds, Path(tmp) / "rt", rt=args.rt))
+
+    print(report(rows), flush=True)
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=2) + "\n", encoding="utf-8")
+
+
+if __name__ == "__main__":
+    main()
