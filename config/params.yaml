@@ -68,3 +68,23 @@ driver:
     allow_unstamped_commands: false     # accept effort_command with a zero stamp
     realtime_priority: 0                # SCHED_FIFO of the tick and reader threads (0: off)
     autostart: false                    # configure + activate at start; the tests and trials pass autostart:=true
+
+estimator:
+  ros__parameters:
+    # fivebar_ros/nodes/estimator.py; contact_case, phi0, bias_samples and gyro_bias re-initialise it.
+    contact_case: "A"                   # contact case at start (config/cases.yaml)
+    phi0: 0.0                           # rad, phi of the resting robot at start (flat on its floor link);
+                                        # fivebar-trial and the launch file set it to the mock's initial_phi
+    closure_tolerance: 0.003            # m, measured loop-closure residual above this: invalid (slipped encoder)
+    max_sample_gap: 0.05                # s, a larger gap between samples of one input is invalid, and a gyro
+                                        # gap loses phi until re-initialised; 0.05 tolerates the scheduling
+                                        # stalls of a non-real-time kernel (up to ~21 ms measured here)
+    gyro_saturation: 34.90658503988659  # rad/s (2000 deg/s), the gyro's full scale (config/devices.yaml)
+    bias_samples: 500                   # gyro samples averaged at rest for the bias (0: use gyro_bias)
+    gyro_bias: 0.0                      # rad/s, used when bias_samples is 0
+    accel_gain: 0.2                     # 1/s, complementary-filter crossover of the accelerometer tilt (0: gyro only)
+    accel_gate: 0.5                     # m/s^2, fuse the accelerometer only when | |f| - g | <= this
+    encoder_weights: [1.0, 1.0, 1.0, 1.0]  # inverse variances (left_base, left_motor, right_base, right_motor)
+    future_tolerance: 0.02              # s, stamps later than now + this are rejected
+    landing_tolerance: 0.001            # m, height of link 2's far end at which the landing is declared
+    velocity_window: 25                 # samples of the differentiator when joint_states has no velocities

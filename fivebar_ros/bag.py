@@ -47,8 +47,8 @@ def msg_dir() -> Path:
     """The directory of this package's .msg files.
 
     Looked up in: ``$FIVEBAR_MSG_DIR``; ``msg/`` next to the config directory
-    (:func:`fivebar_ros.resources.config_dir`: the source tree or ``share/fivebar_ros``); the source
-    tree next to this file.
+    (:func:`fivebar_ros.resources.config_dir`: the source tree or ``share/fivebar_ros``); ``msg/``
+    inside the config directory (the copy ``pip install .`` ships); the source tree next to this file.
     """
     candidates: list[Path] = []
     env = os.environ.get("FIVEBAR_MSG_DIR")
@@ -57,7 +57,7 @@ def msg_dir() -> Path:
     try:
         from fivebar_ros.resources import config_dir
 
-        candidates.append(config_dir().parent / "msg")
+        candidates += [config_dir().parent / "msg", config_dir() / "msg"]  # source/share tree, pip wheel
     except Exception:  # noqa: BLE001 - any failure just means "not there"
         pass
     candidates.append(Path(__file__).resolve().parents[1] / "msg")

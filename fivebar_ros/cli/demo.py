@@ -1,7 +1,9 @@
-"""``make demo``: the paper's Figs. 6-8 reproduced offline, written into ``--out`` (default out/).
+"""``make demo``: the paper's Figs. 6-8 offline, then the kappa 1.0 / 0.8 trials through the node suite.
 
-Writes ``fig6_phi_g.png``, ``fig7_shapes.png``, ``fig8_singularity.png``, one CSV per kappa
-(``sim_kappa_<k>.csv``, the ``fivebar-sim`` columns) and ``summary_offline.txt``.
+Writes into ``--out`` (default out/): ``fig6_phi_g.png``, ``fig7_shapes.png``, ``fig8_singularity.png``,
+one CSV per kappa (``sim_kappa_<k>.csv``, the ``fivebar-sim`` columns) and ``summary_offline.txt``;
+then, unless ``--no-trials`` (or without ROS), ``trial_kappa_<k>/`` per trial: the rosbag2 bag (MCAP),
+its plots and summary, as ``fivebar-trial`` writes them.
 """
 
 from __future__ import annotations
@@ -19,6 +21,8 @@ from fivebar_ros.simulator import RollingSimulator, SimConfig, write_csv
 from fivebar_ros.singularity import condition_map
 
 KAPPAS = (1.0, 0.8, 0.1)
+#: the trials through the node suite (issue 6): the paper's failing and passing gains
+TRIAL_KAPPAS = (1.0, 0.8)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -27,6 +31,7 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--out", default="out")
     p.add_argument("--config", default=None)
     p.add_argument("--grid", type=int, default=121)
+    p.add_argument("--no-trials", action="store_true", help="offline figures only (no ROS needed)")
     args = p.parse_args(argv)
 
     def run() -> int:
@@ -50,7 +55,18 @@ def main(argv: list[str] | None = None) -> int:
         plot_singularity_map(t2, t4, cg, cs, DEFAULT_COND_LIMIT, out / "fig8_singularity.png", trajs)
         (out / "summary_offline.txt").write_text("\n".join(lines) + "\n")
         print(f"wrote {out}/fig6_phi_g.png fig7_shapes.png fig8_singularity.png, CSVs and summary_offline.txt")
-        return 0
+        if args.no_trials:
+            return 0
+        try:
+            from fivebar_ros.cli import trial
+        except ImportError as exc:  # the pip-installed core has no ROS
+            print(f"trials through the node suite skipped: {exc} (run make demo in the ROS environment)")
+            return 0
+        codes = []
+        for kappa in TRIAL_KAPPAS:
+            print(f"== trial through the node suite, kappa {kappa:g}", flush=True)
+            codes.append(trial.main(["--kappa", str(kappa), "--out", str(out / f"trial_kappa_{kappa:g}")]))
+        return max(codes)
 
     return run_cli(run)
 

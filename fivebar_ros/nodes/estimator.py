@@ -33,6 +33,7 @@ import sys
 from typing import Any
 
 import rclpy
+from rclpy._rclpy_pybind11 import RCLError
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
 from rclpy.exceptions import InvalidParameterValueException
@@ -257,6 +258,11 @@ def main(args: list[str] | None = None) -> None:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
+    except RCLError:
+        # SIGINT/SIGTERM: rclpy's handler shuts the context down, and a wait set being built at that
+        # moment raises RCLError ("context is not valid") instead of ExternalShutdownException
+        if rclpy.ok():
+            raise
     except (FivebarError, InvalidParameterValueException) as exc:  # bad parameters or config: no traceback
         print(f"estimator: {exc}", file=sys.stderr)
         failed = True
