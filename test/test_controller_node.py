@@ -526,7 +526,16 @@ def test_timeout_and_automatic_recovery(make_harness: Callable[..., Harness], in
     ok = h.wait_inputs()
     assert ok.mode == CS.MODE_COG and ok.input_age < TIMEOUT and not _zero(h.commands[-1])
     last_sent = inputs.send("stop")
-    dt = _reaction(h, last_sent, CS.FAULT_INPUT_TIMEOUT, "FAULT_INPUT_TIMEOUT")
+    # the timeout fault caused by the last input expiring: its input stamp (status stamp minus
+    # input_age) is the last input's. On a loaded machine a stall in the publisher or in this
+    # process's executor can time an earlier input out too (and recover): that fault is correct
+    # behaviour, but it is not the reaction measured here.
+    def expired_last(s: CS) -> bool:
+        input_stamp = stamp_ns(s.header.stamp) - s.input_age * NANO
+        return s.fault_code == CS.FAULT_INPUT_TIMEOUT and abs(input_stamp - last_sent) < 1e6
+    st = h.wait_status(expired_last, last_sent, timeout=2.0, what="FAULT_INPUT_TIMEOUT of the last input")
+    dt = _reaction(h, stamp_ns(st.header.stamp), CS.FAULT_INPUT_TIMEOUT, "FAULT_INPUT_TIMEOUT")
+    dt += (stamp_ns(st.header.stamp) - last_sent) / NANO
     print(f"timeout reaction {dt * 1e3:.1f} ms after the last input (bound {BOUND * 1e3:.1f} ms)")
     assert TIMEOUT - 1.0 / RATE <= dt <= BOUND
     t = time.time_ns()

@@ -45,7 +45,7 @@ Safety, checked every cycle in this order (the first that applies decides the cy
    it stays in HOLD, whatever the inputs, until ``~/reset`` or a deactivate/activate.
 3. the law raises (model not evaluable, e.g. the COG on the pivot): zero torque, FAULT_MODEL.
 4. singular step (the active mode matrix's condition number above ``cond_limit``): the law's fallback,
-   a Tikhonov-damped solve that bounds the torque, then saturation; the mode stays COG/SHAPE and
+   a solve with the spectrum clamped at cond_limit that bounds the torque, then saturation; the mode stays COG/SHAPE and
    ``fault_code`` is FAULT_SINGULAR with the condition number in ``fault_text``.
 5. torques are clamped to ``torque_limit`` (per actuator, N m; ``saturated`` and both the commanded
    and the sent torques are in the status), and a final guard replaces any non-finite torque by zero
