@@ -133,7 +133,7 @@ class StepResult:
 def saturate(torque: np.ndarray, limit: np.ndarray) -> tuple[np.ndarray, bool]:
     """Clamp each actuator torque to +-limit (N m); returns (clamped, whether any was clamped)."""
     out = np.minimum(np.maximum(torque, -limit), limit)
-    return out, bool((out != torque).any())
+    return out, not np.array_equal(out, torque)
 
 
 def _wrap(a: float) -> float:
@@ -150,14 +150,19 @@ class ModeMatrices:
 
     PHI_G_COL = 5
 
-    def __init__(self, terms: Terms, torque_columns: np.ndarray) -> None:
-        W = np.zeros((8, 10))
+    def __init__(self, terms: Terms, torque_columns: np.ndarray, buffer: np.ndarray | None = None) -> None:
+        # ``buffer``: an 8x10 array from a previous call with the same torque columns, whose
+        # constant entries (zeros, the -1 of phi_G, the torque columns) are already in place
+        if buffer is None:
+            W = np.zeros((8, 10))
+            W[5, 5] = -1.0
+            W[:5, 8:10] = -torque_columns
+        else:
+            W = buffer
         W[:5, :5] = terms.M
         W[:5, 6:8] = terms.psi.T
         W[5, :5] = terms.L
-        W[5, 5] = -1.0
         W[6:8, :5] = terms.psi
-        W[:5, 8:10] = -torque_columns
         self.W = W
         h0 = np.empty(8)
         h0[:5] = -(terms.C + terms.G)
@@ -231,6 +236,7 @@ class SwitchingController:
         arrangement = model.case.arrangement
         self.shape_joints = tuple(j - 1 for j in SHAPE_JOINTS[arrangement])
         self._col_cache: dict[tuple[int, int], np.ndarray] = {}
+        self._w_buffer: np.ndarray | None = None
         self._limit = np.asarray(self.params.torque_limit, dtype=float)
         self.reset()
 
@@ -263,12 +269,15 @@ class SwitchingController:
         """One control step at time ``t`` (s) from the state (q rad, qd rad/s), paper labels."""
         q = np.asarray(q, dtype=float)
         qd = np.asarray(qd, dtype=float)
-        if q.shape != (5,) or qd.shape != (5,) or not (np.isfinite(q).all() and np.isfinite(qd).all()):
+        # a NaN or inf anywhere makes the sum non-finite (one check instead of ten)
+        if q.shape != (5,) or qd.shape != (5,) or not math.isfinite(q.sum() + qd.sum()):
             raise InputError(f"state must be finite 5-vectors, got q={q.tolist()} qd={qd.tolist()}")
         p = self.params
         terms = terms if terms is not None else self.model.terms(q, qd)
         mode = self.choose_mode(t, terms.phi_g)
-        mats = ModeMatrices(terms, self.model.torque_columns)
+        # the matrix buffer is reused: the step runs in one thread, and StepResult keeps no view of it
+        mats = ModeMatrices(terms, self.model.torque_columns, self._w_buffer)
+        self._w_buffer = mats.W
         j = p.cog_joint - 1
         a, b = self.shape_joints
         ref = p.theta_ref

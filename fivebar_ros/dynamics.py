@@ -74,7 +74,8 @@ class Terms:
     """Every model term of one state, in the paper's coordinates and SI units.
 
     ``M`` (5x5, kg m^2), ``C`` and ``G`` (5,, N m) of Eq. (8); ``psi`` (2x5, m) and
-    ``psi_dot_qdot`` (2,, m/s^2) of Eqs. (7), (13); ``L`` (5,, 1/rad... dimensionless) and ``K``
+    ``psi_dot_qdot`` (2,, m/s^2) of Eqs. (7), (13); ``closure`` the loop-closure residual (2,, m,
+    Eqs. 4-5); ``L`` (5,, 1/rad... dimensionless) and ``K``
     (rad/s^2) of Eq. (12) with ``phi_g_ddot = L q_ddot + K``; ``com``/``com_dot`` (floor frame, m,
     m/s), ``jcom`` (2x5); ``phi_g``/``phi_g_dot`` (Eq. 11); ``phi_grav`` (Eq. 18, rad/s^2);
     ``inertia_g`` (I_G, kg m^2, about the robot's own centre of mass); ``mass`` (kg).
@@ -85,6 +86,7 @@ class Terms:
     G: np.ndarray
     psi: np.ndarray
     psi_dot_qdot: np.ndarray
+    closure: np.ndarray
     L: np.ndarray
     K: float
     com: np.ndarray
@@ -191,8 +193,8 @@ class CaseModel:
         K = (x * ay - y * ax) / r2 - 2.0 * (x * xd + y * yd) * cross / (r2 * r2)
         gx, gy = self._g_xy
         phi_grav = self.mass * (x * gy - y * gx) / (inertia_g + self.mass * r2)  # Eq. (18)
-        _res, P, pdq = kin.closure_terms(q[:4], qd[:4], self.lengths)
-        return Terms(M=M, C=C, G=G, psi=P, psi_dot_qdot=pdq, L=L, K=K, com=np.array([x, y]),
+        res, P, pdq = kin.closure_terms(q[:4], qd[:4], self.lengths)
+        return Terms(M=M, C=C, G=G, psi=P, psi_dot_qdot=pdq, closure=res, L=L, K=K, com=np.array([x, y]),
                      com_dot=np.array([xd, yd]), jcom=jcom, com_drift=np.array([ax, ay]),
                      phi_g=math.atan2(y, x), phi_g_dot=cross / r2, phi_grav=phi_grav, inertia_g=inertia_g,
                      mass=self.mass)

@@ -249,7 +249,7 @@ class RollingSimulator:
             log.cond_g.append(step.cond_g if step else float("nan"))
             log.cond_s.append(step.cond_s if step else float("nan"))
             log.reaction.append(reaction)
-            log.residual.append(float(np.hypot(*kin.closure_residual(q[:4], self.lengths))))
+            log.residual.append(math.hypot(*terms.closure))
             log.energy.append(kinetic + potential)
             log.event.append(event)
             if (event in TERMINAL_EVENTS and cfg.stop_on_event) or k == n_steps:
