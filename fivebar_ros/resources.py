@@ -86,3 +86,29 @@ def config_file(name: str) -> Path:
     if not path.is_file():
         raise ConfigError(f"configuration file {name!r} not found in {path.parent}")
     return path
+
+
+def install_prefix() -> Path:
+    """The colcon install prefix of fivebar_ros: ``$FIVEBAR_INSTALL_PREFIX``, the entry of
+    ``AMENT_PREFIX_PATH`` that holds the package, or ``<repo>/install/fivebar_ros``.
+
+    Raises :class:`FileNotFoundError` when the package is not built.
+    """
+    override = os.environ.get("FIVEBAR_INSTALL_PREFIX")
+    if override:
+        return Path(override)
+    for entry in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
+        if entry and (Path(entry) / "share/ament_index/resource_index/packages" / PACKAGE_NAME).is_file():
+            return Path(entry)
+    default = _PACKAGE_DIR.parent / "install" / PACKAGE_NAME
+    if default.is_dir():
+        return default
+    raise FileNotFoundError("fivebar_ros is not built: run `make setup` and `source scripts/env.sh`")
+
+
+def node_executable(name: str) -> Path:
+    """``lib/fivebar_ros/<name>`` of the install prefix (what ``ros2 run fivebar_ros <name>`` runs)."""
+    path = install_prefix() / "lib" / PACKAGE_NAME / name
+    if not (path.is_file() and os.access(path, os.X_OK)):
+        raise FileNotFoundError(f"node executable {path} is missing or not executable (make setup)")
+    return path

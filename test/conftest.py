@@ -14,6 +14,8 @@ from pathlib import Path
 
 import pytest
 
+from fivebar_ros.resources import install_prefix as _install_prefix
+
 # Before anything imports rclpy: rcl reads these at rclpy.init().
 os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
 os.environ.setdefault("ROS_DOMAIN_ID", str(1 + os.getpid() % 100))
@@ -23,14 +25,10 @@ PACKAGE = "fivebar_ros"
 
 
 def _find_install_prefix() -> Path | None:
-    override = os.environ.get("FIVEBAR_INSTALL_PREFIX")
-    if override:
-        return Path(override)
-    for entry in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
-        if entry and (Path(entry) / "share/ament_index/resource_index/packages" / PACKAGE).is_file():
-            return Path(entry)
-    default = REPO_ROOT / "install" / PACKAGE
-    return default if default.is_dir() else None
+    try:
+        return _install_prefix()
+    except FileNotFoundError:
+        return None
 
 
 @pytest.fixture(scope="session")

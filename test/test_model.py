@@ -95,14 +95,11 @@ def test_resting_case_has_phi_zero_when_its_floor_link_is_flat(model: RobotModel
         nxt = model.case(case.next_case)
         theta = PENTAGON + 0.05 * rng.standard_normal(4)
         theta = kin.project_to_closure(theta, case.lengths)
-        q = np.array([*theta, 0.0])
-        # rotate the robot about the pivot until link 2 lies on the floor (phi = pi - theta2 ... via vertices)
-        v1 = case.A @ np.zeros(5)  # noqa: F841 - only the map matters
-        phi_land = -math.atan2(*kin.chain_points(theta, case.lengths)["theta1"][::-1])
-        q[4] = math.remainder(phi_land + math.pi, 2 * math.pi)
+        # rotate the robot about the pivot until link 2 lies on the floor in the rolling direction:
+        # its world angle phi + theta2 is then pi
+        q = np.array([*theta, math.pi - theta[1]])
         x = case.to_physical(q)
-        assert nxt.to_model(x)[4] == pytest.approx(0.0, abs=1e-9) or \
-            abs(math.remainder(nxt.to_model(x)[4], 2 * math.pi)) < 1e-9, case.name
+        assert abs(math.remainder(nxt.to_model(x)[4], 2 * math.pi)) < 1e-9, case.name
 
 
 def test_maps_round_trip_and_torques_do_the_same_work(model: RobotModel) -> None:

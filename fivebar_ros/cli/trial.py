@@ -43,6 +43,7 @@ from pathlib import Path
 from typing import Any
 
 from fivebar_ros.control import STRATEGIES
+from fivebar_ros.resources import node_executable
 from fivebar_ros.topics import (
     CONTROLLER_STATUS,
     EFFORT_COMMAND,
@@ -99,25 +100,6 @@ def log(msg: str) -> None:
 
 
 # -- where things are ------------------------------------------------------------------------------
-def install_prefix() -> Path:
-    """The colcon install prefix of fivebar_ros ($FIVEBAR_INSTALL_PREFIX, AMENT_PREFIX_PATH, install/)."""
-    override = os.environ.get("FIVEBAR_INSTALL_PREFIX")
-    if override:
-        return Path(override)
-    for entry in os.environ.get("AMENT_PREFIX_PATH", "").split(os.pathsep):
-        if entry and (Path(entry) / "share/ament_index/resource_index/packages" / PACKAGE).is_file():
-            return Path(entry)
-    default = Path(__file__).resolve().parents[2] / "install" / PACKAGE
-    if default.is_dir():
-        return default
-    raise FileNotFoundError("fivebar_ros is not built: run `make setup` and `source scripts/env.sh`")
-
-
-def node_executable(name: str) -> Path:
-    path = install_prefix() / "lib" / PACKAGE / name
-    if not (path.is_file() and os.access(path, os.X_OK)):
-        raise FileNotFoundError(f"node executable {path} is missing or not executable (make setup)")
-    return path
 
 
 def default_params_file() -> Path:
