@@ -38,7 +38,7 @@ controller:
     kp: 100.0                           # 1/s^2, shape-mode PD of Eq. (21) (critically damped at 10 rad/s)
     kd: 20.0                            # 1/s
     theta_ref: [5.026548245743669, 1.8849555921538759, 1.2566370614359172, 1.2566370614359172]  # rad, (288, 108, 72, 72) deg
-    switch_phi_g: 1.5707963267948966    # rad (pi/2): COG mode while phi_G <= this (Sec. 3.4)
+    switch_phi_g: 1.5707963267948966    # rad (pi/2): COG mode while phi_G - slope <= this (Sec. 3.4; from the horizontal)
     switch_delay: 0.0                   # s
     cog_joint: 2                        # theta index whose acceleration COG mode fixes (theta2, the paper)
     cog_kp: 0.0                         # 1/s^2 (0, 0: desired acceleration 0, the paper's simulation)

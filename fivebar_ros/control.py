@@ -251,13 +251,19 @@ class SwitchingController:
         self._limit = np.asarray(self.params.torque_limit, dtype=float)
 
     def choose_mode(self, t: float, phi_g: float) -> str:
-        """Sec. 3.4: COG mode while phi_G <= switch_phi_g, shape mode after (+ switch_delay)."""
+        """Sec. 3.4: COG mode while phi_G <= switch_phi_g, shape mode after (+ switch_delay).
+
+        ``phi_g`` is the floor-frame COG angle (Eq. 11). The switch angle is taken from the
+        horizontal: on a floor sloping by ``s`` (uphill positive) gravity starts to accelerate the
+        roll when the COG passes above the pivot, at phi_G = pi/2 + s, so the condition is
+        ``phi_G - s > switch_phi_g``; on a flat floor this is the paper's phi_G > 90 deg.
+        """
         p = self.params
         if p.strategy in ("cog", "shape", "passive", "idle"):
             return p.strategy
         if self._latched_shape:
             return "shape"
-        if phi_g > p.switch_phi_g:
+        if phi_g - self.model.slope > p.switch_phi_g:
             if self._crossed_at is None:
                 self._crossed_at = t
             if t - self._crossed_at >= p.switch_delay:

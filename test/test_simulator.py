@@ -177,3 +177,23 @@ def test_lift_off_is_detected_from_the_normal_force(model: RobotModel) -> None:
     assert sim.check_events(PAPER_Q0, None, np.array([0.0, 10.0])) == ""
     assert sim.check_events(PAPER_Q0, None, np.array([0.0, -1.0])) == "lift_off"
     assert sim.check_events(PAPER_Q0, None, np.array([20.0, 10.0])) == "slip"
+
+
+def test_slope_experiment_of_sec5_switching_passes_shape_only_fails(model: RobotModel) -> None:
+    """Sec. 5 on the 5 deg slope with Table 2's initial rates: the switching strategy (kappa 0.8,
+    89.02 deg/s) rolls over and lands, the shape mode alone (92.78 deg/s) falls back. The switch is
+    taken from the horizontal (phi_G > 90 deg + slope), where gravity starts to help."""
+    cm = model.case_model("A", math.radians(5.0))
+
+    def run_with(strategy: str, rate_deg: float):  # type: ignore[no-untyped-def]
+        qd0 = np.zeros(5)
+        qd0[4] = math.radians(rate_deg)
+        sim = RollingSimulator(cm, SwitchingController(cm, ControlParams(strategy=strategy, kappa=0.8)),
+                               SimConfig(duration=2.5))
+        return sim.run(PAPER_Q0, qd0)
+
+    switching = run_with("switching", 89.02)
+    assert switching.first("landed") is not None
+    k = switching.t.index(switching.switch_time)
+    assert switching.phi_g[k] > math.radians(95.0) >= switching.phi_g[k - 1]
+    assert run_with("shape", 92.78).first("fell_back") is not None

@@ -156,7 +156,8 @@ PARAMETERS: dict[str, tuple[Any, dict[str, Any]]] = {
                     "(288, 108, 72, 72) deg")),
     "switch_phi_g": (_D.switch_phi_g, dict(type=_DOUBLE, **_frange(0.0, math.pi),
                                            additional_constraints="open interval (0, pi)",
-                                           description="rad, COG mode while phi_G <= this, shape mode after")),
+                                           description="rad, COG mode while phi_G - slope <= this (the COG angle "
+                                                       "from the horizontal), shape mode after")),
     "switch_delay": (_D.switch_delay, dict(type=_DOUBLE, **_frange(0.0, 10.0),
                                            description="s, COG mode kept this long after phi_G first "
                                                        "exceeds switch_phi_g")),
