@@ -76,9 +76,12 @@ estimator:
     phi0: 0.0                           # rad, phi of the resting robot at start (flat on its floor link);
                                         # fivebar-trial and the launch file set it to the mock's initial_phi
     closure_tolerance: 0.003            # m, measured loop-closure residual above this: invalid (slipped encoder)
-    max_sample_gap: 0.05                # s, a larger gap between samples of one input is invalid, and a gyro
-                                        # gap loses phi until re-initialised; 0.05 tolerates the scheduling
-                                        # stalls of a non-real-time kernel (up to ~21 ms measured here)
+    max_sample_gap: 0.1                 # s, a larger gap between samples of one input is invalid, and a gyro
+                                        # gap loses phi until re-initialised. 0.1 rides out the scheduling
+                                        # stalls of a loaded non-real-time 2-core machine running the whole
+                                        # suite (gaps of 21-62 ms seen); the gyro is integrated across a gap
+                                        # by the trapezoid rule, error <= gap^3 |d3 phi/dt3|max / 12 (0.2 deg
+                                        # at 50 rad/s^3 over 0.1 s). With the robot's driver 0.01-0.02 is tighter.
     gyro_saturation: 34.90658503988659  # rad/s (2000 deg/s), the gyro's full scale (config/devices.yaml)
     bias_samples: 500                   # gyro samples averaged at rest for the bias (0: use gyro_bias)
     gyro_bias: 0.0                      # rad/s, used when bias_samples is 0

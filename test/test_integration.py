@@ -34,6 +34,7 @@ from __future__ import annotations
 
 import json
 import math
+import itertools
 import os
 import signal
 import subprocess
@@ -78,8 +79,12 @@ def file_params(params_file: Path) -> dict:
     return load_params(params_file)
 
 
+_DOMAINS = itertools.count(1)
+
+
 def _domain() -> int:
-    return int(os.environ["ROS_DOMAIN_ID"])
+    """A DDS domain id per trial (1..100), so that no trial can ever see another's nodes."""
+    return 1 + (int(os.environ["ROS_DOMAIN_ID"]) + next(_DOMAINS)) % 100
 
 
 def _diag_values(bag_or_msgs, name_suffix: str = ": plant") -> list[dict[str, str]]:
@@ -99,9 +104,10 @@ def test_mock_driver_interface_parameters_commands_watchdog(tmp_path: Path, para
     from sensor_msgs.msg import JointState
 
     mock_cfg = file_params["mock_driver"]
-    proc = NodeProcess("mock_driver", "mock_driver", params_file, {"start_delay": 60.0}, suite_env(_domain()),
+    domain = _domain()
+    proc = NodeProcess("mock_driver", "mock_driver", params_file, {"start_delay": 60.0}, suite_env(domain),
                        tmp_path / "logs")
-    rec = Recorder({t: SUITE_TOPICS[t] for t in (JOINT_STATES, IMU, GROUND_TRUTH, DIAGNOSTICS)}, _domain())
+    rec = Recorder({t: SUITE_TOPICS[t] for t in (JOINT_STATES, IMU, GROUND_TRUTH, DIAGNOSTICS)}, domain)
     try:
         wait_until(lambda: rec.has_service("/mock_driver/change_state"), 30.0, "the mock driver", [proc])
         assert rec.lifecycle_state("mock_driver") == "unconfigured"  # autostart false in the params file
@@ -210,7 +216,7 @@ def fig6_trials(tmp_path_factory: pytest.TempPathFactory) -> dict[float, Path]:
     for kappa in (1.0, 0.8):
         d = tmp_path_factory.mktemp(f"trial_kappa_{kappa:g}")
         cmd = [sys.executable, "-m", "fivebar_ros.cli.trial", "--kappa", str(kappa), "--out", str(d), "--no-plots",
-               "--quiet", "--domain-id", str(1 + (_domain() + (7 if kappa == 1.0 else 13)) % 100)]
+               "--quiet", "--domain-id", str(_domain())]
         res = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
         assert res.returncode == 0, f"fivebar-trial failed:\n{res.stdout}\n{res.stderr}"
         out[kappa] = d
@@ -298,9 +304,15 @@ def test_trial_bag_decodes_with_rosbags_alone(fig6_trials: dict[float, Path], tm
 # -- mid-trial: parameters, killing the controller ------------------------------------------------
 def _trial(tmp_path: Path, overrides: dict) -> Trial:
     tr = Trial(tmp_path, overrides=overrides, domain_id=_domain(), quiet=True, nice=False)
-    tr.start()
-    tr.bring_up(60.0)
-    tr.go()
+    try:
+        tr.start()
+        tr.bring_up(60.0)
+        tr.go()
+    except BaseException:
+        # a trial that did not come up must not leave its processes running into the next test
+        tr.stop()
+        tr.close()
+        raise
     return tr
 
 
@@ -327,7 +339,7 @@ def test_parameters_mid_trial_and_controller_killed(tmp_path: Path, file_params:
         time.sleep(0.1)
         t_kill = time.time()
         tr.procs["controller"].signal(signal.SIGKILL)
-        time.sleep(0.3)
+        time.sleep(0.5)
     finally:
         tr.stop()
         bag = read_bag(tr.write())
@@ -351,7 +363,10 @@ def test_parameters_mid_trial_and_controller_killed(tmp_path: Path, file_params:
     assert window.any() and np.allclose(eff[window], held)
     deadline = t_last_cmd + timeout + 0.001 + 2 * 0.002 + TIMING_SLACK_S
     assert np.all(eff[t > deadline] == 0.0)
-    first_zero = t[(t > t_last_cmd) & np.all(eff == 0.0, axis=1)][0]
+    zeros = t[(t > t_last_cmd) & np.all(eff == 0.0, axis=1)]
+    assert zeros.size, (f"no zero-torque joint_states after the last command at {t_last_cmd:.3f}; "
+                        f"joint_states recorded until {t[-1]:.3f}, kill at {t_kill:.3f}")
+    first_zero = zeros[0]
     assert timeout - 0.002 <= first_zero - t_last_cmd
     assert tr.exit_codes["mock_driver"] == 0 and tr.exit_codes["estimator"] == 0
 

@@ -12,7 +12,7 @@ rclpy recorder subscribes every topic of the suite (:data:`fivebar_ros.topics.SU
 Scheduling: where SCHED_FIFO is permitted (``--no-realtime`` turns it off) the mock driver's clock
 thread gets it (``realtime_priority:=10``); the trial process lowers its own priority (nice +5)
 after starting the nodes. On a loaded 2-core machine this keeps the simulated sensor stream regular
-(mock_bench measures it). The estimator gets ``max_sample_gap:=0.05`` unless the params file sets
+(mock_bench measures it). The estimator gets ``max_sample_gap:=0.1`` unless the params file sets
 one (:data:`TRIAL_MAX_SAMPLE_GAP`).
 
 Sequence (mock): start the processes; configure+activate the lifecycle drivers; the mock driver
@@ -63,8 +63,9 @@ AFTER_END = 0.3
 RECORDER_NICE = 5
 #: the estimator's max_sample_gap in mock trials unless the params file sets one (s): this machine
 #: stalls even a SCHED_FIFO thread for up to ~20 ms every 5-20 s (a 1 ms sleeper measured 14-21 ms
-#: maxima per 20 s, idle or loaded), and the estimator drops its phi integral at a larger gap
-TRIAL_MAX_SAMPLE_GAP = 0.05
+#: maxima per 20 s, idle or loaded; 62 ms seen with the whole suite and pytest on 2 cores), and the
+#: estimator drops its phi integral at a larger gap (config/params.yaml sets the same)
+TRIAL_MAX_SAMPLE_GAP = 0.1
 #: SCHED_FIFO priority of the mock driver's clock thread with ``realtime`` (its realtime_priority).
 #: Only that thread (~0.4 core): the whole suite under SCHED_FIFO is ~1.7 cores of real-time load on
 #: 2 cores, and the kernel's RT throttling (95 % per second) then stalls it for 50 ms at a time.

@@ -772,9 +772,10 @@ def main(args: list[str] | None = None) -> None:
         rclpy.spin(node)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
-    except RCLError:
-        # SIGINT/SIGTERM: rclpy's handler shuts the context down, and a wait set being built at that
-        # moment raises RCLError ("context is not valid") instead of ExternalShutdownException
+    except (RCLError, RuntimeError):
+        # SIGINT/SIGTERM: rclpy's handler shuts the context down, and a wait set being built or a
+        # message being taken at that moment raises RCLError ("context is not valid") or pybind11's
+        # RuntimeError ("Unable to convert call argument") instead of ExternalShutdownException
         if rclpy.ok():
             raise
     finally:
