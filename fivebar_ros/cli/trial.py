@@ -57,6 +57,8 @@ from fivebar_ros.topics import (
 )
 
 PACKAGE = "fivebar_ros"
+#: the suite's lifecycle nodes (the estimator is a plain node)
+LIFECYCLE_NODES = frozenset({NODE_DRIVER, NODE_MOCK_DRIVER, NODE_CONTROLLER})
 #: seconds kept recording after a landing or a fall-back
 AFTER_END = 0.3
 #: nice increment of the trial process (recorder) after the nodes are started
@@ -492,20 +494,21 @@ class Trial:
         return list(self.procs.values())
 
     def _is_lifecycle(self, node: str, timeout: float) -> bool:
+        """Wait until ``node``'s services are discovered; whether it is a lifecycle node is known
+        (:data:`LIFECYCLE_NODES`), not guessed from which services show up first: on a loaded
+        machine a lifecycle node's ``change_state`` can be discovered well after its parameters."""
         assert self.recorder is not None
+        lifecycle = node in LIFECYCLE_NODES
+        service = f"/{node}/change_state" if lifecycle else f"/{node}/get_parameters"
         end = time.monotonic() + timeout
         while time.monotonic() < end:
-            if self.recorder.has_service(f"/{node}/change_state"):
-                return True
-            if self.recorder.has_service(f"/{node}/get_parameters"):
-                # a plain node is up; give a lifecycle node a little longer to show its services
-                time.sleep(0.3)
-                return self.recorder.has_service(f"/{node}/change_state")
+            if self.recorder.has_service(service):
+                return lifecycle
             for p in self.proc_list:
                 if not p.alive():
                     raise RuntimeError(f"{p.name} exited with code {p.proc.returncode}:\n{p.tail()}")
             time.sleep(0.05)
-        raise TimeoutError(f"node /{node} did not come up within {timeout:g} s")
+        raise TimeoutError(f"node /{node} did not come up within {timeout:g} s (no {service})")
 
     def activate(self, node: str) -> None:
         rec = self.recorder
