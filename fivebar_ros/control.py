@@ -200,7 +200,7 @@ def singular_values(A: np.ndarray) -> np.ndarray:
     return s
 
 
-def _damped_solve(A: np.ndarray, b: np.ndarray, cond_limit: float) -> np.ndarray:
+def _clamped_solve(A: np.ndarray, b: np.ndarray, cond_limit: float) -> np.ndarray:
     """Solve with the spectrum clamped: singular values below s_max/cond_limit are raised to it.
 
     The effective condition number is then cond_limit, so |x| <= |b| cond_limit / s_max, and the
@@ -304,7 +304,7 @@ class SwitchingController:
             A, rhs, cols = (MG, rG, colsG) if cog else (MS, rS, colsS)
             cond = cond_g if cog else cond_s
             singular = cond > p.cond_limit
-            x = _damped_solve(A, rhs, p.cond_limit) if singular else solve(A, rhs)
+            x = _clamped_solve(A, rhs, p.cond_limit) if singular else solve(A, rhs)
             tau_cmd = x[6:8].copy()  # the torque columns are the last two unknowns
             desired = phi_g_des if cog else float("nan")
             if not singular:

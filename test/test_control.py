@@ -155,7 +155,7 @@ def test_nan_state_raises(model: RobotModel) -> None:
 
 
 def test_singular_fallback_is_continuous_at_the_limit_and_bounded() -> None:
-    from fivebar_ros.control import _damped_solve
+    from fivebar_ros.control import _clamped_solve
 
     rng = np.random.default_rng(9)
     U, _ = np.linalg.qr(rng.standard_normal((8, 8)))
@@ -164,7 +164,7 @@ def test_singular_fallback_is_continuous_at_the_limit_and_bounded() -> None:
     for cond in (200.0 * (1 + 1e-9), 1e4, 1e12):
         s = np.geomspace(1.0, 1.0 / cond, 8)
         A = U @ np.diag(s) @ V.T
-        x = _damped_solve(A, b, 200.0)
+        x = _clamped_solve(A, b, 200.0)
         assert np.linalg.norm(x) <= 200.0 * np.linalg.norm(b) * (1 + 1e-9)
         if cond < 201:
             assert x == pytest.approx(np.linalg.solve(A, b), rel=1e-6)

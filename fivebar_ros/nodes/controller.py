@@ -80,6 +80,7 @@ from typing import Any
 
 import numpy as np
 import rclpy
+from rclpy.duration import Duration
 from rcl_interfaces.msg import (
     FloatingPointRange,
     IntegerRange,
@@ -127,6 +128,10 @@ _D = ControlParams()
 DEFAULT_TORQUE_LIMIT = (6.0, 6.0)
 DEFAULT_INPUT_TIMEOUT = 0.05  # s
 DEFAULT_RATE_HZ = 500.0
+
+
+#: s, bounded wait at shutdown for the last zero command to be acknowledged by reliable readers
+SHUTDOWN_ACK_TIMEOUT = 0.2
 
 
 def _frange(lo: float, hi: float) -> dict[str, Any]:
@@ -446,6 +451,10 @@ class ControllerNode(LifecycleNode):
         self._stop_timer()
         if self._effort_pub is not None:
             self.publish_zero("shutdown", force=True)
+            # the process usually exits right after this: give reliable readers (bounded) time to
+            # acknowledge the zero command, or it can die with the writer (the drivers' own command
+            # watchdogs zero the motors anyway, 20 ms later)
+            self._effort_pub.wait_for_all_acked(Duration(seconds=SHUTDOWN_ACK_TIMEOUT))
         ret = super().on_shutdown(state)
         self._destroy_interfaces()
         return ret
