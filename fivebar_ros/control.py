@@ -27,6 +27,7 @@ import numpy as np
 from scipy.linalg import lapack
 
 from fivebar_ros.dynamics import CaseModel, Terms
+from fivebar_ros.kinematics import wrap
 from fivebar_ros.errors import ConfigError, InputError, SingularError
 
 #: Sec. 4.1 initial and reference shape (theta1..theta4), rad
@@ -136,9 +137,6 @@ def saturate(torque: np.ndarray, limit: np.ndarray) -> tuple[np.ndarray, bool]:
     return out, not np.array_equal(out, torque)
 
 
-def _wrap(a: float) -> float:
-    """Angle error wrapped to (-pi, pi] (rad)."""
-    return math.pi - (math.pi - a) % (2.0 * math.pi)
 
 
 class ModeMatrices:
@@ -287,10 +285,10 @@ class SwitchingController:
         j = p.cog_joint - 1
         a, b = self.shape_joints
         ref = p.theta_ref
-        cog_acc = p.cog_kp * _wrap(p.cog_ref - q[j]) - p.cog_kd * qd[j]
+        cog_acc = p.cog_kp * wrap(p.cog_ref - q[j]) - p.cog_kd * qd[j]
         phi_g_des = p.kappa * terms.phi_grav
-        acc_a = p.kp * _wrap(ref[a] - q[a]) - p.kd * qd[a]  # Eq. (21)
-        acc_b = p.kp * _wrap(ref[b] - q[b]) - p.kd * qd[b]
+        acc_a = p.kp * wrap(ref[a] - q[a]) - p.kd * qd[a]  # Eq. (21)
+        acc_b = p.kp * wrap(ref[b] - q[b]) - p.kd * qd[b]
         fixed_g = (j, ModeMatrices.PHI_G_COL)
         MG, rG, colsG = mats.mode_system(fixed_g, (cog_acc, phi_g_des), self._cols(fixed_g))
         MS, rS, colsS = mats.mode_system((a, b), (acc_a, acc_b), self._cols((a, b)))

@@ -73,9 +73,6 @@ NAN = float("nan")
 FAILED_INPUTS = ("", "joint_states", "imu", "closure", "init", "model")
 
 
-def _wrap(a: float) -> float:
-    """Wrap an angle to (-pi, pi] (rad)."""
-    return math.pi - (math.pi - a) % (2.0 * math.pi)
 
 
 # -- settings --------------------------------------------------------------------------------------
@@ -408,7 +405,7 @@ class Estimator:
             fx, fy = float(accel_xy[0]), float(accel_xy[1])
             if abs(math.hypot(fx, fy) - self._g) <= s.accel_gate:
                 k = min(1.0, s.accel_gain * gap)
-                self._alpha += k * _wrap(math.atan2(fx, fy) - self._alpha)
+                self._alpha += k * kin.wrap(math.atan2(fx, fy) - self._alpha)
         return ""
 
     def _check_gyro(self, stamp: float, rate: float, accel: Any, now: float | None) -> str:
@@ -594,7 +591,7 @@ class Estimator:
 
     def _model_state(self, x: np.ndarray, x_dot: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         q = self.case.to_model(x)
-        q[4] = _wrap(float(q[4]))
+        q[4] = kin.wrap(float(q[4]))
         return q, self.case.to_model_rate(x_dot)
 
     # -- helpers -----------------------------------------------------------------------------------

@@ -238,7 +238,11 @@ def project_velocity(theta: np.ndarray, theta_dot: np.ndarray, lengths: np.ndarr
     return td - w_inv * (P.T @ np.linalg.solve(PW @ P.T, P @ td))
 
 
+def wrap(a: float) -> float:
+    """Wrap one angle to (-pi, pi] (rad); plain float arithmetic, for the control hot paths."""
+    return math.pi - (math.pi - a) % (2.0 * math.pi)
+
+
 def wrap_angle(a: float | np.ndarray) -> float | np.ndarray:
-    """Wrap to (-pi, pi]."""
-    return np.pi - np.mod(np.pi - np.asarray(a), 2.0 * np.pi) if isinstance(a, np.ndarray) \
-        else math.pi - (math.pi - a) % (2.0 * math.pi)
+    """Wrap to (-pi, pi]: element-wise for arrays, :func:`wrap` for a float."""
+    return np.pi - np.mod(np.pi - np.asarray(a), 2.0 * np.pi) if isinstance(a, np.ndarray) else wrap(a)
