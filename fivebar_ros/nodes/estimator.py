@@ -43,6 +43,7 @@ from rclpy.parameter import Parameter
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, JointState
 
+from fivebar_ros.nodes.shutdown import is_shutdown_race
 from fivebar_ros.dynamics import RobotModel
 from fivebar_ros.errors import FivebarError
 from fivebar_ros.estimation import BiasSettings, Estimate, Estimator, EstimatorSettings
@@ -259,10 +260,7 @@ def main(args: list[str] | None = None) -> None:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (RCLError, RuntimeError):
-        # SIGINT/SIGTERM: rclpy's handler shuts the context down, and a wait set being built or a
-        # message being taken at that moment raises RCLError ("context is not valid") or pybind11's
-        # RuntimeError ("Unable to convert call argument") instead of ExternalShutdownException
-        if rclpy.ok():
+        if not is_shutdown_race():  # fivebar_ros/nodes/shutdown.py: a signal's shutdown in progress
             raise
     except (FivebarError, InvalidParameterValueException) as exc:  # bad parameters or config: no traceback
         print(f"estimator: {exc}", file=sys.stderr)

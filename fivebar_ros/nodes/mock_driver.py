@@ -89,6 +89,7 @@ from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
+from fivebar_ros.nodes.shutdown import is_shutdown_race
 from fivebar_ros import kinematics as kin
 from fivebar_ros.control import PAPER_SHAPE
 from fivebar_ros.dynamics import RobotModel
@@ -773,10 +774,7 @@ def main(args: list[str] | None = None) -> None:
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     except (RCLError, RuntimeError):
-        # SIGINT/SIGTERM: rclpy's handler shuts the context down, and a wait set being built or a
-        # message being taken at that moment raises RCLError ("context is not valid") or pybind11's
-        # RuntimeError ("Unable to convert call argument") instead of ExternalShutdownException
-        if rclpy.ok():
+        if not is_shutdown_race():  # fivebar_ros/nodes/shutdown.py: a signal's shutdown in progress
             raise
     finally:
         if node is not None:
