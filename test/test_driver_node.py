@@ -559,7 +559,9 @@ def test_watchdog_zeroes_torque_within_command_timeout_plus_one_period(
     # (the driver measures it; this machine is shared, so it is not always 0).
     for delay, late in delays:
         assert delay <= COMMAND_TIMEOUT + PERIOD + SCHEDULING_SLACK + late
-        assert delay >= COMMAND_TIMEOUT - 0.001  # it does not fire early
+        # it does not fire early: the watchdog counts from the command's arrival, and the command's own
+        # frame can leave up to a control period after that, so the wire-to-wire delay may be short by as much
+        assert delay >= COMMAND_TIMEOUT - PERIOD
     st = rig.wait_status("commands", lambda s: int(s["values"]["watchdog_trips"]) >= 3, 3.0)
     assert st["level"] == 1 and "watchdog" in st["message"], st
 

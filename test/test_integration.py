@@ -184,8 +184,11 @@ def test_mock_driver_interface_parameters_commands_watchdog(tmp_path: Path, para
     assert np.all(gt["phi_dot"] == 0.0) and np.all(js["velocity"] == 0.0)
     before = imu["angular_velocity.z"][imu.stamp < t_set]
     after = imu["angular_velocity.z"][(imu.stamp > t_bias + 0.05) & (imu.stamp < t_cmd0)]
-    assert abs(np.mean(before) - mock_cfg["gyro_bias"]) < 2e-3
-    assert abs(np.mean(after) - 0.02) < 2e-3
+    # the mean of n samples of white noise (per-sample sigma = density * sqrt(rate)) within 4.5 sigma/sqrt(n)
+    sigma = mock_cfg["gyro_noise_density"] * math.sqrt(mock_cfg["publish_rate_hz"])
+    for samples, bias in ((before, mock_cfg["gyro_bias"]), (after, 0.02)):
+        assert samples.size >= 20
+        assert abs(np.mean(samples) - bias) < 4.5 * sigma / math.sqrt(samples.size), (np.mean(samples), samples.size)
     # commands applied (measured effort), clamped to torque_limit, 0 on the passive joints
     eff, t = _actuated_effort(js), js.stamp
     names = list(js["name"][0])
