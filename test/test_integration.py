@@ -340,6 +340,11 @@ def test_parameters_mid_trial_and_controller_killed(tmp_path: Path, file_params:
         t_limit = time.time()
         assert not rec.set_parameters("mock_driver", {"torque_limit": [-1.0, 2.0]})[0][0]
         time.sleep(0.1)
+        # back to the full limit before the shape, held with 2 N m only, collapses onto link 2 (a
+        # landing: the controller would then rightly hold zero torque, and there is nothing to hold)
+        t_restore = time.time()
+        assert rec.set_parameters("mock_driver", {"torque_limit": [6.0, 6.0]}) == [(True, "")]
+        time.sleep(0.05)
         t_kill = time.time()
         tr.procs["controller"].signal(signal.SIGKILL)
         time.sleep(0.5)
@@ -354,12 +359,12 @@ def test_parameters_mid_trial_and_controller_killed(tmp_path: Path, file_params:
     assert np.all(kappa[st.stamp > t_kappa + 2 * period] == 0.95)  # the rejected sets changed nothing
     eff, t = _actuated_effort(js), js.stamp
     assert np.max(np.abs(eff[(t > t_limit - 0.1) & (t < t_limit - 0.01)])) > 2.0
-    assert np.max(np.abs(eff[t > t_limit + 0.01])) <= 2.0 + 1e-12
+    assert np.max(np.abs(eff[(t > t_limit + 0.01) & (t < t_restore)])) <= 2.0 + 1e-12  # the rejected set changed nothing
     # the controller is gone: the mock driver zeroes the torques after command_timeout
     timeout = file_params["mock_driver"]["command_timeout"]
     k_last = np.flatnonzero(cmd.stamp < t_kill + 0.01)[-1]
     t_last_cmd = cmd.stamp[k_last]
-    held = np.clip(np.asarray(cmd["effort"])[k_last], -2.0, 2.0)
+    held = np.clip(np.asarray(cmd["effort"])[k_last], -6.0, 6.0)
     assert np.any(held != 0.0), "the controller was commanding zero torque when it was killed"
     # the last command is held until command_timeout, then zero torque
     window = (t > t_last_cmd + 0.003) & (t < t_last_cmd + timeout - 0.002)
