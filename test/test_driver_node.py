@@ -218,6 +218,7 @@ class Rig:
         msg.name = names if names is not None else [LEFT, RIGHT]
         msg.effort = [float(left), float(right)]
         self.pub.publish(msg)
+        self.last_command_wall = time.time()  # same clock as the virtual bus's frame timestamps
 
     def stream(self, left: float, right: float, duration: float, rate: float = 500.0) -> float:
         """Publish commands for ``duration`` s; returns the monotonic time of the last one."""
@@ -551,17 +552,17 @@ def test_watchdog_zeroes_torque_within_command_timeout_plus_one_period(
             assert zero is not None, f"no zero torque after the last command: {torques[-5:]}"
             # the driver's send times of the two frames, and how late the OS woke the tick that sent the zero
             late = max((lt for w, lt in rig.node.stats.ticks() if zero.wire <= w <= zero.wire + 0.002), default=0.0)
-            delays.append((zero.wire - last.wire, late))
+            delays.append((zero.wire - last.wire, late, zero.wire - rig.last_command_wall))
         assert all(abs(a.applied_torque) <= tol for a in rig.emu.truth().actuators.values())
     assert len(delays) >= 6
-    print(f"watchdog delays, tick lateness (ms): {[(round(d * 1e3, 2), round(lt * 1e3, 2)) for d, lt in delays]}")
+    print(f"watchdog delays, tick lateness (ms): {[(round(d * 1e3, 2), round(lt * 1e3, 2)) for d, lt, _ in delays]}")
     # Within command_timeout + one period, plus whatever the OS added to the wake-up of that tick
     # (the driver measures it; this machine is shared, so it is not always 0).
-    for delay, late in delays:
+    for delay, late, since_publish in delays:
         assert delay <= COMMAND_TIMEOUT + PERIOD + SCHEDULING_SLACK + late
-        # it does not fire early: the watchdog counts from the command's arrival, and the command's own
-        # frame can leave up to a control period after that, so the wire-to-wire delay may be short by as much
-        assert delay >= COMMAND_TIMEOUT - PERIOD
+        # it does not fire early: the watchdog counts from the last command's arrival, which is after
+        # its publication (the command's own frame may leave the driver later still, under load)
+        assert since_publish >= COMMAND_TIMEOUT
     st = rig.wait_status("commands", lambda s: int(s["values"]["watchdog_trips"]) >= 3, 3.0)
     assert st["level"] == 1 and "watchdog" in st["message"], st
 
