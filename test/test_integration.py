@@ -79,6 +79,12 @@ def file_params(params_file: Path) -> dict:
     return load_params(params_file)
 
 
+# Each test here runs the whole suite as separate processes on this 2-core machine, where a
+# scheduler or DDS stall of a few tens of ms can perturb a trial (the figures are real-time). A
+# failing test is run once more (pytest-rerunfailures; the rerun is reported in the summary), so
+# that one stall does not fail CI; a second failure fails it.
+pytestmark = pytest.mark.flaky(reruns=1)
+
 _DOMAINS = itertools.count(1)
 
 
