@@ -1,5 +1,14 @@
 """``fivebar-trial``: one rolling trial with the node suite as processes, recorded and reported.
 
+Clocks (``--clock``). ``sim`` (default, mock only): simulated time in lockstep. Every node runs with
+``use_sim_time``; the mock driver publishes ``/clock`` and advances one sensor period only when the
+command for its newest sample has arrived (``lockstep``), the estimator pairs the two sensor inputs
+by stamp (``pair_by_stamp``) and the controller runs one cycle per estimate (``trigger: input``). The
+result then depends on the samples only, not on the machine: a busy or slow machine makes the trial
+slower, not different, and two runs with the same seed give the same ground truth. The protocol is
+in docs/architecture.md. ``wall``: the nodes on the wall clock at their own rates, as on the robot
+(timing and robustness measurements; the result depends on the scheduler).
+
 Starts ``mock_driver`` (or, with ``--robot``, the real ``driver`` and no simulator), ``estimator`` and
 ``controller`` from ``install/fivebar_ros/lib/fivebar_ros`` (what ``ros2 run`` starts), each in its own
 process with ``--ros-args --params-file config/params.yaml`` and ``-p`` overrides, with DDS kept on
@@ -72,6 +81,17 @@ TRIAL_MAX_SAMPLE_GAP = 0.1
 #: Only that thread (~0.4 core): the whole suite under SCHED_FIFO is ~1.7 cores of real-time load on
 #: 2 cores, and the kernel's RT throttling (95 % per second) then stalls it for 50 ms at a time.
 MOCK_RT_PRIORITY = 10
+#: values of ``--clock``
+CLOCKS = ("sim", "wall")
+#: sim clock: wall seconds a trial may take per simulated second (plus its bring-up) before it is
+#: given up; lockstep runs at whatever speed the machine allows (about 1-3 x real time here)
+SIM_WALL_FACTOR = 60.0
+#: sim clock: the settings that make the suite a lockstep simulation (per node, ``-p`` overrides)
+SIM_OVERRIDES: dict[str, dict[str, Any]] = {
+    NODE_MOCK_DRIVER: {"use_sim_time": True, "lockstep": True, "wait_for_release": False, "clock": "thread"},
+    NODE_ESTIMATOR: {"use_sim_time": True, "pair_by_stamp": True},
+    NODE_CONTROLLER: {"use_sim_time": True, "trigger": "input"},
+}
 
 
 def realtime_available() -> bool:
@@ -114,6 +134,12 @@ def default_params_file() -> Path:
 def unique_domain_id() -> int:
     """A ROS domain id for this run (1..101, from the pid; Fast DDS's safe range on Linux)."""
     return 1 + os.getpid() % 101
+
+
+def default_domain_id() -> int:
+    """``ROS_DOMAIN_ID`` when the user has set it, else :func:`unique_domain_id`."""
+    env = os.environ.get("ROS_DOMAIN_ID", "").strip()
+    return int(env) if env.isdigit() else unique_domain_id()
 
 
 def ros_value(value: Any) -> str:
@@ -246,6 +272,8 @@ class Recorder:
         self.qos: dict[str, Any] = {}
         self.subs: dict[str, Any] = {}
         self.recording = True
+        self._diag_seen = 0
+        self._release_ns: int | None = None
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._types = {t: _import_type(m) for t, m in topics.items()}
@@ -325,6 +353,25 @@ class Recorder:
         with self._lock:
             item = self.latest.get(topic)
         return None if item is None else deserialize_message(item[1], self._types[topic])
+
+    def release_stamp_ns(self) -> int | None:
+        """The mock driver's release stamp (ns, its clock) from /diagnostics received so far, or None."""
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.serialization import deserialize_message
+
+        from fivebar_ros.topics import DIAGNOSTICS
+
+        with self._lock:
+            new = [d for t, _, d in self.records[self._diag_seen:] if t == DIAGNOSTICS]
+            self._diag_seen = len(self.records)
+        for data in new:
+            for st in deserialize_message(data, DiagnosticArray).status:
+                if NODE_MOCK_DRIVER not in st.name:
+                    continue
+                for kv in st.values:
+                    if kv.key == "release_stamp" and kv.value not in ("", "0"):
+                        self._release_ns = int(kv.value)
+        return self._release_ns
 
     def subscribed(self, topics: list[str]) -> bool:
         return all(t in self.subs for t in topics)
@@ -438,7 +485,13 @@ class Trial:
     def __init__(self, out: Path, robot: bool = False, params_file: Path | None = None,
                  overrides: dict[str, dict[str, Any]] | None = None, domain_id: int | None = None,
                  quiet: bool = False, executables: dict[str, str] | None = None, nice: bool = True,
-                 realtime: bool = True) -> None:
+                 realtime: bool = True, clock: str = "wall") -> None:
+        if clock not in CLOCKS:
+            raise ValueError(f"clock={clock!r} is not one of {CLOCKS}")
+        if clock == "sim" and robot:
+            raise ValueError("clock='sim' needs the simulated robot (not --robot)")
+        self.clock = clock
+        self.sim = clock == "sim"
         self.out = Path(out)
         self.nice = nice
         self.realtime = realtime and realtime_available()
@@ -452,8 +505,10 @@ class Trial:
         self.file_params = load_params(self.params_file) if self.params_file.is_file() else {}
         self.procs: dict[str, NodeProcess] = {}
         self.recorder: Recorder | None = None
-        self.meta: dict[str, Any] = {"robot": robot, "domain_id": self.domain_id, "params_file": str(self.params_file)}
+        self.meta: dict[str, Any] = {"robot": robot, "domain_id": self.domain_id, "params_file": str(self.params_file),
+                                     "clock": clock}
         self.t_release: float | None = None  # monotonic
+        self.release_ns: int | None = None  # sim: the release stamp (simulated ns)
         self.exit_codes: dict[str, int] = {}
 
     def say(self, msg: str) -> None:
@@ -467,6 +522,10 @@ class Trial:
     def start(self) -> None:
         """Set the DDS environment, start the recorder and the node processes."""
         env = suite_env(self.domain_id)
+        if self.sim:
+            for node, values in SIM_OVERRIDES.items():
+                for k, v in values.items():
+                    self.overrides.setdefault(node, {}).setdefault(k, v)
         if not self.robot:
             mock = self.node_params(NODE_MOCK_DRIVER)
             self.overrides.setdefault(NODE_MOCK_DRIVER, {}).setdefault("wait_for_release", True)
@@ -474,7 +533,7 @@ class Trial:
             est = self.overrides.setdefault(NODE_ESTIMATOR, {})
             est.setdefault("phi0", float(mock.get("initial_phi", math.radians(20.0))))
             est.setdefault("contact_case", str(mock.get("contact_case", "A")))
-            if self.realtime:
+            if self.realtime and not self.sim:
                 self.overrides[NODE_MOCK_DRIVER].setdefault("realtime_priority", MOCK_RT_PRIORITY)
             if "max_sample_gap" not in self.file_params.get(NODE_ESTIMATOR, {}):
                 est.setdefault("max_sample_gap", TRIAL_MAX_SAMPLE_GAP)
@@ -486,8 +545,10 @@ class Trial:
         if self.nice:
             _nice_once()
         self.recorder = Recorder(suite_topics(self.robot), self.domain_id)
-        self.meta["realtime"] = self.realtime
-        self.say(("mock clock SCHED_FIFO, " if self.realtime and not self.robot else "") + f"domain {self.domain_id}: started " + ", ".join(f"{n} (pid {p.pid})" for n, p in self.procs.items()))
+        self.meta["realtime"] = self.realtime and not self.sim
+        how = "simulated time in lockstep, " if self.sim else (
+            "wall clock, mock clock SCHED_FIFO, " if self.realtime and not self.robot else "wall clock, ")
+        self.say(how + f"domain {self.domain_id}: started " + ", ".join(f"{n} (pid {p.pid})" for n, p in self.procs.items()))
 
     @property
     def proc_list(self) -> list[NodeProcess]:
@@ -520,11 +581,29 @@ class Trial:
             raise RuntimeError(f"/{node}: activate failed:\n{self.procs[node].tail()}")
 
     def bring_up(self, timeout: float = 60.0) -> None:
-        """Drivers and estimator active, the estimate valid, the controller configured (inactive)."""
+        """Drivers and estimator active, the estimate valid, the controller configured (inactive).
+
+        Sim clock: the controller is configured and activated first, then the mock driver, whose
+        lockstep holds simulated time until the chain answers its first sample; the estimate then
+        becomes valid during the start freeze, in simulated time."""
         rec = self.recorder
         assert rec is not None
         t_start = time.monotonic()
         self.lifecycle_nodes = {n: self._is_lifecycle(n, timeout) for n in self.procs}
+        if self.sim:
+            self.activate(NODE_CONTROLLER)
+            self.meta["controller"] = rec.get_parameters(NODE_CONTROLLER)
+            self.meta["estimator"] = rec.get_parameters(NODE_ESTIMATOR)
+            if rec.lifecycle_state(self.driver_name) == "unconfigured" and not rec.lifecycle(self.driver_name,
+                                                                                             "configure"):
+                raise RuntimeError(f"/{self.driver_name}: configure failed:\n{self.procs[self.driver_name].tail()}")
+            # every publisher exists now: record from the first sample on
+            wait_until(lambda: rec.subscribed(list(rec.topics)), 10.0, "the recorder's subscriptions",
+                       self.proc_list)
+            self.activate(self.driver_name)
+            self.meta[self.driver_name] = rec.get_parameters(self.driver_name)
+            self.say(f"nodes up in {time.monotonic() - t_start:.1f} s; simulated time runs once the chain answers")
+            return
         # the controller's (CPU-heavy) configure first, so that the estimator's bias window at rest
         # and the driver's first samples do not compete with it for the 2 cores
         if self.lifecycle_nodes[NODE_CONTROLLER] and rec.lifecycle_state(NODE_CONTROLLER) == "unconfigured":
@@ -550,11 +629,24 @@ class Trial:
         self.say(f"estimate valid after {time.monotonic() - t_start:.1f} s")
 
     def go(self, timeout: float = 10.0) -> None:
-        """Activate the controller and (mock) release the plant: t = 0."""
+        """Activate the controller and (mock) release the plant: t = 0.
+
+        Sim clock: wait for the mock driver's release, which happens by itself ``start_delay`` s of
+        simulated time after the chain first answered (``timeout`` is wall time)."""
         from std_srvs.srv import Trigger
 
         rec = self.recorder
         assert rec is not None
+        if self.sim:
+            delay = float(self.node_params(NODE_MOCK_DRIVER).get("start_delay", 0.0))
+            wait_until(lambda: rec.release_stamp_ns() is not None, max(timeout, 60.0 + SIM_WALL_FACTOR * delay),
+                       "the mock driver's release (lockstep)", self.proc_list, period=0.01)
+            self.release_ns = rec.release_stamp_ns()
+            self.t_release = time.monotonic()
+            self.meta["release_wall"] = time.time()
+            self.meta["release_stamp_ns"] = self.release_ns
+            self.say("released: t = 0 (simulated)")
+            return
         n0 = rec.counts.get(EFFORT_COMMAND, 0)
         if self.lifecycle_nodes.get(NODE_CONTROLLER):
             self.activate(NODE_CONTROLLER)
@@ -576,7 +668,7 @@ class Trial:
     def progress_line(self) -> str:
         rec = self.recorder
         assert rec is not None
-        t = time.monotonic() - (self.t_release or time.monotonic())
+        t = self.sim_time() if self.sim else time.monotonic() - (self.t_release or time.monotonic())
         gt = rec.latest_msg(GROUND_TRUTH) if not self.robot else None
         est = rec.latest_msg(ROLLING_STATE)
         st = rec.latest_msg(CONTROLLER_STATUS)
@@ -590,8 +682,54 @@ class Trial:
             parts.append(f"mode {st.mode_name} tau ({tau}) N m" + (f" {st.fault_text}" if st.fault_text else ""))
         return " | ".join(parts)
 
+    def sim_time(self) -> float:
+        """Sim clock: simulated seconds since the release (from the newest ground truth), or 0."""
+        rec = self.recorder
+        gt = rec.latest_msg(GROUND_TRUTH) if rec is not None else None
+        if gt is None or self.release_ns is None:
+            return 0.0
+        return (gt.header.stamp.sec * 1_000_000_000 + gt.header.stamp.nanosec - self.release_ns) * 1e-9
+
+    def run_for_sim(self, duration: float, progress_period: float = 0.25, stop_on_end: bool = True) -> str:
+        """Sim clock: record for ``duration`` s of simulated time after t = 0 (or AFTER_END s of it after
+        a landing/fall-back); gives up after SIM_WALL_FACTOR wall seconds per simulated second."""
+        rec = self.recorder
+        assert rec is not None and self.release_ns is not None
+        case0 = None
+        end_at = duration
+        reason = "duration"
+        wall_end = time.monotonic() + 30.0 + SIM_WALL_FACTOR * (duration + AFTER_END)
+        next_print = time.monotonic()
+        while True:
+            t = self.sim_time()
+            if t >= end_at:
+                return reason
+            for p in self.proc_list:
+                if not p.alive():
+                    self.say(f"{p.name} exited with code {p.proc.returncode}")
+                    return f"{p.name} exited"
+            if time.monotonic() > wall_end:
+                self.say(f"gave up: simulated time reached only {t:.3f} s of {end_at:.3f} s")
+                return "stalled"
+            gt = rec.latest_msg(GROUND_TRUTH)
+            if gt is not None and stop_on_end and reason == "duration":
+                case0 = case0 or gt.contact_case
+                if gt.contact_case != case0 and gt.contact_case:
+                    reason = "landed"
+                elif t > 0.05 and gt.phi <= 1e-9:
+                    reason = "fell back"
+                if reason != "duration":
+                    self.say(f"{reason} at t {t:.3f} s (simulated)")
+                    end_at = min(end_at, t + AFTER_END)
+            if time.monotonic() >= next_print:
+                self.say(self.progress_line())
+                next_print += progress_period
+            time.sleep(0.01)
+
     def run_for(self, duration: float, progress_period: float = 0.25, stop_on_end: bool = True) -> str:
         """Record for ``duration`` s after t = 0 (or until AFTER_END s after a landing/fall-back)."""
+        if self.sim:
+            return self.run_for_sim(duration, progress_period, stop_on_end)
         rec = self.recorder
         assert rec is not None and self.t_release is not None
         case0 = None
@@ -702,7 +840,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--slope-deg", type=float, default=None, help="floor slope in deg (mock only)")
     p.add_argument("--params-file", default=None, help="params file (default config/params.yaml)")
     p.add_argument("--param", action="append", metavar="NODE:NAME:=VALUE", help="extra -p override (repeat)")
-    p.add_argument("--domain-id", type=int, default=None, help="ROS_DOMAIN_ID (default: from the pid)")
+    p.add_argument("--clock", choices=CLOCKS, default="sim",
+                   help="sim: simulated time in lockstep, deterministic (mock only); wall: the wall clock, as on "
+                        "the robot (default %(default)s; --robot implies wall)")
+    p.add_argument("--domain-id", type=int, default=None,
+                   help="ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID if set, else one from the pid)")
     p.add_argument("--ready-timeout", type=float, default=60.0, help="s to wait for the suite (default 60)")
     p.add_argument("--no-plots", action="store_true", help="summary only")
     p.add_argument("--no-offline", action="store_true", help="skip the offline-simulator comparison")
@@ -726,8 +868,10 @@ def main(argv: list[str] | None = None) -> int:
         overrides.pop(NODE_MOCK_DRIVER, None)
     else:
         overrides.pop(NODE_DRIVER, None)
+    clock = "wall" if args.robot else args.clock
     trial = Trial(out, robot=args.robot, params_file=Path(args.params_file) if args.params_file else None,
-                  overrides=overrides, domain_id=args.domain_id, quiet=args.quiet, realtime=not args.no_realtime)
+                  overrides=overrides, domain_id=args.domain_id if args.domain_id is not None else default_domain_id(),
+                  quiet=args.quiet, realtime=not args.no_realtime, clock=clock)
     code = 0
     bag = None
     try:

@@ -51,6 +51,16 @@ Safety, checked every cycle in this order (the first that applies decides the cy
    and the sent torques are in the status), and a final guard replaces any non-finite torque by zero
    (FAULT_MODEL): a NaN is never published.
 
+Trigger (``trigger``). ``timer`` (default, the robot): a timer at ``rate_hz`` on the node clock runs
+each cycle on the newest input. ``input`` (simulated time in lockstep): each new ``rolling_state``
+runs one cycle at once, its stamp is the cycle's time and the command's stamp (the simulator waits
+for exactly that stamp); a repeated stamp (a re-sent sample) publishes the same command again and
+changes nothing; inputs are then subscribed reliable, keep-last 10 (every sample counts). A timer
+at ``rate_hz`` on the node clock keeps the input-timeout rule: once an input has been received, a
+tick that finds it older than ``input_timeout`` publishes a FAULT_INPUT_TIMEOUT zero command (it never
+publishes before the first input, so that its commands cannot answer a sample the chain has not
+processed). Either way the result of a lockstep run depends on the samples only.
+
 Contact case: ``contact_case`` '' takes it from the estimator; the first valid input after
 activation (or ``~/reset``) fixes the rolling step's case, and an input in any case other than that
 one or its ``next`` is FAULT_INPUT_INVALID. A non-empty ``contact_case`` fixes it (an input in
@@ -128,6 +138,11 @@ _D = ControlParams()
 DEFAULT_TORQUE_LIMIT = (6.0, 6.0)
 DEFAULT_INPUT_TIMEOUT = 0.05  # s
 DEFAULT_RATE_HZ = 500.0
+#: values of the ``trigger`` parameter
+TRIGGERS = ("timer", "input")
+#: rolling_state with trigger ``input``: reliable keep-last 10 (lockstep: one state in flight, none lost)
+INPUT_STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10,
+                             durability=DurabilityPolicy.VOLATILE)
 
 
 #: s, bounded wait at shutdown for the last zero command to be acknowledged by reliable readers
@@ -194,6 +209,10 @@ PARAMETERS: dict[str, tuple[Any, dict[str, Any]]] = {
                                     "direction)")),
     "rate_hz": (DEFAULT_RATE_HZ, dict(type=_DOUBLE, **_frange(1.0, MAX_RATE_HZ),
                                       description="Hz, control rate (one step per timer period)")),
+    "trigger": ("timer", dict(type=ParameterType.PARAMETER_STRING, read_only=True,
+                              additional_constraints=f"one of {list(TRIGGERS)}",
+                              description="timer: a cycle per rate_hz period (the robot); input: a cycle per "
+                                          "new rolling_state, stamped with its stamp (sim-time lockstep)")),
     "autostart": (False, dict(type=ParameterType.PARAMETER_BOOL, read_only=True,
                               description="configure and activate at start (main); false on the robot")),
 }
@@ -211,6 +230,7 @@ class NodeSettings:
     input_timeout: float
     contact_case: str
     slope: float
+    trigger: str = "timer"
 
     @property
     def period(self) -> float:
@@ -245,7 +265,11 @@ def settings_from_values(values: dict[str, Any], cases: dict[str, Any] | list[st
     case = str(values["contact_case"])
     if case and case not in cases:
         raise ConfigError(f"contact_case={case!r} is not '' or one of {sorted(cases)}")
+    trigger = str(values.get("trigger", "timer"))
+    if trigger not in TRIGGERS:
+        raise ConfigError(f"trigger={trigger!r} is not one of {list(TRIGGERS)}")
     return NodeSettings(
+        trigger=trigger,
         control=control,
         rate_hz=_finite_in("rate_hz", values["rate_hz"], 0.0, MAX_RATE_HZ, open_lo=True),
         input_timeout=_finite_in("input_timeout", values["input_timeout"], 0.0, 10.0, open_lo=True),
@@ -345,6 +369,7 @@ class ControllerNode(LifecycleNode):
         self._reset_srv: Any = None
         self._signal_gc: Any = None
         self._latest: _Input | None = None
+        self._last_input_ns: int | None = None  # trigger input: the newest input stamp cycled on
         self._active = False
         self._cmd_msg = JointState()
         self._cmd_msg.name = self.joint_names
@@ -410,7 +435,8 @@ class ControllerNode(LifecycleNode):
         """Create the publishers (disabled until activation), the subscription and ``~/reset``."""
         self._effort_pub = self.create_lifecycle_publisher(JointState, "effort_command", COMMAND_QOS)
         self._status_pub = self.create_lifecycle_publisher(ControllerStatus, "~/status", STATUS_QOS)
-        self._sub = self.create_subscription(RollingState, "rolling_state", self._on_rolling_state, STATE_QOS)
+        qos = INPUT_STATE_QOS if self.settings.trigger == "input" else STATE_QOS
+        self._sub = self.create_subscription(RollingState, "rolling_state", self._on_rolling_state, qos)
         self._reset_srv = self.create_service(Trigger, "~/reset", self._on_reset)
         self.get_logger().info(f"configured: {len(self.model.cases)} contact cases, actuated {self.joint_names}")
         return super().on_configure(state)
@@ -421,7 +447,9 @@ class ControllerNode(LifecycleNode):
         self._reset_cycle_state()
         self._last_report = (-1, "")
         ret = super().on_activate(state)
-        self._timer = self.create_timer(self.settings.period, self._on_cycle)
+        on_tick = self._on_cycle if self.settings.trigger == "timer" else self._on_input_watchdog
+        self._timer = self.create_timer(self.settings.period, on_tick)
+        self._last_input_ns: int | None = None
         self._active = True
         s = self.settings
         self.get_logger().info(f"active: {s.rate_hz:g} Hz, strategy {s.control.strategy}, contact case "
@@ -488,7 +516,35 @@ class ControllerNode(LifecycleNode):
 
     # -- inputs ------------------------------------------------------------------------------------
     def _on_rolling_state(self, msg: RollingState) -> None:
-        self._latest = _Input(stamp_ns(msg.header.stamp), msg, rolling_state_to_arrays(msg))
+        latest = _Input(stamp_ns(msg.header.stamp), msg, rolling_state_to_arrays(msg))
+        if self.settings.trigger != "input":
+            self._latest = latest
+            return
+        if not self._active:
+            self._latest = latest
+            return
+        last = self._last_input_ns
+        if last is not None and latest.stamp_ns <= last:
+            if latest.stamp_ns == last and self._effort_pub is not None:
+                self._effort_pub.publish(self._cmd_msg)  # the same answer to a re-sent sample
+            return
+        self._latest = latest
+        self._last_input_ns = latest.stamp_ns
+        # the cycle's time is the input's stamp; the node clock only if it is ahead (a late input) or
+        # far behind (a stamp in the future: decide() faults on it); 0 = no clock yet (sim time)
+        clock_ns = self.get_clock().now().nanoseconds
+        future = clock_ns > 0 and (latest.stamp_ns - clock_ns) * 1e-9 > self.settings.input_timeout
+        self._on_cycle(clock_ns if future else max(latest.stamp_ns, clock_ns))
+
+    def _on_input_watchdog(self) -> None:
+        """trigger ``input``: a FAULT zero command when the newest input has gone stale (never before
+        the first input)."""
+        latest = self._latest
+        if latest is None or self._last_input_ns is None:
+            return
+        now_ns = self.get_clock().now().nanoseconds
+        if (now_ns - latest.stamp_ns) * 1e-9 > self.settings.input_timeout:
+            self._on_cycle(now_ns)
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
         self._reset_requested = True
@@ -498,9 +554,11 @@ class ControllerNode(LifecycleNode):
         return response
 
     # -- the cycle ---------------------------------------------------------------------------------
-    def _on_cycle(self) -> None:
+    def _on_cycle(self, now_ns: int | None = None) -> None:
+        """One control cycle at ``now_ns`` (default: the node clock now)."""
         t_start = time.perf_counter()
-        now_ns = self.get_clock().now().nanoseconds
+        if now_ns is None:
+            now_ns = self.get_clock().now().nanoseconds
         self._swap_staged()
         if self._reset_requested:
             self._reset_requested = False

@@ -16,7 +16,19 @@ Topics (relative names, so namespaces and remapping work):
   (``estimator: joint_states``, ``estimator: imu``) and one for the estimate.
 
 QoS: the sensor subscriptions are best-effort, keep-last 10, volatile: a best-effort reader matches
-both reliable and best-effort writers, and a late sample is worth less than the next one.
+both reliable and best-effort writers, and a late sample is worth less than the next one. With
+``pair_by_stamp`` (simulated time in lockstep) they are reliable, keep-last 10: every sample counts.
+
+Pairing (``pair_by_stamp`` true, what sim-time trials use): a joint_states and the imu sample with
+the same header stamp are processed together, the gyro first, so that each estimate depends on the
+samples alone and not on their arrival order. A pair whose stamp was already processed (a sample
+re-sent by a lockstep simulator that is waiting for its answer) publishes the same rolling_state
+again and changes nothing; unmatched samples older than the newest pair are dropped (counted).
+Without it (the robot) each input is processed as it arrives and an estimate is published per joint
+sample.
+
+Time: stamps are checked against the node clock (``use_sim_time`` honoured); before the node clock
+has a value (simulated time, no /clock received yet) the future-stamp check is skipped.
 ``rolling_state`` is reliable, keep-last 10, volatile, the profile every publisher of the suite
 uses, so that the controller's reliable subscription matches. ``/diagnostics``: reliable, depth 10.
 
@@ -53,6 +65,7 @@ from fivebar_ros.nodes.convert import (
     imu_to_sample,
     joint_state_to_arrays,
     ns_to_sec,
+    stamp_ns,
     stamp_to_sec,
 )
 
@@ -62,6 +75,9 @@ STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPo
 #: sensor inputs: best-effort keep-last 10 (matches reliable and best-effort writers)
 SENSOR_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=10,
                         durability=DurabilityPolicy.VOLATILE)
+#: sensor inputs with pair_by_stamp: reliable keep-last 10 (lockstep: one sample in flight, none lost)
+PAIRED_SENSOR_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10,
+                               durability=DurabilityPolicy.VOLATILE)
 DIAGNOSTICS_PERIOD = 1.0  # s
 #: parameters whose change re-initialises the estimator (bias window at rest)
 REINIT_PARAMETERS = ("contact_case", "phi0", "bias_samples", "gyro_bias")
@@ -114,7 +130,15 @@ PARAMETERS: dict[str, tuple[Any, dict[str, Any]]] = {
     "velocity_window": (_D.velocity_window, dict(
         type=ParameterType.PARAMETER_INTEGER, integer_range=[IntegerRange(from_value=3, to_value=1000, step=1)],
         description="samples of the position differentiator used when joint_states has no velocities")),
+    "pair_by_stamp": (False, dict(
+        type=ParameterType.PARAMETER_BOOL, read_only=True,
+        description="process joint_states and imu samples of equal stamp together (sim-time lockstep: "
+                    "deterministic; a repeated stamp re-publishes its estimate). Read at start.")),
 }
+#: parameters of the node itself, not of the estimator's maths
+NODE_PARAMETERS = ("pair_by_stamp",)
+#: unmatched samples kept per input while waiting for the other input of the same stamp
+PAIR_PENDING_MAX = 50
 
 
 def settings_from_values(values: dict[str, Any], model: RobotModel) -> EstimatorSettings:
@@ -145,10 +169,20 @@ class EstimatorNode(Node):
         self.estimator = Estimator(self.model, settings_from_values(self._values(), self.model))
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._epoch = self.get_clock().now().nanoseconds // 1_000_000_000
+        self.pair_by_stamp = bool(self.get_parameter("pair_by_stamp").value)
+        self._pending: dict[str, dict[int, Any]] = {"joint_states": {}, "imu": {}}
+        self._last_pair_ns: int | None = None
+        self._last_msg: RollingState | None = None
+        self.pair_counts = {"pairs": 0, "repeated": 0, "unmatched_dropped": 0}
+        qos = PAIRED_SENSOR_QOS if self.pair_by_stamp else SENSOR_QOS
         self._pub = self.create_publisher(RollingState, "rolling_state", STATE_QOS)
         self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
-        self.create_subscription(JointState, "joint_states", self._on_joint_state, SENSOR_QOS)
-        self.create_subscription(Imu, "imu/data_raw", self._on_imu, SENSOR_QOS)
+        if self.pair_by_stamp:
+            self.create_subscription(JointState, "joint_states", lambda m: self._on_paired("joint_states", m), qos)
+            self.create_subscription(Imu, "imu/data_raw", lambda m: self._on_paired("imu", m), qos)
+        else:
+            self.create_subscription(JointState, "joint_states", self._on_joint_state, qos)
+            self.create_subscription(Imu, "imu/data_raw", self._on_imu, qos)
         self.create_timer(DIAGNOSTICS_PERIOD, self.publish_diagnostics)
         self.last_estimate: Estimate | None = None
         self._diag_key: tuple[Any, ...] | None = None
@@ -159,13 +193,13 @@ class EstimatorNode(Node):
 
     # -- parameters --------------------------------------------------------------------------------
     def _values(self, changes: dict[str, Any] | None = None) -> dict[str, Any]:
-        values = {name: self.get_parameter(name).value for name in PARAMETERS}
+        values = {name: self.get_parameter(name).value for name in PARAMETERS if name not in NODE_PARAMETERS}
         values.update(changes or {})
         return values
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         """Validate the whole new parameter set; apply it only if every value is acceptable."""
-        changes = {p.name: p.value for p in params if p.name in PARAMETERS}
+        changes = {p.name: p.value for p in params if p.name in PARAMETERS and p.name not in NODE_PARAMETERS}
         if not changes:
             return SetParametersResult(successful=True)
         try:
@@ -180,8 +214,37 @@ class EstimatorNode(Node):
         return SetParametersResult(successful=True)
 
     # -- inputs ------------------------------------------------------------------------------------
-    def _now(self) -> float:
-        return ns_to_sec(self.get_clock().now().nanoseconds, self._epoch)
+    def _now(self) -> float | None:
+        """The node clock (s since the epoch), or None while it has no value (sim time before /clock)."""
+        now_ns = self.get_clock().now().nanoseconds
+        return None if now_ns == 0 else ns_to_sec(now_ns, self._epoch)
+
+    def _on_paired(self, which: str, msg: Any) -> None:
+        """pair_by_stamp: keep the sample until the other input's sample of the same stamp is here."""
+        key = stamp_ns(msg.header.stamp)
+        pending = self._pending[which]
+        pending[key] = msg
+        if len(pending) > PAIR_PENDING_MAX:
+            del pending[min(pending)]
+            self.pair_counts["unmatched_dropped"] += 1
+        js, imu = self._pending["joint_states"].get(key), self._pending["imu"].get(key)
+        if js is None or imu is None:
+            return
+        del self._pending["joint_states"][key], self._pending["imu"][key]
+        last = self._last_pair_ns
+        if last is not None and key <= last:
+            if key == last and self._last_msg is not None:
+                self.pair_counts["repeated"] += 1
+                self._pub.publish(self._last_msg)  # the same answer to a re-sent sample
+            return
+        for d in self._pending.values():  # older unmatched samples can never pair now
+            for k in [k for k in d if k < key]:
+                del d[k]
+                self.pair_counts["unmatched_dropped"] += 1
+        self._last_pair_ns = key
+        self.pair_counts["pairs"] += 1
+        self._on_imu(imu)
+        self._on_joint_state(js)
 
     def _on_imu(self, msg: Imu) -> None:
         rate, acc = imu_to_sample(msg)
@@ -191,7 +254,8 @@ class EstimatorNode(Node):
         names, pos, vel, _eff = joint_state_to_arrays(msg)
         est = self.estimator.on_joints(stamp_to_sec(msg.header.stamp, self._epoch), names, pos, vel, now=self._now())
         self.last_estimate = est
-        self._pub.publish(estimate_to_rolling_state(est, msg.header.stamp))
+        self._last_msg = estimate_to_rolling_state(est, msg.header.stamp)
+        self._pub.publish(self._last_msg)
         key = (est.valid, est.failed_input, self.estimator.status().phase, est.contact_case)
         if key != self._diag_key:
             if est.valid and self._diag_key is not None and not self._diag_key[0]:
@@ -241,6 +305,7 @@ class EstimatorNode(Node):
             "phase": st.phase, "contact_case": st.contact_case, "gyro_bias_rad_s": f"{st.bias:.6g}",
             "bias_window": st.bias_window, "failed_input": failed, "landings": st.counts["landings"],
             "invalid_estimates": st.counts["estimates_invalid"],
+            **({f"pair_{k}": v for k, v in self.pair_counts.items()} if self.pair_by_stamp else {}),
             "closure_residual_m": "nan" if est is None else f"{est.closure_residual:.3g}"}))
         return arr
 

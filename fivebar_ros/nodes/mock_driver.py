@@ -85,7 +85,10 @@ from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescri
 from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from builtin_interfaces.msg import Time
+from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
@@ -106,9 +109,18 @@ MAX_LAG = 0.05
 GIL_SWITCH_INTERVAL = 2e-4
 #: values of the ``clock`` parameter
 CLOCKS = ("thread", "timers")
+#: ns, simulated time of the first lockstep tick (not 0: a zero stamp means "unstamped" to the drivers)
+LOCKSTEP_T0_NS = 1_000_000_000
+NANO = 1_000_000_000
+#: s, a lockstep wait polls the stop flag at least this often
+LOCKSTEP_POLL = 0.05
 
 SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
 COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
+#: lockstep: every command counts (one in flight per tick), so reliable, and deep enough for resends
+LOCKSTEP_COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
+#: /clock: reliable keep-last 10 (matches rclpy's best-effort time-source subscription and recorders)
+CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 
 @dataclass(frozen=True)
@@ -140,6 +152,8 @@ class MockConfig:
     diagnostics_period: float = 1.0
     clock: str = "thread"
     realtime_priority: int = 0
+    lockstep: bool = False
+    lockstep_timeout: float = 0.5
 
     def validate(self, model: RobotModel) -> MockConfig:
         """Return self or raise :class:`ConfigError` naming the first bad value."""
@@ -154,7 +168,7 @@ class MockConfig:
                              ("sensor_latency", 0.0, 0.1), ("dropout_probability", 0.0, 0.5),
                              ("physics_rate_hz", 100.0, 10000.0), ("publish_rate_hz", 1.0, 2000.0),
                              ("command_timeout", 0.001, 1.0), ("start_delay", 0.0, 600.0),
-                             ("diagnostics_period", 0.05, 60.0)):
+                             ("diagnostics_period", 0.05, 60.0), ("lockstep_timeout", 0.001, 60.0)):
             finite(name, lo, hi)
         if self.publish_rate_hz > self.physics_rate_hz:
             raise ConfigError(f"publish_rate_hz={self.publish_rate_hz!r} must not exceed "
@@ -175,6 +189,15 @@ class MockConfig:
             raise ConfigError(f"realtime_priority={self.realtime_priority!r} must be an integer in [0, 99] (0: off)")
         if self.clock not in CLOCKS:
             raise ConfigError(f"clock={self.clock!r} is not one of {CLOCKS}")
+        if not isinstance(self.lockstep, bool):
+            raise ConfigError(f"lockstep={self.lockstep!r} must be a bool")
+        if self.lockstep:
+            if self.clock != "thread":
+                raise ConfigError(f"lockstep needs clock='thread' (got clock={self.clock!r})")
+            ratio = self.physics_rate_hz / self.publish_rate_hz
+            if abs(ratio - round(ratio)) > 1e-9:
+                raise ConfigError(f"lockstep needs physics_rate_hz={self.physics_rate_hz!r} to be a whole multiple "
+                                  f"of publish_rate_hz={self.publish_rate_hz!r} (one tick = whole physics steps)")
         if self.contact_case not in model.cases:
             raise ConfigError(f"contact_case={self.contact_case!r} is not one of {sorted(model.cases)}")
         lengths = model.case(self.contact_case).lengths
@@ -232,9 +255,15 @@ _DESCRIPTIONS: dict[str, tuple[str, object]] = {
     "realtime_priority": ("SCHED_FIFO priority of the clock thread (clock = thread; 0: normal scheduling). "
                           "Needs CAP_SYS_NICE; without it a warning and normal scheduling. At configure.",
                           [IntegerRange(from_value=0, to_value=99, step=1)]),
+    "lockstep": ("simulated time in lockstep: publish /clock, and advance one publish period only when the "
+                 "effort_command stamped with the newest sensor sample's stamp has arrived (or after "
+                 "lockstep_timeout). Needs clock 'thread'. At configure.", None),
+    "lockstep_timeout": ("s of wall time a lockstep tick waits for its command before it advances with what the "
+                         "watchdog allows (counted, WARN on /diagnostics); before the first command the "
+                         "tick's sample is re-sent at this interval instead.", _fp(0.001, 60)),
 }
 
-LIVE_FIELDS = ("encoder_counts", "gyro_noise_density", "gyro_bias", "gyro_range", "sensor_latency",
+LIVE_FIELDS = ("encoder_counts", "gyro_noise_density", "gyro_bias", "gyro_range", "sensor_latency", "lockstep_timeout",
                "dropout_probability", "command_timeout", "torque_limit")
 
 
@@ -270,6 +299,8 @@ class MockDriverNode(LifecycleNode):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._lock = threading.Lock()  # plant swaps (release) vs. the clock's ticks
         self._io_node = None
+        self._io_exec: SingleThreadedExecutor | None = None
+        self.pub_clock = None
         self.sub_cmd = None
         self._reset_state()
 
@@ -322,7 +353,15 @@ class MockDriverNode(LifecycleNode):
                                         "ignored_inactive", "watchdog_trips", "joint_states_published",
                                         "imu_published", "joint_states_dropped", "imu_dropped",
                                         "physics_steps", "physics_overruns", "landings", "fell_back",
-                                        "lift_from_rest")}
+                                        "lift_from_rest", "lockstep_timeouts", "lockstep_resends")}
+        # lockstep (simulated time): the tick's time, when the chain first answered, the newest
+        # command's stamp, a pending ~/release, the tick's sensor messages (re-sent until answered)
+        self._sim_ns = LOCKSTEP_T0_NS
+        self._connected_ns: int | None = None
+        self._answered_ns = -1
+        self._release_requested = False
+        self._tick_msgs: tuple[JointState | None, Imu | None] = (None, None)
+        self._lockstep_warn = ""
         self._samples: deque = deque()
         self._release_wall: float | None = None
         self._release_stamp_ns = 0
@@ -350,6 +389,7 @@ class MockDriverNode(LifecycleNode):
         self.pub_imu = self.create_lifecycle_publisher(Imu, "imu/data_raw", SENSOR_QOS)
         self.pub_truth = self.create_lifecycle_publisher(RollingState, "~/ground_truth", SENSOR_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.pub_clock = self.create_publisher(Clock, "/clock", CLOCK_QOS) if cfg.lockstep else None
         if cfg.clock == "thread":
             # the clock thread takes the commands itself (each physics tick) from a subscription on an
             # internal node that no executor spins: no executor wake-up per command and no GIL
@@ -357,8 +397,14 @@ class MockDriverNode(LifecycleNode):
             self._io_node = rclpy.create_node(f"{self.get_name()}_io", namespace=self.get_namespace(),
                                               context=self.context, start_parameter_services=False,
                                               enable_rosout=False)
+            # in lockstep the clock thread spins it (waiting for the tick's command without polling);
+            # otherwise it takes the queued messages itself (_take_commands)
             self.sub_cmd = self._io_node.create_subscription(
-                JointState, self.resolve_topic_name("effort_command"), lambda msg: None, COMMAND_QOS)
+                JointState, self.resolve_topic_name("effort_command"), self._on_command,
+                LOCKSTEP_COMMAND_QOS if cfg.lockstep else COMMAND_QOS)
+            if cfg.lockstep:
+                self._io_exec = SingleThreadedExecutor(context=self.context)
+                self._io_exec.add_node(self._io_node)
         else:
             self.sub_cmd = self.create_subscription(JointState, "effort_command", self._on_command, COMMAND_QOS)
         self.srv_release = self.create_service(Trigger, "~/release", self._on_release)
@@ -387,10 +433,13 @@ class MockDriverNode(LifecycleNode):
                 # a thread waiting for the GIL gets it after this long (default 5 ms): the command
                 # callbacks on the executor thread must not wait behind a catching-up clock
                 sys.setswitchinterval(GIL_SWITCH_INTERVAL)
-                self._clock_thread = threading.Thread(target=self._clock_loop, name="mock_driver_clock", daemon=True)
+                loop = self._lockstep_loop if self.plant_cfg.lockstep else self._clock_loop
+                self._clock_thread = threading.Thread(target=loop, name="mock_driver_clock", daemon=True)
                 self._clock_thread.start()
             self._started = True
         how = "until ~/release" if self.plant_cfg.wait_for_release else f"for {self.plant_cfg.start_delay:g} s"
+        if self.plant_cfg.lockstep:
+            how += " of simulated time after the first answered tick (lockstep)"
         if self.frozen:
             self.get_logger().info(f"activated: plant frozen at its initial pose {how}")
         return super().on_activate(state)
@@ -460,8 +509,129 @@ class MockDriverNode(LifecycleNode):
                 self.get_logger().error(self.fault)
                 return
 
+    # -- lockstep (simulated time) ------------------------------------------------------------
+    def _lockstep_loop(self) -> None:
+        """Ticks of simulated time, one publish period each, in lockstep with the command chain.
+
+        A tick at simulated time t: publish ``/clock`` = t, release the plant if due, publish the
+        sensors stamped t, then wait for the ``effort_command`` stamped t (the controller's answer to
+        this sample through the estimator). Until the first tick is answered the tick's sample is
+        re-sent (the same messages: re-measuring would draw new noise) every ``lockstep_timeout``
+        and time does not advance; afterwards a tick unanswered for ``lockstep_timeout`` of wall time
+        advances with what the watchdog allows (counted, WARN). Then the plant steps one period with
+        the applied torques, and t advances. Everything the plant sees is a function of simulated
+        time only: a slow or stalled machine slows the trial down and does not change its result.
+        """
+        c = self.plant_cfg
+        period_ns = int(round(NANO / c.publish_rate_hz))
+        while not self._clock_stop.is_set():
+            try:
+                self._lockstep_tick(period_ns)
+            except Exception as err:  # noqa: BLE001 - the context goes away on shutdown
+                if not rclpy.ok() or self._clock_stop.is_set():
+                    return
+                self.fault = f"lockstep loop: {type(err).__name__}: {err}"
+                self.get_logger().error(self.fault)
+                return
+
+    def _lockstep_tick(self, period_ns: int) -> None:
+        c = self.plant_cfg
+        now_ns = self._sim_ns
+        self._publish_clock(now_ns)
+        self._tick_msgs = (None, None)
+        self._publish_tick()
+        answered = self._await_command(now_ns)
+        while not answered and self._connected_ns is None and not self._clock_stop.is_set():
+            # nobody has answered yet (the chain is still coming up): the same sample again
+            js, imu = self._tick_msgs
+            self._publish_clock(now_ns)
+            if js is not None and self.active:
+                self.pub_joints.publish(js)
+            if imu is not None and self.active:
+                self.pub_imu.publish(imu)
+            self.counters["lockstep_resends"] += 1
+            answered = self._await_command(now_ns)
+        if self._clock_stop.is_set():
+            return
+        if self._connected_ns is None:
+            self._connected_ns = now_ns
+            self.get_logger().info(f"lockstep: first command at t={now_ns * 1e-9:.3f} s (simulated); running")
+        elif not answered:
+            self.counters["lockstep_timeouts"] += 1
+            self._lockstep_warn = (f"lockstep: no effort_command for the sample at t={now_ns * 1e-9:.3f} s within "
+                                   f"{self.cfg.lockstep_timeout:g} s of wall time: advanced with the watchdog's torque")
+            self.get_logger().warning(self._lockstep_warn, throttle_duration_sec=1.0)
+        self.applied = self.applied_torque(now_ns * 1e-9)
+        step_ns = period_ns
+        if (self.frozen and self.active and self._connected_ns is not None and self.plant is not None
+                and not self.fault):
+            due = not c.wait_for_release and (now_ns - self._connected_ns) * 1e-9 >= c.start_delay - 1e-12
+            if due or self._release_requested:
+                # half a tick after the sample: the velocity step of the release then lies mid-way
+                # between two gyro samples, where the estimator's trapezoid rule integrates it exactly
+                # (released at a sample, phi would be off by rate * period / 2 for good)
+                self._release_requested = False
+                step_ns = period_ns - period_ns // 2
+                self.release(stamp_ns=now_ns + period_ns // 2)
+        if self.plant is not None and not self.fault and not self.frozen:
+            with self._lock:
+                try:
+                    events = self.plant.step(self.applied, step_ns * 1e-9)
+                except (FivebarError, np.linalg.LinAlgError) as err:
+                    self.fault = f"plant step failed at t={self.plant.t:.4f} s: {err}"
+                    self.get_logger().error(self.fault)
+                    events = []
+            self.counters["physics_steps"] += int(round(step_ns * 1e-9 * c.physics_rate_hz))
+            self._count_events(events)
+        self._sim_ns = now_ns + period_ns
+
+    def _await_command(self, stamp_ns: int) -> bool:
+        """Spin the command subscription until a command stamped ``stamp_ns`` arrives (True) or
+        ``lockstep_timeout`` of wall time passes (False)."""
+        ex = self._io_exec
+        if ex is None:
+            return False
+        deadline = time.monotonic() + self.cfg.lockstep_timeout
+        while self._answered_ns != stamp_ns:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0.0 or self._clock_stop.is_set():
+                return False
+            ex.spin_once(timeout_sec=min(remaining, LOCKSTEP_POLL))
+        return True
+
+    def _publish_clock(self, now_ns: int) -> None:
+        if self.pub_clock is not None:
+            sec, nsec = divmod(now_ns, NANO)
+            self.pub_clock.publish(Clock(clock=Time(sec=sec, nanosec=nsec)))
+
+    def _now(self) -> float:
+        """Time base of commands, watchdog and sensor latency (s): simulated in lockstep, else monotonic."""
+        return self._sim_ns * 1e-9 if self.plant_cfg.lockstep else time.perf_counter()
+
+    def _now_ns(self) -> int:
+        """The stamp time (ns): simulated in lockstep, else the node clock."""
+        return self._sim_ns if self.plant_cfg.lockstep else self.get_clock().now().nanoseconds
+
+    def _stamp(self) -> Time:
+        sec, nsec = divmod(self._now_ns(), NANO)
+        return Time(sec=sec, nanosec=nsec)
+
+    def _count_events(self, events: list[str]) -> None:
+        assert self.plant is not None
+        for ev in events:
+            key = {"landed": "landings"}.get(ev, ev)
+            if key in self.counters:
+                self.counters[key] += 1
+            self.get_logger().info(f"plant event {ev} at t={self.plant.t:.4f} s (case {self.plant.case.name})")
+
     def _destroy_entities(self) -> None:
         self._stop_clock()
+        ex, self._io_exec = self._io_exec, None
+        if ex is not None:
+            ex.shutdown(timeout_sec=0.5)
+        if self.pub_clock is not None:
+            self.destroy_publisher(self.pub_clock)
+            self.pub_clock = None
         for t in self._timers:
             self.destroy_timer(t)
         self._timers = []
@@ -487,8 +657,10 @@ class MockDriverNode(LifecycleNode):
         c = self.plant_cfg
         return RollingPlant(self.model, c.contact_case, c.slope, c.q0, qd0, 1.0 / c.physics_rate_hz)
 
-    def release(self) -> bool:
-        """End the freeze: the plant starts from the initial state with its initial velocities."""
+    def release(self, stamp_ns: int | None = None) -> bool:
+        """End the freeze: the plant starts from the initial state with its initial velocities.
+
+        ``stamp_ns``: the release time on the stamp clock (default: now)."""
         if not self.frozen or self.plant is None or self.fault:
             return False
         plant = self._make_plant(self.plant_cfg.qd0)
@@ -498,7 +670,7 @@ class MockDriverNode(LifecycleNode):
             now = time.perf_counter()
             self._release_wall = self._sim_ref = now
             self._win = {"wall": now, "sim": 0.0}
-            self._release_stamp_ns = self.get_clock().now().nanoseconds
+            self._release_stamp_ns = self._now_ns() if stamp_ns is None else stamp_ns
         self.get_logger().info("plant released: rolling from the initial state")
         self._publish_diagnostics()  # release_stamp on /diagnostics at once
         return True
@@ -508,6 +680,10 @@ class MockDriverNode(LifecycleNode):
             response.success, response.message = False, "not active"
         elif not self.frozen:
             response.success, response.message = False, "already released"
+        elif self.plant_cfg.lockstep:
+            # released by the clock thread at the next tick boundary (simulated time)
+            self._release_requested = True
+            response.success, response.message = True, "release at the next lockstep tick"
         elif time.perf_counter() - self._activate_wall < self.plant_cfg.start_delay:
             response.success, response.message = False, f"start_delay {self.plant_cfg.start_delay:g} s not over"
         else:
@@ -522,7 +698,8 @@ class MockDriverNode(LifecycleNode):
 
     def applied_torque(self, now: float) -> np.ndarray:
         """The torques the actuators apply now: fresh commands clamped, zero where stale (watchdog)."""
-        fresh = (now - self._cmd_time) <= self.cfg.command_timeout
+        # (1 ns of slack: in lockstep the times are whole ticks, and their float difference may round up)
+        fresh = (now - self._cmd_time) <= self.cfg.command_timeout + 1e-9
         stale = not bool(np.all(fresh))
         if stale and not self._watchdog_active:
             self.counters["watchdog_trips"] += 1
@@ -582,17 +759,15 @@ class MockDriverNode(LifecycleNode):
                 return
             self._step_times.append((time.perf_counter() - t0) / n)
         self.counters["physics_steps"] += n
-        for ev in events:
-            key = {"landed": "landings"}.get(ev, ev)
-            if key in self.counters:
-                self.counters[key] += 1
-            self.get_logger().info(f"plant event {ev} at t={plant.t:.4f} s (case {plant.case.name})")
+        self._count_events(events)
 
     # -- commands -----------------------------------------------------------------------------
     def _on_command(self, msg: JointState) -> None:
         if not self.active:
             self.counters["ignored_inactive"] += 1
             return
+        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        self._answered_ns = stamp_ns  # lockstep: this tick has its answer (accepted or not)
         names, effort = list(msg.name), list(msg.effort)
         if not names or len(names) != len(effort):
             self.counters["rejected_malformed"] += 1
@@ -606,11 +781,10 @@ class MockDriverNode(LifecycleNode):
             self.counters["rejected_nan"] += 1
             self.get_logger().warning(f"effort_command rejected: non-finite effort {effort}", throttle_duration_sec=1.0)
             return
-        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        if stamp_ns > 0 and (self.get_clock().now().nanoseconds - stamp_ns) * 1e-9 > self.cfg.command_timeout:
+        if stamp_ns > 0 and (self._now_ns() - stamp_ns) * 1e-9 > self.cfg.command_timeout:
             self.counters["rejected_stale"] += 1
             return
-        now = time.perf_counter()
+        now = self._now()
         lim = self.cfg.torque_limit
         for n, e in zip(names, effort, strict=True):
             i = self.actuated.index(n)
@@ -648,15 +822,16 @@ class MockDriverNode(LifecycleNode):
             return
         wall = time.perf_counter()
         self._pub_times.append(wall)
+        now = self._now()  # the time base of the latency queue: simulated in lockstep
         with self._lock:
-            stamp = self.get_clock().now().to_msg()
+            stamp = self._stamp()
             pos, vel, gyro, truth = self._measure()
         effort = np.array([self.applied[i] if i >= 0 else 0.0 for i in self._effort_index])
-        self._samples.append((wall, pos, vel, effort, gyro))
-        while len(self._samples) > 1 and wall - self._samples[1][0] >= self.cfg.sensor_latency - 1e-6:
+        self._samples.append((now, pos, vel, effort, gyro))
+        while len(self._samples) > 1 and now - self._samples[1][0] >= self.cfg.sensor_latency - 1e-6:
             self._samples.popleft()
         _, pos, vel, effort, gyro = self._samples[0]
-        if wall - self._samples[0][0] < self.cfg.sensor_latency - 1e-6:
+        if now - self._samples[0][0] < self.cfg.sensor_latency - 1e-6:
             return  # nothing old enough yet (start-up with latency)
         p_drop = self.cfg.dropout_probability
         if p_drop > 0 and self.rng.random() < p_drop:
@@ -669,6 +844,7 @@ class MockDriverNode(LifecycleNode):
             js.velocity = vel.tolist()
             js.effort = effort.tolist()
             self.pub_joints.publish(js)
+            self._tick_msgs = (js, self._tick_msgs[1])
             self.counters["joint_states_published"] += 1
         if p_drop > 0 and self.rng.random() < p_drop:
             self.counters["imu_dropped"] += 1
@@ -682,6 +858,7 @@ class MockDriverNode(LifecycleNode):
             imu.orientation_covariance[0] = -1.0
             imu.linear_acceleration_covariance[0] = -1.0
             self.pub_imu.publish(imu)
+            self._tick_msgs = (self._tick_msgs[0], imu)
             self.counters["imu_published"] += 1
         self.pub_truth.publish(self._truth_msg(truth, stamp))
 
@@ -743,7 +920,12 @@ class MockDriverNode(LifecycleNode):
             st.level, st.message = DiagnosticStatus.ERROR, self.fault
         elif self.active and self._watchdog_active and self._ever_commanded:
             st.level, st.message = DiagnosticStatus.WARN, "command watchdog: zero torque"
-        elif not self.frozen and math.isfinite(self.rtf_window) and self.rtf_window < 0.95:
+        elif self.plant_cfg.lockstep and self._connected_ns is None and self.active:
+            st.level, st.message = DiagnosticStatus.WARN, "lockstep: waiting for the first effort_command"
+        elif self.plant_cfg.lockstep and self._lockstep_warn:
+            st.level, st.message = DiagnosticStatus.WARN, self._lockstep_warn
+            self._lockstep_warn = ""
+        elif not self.plant_cfg.lockstep and not self.frozen and math.isfinite(self.rtf_window) and self.rtf_window < 0.95:
             st.level, st.message = DiagnosticStatus.WARN, f"plant slower than real time (RTF {self.rtf_window:.3f})"
         else:
             st.level, st.message = DiagnosticStatus.OK, state
@@ -752,12 +934,14 @@ class MockDriverNode(LifecycleNode):
                   "sim_time": f"{self.plant.t:.6f}" if self.plant is not None else "nan",
                   "contact_case": self.plant.case.name if self.plant is not None else "",
                   "watchdog_active": str(self._watchdog_active).lower(),
+                  "lockstep": str(self.plant_cfg.lockstep).lower(),
+                  "lockstep_time": f"{self._sim_ns * 1e-9:.6f}" if self.plant_cfg.lockstep else "",
                   "applied_torque": " ".join(f"{v:.6g}" for v in self.applied)}
         values.update({k: f"{v:.6g}" for k, v in stats.items()})
         values.update({k: str(v) for k, v in self.counters.items()})
         st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         arr = DiagnosticArray()
-        arr.header.stamp = self.get_clock().now().to_msg()
+        arr.header.stamp = self._stamp()
         arr.status = [st]
         self.pub_diag.publish(arr)
 
