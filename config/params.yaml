@@ -29,6 +29,9 @@ mock_driver:
     diagnostics_period: 1.0             # s
     clock: "thread"                     # thread (dedicated loop, default) | timers (rclpy timers)
     realtime_priority: 0                # SCHED_FIFO of the clock thread (0: off); fivebar-trial uses chrt -f
+    lockstep: false                     # simulated time: publish /clock, advance a tick only when its command
+                                        # has arrived (fivebar-trial --clock sim sets true; docs/architecture.md)
+    lockstep_timeout: 0.5               # s of wall time a lockstep tick waits for its command, then advances
 
 controller:
   ros__parameters:
@@ -50,6 +53,8 @@ controller:
     contact_case: ""                    # "": from the estimator; otherwise a fixed case of cases.yaml
     slope: 0.0                          # rad, floor slope of the model
     rate_hz: 500.0                      # Hz (holds 1000)
+    trigger: "timer"                    # timer: a cycle per rate_hz period (the robot); input: a cycle per
+                                        # rolling_state (fivebar-trial --clock sim, lockstep)
     autostart: false                    # configure + activate at start; the tests and trials pass autostart:=true
 
 driver:
@@ -91,3 +96,4 @@ estimator:
     future_tolerance: 0.02              # s, stamps later than now + this are rejected
     landing_tolerance: 0.001            # m, height of link 2's far end at which the landing is declared
     velocity_window: 25                 # samples of the differentiator when joint_states has no velocities
+    pair_by_stamp: false                # process joint_states and imu of equal stamp together (sim-time lockstep)

@@ -244,6 +244,45 @@ def compare_offline(data: TrialData, log: Any) -> dict[str, Any]:
                                         None)}
 
 
+#: a reproduced trial's phi_G stays within this of the offline run up to its end event (deg, issue 9)
+REPRODUCED_PHI_G_TOL_DEG = 0.3
+
+
+def trial_end(summary: dict[str, Any]) -> str:
+    """How the trial's rolling step ended: ``landed``, ``fell_back`` or ``duration``."""
+    land, fell = summary.get("landing_time"), summary.get("fell_back_time")
+    if land is not None and (fell is None or land <= fell):
+        return "landed"
+    return "fell_back" if fell is not None else "duration"
+
+
+def reproduction(summary: dict[str, Any], period: float) -> tuple[bool, str]:
+    """Whether the trial reproduces the offline run of its settings, and why not.
+
+    Reproduced: the same pass of phi_G = 90 deg, the same end event, the switch to shape mode within
+    one control ``period`` (s) of the offline one (or neither switches), and phi_G within
+    :data:`REPRODUCED_PHI_G_TOL_DEG` of it up to the end (the window of :func:`compare_offline`).
+    """
+    o = summary.get("offline") or {}
+    if not o or "error" in o:
+        return False, f"no offline comparison ({o.get('error', 'no metadata or samples')})"
+    why = []
+    if bool(summary.get("passed_90")) != bool(o["offline_passed_90"]):
+        why.append(f"passed 90 deg: trial {'yes' if summary.get('passed_90') else 'no'}, offline "
+                   f"{'yes' if o['offline_passed_90'] else 'no'}")
+    end = trial_end(summary)
+    if end != o["offline_end"]:
+        why.append(f"end: trial {end}, offline {o['offline_end']}")
+    ts, to = summary.get("switch_time"), o.get("offline_switch_time")
+    if (ts is None) != (to is None):
+        why.append(f"switch: trial {ts}, offline {to}")
+    elif ts is not None and to is not None and abs(ts - to) > period + 1e-6:
+        why.append(f"switch at {ts:.4f} s, offline {to:.4f} s (more than one period {period:g} s apart)")
+    if o["max_abs_deg"] > REPRODUCED_PHI_G_TOL_DEG:
+        why.append(f"phi_G differs by up to {o['max_abs_deg']:.3f} deg (> {REPRODUCED_PHI_G_TOL_DEG} deg)")
+    return (not why), ("; ".join(why) if why else "matches the offline run")
+
+
 def summarize(data: TrialData, offline: bool = True) -> dict[str, Any]:
     """The trial's summary (JSON-able; angles in deg, times in s from t0, torques in N m)."""
     trial = data.trial
@@ -326,6 +365,8 @@ def summarize(data: TrialData, offline: bool = True) -> dict[str, Any]:
             out["offline"] = compare_offline(data, offline_reference(trial))
         except Exception as err:  # noqa: BLE001 - the comparison is an extra: report, don't fail
             out["offline"] = {"error": str(err)}
+        out["end_event"] = trial_end(out)
+        out["reproduced"], out["reproduced_reason"] = reproduction(out, 1.0 / float(ctrl.get("rate_hz", 500.0)))
     return out
 
 
@@ -362,6 +403,8 @@ def summary_text(summary: dict[str, Any]) -> str:
             lines.append(f"vs offline simulator ({o['source']}, {o['window_s'][0]:.2f}-{o['window_s'][1]:.2f} s): "
                          f"max |d phi_G| {o['max_abs_deg']:.2f} deg, rms {o['rms_deg']:.2f} deg; offline max "
                          f"{o['offline_max_phi_g_deg']:.2f} deg, ends {o['offline_end']}")
+    if "reproduced" in s:
+        lines.append(("REPRODUCED" if s["reproduced"] else "NOT REPRODUCED") + f": {s['reproduced_reason']}")
     if s.get("faults"):
         lines.append(f"faults ({s.get('fault_steps', 0)} steps): " + "; ".join(s["faults"]))
     if s.get("processes"):

@@ -1,4 +1,4 @@
-"""Integration tests across processes: the node suite as ``ros2 run`` starts it (issue 6).
+"""Integration tests across processes: the node suite as ``ros2 run`` starts it (issues 6, 9).
 
 Every node runs as its installed executable (``install/fivebar_ros/lib/fivebar_ros/<name>``) in its own
 process with ``--ros-args --params-file config/params.yaml`` (plus ``-p`` overrides where a test
@@ -7,27 +7,32 @@ needs one), DDS on localhost with this test run's ROS_DOMAIN_ID (conftest.py). T
 parameter, lifecycle and release services, as ``ros2 param``/``ros2 lifecycle``/``ros2 service``
 would.
 
-- the mock driver alone: its interface (names, wrapping, quantisation, Imu covariances, stamps,
-  ground truth, freeze), parameters through the parameter services (live one applied, rejected ones
-  changing nothing), commands (applied, clamped, NaN and unknown names rejected and counted), the
-  command watchdog, lifecycle deactivate, SIGINT;
-- Fig. 6 through topics with ``fivebar-trial``: kappa 1.0 does not reach phi_G = 90 deg (falls back),
-  0.8 passes it, switches and lands; phi_G (ground truth) follows the offline simulator run of the
-  same settings within PHI_G_TOL_DEG (max) / PHI_G_RMS_TOL_DEG (rms) over the rolling step, and the
-  switch and landing within EVENT_TOL_S; every process exits 0 on SIGINT;
+Every test runs on **simulated time in lockstep** (``fivebar-trial --clock sim``; the protocol is in
+docs/architecture.md): the mock driver publishes ``/clock`` and advances one sensor period only when
+the command for its newest sample has arrived (or after ``lockstep_timeout`` of wall time, with what
+its watchdog allows). So every assertion is exact in simulated time and holds on a loaded machine:
+a stall slows a test down, it does not change what it sees. Real-time reaction times are measured
+by ``python -m fivebar_ros.bench.reaction_bench``, not asserted.
+
+- the mock driver alone, with this test as the controller (it answers each sample): its interface
+  (names, wrapping, quantisation, Imu covariances, stamps, ground truth, freeze), parameters through
+  the parameter services (live one applied, rejected ones changing nothing), commands (applied,
+  clamped, NaN and unknown names rejected and counted) against an independent model of the
+  watchdog rule, the watchdog zeroing exactly at command_timeout plus one period, lifecycle
+  deactivate, SIGINT;
+- Fig. 6 through topics with ``fivebar-trial --clock sim``: kappa 1.0 does not reach phi_G = 90 deg
+  (falls back), 0.8 passes it, switches and lands; both REPRODUCED (phi_G within 0.3 deg of the
+  offline run of the same settings up to the end, the same end event, the switch within one control
+  period); a second kappa 0.8 trial with the same seed gives the same ground truth sample by sample;
 - the bag fivebar-trial wrote, decoded by rosbags alone in a subprocess whose PYTHONPATH is only the
   venv's site-packages (fivebar_ros not importable there): every message of every topic, custom
   types included;
 - mid-trial: controller kappa set through its parameter service takes effect at the next cycles, a
   rejected set (NaN kappa, unknown strategy) changes nothing; the mock's torque_limit set live clamps
-  the applied torques; killing the controller (SIGKILL) makes the mock driver zero the torques after
-  command_timeout;
-- killing the estimator makes the controller command zero torque within input_timeout + 2 periods;
-  the survivors exit 0 on SIGINT.
-
-Tolerances: the suite's loop adds the estimator's and DDS's delay (a few ms) and the start from a
-frozen pose; measured differences to the offline run are ~0.2-0.6 deg max. Timing bounds get
-TIMING_SLACK_S on top of the specified ones for scheduling on this 2-core machine.
+  the applied torques; killing the controller (SIGKILL) makes the mock driver hold the last command
+  for exactly command_timeout, then apply zero;
+- killing the estimator makes the controller command zero torque within input_timeout + 2 periods of
+  simulated time; the survivors exit 0 on SIGINT.
 """
 
 from __future__ import annotations
@@ -61,11 +66,15 @@ from fivebar_ros.topics import (  # noqa: E402
     SUITE_TOPICS,
 )
 
-PHI_G_TOL_DEG = 3.0
-PHI_G_RMS_TOL_DEG = 1.0
-EVENT_TOL_S = 0.1  # kappa 1.0's fall-back time is sensitive: phi_dot dwells near 0 at the top
-ESTIMATE_TOL_DEG = 1.0  # the estimator's own tests hold it to 0.5 deg on recorded-like inputs
-TIMING_SLACK_S = 0.005
+PHI_G_TOL_DEG = 0.3  # deg, the REPRODUCED criterion of fivebar_ros.trial_report
+ESTIMATE_TOL_DEG = 0.5  # deg, as the estimator's own tests on recorded-like inputs
+PERIOD = 1.0 / 500.0  # s, the control and sensor period of config/params.yaml (checked below)
+#: s, event times (landing, fall-back) agree with the offline run within this: the plant checks
+#: contacts every physics step, the offline simulator every control period
+EVENT_TOL_S = 2 * PERIOD
+#: s of wall time a silent lockstep tick waits in these tests (the default 0.5 s is for trials)
+LOCKSTEP_TIMEOUT = 0.02
+NS = 1_000_000_000
 ACTUATED = ("left_motor_joint", "right_motor_joint")
 ENCODERS = ("left_base_joint", "left_motor_joint", "right_base_joint", "right_motor_joint")
 
@@ -78,12 +87,6 @@ def params_file(repo_root: Path) -> Path:
 def file_params(params_file: Path) -> dict:
     return load_params(params_file)
 
-
-# Each test here runs the whole suite as separate processes on this 2-core machine, where a
-# scheduler or DDS stall of a few tens of ms can perturb a trial (the figures are real-time). A
-# failing test is run once more (pytest-rerunfailures; the rerun is reported in the summary), so
-# that one stall does not fail CI; a second failure fails it.
-pytestmark = pytest.mark.flaky(reruns=1)
 
 _DOMAINS = itertools.count(1)
 
@@ -105,65 +108,110 @@ def _actuated_effort(js) -> np.ndarray:
 
 
 # -- the mock driver alone ------------------------------------------------------------------------
+def _script(t: float) -> tuple[tuple[str, ...], tuple[float, float]] | None:
+    """The test's answer to the sample at t s of simulated time after the first one (None: silence)."""
+    if t < 0.3:
+        return ACTUATED, (1.0, -2.0)
+    if t < 0.6:
+        return ACTUATED, (10.0, -10.0)  # clamped to torque_limit
+    if t < 0.8:
+        return ACTUATED, (float("nan"), 1.0)  # rejected
+    if t < 1.0:
+        return ("left_motor_joint", "elbow_joint"), (1.0, 1.0)  # rejected
+    if t < 1.3:
+        return ACTUATED, (3.0, 3.0)
+    return None  # the watchdog
+
+
+def _expected_applied(answers: list[tuple[int, tuple[str, ...], tuple[float, float]]], ticks: np.ndarray,
+                      limit: float, timeout: float) -> np.ndarray:
+    """The watchdog rule, independently: at each tick the newest accepted command, clamped, while it is
+    at most ``timeout`` old, else zero (ns stamps; an answer takes effect at its own tick)."""
+    out = np.zeros((len(ticks), 2))
+    by_stamp = {st: (names, eff) for st, names, eff in answers}
+    last: tuple[int, np.ndarray] | None = None
+    for i, t in enumerate(ticks):
+        if t in by_stamp:
+            names, eff = by_stamp[t]
+            if names == ACTUATED and all(math.isfinite(e) for e in eff):
+                last = (int(t), np.clip(np.asarray(eff), -limit, limit))
+        if last is not None and (t - last[0]) <= timeout * NS + 1:
+            out[i] = last[1]
+    return out
+
+
 def test_mock_driver_interface_parameters_commands_watchdog(tmp_path: Path, params_file: Path,
                                                             file_params: dict) -> None:
+    from rclpy.qos import QoSProfile, ReliabilityPolicy
     from sensor_msgs.msg import JointState
 
     mock_cfg = file_params["mock_driver"]
+    assert mock_cfg["publish_rate_hz"] == 1.0 / PERIOD
     domain = _domain()
-    proc = NodeProcess("mock_driver", "mock_driver", params_file, {"start_delay": 60.0}, suite_env(domain),
+    proc = NodeProcess("mock_driver", "mock_driver", params_file,
+                       {"start_delay": 60.0, "lockstep": True, "use_sim_time": True,
+                        "lockstep_timeout": LOCKSTEP_TIMEOUT, "diagnostics_period": 0.05}, suite_env(domain),
                        tmp_path / "logs")
     rec = Recorder({t: SUITE_TOPICS[t] for t in (JOINT_STATES, IMU, GROUND_TRUTH, DIAGNOSTICS)}, domain)
+    answers: list[tuple[int, tuple[str, ...], tuple[float, float]]] = []
+    first: list[int] = []
+    qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+    pub = rec.node.create_publisher(JointState, "effort_command", qos)
+
+    def answer(msg: JointState) -> None:  # this test is the controller: one answer per sample
+        st = msg.header.stamp.sec * NS + msg.header.stamp.nanosec
+        first[:] = first or [st]
+        if answers and st < answers[-1][0]:
+            return
+        if answers and st == answers[-1][0]:  # a re-sent sample: the same answer again
+            got = answers[-1][1], answers[-1][2]
+        else:
+            got = _script((st - first[0]) / NS)
+        if got is None:
+            return
+        m = JointState()
+        m.header.stamp = msg.header.stamp
+        m.name, m.effort = list(got[0]), [float(e) for e in got[1]]
+        if not answers or answers[-1][0] != st:
+            answers.append((st, got[0], got[1]))
+        pub.publish(m)
+
+    rec.node.create_subscription(JointState, JOINT_STATES, answer, qos)
+
+    def sim_now() -> float:  # s of simulated time since the first sample
+        m = rec.latest_msg(JOINT_STATES)
+        return 0.0 if m is None or not first else (m.header.stamp.sec * NS + m.header.stamp.nanosec - first[0]) / NS
+
     try:
         wait_until(lambda: rec.has_service("/mock_driver/change_state"), 30.0, "the mock driver", [proc])
         assert rec.lifecycle_state("mock_driver") == "unconfigured"  # autostart false in the params file
-        assert rec.lifecycle("mock_driver", "configure") and rec.lifecycle("mock_driver", "activate")
-        wait_until(lambda: rec.subscribed([JOINT_STATES, IMU, GROUND_TRUTH]) and rec.counts[JOINT_STATES] > 50,
-                   10.0, "joint_states", [proc])
+        assert rec.lifecycle("mock_driver", "configure")
+        wait_until(lambda: rec.subscribed([JOINT_STATES, IMU, GROUND_TRUTH]) and pub.get_subscription_count() > 0,
+                   10.0, "the recorder's subscriptions", [proc])
+        assert rec.lifecycle("mock_driver", "activate")
+        wait_until(lambda: sim_now() > 0.1, 30.0, "0.1 s of simulated time", [proc])
         # parameters through the parameter services: a live one is applied, rejected ones change nothing
-        t_set = time.time()
+        t_set = sim_now()
         assert rec.set_parameters("mock_driver", {"gyro_bias": 0.02}) == [(True, "")]
+        t_bias = sim_now()
         for bad in ({"slope": 2.0}, {"publish_rate_hz": 1500.0}, {"initial_theta": [1.0, 2.0, 3.0, 4.0]},
-                    {"contact_case": "Z"}, {"torque_limit": [6.0, float("nan")]}, {"encoder_counts": -1}):
+                    {"contact_case": "Z"}, {"torque_limit": [6.0, float("nan")]}, {"encoder_counts": -1},
+                    {"lockstep_timeout": 0.0}):
             ok, reason = rec.set_parameters("mock_driver", bad)[0]
             assert not ok and reason, bad
         now = rec.get_parameters("mock_driver", ["slope", "publish_rate_hz", "initial_theta", "contact_case",
-                                                 "torque_limit", "gyro_bias"])
+                                                 "torque_limit", "gyro_bias", "lockstep_timeout"])
         assert now["slope"] == mock_cfg["slope"] and now["publish_rate_hz"] == mock_cfg["publish_rate_hz"]
         assert np.allclose(now["initial_theta"], mock_cfg["initial_theta"]) and now["contact_case"] == "A"
         assert now["torque_limit"] == [6.0, 6.0] and now["gyro_bias"] == 0.02
-        t_bias = time.time()
-        time.sleep(0.3)
-
-        # commands from a publisher of our own (the controller's interface)
-        pub = rec.node.create_publisher(JointState, "effort_command", 1)
-
-        def send(names, effort, seconds):
-            end = time.monotonic() + seconds
-            last = 0
-            while time.monotonic() < end:
-                m = JointState()
-                m.header.stamp = rec.node.get_clock().now().to_msg()
-                m.name, m.effort = list(names), [float(e) for e in effort]
-                pub.publish(m)
-                last = rec.node.get_clock().now().nanoseconds
-                time.sleep(0.002)
-            return last * 1e-9
-
-        t_cmd0 = time.time()
-        send(ACTUATED, (1.0, -2.0), 0.3)
-        t_clamp0 = time.time()
-        send(ACTUATED, (10.0, -10.0), 0.3)
-        t_nan0 = time.time()
-        send(ACTUATED, (float("nan"), 1.0), 0.2)  # rejected: the watchdog zeroes
-        send(("left_motor_joint", "elbow_joint"), (1.0, 1.0), 0.2)
-        t_valid0 = time.time()
-        t_last = send(ACTUATED, (3.0, 3.0), 0.3)
-        time.sleep(0.3)  # no commands: watchdog
+        assert now["lockstep_timeout"] == LOCKSTEP_TIMEOUT
+        # the script runs to its silence; then LOCKSTEP_TIMEOUT per tick until 0.1 s later
+        wait_until(lambda: sim_now() > 1.4, 120.0, "the scripted commands and the silence after them", [proc])
         assert rec.lifecycle("mock_driver", "deactivate")
+        time.sleep(0.2)
         n_deact = rec.counts[JOINT_STATES]
         time.sleep(0.3)
-        assert rec.counts[JOINT_STATES] - n_deact <= 2, "joint_states still published after deactivate"
+        assert rec.counts[JOINT_STATES] - n_deact == 0, "joint_states still published after deactivate"
         proc.signal(signal.SIGINT)
         assert proc.wait(10.0) == 0, proc.tail()
         records = rec.stop_recording()
@@ -180,55 +228,70 @@ def test_mock_driver_interface_parameters_commands_watchdog(tmp_path: Path, para
     assert np.all(pos > -math.pi) and np.all(pos <= math.pi)
     counts = pos * 4096 / (2 * math.pi)
     assert np.allclose(counts, np.round(counts), atol=1e-6), "positions not quantised to 4096 counts"
-    assert np.all(np.diff(js.stamp) > 0) and np.all(np.diff(imu.stamp) > 0)
     assert set(imu["header.frame_id"]) == {"base_link"}
     assert np.all(imu["orientation_covariance"][:, 0] == -1.0)
     assert np.all(imu["linear_acceleration_covariance"][:, 0] == -1.0)
+    # simulated time: one sample per tick, every tick one period after the last, from the first answer on
+    ticks_ns = np.unique(np.round(js.stamp * NS).astype(np.int64))
+    assert ticks_ns[0] == first[0]
+    assert np.all(np.diff(ticks_ns) == round(PERIOD * NS))
+    assert np.array_equal(np.unique(np.round(imu.stamp * NS).astype(np.int64)), ticks_ns)
     # frozen at the Sec. 4.1 pose with zero rates; the gyro reads bias + noise
     assert np.all(gt["valid"]) and set(gt["contact_case"]) == {"A"}
     assert np.allclose(gt["phi"], math.radians(20.0)) and np.allclose(gt["theta"][0], mock_cfg["initial_theta"])
     assert np.all(gt["phi_dot"] == 0.0) and np.all(js["velocity"] == 0.0)
-    before = imu["angular_velocity.z"][imu.stamp < t_set]
-    after = imu["angular_velocity.z"][(imu.stamp > t_bias + 0.05) & (imu.stamp < t_cmd0)]
+    t_imu = imu.stamp - first[0] / NS
+    before = imu["angular_velocity.z"][t_imu < t_set]
+    after = imu["angular_velocity.z"][(t_imu > t_bias + 2 * PERIOD) & (t_imu < 1.3)]
     # the mean of n samples of white noise (per-sample sigma = density * sqrt(rate)) within 4.5 sigma/sqrt(n)
     sigma = mock_cfg["gyro_noise_density"] * math.sqrt(mock_cfg["publish_rate_hz"])
     for samples, bias in ((before, mock_cfg["gyro_bias"]), (after, 0.02)):
         assert samples.size >= 20
         assert abs(np.mean(samples) - bias) < 4.5 * sigma / math.sqrt(samples.size), (np.mean(samples), samples.size)
-    # commands applied (measured effort), clamped to torque_limit, 0 on the passive joints
-    eff, t = _actuated_effort(js), js.stamp
+    # commands: the measured effort of each sample is the torque applied over the tick before it, and
+    # that is exactly the watchdog rule applied to this test's answers (clamped, rejected, timed out)
     names = list(js["name"][0])
     assert np.all(js["effort"][:, [names.index("left_base_joint"), names.index("right_base_joint")]] == 0.0)
-    window = (t > t_cmd0 + 0.05) & (t < t_clamp0)
-    assert np.allclose(eff[window], (1.0, -2.0))
-    window = (t > t_clamp0 + 0.05) & (t < t_nan0)
-    assert np.allclose(eff[window], (6.0, -6.0))
-    # NaN and unknown names rejected: never applied; the watchdog zeroed the torque meanwhile
-    window = (t > t_nan0 + 0.05) & (t < t_valid0)
-    assert np.all(eff[window] == 0.0)
+    js_ns = np.round(js.stamp * NS).astype(np.int64)
+    eff = _actuated_effort(js)
+    uniq, idx = np.unique(js_ns, return_index=True)  # (a re-sent first sample appears twice)
+    eff = eff[idx]
+    expected = _expected_applied(answers, uniq[:-1], 6.0, mock_cfg["command_timeout"])
+    assert np.array_equal(eff[1:], expected), np.flatnonzero(np.any(eff[1:] != expected, axis=1))[:10]
+    n = {k: sum(1 for st, nm, e in answers if k(nm, e)) for k in (
+        lambda nm, e: nm == ACTUATED and not all(math.isfinite(v) for v in e),
+        lambda nm, e: nm != ACTUATED,
+        lambda nm, e: nm == ACTUATED and any(abs(v) > 6.0 for v in e if math.isfinite(v)))}
+    n_nan, n_unknown, n_clamped = n.values()
     diag = _diag_values(bag)[-1]
-    assert int(diag["rejected_nan"]) > 10 and int(diag["rejected_unknown_name"]) > 10
-    assert int(diag["commands_clamped"]) > 10 and int(diag["watchdog_trips"]) >= 2
-    # watchdog after the last command: zero after command_timeout (+ one physics tick + one publish period)
-    timeout = mock_cfg["command_timeout"]
-    last_nonzero = t[(t > t_valid0) & np.all(eff == 3.0, axis=1)]
-    first_zero = t[(t > t_last) & np.all(eff == 0.0, axis=1)][0]
-    assert last_nonzero.size and first_zero - t_last >= timeout - 0.002
-    assert first_zero - t_last <= timeout + 0.001 + 2.0 / mock_cfg["publish_rate_hz"] + TIMING_SLACK_S
+    assert int(diag["rejected_nan"]) == n_nan > 10 and int(diag["rejected_unknown_name"]) == n_unknown > 10
+    assert int(diag["commands_clamped"]) == 2 * n_clamped > 10  # counted per actuator
+    assert int(diag["watchdog_trips"]) >= 2 and int(diag["lockstep_timeouts"]) >= 10
+    # the watchdog after the last command: held for exactly command_timeout, zero from one period later
+    t_last = answers[-1][0]
+    applied_at = uniq[:-1]
+    held = applied_at[np.all(expected == 3.0, axis=1)]
+    zero_after = applied_at[(applied_at > t_last) & np.all(expected == 0.0, axis=1)]
+    assert held[-1] - t_last == round(mock_cfg["command_timeout"] * NS)
+    assert zero_after[0] - t_last == round((mock_cfg["command_timeout"] + PERIOD) * NS)
 
 
 # -- Fig. 6 with fivebar-trial --------------------------------------------------------------------
+#: the trials of the module: kappa 1.0, 0.8, and 0.8 again (the same seed: the same ground truth)
+FIG6_RUNS = (("1.0", 1.0), ("0.8", 0.8), ("0.8 again", 0.8))
+
+
 @pytest.fixture(scope="module")
-def fig6_trials(tmp_path_factory: pytest.TempPathFactory) -> dict[float, Path]:
-    """fivebar-trial for kappa 1.0 and 0.8 (subprocesses, each on a domain of its own)."""
+def fig6_trials(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Path]:
+    """fivebar-trial --clock sim for kappa 1.0 and 0.8 (twice), subprocesses, each on a domain of its own."""
     out = {}
-    for kappa in (1.0, 0.8):
+    for name, kappa in FIG6_RUNS:
         d = tmp_path_factory.mktemp(f"trial_kappa_{kappa:g}")
-        cmd = [sys.executable, "-m", "fivebar_ros.cli.trial", "--kappa", str(kappa), "--out", str(d), "--no-plots",
-               "--quiet", "--domain-id", str(_domain())]
-        res = subprocess.run(cmd, capture_output=True, text=True, timeout=120)
+        cmd = [sys.executable, "-m", "fivebar_ros.cli.trial", "--clock", "sim", "--kappa", str(kappa), "--out",
+               str(d), "--no-plots", "--quiet", "--domain-id", str(_domain())]
+        res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
         assert res.returncode == 0, f"fivebar-trial failed:\n{res.stdout}\n{res.stderr}"
-        out[kappa] = d
+        out[name] = d
     return out
 
 
@@ -236,8 +299,8 @@ def _summary(d: Path) -> dict:
     return json.loads((d / "summary.json").read_text())
 
 
-def test_fig6_kappa_1_does_not_reach_90_deg(fig6_trials: dict[float, Path]) -> None:
-    s = _summary(fig6_trials[1.0])
+def test_fig6_kappa_1_does_not_reach_90_deg(fig6_trials: dict[str, Path]) -> None:
+    s = _summary(fig6_trials["1.0"])
     assert s["phi_g_source"] == "ground truth" and s["settings"]["kappa"] == 1.0
     assert not s["passed_90"] and s["max_phi_g_deg"] < 90.0
     assert s["switch_time"] is None and s["fell_back_time"] is not None
@@ -245,23 +308,36 @@ def test_fig6_kappa_1_does_not_reach_90_deg(fig6_trials: dict[float, Path]) -> N
     assert s["landing_time"] is None or s["landing_time"] > s["fell_back_time"]
     o = s["offline"]
     assert not o["offline_passed_90"] and o["offline_end"] == "fell_back"
-    assert o["max_abs_deg"] < PHI_G_TOL_DEG and o["rms_deg"] < PHI_G_RMS_TOL_DEG, o
-    assert abs(s["fell_back_time"] - o["offline_end_time"]) < EVENT_TOL_S
+    assert o["max_abs_deg"] < PHI_G_TOL_DEG, o
+    assert abs(s["fell_back_time"] - o["offline_end_time"]) <= EVENT_TOL_S
+    assert s["reproduced"], s["reproduced_reason"]
+    assert s["fault_steps"] == 0, s["faults"]
     assert s["processes"] == {"mock_driver": 0, "estimator": 0, "controller": 0}
 
 
-def test_fig6_kappa_0_8_passes_90_deg_and_lands(fig6_trials: dict[float, Path]) -> None:
-    s = _summary(fig6_trials[0.8])
+def test_fig6_kappa_0_8_passes_90_deg_and_lands(fig6_trials: dict[str, Path]) -> None:
+    s = _summary(fig6_trials["0.8"])
     assert s["passed_90"] and s["max_phi_g_deg"] > 110.0
     o = s["offline"]
     assert o["offline_passed_90"] and o["offline_end"] == "landed"
-    assert o["max_abs_deg"] < PHI_G_TOL_DEG and o["rms_deg"] < PHI_G_RMS_TOL_DEG, o
-    assert abs(s["switch_time"] - o["offline_switch_time"]) < EVENT_TOL_S
-    assert s["landing_time"] is not None and abs(s["landing_time"] - o["offline_end_time"]) < EVENT_TOL_S
+    assert o["max_abs_deg"] < PHI_G_TOL_DEG, o
+    assert abs(s["switch_time"] - o["offline_switch_time"]) <= PERIOD + 1e-6
+    assert s["landing_time"] is not None and abs(s["landing_time"] - o["offline_end_time"]) <= EVENT_TOL_S
+    assert s["reproduced"], s["reproduced_reason"]
     assert s["min_cond_margin"] > 0 and s["peak_torque"] <= 6.0 + 1e-9
     assert s["estimate_phi_g_error_deg"]["max_abs"] < ESTIMATE_TOL_DEG
-    assert s["fault_steps"] < 25, (s["faults"], os.getloadavg())  # < 50 ms of FAULT cycles
+    assert s["fault_steps"] == 0, s["faults"]
     assert s["processes"] == {"mock_driver": 0, "estimator": 0, "controller": 0}
+
+
+def test_same_seed_same_ground_truth(fig6_trials: dict[str, Path]) -> None:
+    a, b = (read_bag(fig6_trials[k] / "bag")[GROUND_TRUTH] for k in ("0.8", "0.8 again"))
+    n = min(len(a), len(b))
+    assert n > 1000
+    assert np.array_equal(a.stamp[:n], b.stamp[:n])
+    for field in ("phi_g", "phi", "phi_g_dot"):
+        assert np.max(np.abs(a[field][:n] - b[field][:n])) <= 1e-6, field
+    assert np.array_equal(a["contact_case"][:n], b["contact_case"][:n])
 
 
 CLEAN_READER = r"""
@@ -294,8 +370,8 @@ print(json.dumps({"counts": counts, "expected": expected, "types": types,
 """
 
 
-def test_trial_bag_decodes_with_rosbags_alone(fig6_trials: dict[float, Path], tmp_path: Path) -> None:
-    bag = fig6_trials[0.8] / "bag"
+def test_trial_bag_decodes_with_rosbags_alone(fig6_trials: dict[str, Path], tmp_path: Path) -> None:
+    bag = fig6_trials["0.8"] / "bag"
     site = sysconfig.get_paths()["purelib"]
     env = {"PATH": os.environ.get("PATH", "/usr/bin:/bin"), "PYTHONPATH": site, "HOME": str(tmp_path)}
     res = subprocess.run([sys.executable, "-c", CLEAN_READER, str(bag)], capture_output=True, text=True,
@@ -312,7 +388,7 @@ def test_trial_bag_decodes_with_rosbags_alone(fig6_trials: dict[float, Path], tm
 
 # -- mid-trial: parameters, killing the controller ------------------------------------------------
 def _trial(tmp_path: Path, overrides: dict) -> Trial:
-    tr = Trial(tmp_path, overrides=overrides, domain_id=_domain(), quiet=True, nice=False)
+    tr = Trial(tmp_path, overrides=overrides, domain_id=_domain(), quiet=True, nice=False, clock="sim")
     try:
         tr.start()
         tr.bring_up(60.0)
@@ -325,77 +401,85 @@ def _trial(tmp_path: Path, overrides: dict) -> Trial:
     return tr
 
 
+def _newest_ns(rec: Recorder, topic: str) -> int:
+    m = rec.latest_msg(topic)
+    return 0 if m is None else m.header.stamp.sec * NS + m.header.stamp.nanosec
+
+
+def _wait_sim(tr: Trial, t: float, what: str, stopped: tuple[str, ...] = ()) -> None:
+    """Wait (wall time, generously) until the trial's simulated time has reached ``t`` s; every
+    process but the ``stopped`` ones must stay alive."""
+    wait_until(lambda: tr.sim_time() >= t, 300.0, what, [p for n, p in tr.procs.items() if n not in stopped])
+
+
 def test_parameters_mid_trial_and_controller_killed(tmp_path: Path, file_params: dict) -> None:
     # kappa 1.0: COG mode all along (no landing, the torques stay well away from zero)
-    tr = _trial(tmp_path, {"controller": {"kappa": 1.0}})
+    tr = _trial(tmp_path, {"controller": {"kappa": 1.0}, "mock_driver": {"lockstep_timeout": LOCKSTEP_TIMEOUT}})
     rec = tr.recorder
+    assert rec is not None
     try:
-        time.sleep(0.1)
-        t_before = time.time()
+        _wait_sim(tr, 0.1, "0.1 s of simulated time")
+        t_before = _newest_ns(rec, CONTROLLER_STATUS)
         assert rec.set_parameters("controller", {"kappa": 0.95}) == [(True, "")]
-        t_kappa = time.time()
-        wait_until(lambda: rec.latest_msg(CONTROLLER_STATUS).kappa == 0.95, 1.0, "kappa 0.95 in ~/status")
-        for bad in ({"kappa": float("nan")}, {"strategy": "bogus"}, {"kd": -1.0}, {"rate_hz": 0.0}):
+        t_kappa = _newest_ns(rec, CONTROLLER_STATUS)
+        wait_until(lambda: rec.latest_msg(CONTROLLER_STATUS).kappa == 0.95, 30.0, "kappa 0.95 in ~/status")
+        for bad in ({"kappa": float("nan")}, {"strategy": "bogus"}, {"kd": -1.0}, {"rate_hz": 0.0},
+                    {"trigger": "timer"}):
             ok, reason = rec.set_parameters("controller", bad)[0]
             assert not ok and reason, bad
-        time.sleep(0.05)
-        got = rec.get_parameters("controller", ["kappa", "strategy", "kd", "rate_hz"])
+        got = rec.get_parameters("controller", ["kappa", "strategy", "kd", "rate_hz", "trigger"])
         assert got == {"kappa": 0.95, "strategy": "switching", "kd": file_params["controller"]["kd"],
-                       "rate_hz": file_params["controller"]["rate_hz"]}
+                       "rate_hz": file_params["controller"]["rate_hz"], "trigger": "input"}
         assert rec.set_parameters("mock_driver", {"torque_limit": [2.0, 2.0]}) == [(True, "")]
-        t_limit = time.time()
+        t_limit = _newest_ns(rec, JOINT_STATES)
         assert not rec.set_parameters("mock_driver", {"torque_limit": [-1.0, 2.0]})[0][0]
-        time.sleep(0.1)
+        _wait_sim(tr, tr.sim_time() + 0.1, "0.1 s more")
         # back to the full limit before the shape, held with 2 N m only, collapses onto link 2 (a
         # landing: the controller would then rightly hold zero torque, and there is nothing to hold)
-        t_restore = time.time()
+        t_restore = _newest_ns(rec, JOINT_STATES)
         assert rec.set_parameters("mock_driver", {"torque_limit": [6.0, 6.0]}) == [(True, "")]
-        time.sleep(0.05)
-        t_kill = time.time()
+        _wait_sim(tr, tr.sim_time() + 0.05, "0.05 s more")
         tr.procs["controller"].signal(signal.SIGKILL)
-        time.sleep(0.5)
+        t_kill = tr.sim_time()
+        # no commands any more: each tick now waits LOCKSTEP_TIMEOUT of wall time
+        _wait_sim(tr, t_kill + 0.1, "0.1 s of simulated time after the kill", stopped=("controller",))
     finally:
         tr.stop()
         bag = read_bag(tr.write())
         tr.close()
     st, js, cmd = bag[CONTROLLER_STATUS], bag[JOINT_STATES], bag[EFFORT_COMMAND]
-    period = 1.0 / file_params["controller"]["rate_hz"]
+    period_ns = round(PERIOD * NS)
+    st_ns = np.round(st.stamp * NS).astype(np.int64)
     kappa = st["kappa"]
-    assert np.all(kappa[st.stamp < t_before] == 1.0)
-    assert np.all(kappa[st.stamp > t_kappa + 2 * period] == 0.95)  # the rejected sets changed nothing
-    eff, t = _actuated_effort(js), js.stamp
-    assert np.max(np.abs(eff[(t > t_limit - 0.1) & (t < t_limit - 0.01)])) > 2.0
-    assert np.max(np.abs(eff[(t > t_limit + 0.01) & (t < t_restore)])) <= 2.0 + 1e-12  # the rejected set changed nothing
-    # the controller is gone: the mock driver zeroes the torques after command_timeout
-    timeout = file_params["mock_driver"]["command_timeout"]
-    k_last = np.flatnonzero(cmd.stamp < t_kill + 0.01)[-1]
-    t_last_cmd = cmd.stamp[k_last]
-    held = np.clip(np.asarray(cmd["effort"])[k_last], -6.0, 6.0)
+    assert np.all(kappa[st_ns <= t_before] == 1.0)
+    assert np.all(kappa[st_ns > t_kappa + period_ns] == 0.95)  # and the rejected sets changed nothing
+    eff = _actuated_effort(js)
+    t = np.round(js.stamp * NS).astype(np.int64)
+    assert np.max(np.abs(eff[(t > t_limit - 50 * period_ns) & (t < t_limit - 2 * period_ns)])) > 2.0
+    limited = (t > t_limit + 2 * period_ns) & (t <= t_restore)
+    assert limited.any() and np.max(np.abs(eff[limited])) <= 2.0 + 1e-12  # the rejected set changed nothing
+    # the controller is gone: the mock driver holds its last command for exactly command_timeout (the
+    # applied torque is measured one sample later), then applies zero
+    timeout_ns = round(file_params["mock_driver"]["command_timeout"] * NS)
+    cmd_ns = np.round(cmd.stamp * NS).astype(np.int64)
+    t_last = int(cmd_ns[-1])
+    held = np.clip(np.asarray(cmd["effort"])[-1], -6.0, 6.0)
     assert np.any(held != 0.0), "the controller was commanding zero torque when it was killed"
-    # the last command is held until command_timeout, then zero torque
-    window = (t > t_last_cmd + 0.003) & (t < t_last_cmd + timeout - 0.002)
-    assert window.any() and np.allclose(eff[window], held)
-    deadline = t_last_cmd + timeout + 0.001 + 2 * 0.002 + TIMING_SLACK_S
-    assert np.all(eff[t > deadline] == 0.0)
-    zeros = t[(t > t_last_cmd) & np.all(eff == 0.0, axis=1)]
-    assert zeros.size, (f"no zero-torque joint_states after the last command at {t_last_cmd:.3f}; "
-                        f"joint_states recorded until {t[-1]:.3f}, kill at {t_kill:.3f}")
-    first_zero = zeros[0]
-    assert timeout - 0.002 <= first_zero - t_last_cmd
+    window = (t > t_last) & (t <= t_last + timeout_ns + period_ns)
+    assert window.sum() == timeout_ns // period_ns + 1 and np.array_equal(eff[window], np.tile(held, (window.sum(), 1)))
+    after = t >= t_last + timeout_ns + 2 * period_ns
+    assert after.sum() > 10 and np.all(eff[after] == 0.0)
     assert tr.exit_codes["mock_driver"] == 0 and tr.exit_codes["estimator"] == 0
 
 
 def test_estimator_killed_controller_zero_torque_and_clean_sigint(tmp_path: Path, file_params: dict) -> None:
-    tr = _trial(tmp_path, {"controller": {"kappa": 1.0}})
+    tr = _trial(tmp_path, {"controller": {"kappa": 1.0}, "mock_driver": {"lockstep_timeout": LOCKSTEP_TIMEOUT}})
     try:
-        time.sleep(0.3)  # rolling in COG mode: nonzero torques
-        t_kill = time.time()
-        # SIGTERM, not SIGKILL: with Fast DDS's shared-memory transport a writer towards a reader
-        # whose process was SIGKILLed blocks for ~1 s (the SHM port health check; measured: every
-        # topic of the suite stalled 1.005 s), which would hide the controller's own reaction
+        _wait_sim(tr, 0.3, "0.3 s of simulated time")  # rolling in COG mode: nonzero torques
         tr.procs["estimator"].signal(signal.SIGTERM)
-        time.sleep(0.3)
-        t_stop = time.time()
+        t_kill = tr.sim_time()
+        _wait_sim(tr, t_kill + 0.3, "0.3 s of simulated time after the estimator stopped", stopped=("estimator",))
+        t_stop = tr.sim_time()
     finally:
         codes = tr.stop()
         bag = read_bag(tr.write())
@@ -403,14 +487,18 @@ def test_estimator_killed_controller_zero_torque_and_clean_sigint(tmp_path: Path
     rs, cmd, st = bag[ROLLING_STATE], bag[EFFORT_COMMAND], bag[CONTROLLER_STATUS]
     ctrl = file_params["controller"]
     bound = ctrl["input_timeout"] + 2.0 / ctrl["rate_hz"]
-    s_last = rs.stamp[rs.stamp < t_kill + 0.01][-1]
+    s_last = rs.stamp[-1]
     eff = np.asarray(cmd["effort"])
-    before = eff[(cmd.stamp > s_last - 0.05) & (cmd.stamp < s_last)]
-    assert np.all(np.abs(before).max(axis=1) > 0.5)
+    before = eff[(cmd.stamp > s_last - 0.05) & (cmd.stamp <= s_last)]
+    assert before.size and np.all(np.abs(before).max(axis=1) > 0.5)
     zero = cmd.stamp[(cmd.stamp > s_last) & np.all(eff == 0.0, axis=1)]
-    assert zero.size and zero[0] - s_last <= bound + TIMING_SLACK_S, (zero[0] - s_last, bound)
+    assert zero.size
+    # the first zero command: after input_timeout of silence, within input_timeout + 2 periods
+    assert ctrl["input_timeout"] < zero[0] - s_last <= bound + 1e-9, (zero[0] - s_last, bound)
     assert np.all(eff[cmd.stamp > zero[0]] == 0.0)
-    during = (st.stamp > zero[0]) & (st.stamp < t_stop)  # (stop() deactivates the controller: idle)
+    t0 = tr.release_ns / NS
+    during = (st.stamp > zero[0]) & (st.stamp < t0 + t_stop - 0.01)  # (stop() deactivates the controller: idle)
+    assert during.sum() > 50
     assert set(st["mode_name"][during]) == {"fault"} and all("old" in f for f in st["fault_text"][during])
     # the suite minus the estimator shuts down cleanly on SIGINT
     assert codes["mock_driver"] == 0 and codes["controller"] == 0 and codes["estimator"] == 0

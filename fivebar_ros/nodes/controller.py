@@ -449,7 +449,7 @@ class ControllerNode(LifecycleNode):
         ret = super().on_activate(state)
         on_tick = self._on_cycle if self.settings.trigger == "timer" else self._on_input_watchdog
         self._timer = self.create_timer(self.settings.period, on_tick)
-        self._last_input_ns: int | None = None
+        self._last_input_ns = None
         self._active = True
         s = self.settings
         self.get_logger().info(f"active: {s.rate_hz:g} Hz, strategy {s.control.strategy}, contact case "
