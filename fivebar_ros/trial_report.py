@@ -128,7 +128,7 @@ class TrialData:
                 "cond": s["condition_number"], "cond_limit": s["cond_limit"],
                 "tau_cmd": _rows(s["torque_commanded"], 2), "tau": _rows(s["torque_saturated"], 2),
                 "saturated": s["saturated"].astype(bool), "fault": s["fault_text"].astype(str),
-                "kappa": s["kappa"], "compute_time": s["compute_time"]})
+                "kappa": s["kappa"], "compute_time": s["compute_time"], "input_age": s["input_age"]})
         command = None
         if EFFORT_COMMAND in bag:
             c = bag[EFFORT_COMMAND]
@@ -360,6 +360,9 @@ def summarize(data: TrialData, offline: bool = True) -> dict[str, Any]:
             out[f"peak_torque_{key}_after_step"] = float(np.nanmax(np.abs(eff[after])))
     peaks = out.get("peak_torque_commanded") or out.get("peak_torque_applied")
     out["peak_torque"] = max(peaks) if peaks else None
+    loop = loop_health(data, t_end, 1.0 / float(ctrl.get("rate_hz", 500.0)))
+    if loop:
+        out["loop"] = loop
     if offline and trial and not trial.get("robot", False):
         try:
             out["offline"] = compare_offline(data, offline_reference(trial))
@@ -367,6 +370,28 @@ def summarize(data: TrialData, offline: bool = True) -> dict[str, Any]:
             out["offline"] = {"error": str(err)}
         out["end_event"] = trial_end(out)
         out["reproduced"], out["reproduced_reason"] = reproduction(out, 1.0 / float(ctrl.get("rate_hz", 500.0)))
+    return out
+
+
+def loop_health(data: TrialData, t_end: float, period: float) -> dict[str, Any]:
+    """The control loop over the rolling step (t = 0 to ``t_end``): the largest gap between commands
+    (their header stamps), the control cycles without a command (a gap of n periods misses n - 1), and
+    the input ages the controller reported (s). What breaks a wall-clock trial on a busy machine."""
+    out: dict[str, Any] = {}
+    c = data.command
+    if c is not None and len(c):
+        t = c.t[(c.t >= 0.0) & (c.t <= t_end)]
+        if len(t) > 1:
+            gaps = np.diff(t)
+            out["command_gap_max_s"] = float(gaps.max())
+            out["missed_cycles"] = int(np.sum(np.maximum(np.round(gaps / period) - 1, 0)))
+    st = data.status
+    if st is not None and len(st):
+        m = (st.t >= 0.0) & (st.t <= t_end) & np.isfinite(st.values["input_age"])
+        if m.any():
+            ages = st.values["input_age"][m]
+            out["input_age_median_s"] = float(np.median(ages))
+            out["input_age_max_s"] = float(np.max(ages))
     return out
 
 
@@ -403,6 +428,11 @@ def summary_text(summary: dict[str, Any]) -> str:
             lines.append(f"vs offline simulator ({o['source']}, {o['window_s'][0]:.2f}-{o['window_s'][1]:.2f} s): "
                          f"max |d phi_G| {o['max_abs_deg']:.2f} deg, rms {o['rms_deg']:.2f} deg; offline max "
                          f"{o['offline_max_phi_g_deg']:.2f} deg, ends {o['offline_end']}")
+    if s.get("loop"):
+        lp = s["loop"]
+        lines.append(f"loop: largest command gap {f(lp.get('command_gap_max_s'), '{:.4f}', ' s')}, cycles without a "
+                     f"command {lp.get('missed_cycles', '-')}, input age median "
+                     f"{f(lp.get('input_age_median_s'), '{:.4f}', ' s')}, max {f(lp.get('input_age_max_s'), '{:.4f}', ' s')}")
     if "reproduced" in s:
         lines.append(("REPRODUCED" if s["reproduced"] else "NOT REPRODUCED") + f": {s['reproduced_reason']}")
     if s.get("faults"):

@@ -7,9 +7,14 @@ each spun by its own executor thread, in one module-wide rclpy Context. Syntheti
 real DDS transport. test/conftest.py keeps DDS on localhost with a unique ROS_DOMAIN_ID. Needs the
 colcon build (fivebar_ros.msg).
 
-Timing bounds are measured between header stamps (the synthetic input's send time, in the publisher's
-system clock, and the command's stamp, the controller's cycle start in the same machine's clock):
-zero torque must follow within ``input_timeout + 2 periods``.
+The safety rules' timing is tested on **simulated time** (:class:`SimClock`): the controller runs with
+``use_sim_time``, this test publishes ``/clock`` one control period at a time and waits for that
+cycle's status before the next, and every input is known to have reached the node before the tick
+that should use it. So reaction times are exact in simulated time (zero torque within
+``input_timeout + 2 periods``, faults at the first cycle that sees the bad input) and hold on a loaded
+machine. Real-time reaction times are measured by ``python -m fivebar_ros.bench.controller_bench``,
+not asserted. The wall-clock tests left here (parameter services, the executable's SIGINT) assert
+no time bound.
 """
 
 from __future__ import annotations
@@ -48,7 +53,11 @@ from rclpy.qos import QoSProfile, ReliabilityPolicy  # noqa: E402
 from sensor_msgs.msg import JointState  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
+from builtin_interfaces.msg import Time  # noqa: E402
+from rosgraph_msgs.msg import Clock  # noqa: E402
+
 from fivebar_ros.errors import ConfigError  # noqa: E402
+from fivebar_ros.msg import RollingState  # noqa: E402
 from fivebar_ros.msg import ControllerStatus as CS  # noqa: E402
 from fivebar_ros.nodes.controller import PARAMETERS, ControllerNode, settings_from_values  # noqa: E402
 from fivebar_ros.nodes.convert import stamp_ns  # noqa: E402
@@ -290,6 +299,80 @@ class Harness:
         return str(res.current_state.label)
 
 
+THETA = [math.radians(a) for a in (288.0, 108.0, 72.0, 72.0)]
+
+
+class SimClock:
+    """Simulated time for a harness' controller (``use_sim_time``): ``/clock`` and ``rolling_state``
+    from the probe, one control period at a time, each step waiting for what it caused."""
+
+    T0 = 1_000_000_000  # ns, the first simulated time (0 is "no time yet" for a ROS clock)
+
+    def __init__(self, h: Harness) -> None:
+        self.h = h
+        self.t = self.T0
+        qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+        self.clock_pub = h.probe.create_publisher(Clock, "/clock", qos)
+        self.input_pub = h.probe.create_publisher(RollingState, "rolling_state", qos)
+        h.wait_for(lambda: self.clock_pub.get_subscription_count() > 0, what="the controller's /clock subscription")
+        self._clock()
+
+    @property
+    def period_ns(self) -> int:
+        return int(round(NANO / self.h.node.settings.rate_hz))
+
+    def _clock(self) -> None:
+        sec, nsec = divmod(self.t, NANO)
+        self.clock_pub.publish(Clock(clock=Time(sec=sec, nanosec=nsec)))
+        self.h.wait_for(lambda: self.h.node.get_clock().now().nanoseconds == self.t, what=f"the node clock at {self.t}")
+
+    def input(self, mode: str = "valid", case: str = "A") -> int:
+        """Publish one rolling_state stamped for the next tick (``stale``: 1 s older) and wait until the
+        node has it; returns its stamp (ns)."""
+        stamp = self.t + self.period_ns - (NANO if mode == "stale" else 0)
+        m = RollingState()
+        m.header.stamp.sec, m.header.stamp.nanosec = divmod(stamp, NANO)
+        m.header.frame_id = "floor"
+        m.valid = mode != "invalid"
+        m.reason = "synthetic: estimator lost the gyro" if mode == "invalid" else ""
+        m.contact_case = case
+        m.theta = list(THETA)
+        if mode == "nan":
+            m.theta[1] = float("nan")
+        m.phi, m.phi_dot = math.radians(20.0), math.radians(68.0)
+        m.phi_g, m.phi_g_dot = 1.318, math.radians(68.0)
+        self.input_pub.publish(m)
+        self.h.wait_for(lambda: self.h.node.last_input_stamp_ns == stamp, what=f"the input stamped {stamp}")
+        return stamp
+
+    def tick(self, mode: str | None = None, case: str = "A", cycle: bool = True) -> Any:
+        """Advance one control period (first publishing an input unless ``mode`` is None); with
+        ``cycle``, wait for and return the status of the cycle at the new time."""
+        if mode is not None:
+            self.input(mode, case)
+        self.t += self.period_ns
+        self._clock()
+        if not cycle:
+            return None
+        t = self.t
+        return self.h.wait_status(lambda s: stamp_ns(s.header.stamp) == t, t, what=f"the cycle at {t}")
+
+    def run(self, n: int, mode: str | None = None, case: str = "A") -> list[Any]:
+        return [self.tick(mode, case) for _ in range(n)]
+
+
+def _sim_harness(make_harness: Callable[..., Harness], activate: bool = True, **overrides: Any
+                 ) -> tuple[Harness, SimClock]:
+    h = make_harness(activate=False, use_sim_time=True, **overrides)
+    clock = SimClock(h)
+    if activate:
+        assert h.node.trigger_configure() == TransitionCallbackReturn.SUCCESS
+        h.wait_for(lambda: h.node._effort_pub.get_subscription_count() and h.node._status_pub.get_subscription_count(),
+                   what="the probe's subscriptions")
+        assert h.node.trigger_activate() == TransitionCallbackReturn.SUCCESS
+    return h, clock
+
+
 @pytest.fixture(scope="module")
 def context() -> Iterator[Context]:
     """One Context (one DDS participant) for the module: new nodes in it are discovered at once."""
@@ -413,21 +496,17 @@ REJECTED: list[tuple[str, Any]] = [
 
 
 def test_parameter_services_apply_at_next_cycle_and_reject(make_harness: Callable[..., Harness]) -> None:
-    """What `ros2 param set` calls: the node's parameter services, from another node."""
-    h = make_harness()
+    """What `ros2 param set` calls: the node's parameter services, from another node (simulated time:
+    'the next cycle' is exact)."""
+    h, clock = _sim_harness(make_harness)
     client = AsyncParameterClient(h.probe, "controller")
     assert client.wait_for_services(timeout_sec=10.0)
-    h.wait_status(lambda s: s.kappa == 0.8, what="first status")
+    assert clock.tick("valid").kappa == 0.8
 
-    t_request = time.time_ns()
     (res,) = h.call(client.set_parameters([Parameter("kappa", value=0.5)])).results
-    t_reply = time.time_ns()
     assert res.successful, res.reason
-    first_new = h.wait_status(lambda s: s.kappa == 0.5, t_request, what="status.kappa 0.5")
-    # applied at a cycle boundary: every cycle that started after the set finished has the new value
-    h.wait_for(lambda: len(h.statuses_since(t_reply)) >= 3, what="3 cycles")
-    assert all(s.kappa == 0.5 for s in h.statuses_since(t_reply))
-    assert stamp_ns(first_new.header.stamp) >= t_request
+    # applied at the next cycle boundary, and from then on
+    assert [s.kappa for s in clock.run(3, "valid")] == [0.5, 0.5, 0.5]
 
     before = {n: h.node.get_parameter(n).value for n, _ in REJECTED}
     settings = h.node.settings
@@ -440,118 +519,93 @@ def test_parameter_services_apply_at_next_cycle_and_reject(make_harness: Callabl
         got, old = parameter_value_to_python(v), before[name]
         assert (list(got) == list(old)) if isinstance(got, (list, tuple)) else got == old, name
     assert h.node.settings == settings
-    t_after = time.time_ns()
-    h.wait_for(lambda: len(h.statuses_since(t_after)) >= 2, what="2 cycles")
-    assert all(s.kappa == 0.5 and s.strategy == "switching" for s in h.statuses_since(t_after))
+    assert all(s.kappa == 0.5 and s.strategy == "switching" for s in clock.run(2, "valid"))
 
-    # a rate change takes effect at a cycle boundary too
+    # a rate change takes effect at a cycle boundary too: then one cycle every 10 ms
     res = h.call(client.set_parameters([Parameter("rate_hz", value=100.0),
                                         Parameter("strategy", value="shape")])).results
     assert all(r.successful for r in res)
-    t_set = time.time_ns()
-    h.wait_status(lambda s: s.strategy == "shape", t_set, what="strategy shape")
-    h.wait_for(lambda: len(h.statuses_since(t_set)) >= 8, what="cycles at 100 Hz")
-    stamps = np.array([stamp_ns(s.header.stamp) for s in h.statuses_since(t_set)][2:]) / NANO
-    assert np.median(np.diff(stamps)) == pytest.approx(0.01, abs=0.002)
+    st = clock.tick("valid")  # the cycle that swaps the new settings in, still on the old period
+    assert st.strategy == "shape"
+    assert clock.period_ns == 10_000_000
+    t = clock.t
+    sts = clock.run(5, "valid")
+    assert [stamp_ns(s.header.stamp) for s in sts] == [t + (i + 1) * 10_000_000 for i in range(5)]
+    assert all(s.mode == CS.MODE_SHAPE for s in sts)
 
 
 # -- lifecycle -------------------------------------------------------------------------------------
 
-def test_lifecycle_transitions(make_harness: Callable[..., Harness], inputs: Publisher) -> None:
-    h = make_harness(activate=False)
-    inputs.send("valid")
+def test_lifecycle_transitions(make_harness: Callable[..., Harness]) -> None:
+    h, clock = _sim_harness(make_harness, activate=False)
     assert h.state() == "unconfigured"
     assert h.lifecycle(Transition.TRANSITION_CONFIGURE) and h.state() == "inactive"
-    time.sleep(0.2)
+    h.wait_for(lambda: h.node._effort_pub.get_subscription_count(), what="the probe's subscription")
+    for _ in range(20):
+        clock.tick("valid", cycle=False)
+    time.sleep(0.1)  # (nothing can be in flight: an inactive node has no control timer)
     assert not h.commands and not h.statuses  # inactive: commands nothing
     assert h.lifecycle(Transition.TRANSITION_ACTIVATE)
-    h.wait_inputs()
-    t0 = time.time_ns()
-    time.sleep(0.3)
-    n = len(h.commands_since(t0))
-    assert n >= 0.5 * 0.3 * RATE, n  # active: every cycle (loose: this is not a timing test)
+    t0 = clock.t
+    sts = clock.run(20, "valid")
+    assert [stamp_ns(s.header.stamp) for s in sts] == [t0 + (i + 1) * clock.period_ns for i in range(20)]
+    assert all(s.mode == CS.MODE_COG for s in sts)  # active: a cycle every period, controlling
+    h.wait_for(lambda: h.commands_since(clock.t), what="the last cycle's command")
     assert not _zero(h.commands[-1])
 
-    t_req = time.time_ns()
+    t_req = clock.t
     assert h.lifecycle(Transition.TRANSITION_DEACTIVATE) and h.state() == "inactive"
-    t_reply = time.time_ns()
-    time.sleep(0.2)
+    h.wait_for(lambda: any(_zero(c) for c in h.commands_since(t_req)), what="the zero command")
+    for _ in range(20):
+        clock.tick("valid", cycle=False)
+    time.sleep(0.1)
     after = h.commands_since(t_req)
-    assert after and _zero(after[-1]), after[-3:]
-    assert len([c for c in after if _zero(c)]) == 1  # exactly one zero command, the last one
-    assert not h.commands_since(t_reply)  # then nothing
+    assert len([c for c in after if _zero(c)]) == 1 and _zero(after[-1])  # exactly one zero command, the last one
     assert h.last_status().mode == CS.MODE_IDLE
 
     assert h.lifecycle(Transition.TRANSITION_ACTIVATE)
-    t1 = time.time_ns()
-    h.wait_for(lambda: any(not _zero(c) for c in h.commands_since(t1)), what="commands again")
-    t_req = time.time_ns()
+    st = clock.tick("valid")
+    assert st.mode == CS.MODE_COG
+    h.wait_for(lambda: any(not _zero(c) for c in h.commands_since(clock.t)), what="commands again")
+    t_req = clock.t
     assert h.lifecycle(Transition.TRANSITION_ACTIVE_SHUTDOWN) and h.state() == "finalized"
-    time.sleep(0.2)
-    after = h.commands_since(t_req)
-    assert after and _zero(after[-1]) and h.commands[-1] is after[-1]
+    h.wait_for(lambda: any(_zero(c) for c in h.commands_since(t_req)), what="the zero command at shutdown")
+    assert _zero(h.commands[-1])
     _assert_no_nan(h)
 
 
 # -- safety ----------------------------------------------------------------------------------------
 
-def test_missing_input_zero_from_the_first_cycle(make_harness: Callable[..., Harness], inputs: Publisher) -> None:
-    inputs.send("stop")
-    h = make_harness(activate=False)
-    assert h.lifecycle(Transition.TRANSITION_CONFIGURE)
-    node = h.node
-    h.wait_for(lambda: node._effort_pub.get_subscription_count() and node._status_pub.get_subscription_count(),
-               what="the probe's subscriptions")  # so that the first cycle's messages arrive
-    h.client(ChangeState, "/controller/change_state")  # discovered before the clock starts
-    t_request = time.time_ns()
-    assert h.lifecycle(Transition.TRANSITION_ACTIVATE)
-    # the node is active by the time the transition's reply is back (the service round trip itself
-    # is not the node's reaction time, and on a loaded machine it alone can exceed the bound)
-    t_active = time.time_ns()
-    h.wait_for(lambda: len(h.commands) >= 3 and len(h.statuses) >= 3, what="commands")
-    first = h.statuses[0]
+def test_missing_input_zero_from_the_first_cycle(make_harness: Callable[..., Harness]) -> None:
+    h, clock = _sim_harness(make_harness)
+    first = clock.tick()  # no input at all
     assert first.fault_code == CS.FAULT_INPUT_MISSING and first.mode == CS.MODE_FAULT and first.fault_text
-    assert all(_zero(c) for c in h.commands)
-    assert h.commands[0].stamp_ns >= t_request
-    dt = (h.commands[0].stamp_ns - t_active) / NANO
-    print(f"first command {dt * 1e3:.1f} ms after the node was active "
-          f"({(t_active - t_request) / 1e6:.1f} ms transition): zero, {first.fault_text}")
-    assert dt <= BOUND
     assert math.isnan(first.input_age) and math.isnan(first.phi_g)
+    h.wait_for(lambda: h.commands_since(clock.t), what="the first command")
+    assert h.commands[0].stamp_ns == clock.t and _zero(h.commands[0])  # zero from the very first cycle
+    assert all(s.fault_code == CS.FAULT_INPUT_MISSING for s in clock.run(5))
 
 
-def test_timeout_and_automatic_recovery(make_harness: Callable[..., Harness], inputs: Publisher) -> None:
-    h = make_harness()
-    inputs.send("valid")
-    ok = h.wait_inputs()
-    assert ok.mode == CS.MODE_COG and ok.input_age < TIMEOUT and not _zero(h.commands[-1])
-    last_sent = inputs.send("stop")
-    # the timeout fault caused by the last input expiring: its input stamp (status stamp minus
-    # input_age) is the last input's. On a loaded machine a stall in the publisher or in this
-    # process's executor can time an earlier input out too (and recover): that fault is correct
-    # behaviour, but it is not the reaction measured here.
-    def expired_last(s: CS) -> bool:
-        input_stamp = stamp_ns(s.header.stamp) - s.input_age * NANO
-        return s.fault_code == CS.FAULT_INPUT_TIMEOUT and abs(input_stamp - last_sent) < 1e6
-    st = h.wait_status(expired_last, last_sent, timeout=2.0, what="FAULT_INPUT_TIMEOUT of the last input")
-    t_fault = stamp_ns(st.header.stamp)
-    dt = _reaction(h, t_fault, CS.FAULT_INPUT_TIMEOUT, "FAULT_INPUT_TIMEOUT") + (t_fault - last_sent) / NANO
-    # the node faults at its first cycle that sees the input stale: the cycle before controlled on it
-    prev = [s for s in h.statuses if stamp_ns(s.header.stamp) < t_fault][-1]
-    assert prev.fault_code == CS.FAULT_NONE and prev.input_age < TIMEOUT
-    # when that cycle itself started late (the OS ran the timer late: a missed tick on this
-    # non-real-time machine), the reaction is late by as much; measured and allowed, not hidden
-    late = max(0.0, (t_fault - stamp_ns(prev.header.stamp)) / NANO - 1.0 / RATE)
-    print(f"timeout reaction {dt * 1e3:.1f} ms after the last input (bound {BOUND * 1e3:.1f} ms, "
-          f"timer late by {late * 1e3:.1f} ms)")
-    assert TIMEOUT - 1.0 / RATE <= dt <= BOUND + late
-    t = time.time_ns()
-    time.sleep(0.1)
-    assert all(_zero(c) for c in h.commands_since(t))
-    assert "input_timeout" in h.last_status().fault_text
-    t = inputs.send("valid")  # automatic recovery on fresh valid inputs
-    st = h.wait_status(lambda s: s.fault_code == CS.FAULT_NONE, t, what="recovery")
-    assert st.mode == CS.MODE_COG and (stamp_ns(st.header.stamp) - t) / NANO <= BOUND
+def test_timeout_and_automatic_recovery(make_harness: Callable[..., Harness]) -> None:
+    h, clock = _sim_harness(make_harness)
+    sts = clock.run(5, "valid")
+    assert all(s.mode == CS.MODE_COG and s.input_age == 0.0 for s in sts) and not _zero(h.commands[-1])
+    last = clock.t  # the last input's stamp; from now on no input
+    sts = clock.run(int(2 * TIMEOUT * RATE))
+    faulted = [s for s in sts if s.fault_code == CS.FAULT_INPUT_TIMEOUT]
+    assert faulted and faulted[0] is sts[len(sts) - len(faulted)]  # from the first faulted cycle on, all
+    ok = sts[:len(sts) - len(faulted)]
+    assert all(s.fault_code == CS.FAULT_NONE and s.mode == CS.MODE_COG for s in ok)
+    # the first cycle that sees the input older than input_timeout faults: after input_timeout (exactly,
+    # up to the rounding of the boundary cycle), so within input_timeout + 1 period, inside the bound
+    dt = (stamp_ns(faulted[0].header.stamp) - last) / NANO
+    assert TIMEOUT <= dt <= TIMEOUT + 1.0 / RATE + 1e-9 <= BOUND
+    assert all(s.mode == CS.MODE_FAULT and list(s.torque_saturated) == [0.0, 0.0] and "input_timeout" in s.fault_text
+               for s in faulted)
+    h.wait_for(lambda: h.commands_since(clock.t), what="the last command")
+    assert all(_zero(c) for c in h.commands_since(stamp_ns(faulted[0].header.stamp)))
+    st = clock.tick("valid")  # automatic recovery at the first cycle with a fresh valid input
+    assert st.fault_code == CS.FAULT_NONE and st.mode == CS.MODE_COG
     _assert_no_nan(h)
 
 
@@ -564,22 +618,17 @@ BAD_INPUTS = [
 ]
 
 
-def test_invalid_inputs_zero_within_bound(make_harness: Callable[..., Harness], inputs: Publisher) -> None:
-    h = make_harness()
-    inputs.send("valid")
-    h.wait_inputs()
+def test_invalid_inputs_zero_at_the_next_cycle(make_harness: Callable[..., Harness]) -> None:
+    h, clock = _sim_harness(make_harness)
+    clock.run(3, "valid")
     for mode, case, code, text in BAD_INPUTS:
-        sent = inputs.send(mode, case)
-        dt = _reaction(h, sent, code, f"{mode}/{case}")
-        st = h.last_status()
-        assert text in st.fault_text, (mode, st.fault_text)
-        print(f"{mode}/{case}: zero torque {dt * 1e3:.1f} ms after the first bad input: {st.fault_text}")
-        assert dt <= BOUND, (mode, case, dt)
-        t = time.time_ns()
-        time.sleep(0.05)
-        assert all(_zero(c) for c in h.commands_since(t)), mode
-        t = inputs.send("valid")
-        h.wait_status(lambda s: s.fault_code == CS.FAULT_NONE and s.mode == CS.MODE_COG, t, what="recovery")
+        st = clock.tick(mode, case)  # the cycle right after the bad input
+        assert st.fault_code == code and st.mode == CS.MODE_FAULT and text in st.fault_text, (mode, st.fault_text)
+        assert list(st.torque_saturated) == [0.0, 0.0]
+        h.wait_for(lambda: h.commands_since(clock.t), what="its command")
+        assert _zero(h.commands_since(clock.t)[0]), mode
+        st = clock.tick("valid")
+        assert st.fault_code == CS.FAULT_NONE and st.mode == CS.MODE_COG, mode  # and back at once
     _assert_no_nan(h)
 
 
@@ -608,24 +657,22 @@ def test_singular_fallback_and_saturation(make_harness: Callable[..., Harness], 
     _assert_no_nan(h)
 
 
-def test_landing_holds_until_reset(make_harness: Callable[..., Harness], inputs: Publisher) -> None:
-    h = make_harness()
-    inputs.send("valid")
-    h.wait_inputs()
-    sent = inputs.send("valid", "B")  # A's next case: the robot landed
-    st = h.wait_status(lambda s: s.mode == CS.MODE_HOLD, sent, what="HOLD")
-    assert (stamp_ns(st.header.stamp) - sent) / NANO <= BOUND
-    assert st.fault_code == CS.FAULT_NONE and st.contact_case == "B" and list(st.torque_saturated) == [0.0, 0.0]
-    t = inputs.send("valid", "A")  # the step stays ended whatever comes next
-    time.sleep(0.1)
-    assert all(s.mode == CS.MODE_HOLD for s in h.statuses_since(t))
+def test_landing_holds_until_reset(make_harness: Callable[..., Harness]) -> None:
+    h, clock = _sim_harness(make_harness)
+    clock.run(3, "valid")
+    st = clock.tick("valid", "B")  # A's next case: the robot landed
+    assert st.mode == CS.MODE_HOLD and st.fault_code == CS.FAULT_NONE and st.contact_case == "B"
+    assert list(st.torque_saturated) == [0.0, 0.0]
+    t = clock.t
+    sts = clock.run(10, "valid", "A")  # the step stays ended whatever comes next
+    assert all(s.mode == CS.MODE_HOLD for s in sts)
+    h.wait_for(lambda: h.commands_since(clock.t), what="the last command")
     assert all(_zero(c) for c in h.commands_since(t))
     client = h.probe.create_client(Trigger, "/controller/reset")
     assert client.wait_for_service(5.0)
-    t = time.time_ns()
     assert h.call(client.call_async(Trigger.Request())).success
-    st = h.wait_status(lambda s: s.mode == CS.MODE_COG, t, what="a new rolling step")
-    assert st.contact_case == "A" and st.fault_code == CS.FAULT_NONE
+    st = clock.tick("valid", "A")  # applied at the next cycle: a new rolling step
+    assert st.mode == CS.MODE_COG and st.contact_case == "A" and st.fault_code == CS.FAULT_NONE
     _assert_no_nan(h)
 
 
@@ -642,20 +689,15 @@ def test_fixed_contact_case(make_harness: Callable[..., Harness], inputs: Publis
     _assert_no_nan(h)
 
 
-def test_holds_1khz(make_harness: Callable[..., Harness], inputs: Publisher) -> None:
-    h = make_harness(rate_hz=1000.0)
-    inputs.send("valid")
-    h.wait_inputs()
-    t = time.time_ns()
-    time.sleep(1.0)
-    sts = [s for s in h.statuses_since(t) if stamp_ns(s.header.stamp) < t + NANO]
-    compute = np.array([s.compute_time for s in sts])
-    print(f"1 kHz: {len(sts)} cycles in 1 s, compute median {np.median(compute) * 1e6:.0f} us")
-    # functional only (the benchmark, fivebar_ros/bench/controller_bench.py, measures the timing): the
-    # law fits the period, and even a machine loaded by other test runs gets most cycles
-    assert np.median(compute) < 1e-3
-    assert len(sts) >= 300
+def test_runs_every_cycle_at_1khz(make_harness: Callable[..., Harness]) -> None:
+    h, clock = _sim_harness(make_harness, rate_hz=1000.0)
+    t0 = clock.t
+    sts = clock.run(1000, "valid")  # one simulated second
+    assert [stamp_ns(s.header.stamp) for s in sts] == [t0 + (i + 1) * 1_000_000 for i in range(1000)]
     assert all(s.mode == CS.MODE_COG and s.fault_code == CS.FAULT_NONE for s in sts)
+    compute = np.array([s.compute_time for s in sts])
+    # (printed, not asserted: whether it fits 1 ms of wall time is the benchmark's question)
+    print(f"1 kHz on simulated time: {len(sts)} cycles, compute median {np.median(compute) * 1e6:.0f} us")
 
 
 # -- the executable --------------------------------------------------------------------------------

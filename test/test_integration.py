@@ -332,12 +332,12 @@ def test_fig6_kappa_0_8_passes_90_deg_and_lands(fig6_trials: dict[str, Path]) ->
 
 def test_same_seed_same_ground_truth(fig6_trials: dict[str, Path]) -> None:
     a, b = (read_bag(fig6_trials[k] / "bag")[GROUND_TRUTH] for k in ("0.8", "0.8 again"))
-    n = min(len(a), len(b))
-    assert n > 1000
-    assert np.array_equal(a.stamp[:n], b.stamp[:n])
+    # the samples both recordings hold (a recorder may miss a sample at its very start)
+    common, ia, ib = np.intersect1d(np.round(a.stamp * NS), np.round(b.stamp * NS), return_indices=True)
+    assert len(common) > 1000 and len(common) >= max(len(a), len(b)) - 2
     for field in ("phi_g", "phi", "phi_g_dot"):
-        assert np.max(np.abs(a[field][:n] - b[field][:n])) <= 1e-6, field
-    assert np.array_equal(a["contact_case"][:n], b["contact_case"][:n])
+        assert np.max(np.abs(a[field][ia] - b[field][ib])) <= 1e-6, field
+    assert np.array_equal(a["contact_case"][ia], b["contact_case"][ib])
 
 
 CLEAN_READER = r"""
@@ -421,7 +421,6 @@ def test_parameters_mid_trial_and_controller_killed(tmp_path: Path, file_params:
         _wait_sim(tr, 0.1, "0.1 s of simulated time")
         t_before = _newest_ns(rec, CONTROLLER_STATUS)
         assert rec.set_parameters("controller", {"kappa": 0.95}) == [(True, "")]
-        t_kappa = _newest_ns(rec, CONTROLLER_STATUS)
         wait_until(lambda: rec.latest_msg(CONTROLLER_STATUS).kappa == 0.95, 30.0, "kappa 0.95 in ~/status")
         for bad in ({"kappa": float("nan")}, {"strategy": "bogus"}, {"kd": -1.0}, {"rate_hz": 0.0},
                     {"trigger": "timer"}):
@@ -430,8 +429,8 @@ def test_parameters_mid_trial_and_controller_killed(tmp_path: Path, file_params:
         got = rec.get_parameters("controller", ["kappa", "strategy", "kd", "rate_hz", "trigger"])
         assert got == {"kappa": 0.95, "strategy": "switching", "kd": file_params["controller"]["kd"],
                        "rate_hz": file_params["controller"]["rate_hz"], "trigger": "input"}
+        t_limit = _newest_ns(rec, JOINT_STATES)  # (simulated time runs on while the service call is made)
         assert rec.set_parameters("mock_driver", {"torque_limit": [2.0, 2.0]}) == [(True, "")]
-        t_limit = _newest_ns(rec, JOINT_STATES)
         assert not rec.set_parameters("mock_driver", {"torque_limit": [-1.0, 2.0]})[0][0]
         _wait_sim(tr, tr.sim_time() + 0.1, "0.1 s more")
         # back to the full limit before the shape, held with 2 N m only, collapses onto link 2 (a
@@ -450,14 +449,21 @@ def test_parameters_mid_trial_and_controller_killed(tmp_path: Path, file_params:
     st, js, cmd = bag[CONTROLLER_STATUS], bag[JOINT_STATES], bag[EFFORT_COMMAND]
     period_ns = round(PERIOD * NS)
     st_ns = np.round(st.stamp * NS).astype(np.int64)
-    kappa = st["kappa"]
-    assert np.all(kappa[st_ns <= t_before] == 1.0)
-    assert np.all(kappa[st_ns > t_kappa + period_ns] == 0.95)  # and the rejected sets changed nothing
+    kappa = st["kappa"][st_ns <= int(cmd.stamp[-1] * NS)]
+    # one clean switch at a cycle boundary after the set, kept (the rejected sets changed nothing)
+    k = int(np.argmax(kappa == 0.95))
+    assert kappa[k] == 0.95 and st_ns[k] > t_before
+    assert np.all(kappa[:k] == 1.0) and np.all(kappa[k:] == 0.95)
     eff = _actuated_effort(js)
     t = np.round(js.stamp * NS).astype(np.int64)
-    assert np.max(np.abs(eff[(t > t_limit - 50 * period_ns) & (t < t_limit - 2 * period_ns)])) > 2.0
-    limited = (t > t_limit + 2 * period_ns) & (t <= t_restore)
-    assert limited.any() and np.max(np.abs(eff[limited])) <= 2.0 + 1e-12  # the rejected set changed nothing
+    assert np.max(np.abs(eff[(t > t_limit - 50 * period_ns) & (t <= t_limit)])) > 2.0
+    # the limit applies from one tick on, and holds (the rejected set changed nothing) until restored
+    clamped = (t > t_limit) & (np.max(np.abs(eff), axis=1) <= 2.0 + 1e-12)
+    k = int(np.argmax(clamped))
+    assert clamped[k] and t[k] <= t_restore
+    limited = (t >= t[k]) & (t <= t_restore)
+    assert limited.sum() > 10 and np.max(np.abs(eff[limited])) <= 2.0 + 1e-12
+    assert np.any(np.isclose(np.abs(eff[limited]), 2.0))  # the law wants more: clamped, not unused
     # the controller is gone: the mock driver holds its last command for exactly command_timeout (the
     # applied torque is measured one sample later), then applies zero
     timeout_ns = round(file_params["mock_driver"]["command_timeout"] * NS)

@@ -83,6 +83,12 @@ TRIAL_MAX_SAMPLE_GAP = 0.1
 MOCK_RT_PRIORITY = 10
 #: values of ``--clock``
 CLOCKS = ("sim", "wall")
+#: wall clock: the release waits until effort_command has arrived without a gap above
+#: STEADY_MAX_GAP_PERIODS control periods for STEADY_WINDOW s (a loop that has settled, not just a
+#: first command), or STEADY_TIMEOUT s have passed (then it releases anyway and the summary says so)
+STEADY_WINDOW = 0.5
+STEADY_MAX_GAP_PERIODS = 3.0
+STEADY_TIMEOUT = 20.0
 #: sim clock: wall seconds a trial may take per simulated second (plus its bring-up) before it is
 #: given up; lockstep runs at whatever speed the machine allows (about 1-3 x real time here)
 SIM_WALL_FACTOR = 60.0
@@ -354,6 +360,22 @@ class Recorder:
             item = self.latest.get(topic)
         return None if item is None else deserialize_message(item[1], self._types[topic])
 
+    def recent_gap_ns(self, topic: str, window_ns: int) -> int | None:
+        """The largest gap (ns, receive times) between messages of ``topic`` in the last ``window_ns``,
+        counting the gap from the newest one to now; None if fewer than two arrived in the window."""
+        now = time.time_ns()
+        with self._lock:
+            times = []
+            for t, t_ns, _ in reversed(self.records):
+                if t_ns < now - window_ns:
+                    break
+                if t == topic:
+                    times.append(t_ns)
+        if len(times) < 2:
+            return None
+        times.reverse()
+        return max(max(b - a for a, b in zip(times, times[1:], strict=False)), now - times[-1])
+
     def release_stamp_ns(self) -> int | None:
         """The mock driver's release stamp (ns, its clock) from /diagnostics received so far, or None."""
         from diagnostic_msgs.msg import DiagnosticArray
@@ -372,6 +394,10 @@ class Recorder:
                     if kv.key == "release_stamp" and kv.value not in ("", "0"):
                         self._release_ns = int(kv.value)
         return self._release_ns
+
+    def matched(self, topics: list[str]) -> bool:
+        """Every one of ``topics`` subscribed and matched with at least one publisher (reader side)."""
+        return all(t in self.subs and self.subs[t].get_publisher_count() > 0 for t in topics)
 
     def subscribed(self, topics: list[str]) -> bool:
         return all(t in self.subs for t in topics)
@@ -597,9 +623,11 @@ class Trial:
             if rec.lifecycle_state(self.driver_name) == "unconfigured" and not rec.lifecycle(self.driver_name,
                                                                                              "configure"):
                 raise RuntimeError(f"/{self.driver_name}: configure failed:\n{self.procs[self.driver_name].tail()}")
-            # every publisher exists now: record from the first sample on
-            wait_until(lambda: rec.subscribed(list(rec.topics)), 10.0, "the recorder's subscriptions",
+            # every publisher exists now: record from the first sample on (matched on the reader's
+            # side; the writer's side follows within discovery's round trip, hence the pause)
+            wait_until(lambda: rec.matched(list(rec.topics)), 20.0, "the recorder's subscriptions",
                        self.proc_list)
+            time.sleep(0.2)
             self.activate(self.driver_name)
             self.meta[self.driver_name] = rec.get_parameters(self.driver_name)
             self.say(f"nodes up in {time.monotonic() - t_start:.1f} s; simulated time runs once the chain answers")
@@ -652,6 +680,7 @@ class Trial:
             self.activate(NODE_CONTROLLER)
         wait_until(lambda: rec.subscribed([EFFORT_COMMAND, CONTROLLER_STATUS]) and rec.counts[EFFORT_COMMAND] > n0,
                    timeout, "the controller's first effort_command", self.proc_list, period=0.001)
+        self.meta["steady_wait_s"] = self._wait_steady()
         if not self.robot:
             end = time.monotonic() + timeout
             while True:
@@ -664,6 +693,24 @@ class Trial:
         self.t_release = time.monotonic()
         self.meta["release_wall"] = time.time()
         self.say("released: t = 0" if not self.robot else "controller active: t = 0")
+
+    def _wait_steady(self) -> float | None:
+        """Wall clock: wait until commands have arrived on time for STEADY_WINDOW s; the seconds waited,
+        or None if the loop did not settle within STEADY_TIMEOUT (released anyway, said here)."""
+        rec = self.recorder
+        assert rec is not None
+        rate = float(self.node_params(NODE_CONTROLLER).get("rate_hz", 500.0))
+        max_gap = int(STEADY_MAX_GAP_PERIODS / rate * 1e9)
+        t0 = time.monotonic()
+        time.sleep(STEADY_WINDOW)
+        while time.monotonic() - t0 < STEADY_TIMEOUT:
+            gap = rec.recent_gap_ns(EFFORT_COMMAND, int(STEADY_WINDOW * 1e9))
+            if gap is not None and gap <= max_gap:
+                return time.monotonic() - t0
+            time.sleep(0.01)
+        self.say(f"the loop did not settle within {STEADY_TIMEOUT:g} s (command gaps above "
+                 f"{STEADY_MAX_GAP_PERIODS:g} periods): releasing anyway")
+        return None
 
     def progress_line(self) -> str:
         rec = self.recorder

@@ -510,6 +510,12 @@ class ControllerNode(LifecycleNode):
         self._latest = None
 
     @property
+    def last_input_stamp_ns(self) -> int | None:
+        """Header stamp (ns) of the newest rolling_state received, or None (introspection, tests)."""
+        latest = self._latest
+        return None if latest is None else latest.stamp_ns
+
+    @property
     def is_active(self) -> bool:
         """True while the control timer runs (lifecycle state active)."""
         return self._active

@@ -1,0 +1,106 @@
+"""Benchmark: how often do trials through the node suite reproduce the offline run, per clock?
+
+Runs ``--trials`` K trials of each ``--kappas`` gain with ``fivebar-trial``'s API (the suite as
+processes, recorded, reported; each trial on a DDS domain of its own) and prints, per clock and
+gain, how many the report calls REPRODUCED (fivebar_ros.trial_report.reproduction: the same pass of
+90 deg and end event, the switch within one control period, phi_G within 0.3 deg of the offline run
+up to the end), the reasons of the others, and the wall time per trial. On the wall clock it also
+prints the loop's health over the rolling step (command gaps, cycles without a command, input ages),
+which is what breaks a wall-clock trial on a loaded machine. A bare 1 ms sleeper runs in this process
+meanwhile: its overshoot is the machine's scheduling noise in the same run.
+
+No assertions: it prints. Run ``python -m fivebar_ros.bench.trial_bench [--trials K] [--clock
+wall,sim]``, optionally under competing load: ``../shared/tools/under-load 1 python -m ...``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from fivebar_ros.bench.sleeper import Sleeper
+
+
+def one_trial(out: Path, kappa: float, clock: str, domain_id: int, duration: float = 1.5) -> dict[str, Any]:
+    """One trial as ``fivebar-trial --clock CLOCK --kappa K`` runs it; returns its summary (or an error)."""
+    from fivebar_ros.cli.trial import Trial
+    from fivebar_ros.topics import NODE_CONTROLLER, NODE_MOCK_DRIVER
+    from fivebar_ros.trial_report import report
+
+    tr = Trial(out, overrides={NODE_CONTROLLER: {"kappa": kappa}}, domain_id=domain_id, quiet=True, clock=clock)
+    err = ""
+    try:
+        tr.start()
+        tr.bring_up(60.0)
+        mock = tr.meta.get(NODE_MOCK_DRIVER, {})
+        ctrl = tr.meta.get("controller", {})
+        tr.meta.update({"kappa": ctrl.get("kappa"), "strategy": ctrl.get("strategy"), "duration": duration,
+                        "case": mock.get("contact_case", "A"), "slope": mock.get("slope", 0.0),
+                        "q0": [*mock.get("initial_theta", []), mock.get("initial_phi")],
+                        "qd0": [*mock.get("initial_theta_dot", [0.0] * 4), mock.get("initial_phi_dot")]})
+        tr.go()
+        tr.meta["end"] = tr.run_for(duration)
+    except (RuntimeError, TimeoutError) as exc:
+        err = str(exc).splitlines()[0]
+    finally:
+        try:
+            tr.stop()
+        finally:
+            bag = tr.write() if tr.recorder is not None and tr.recorder.records else None
+            tr.close()
+    if err or bag is None:
+        return {"reproduced": False, "reproduced_reason": f"trial failed: {err or 'no bag'}"}
+    return report(bag, out, extra={"processes": tr.exit_codes}, plots=False)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point."""
+    p = argparse.ArgumentParser(description="Trials through the node suite: how many reproduce the offline run.")
+    p.add_argument("--trials", type=int, default=10, help="trials per gain and clock (default %(default)s)")
+    p.add_argument("--kappas", default="1.0,0.8", help="gains, comma-separated (default %(default)s)")
+    p.add_argument("--clock", default="wall,sim", help="clocks, comma-separated: wall, sim (default %(default)s)")
+    args = p.parse_args(argv)
+    kappas = [float(k) for k in args.kappas.split(",")]
+    clocks = [c.strip() for c in args.clock.split(",") if c.strip()]
+    sleeper = Sleeper(period=1e-3)
+    threading.Thread(target=sleeper.run, daemon=True).start()
+    domain = 1
+    with tempfile.TemporaryDirectory(prefix="fivebar_trial_bench_") as tmp:
+        for clock in clocks:
+            for kappa in kappas:
+                ok, reasons, walls, health = 0, [], [], []
+                for i in range(args.trials):
+                    domain = 1 + domain % 100
+                    t0 = time.monotonic()
+                    s = one_trial(Path(tmp) / f"{clock}_{kappa:g}_{i}", kappa, clock, domain)
+                    walls.append(time.monotonic() - t0)
+                    ok += bool(s.get("reproduced"))
+                    if not s.get("reproduced"):
+                        reasons.append(s.get("reproduced_reason", "?"))
+                    if "loop" in s:
+                        health.append(s["loop"])
+                    print(f"  {clock} kappa {kappa:g} #{i + 1}: {'REPRODUCED' if s.get('reproduced') else 'NOT'}"
+                          f" ({s.get('reproduced_reason', '')}), {walls[-1]:.1f} s", flush=True)
+                line = (f"{clock:4} clock, kappa {kappa:g}: {ok} of {args.trials} reproduced; "
+                        f"{np.median(walls):.1f} s wall per trial (median)")
+                if health:
+                    gap = max(h["command_gap_max_s"] for h in health)
+                    miss = int(np.median([h["missed_cycles"] for h in health]))
+                    age = max(h["input_age_max_s"] for h in health)
+                    line += (f"; worst command gap {gap * 1e3:.1f} ms, median missed cycles {miss}, "
+                             f"worst input age {age * 1e3:.1f} ms")
+                print(line, flush=True)
+                for r in sorted(set(reasons))[:5]:
+                    print(f"    not reproduced: {r}")
+    print(sleeper.summary())
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
