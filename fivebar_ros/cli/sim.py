@@ -24,7 +24,7 @@ def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="fivebar-sim", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--case", default="A", help="contact case (config/cases.yaml), default A")
-    p.add_argument("--strategy", default="switching", choices=("switching", "cog", "shape", "passive"))
+    p.add_argument("--strategy", default="switching", choices=("switching", "cog", "shape", "passive", "auto"))
     p.add_argument("--kappa", type=finite_float, default=0.8, help="Eq. (17) gain (default 0.8)")
     p.add_argument("--rate", type=positive_float, default=500.0, help="control rate, Hz (default 500)")
     p.add_argument("--duration", type=positive_float, default=1.5, help="s (default 1.5)")
@@ -40,9 +40,20 @@ def build_parser() -> argparse.ArgumentParser:
                    help="per actuator, N m")
     p.add_argument("--physics-dt", type=positive_float, default=1e-3, help="integrator step, s")
     p.add_argument("--mu", type=positive_float, default=1.0, help="pivot friction coefficient")
+    p.add_argument("--plant", default="pinocchio", choices=("pinocchio", "mujoco"),
+                   help="pinocchio: the pinned-pivot model (--physics-dt applies); mujoco: floor contact "
+                        "with friction --mu, MuJoCo's own step (default %(default)s)")
     p.add_argument("--config", default=None, help="config directory (or its robot.yaml)")
     p.add_argument("--csv", default=None, help="write the run as CSV here")
     p.add_argument("--plot", default=None, help="write a phi_G plot (PNG) here")
+    p.add_argument("--plan", action="store_true",
+                   help="run the stored plan of --case (fivebar-plan), made for --mu/--torque-limit/--rate")
+    p.add_argument("--plans-file", default=None, help="with --plan: the plans file (default: config/plans.yaml)")
+    p.add_argument("--steps", type=int, default=None,
+                   help="roll up to N steps through the cases' next, with the landing impact map "
+                        "(default %(default)s: one step, today's run)")
+    p.add_argument("--strip", default=None, help="with --steps: PNG of the configurations along the floor")
+    p.add_argument("--energy-plot", default=None, help="with --steps: PNG of the energy per step")
     return p
 
 
@@ -56,15 +67,28 @@ def main(argv: list[str] | None = None) -> int:
         params = ControlParams(strategy="passive" if args.strategy == "passive" else args.strategy,
                                kappa=args.kappa, kp=args.kp, kd=args.kd, switch_delay=args.switch_delay,
                                torque_limit=(args.torque_limit, args.torque_limit)).validate()
+        if args.plan:
+            from fivebar_ros.planner import plan_for_sim
+
+            params = plan_for_sim(args)
         q0 = np.array(args.init_deg) if args.init_deg is not None else PAPER_Q0.copy()
         qd0 = np.zeros(5)
         qd0[4] = math.radians(args.phi_dot0_deg)
         if args.physics_dt > 1.0 / args.rate:
             raise ConfigError(f"--physics-dt {args.physics_dt} s exceeds the control period {1.0 / args.rate} s")
-        sim = RollingSimulator(case_model, SwitchingController(case_model, params),
-                               SimConfig(rate_hz=args.rate, physics_dt=args.physics_dt, duration=args.duration,
-                                         mu=args.mu))
-        log = sim.run(q0, qd0)
+        if args.steps is not None:
+            from fivebar_ros.multistep import run_steps_cli
+
+            return run_steps_cli(args, model, params, q0, qd0)
+        if args.plant == "mujoco":
+            from fivebar_ros.mujoco_plant import run_mujoco_cli
+
+            log = run_mujoco_cli(args, model, case_model, params, q0, qd0)
+        else:
+            sim = RollingSimulator(case_model, SwitchingController(case_model, params),
+                                   SimConfig(rate_hz=args.rate, physics_dt=args.physics_dt, duration=args.duration,
+                                             mu=args.mu))
+            log = sim.run(q0, qd0)
         if args.csv:
             write_csv(log, args.csv)
         if args.plot:

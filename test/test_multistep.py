@@ -1,0 +1,191 @@
+"""Multi-step rolling (fivebar_ros.multistep): chaining through ``next``, CSV, per-step figures, CLI.
+
+The chained run: Sec. 4.1 start in case A with kappa 0.8, kappa 0.5 in the later cases, mu 0.6,
+500 Hz. It lands twice (A, then B after lying on link 2 for a while) and slips in C: enough to
+check every seam (the paper's kappa 0.8 everywhere lands once; see the README).
+"""
+
+from __future__ import annotations
+
+import csv
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fivebar_ros import kinematics as kin
+from fivebar_ros.cli.sim import main as sim_main
+from fivebar_ros.control import ControlParams, SwitchingController
+from fivebar_ros.dynamics import RobotModel
+from fivebar_ros.errors import ConfigError
+from fivebar_ros.impact import LANDING_VERTEX
+from fivebar_ros.multistep import (
+    LAUNCH_PHI,
+    MULTISTEP_COLUMNS,
+    MultiStepResult,
+    rest_accelerations,
+    roll,
+    write_multistep_csv,
+)
+from fivebar_ros.simulator import CSV_COLUMNS, PAPER_Q0, PAPER_QD0, TERMINAL_EVENTS, RollingSimulator, SimConfig, write_csv
+
+MU = 0.6
+CONFIG = SimConfig(rate_hz=500.0, duration=3.0, mu=MU)
+
+
+@pytest.fixture(scope="module")
+def model() -> RobotModel:
+    return RobotModel.load()
+
+
+@pytest.fixture(scope="module")
+def chained(model: RobotModel) -> MultiStepResult:
+    return roll(model, "A", PAPER_Q0, PAPER_QD0, 4, CONFIG,
+                lambda case: ControlParams(kappa=0.8 if case == "A" else 0.5))
+
+
+def test_steps_chain_through_next_cases(model: RobotModel, chained: MultiStepResult) -> None:
+    assert chained.landings >= 2
+    assert [s.step for s in chained.steps] == list(range(1, len(chained.steps) + 1))
+    for a, b in zip(chained.segments, chained.segments[1:], strict=False):
+        assert b.case == model.case(a.case).next_case
+        assert b.log.t[0] == a.log.t[-1]  # the next step starts at the contact instant
+    for s in chained.steps[:-1]:
+        assert s.end == "landed" and s.impact is not None
+        assert s.distance == pytest.approx(model.case(s.case).lengths[1], abs=1e-6)  # link 2 lies flat
+    last = chained.steps[-1]
+    assert last.impact is None and last.end == chained.end and last.end in TERMINAL_EVENTS
+    assert chained.distance == pytest.approx(sum(s.distance for s in chained.steps))
+
+
+def test_landing_is_located_at_the_contact(chained: MultiStepResult) -> None:
+    period = 1.0 / CONFIG.rate_hz
+    for seg, s in zip(chained.segments, chained.steps, strict=True):
+        if s.impact is None:
+            continue
+        q_c = seg.log.q[-1]
+        assert seg.log.event[-1] == "landed"
+        assert abs(seg.model.vertices(q_c)[LANDING_VERTEX, 1]) < 1e-9
+        assert 0.0 < seg.log.t[-1] - seg.log.t[-2] <= period + 1e-12
+
+
+def test_after_each_landing_the_new_pivot_is_at_rest_and_the_loop_closes(chained: MultiStepResult) -> None:
+    for nxt, s in zip(chained.segments[1:], chained.steps, strict=False):
+        imp = s.impact
+        assert imp is not None
+        assert np.max(np.abs(imp.contact_velocity)) < 1e-10
+        assert imp.kinetic_after <= imp.kinetic_before
+        q0, qd0 = nxt.log.q[0], nxt.log.qd[0]
+        np.testing.assert_allclose(q0[:4], imp.q[:4], atol=1e-9)
+        np.testing.assert_allclose(qd0[:4], imp.qd[:4], atol=1e-9)
+        # a rest impact leaves the robot lying on link 2 (phi 0) unless the floor lets go at once
+        assert q0[4] in ((0.0, LAUNCH_PHI) if imp.mode == "rest" else (LAUNCH_PHI,))
+        assert nxt.log.residual[0] < 1e-9
+        assert np.max(np.abs(kin.psi(q0[:4], nxt.model.lengths) @ qd0)) < 1e-9
+        # the pivot is pinned in the next case's model, so its kinetic energy is the post-impact one
+        assert nxt.model.energy(q0, qd0)[0] == pytest.approx(imp.kinetic_after, rel=1e-6)
+
+
+def test_rest_phase_lies_on_the_floor_link_until_the_floor_stops_pushing(chained: MultiStepResult) -> None:
+    rested = 0
+    for seg, prev in zip(chained.segments[1:], chained.steps, strict=False):
+        assert prev.impact is not None
+        if prev.impact.mode != "rest":
+            continue
+        q, qd = np.asarray(seg.log.q), np.asarray(seg.log.qd)
+        lying = np.flatnonzero(q[:, 4] == 0.0)
+        rested += len(lying)
+        assert np.all(qd[lying, 4] == 0.0)
+        assert np.all(np.diff(lying) == 1) and (len(lying) == 0 or lying[0] == 0)  # one phase, first
+        sim = RollingSimulator(seg.model, None, CONFIG)
+        for i in lying:  # the floor pushes at the old pivot all along, and lets go at the lift
+            _, push = rest_accelerations(sim, q[i], qd[i], seg.log.tau_model[i])
+            assert push >= 0.0
+        if len(lying) and len(q) > lying[-1] + 1:
+            assert q[lying[-1] + 1, 4] == LAUNCH_PHI
+    assert rested > 0  # the chained run does lie on link 2 after its first landing
+
+
+def test_per_step_figures_agree_with_the_log(model: RobotModel, chained: MultiStepResult) -> None:
+    act = [list(model.robot.encoder_joints).index(j) for j in model.robot.actuated_joints]
+    for seg, s in zip(chained.segments, chained.steps, strict=True):
+        log = seg.log
+        t = np.asarray(log.t)
+        torque = np.asarray(log.torque)
+        reaction = np.asarray(log.reaction)
+        assert s.peak_torque == pytest.approx(np.abs(torque).max())
+        assert s.peak_torque <= 6.0 + 1e-12
+        assert s.min_normal == pytest.approx(reaction[:, 1].min())
+        if len(t) < 5:
+            continue
+        # energy, independently: joint rates by differentiating the logged physical joint angles
+        angles = np.unwrap(np.array([seg.model.case.to_physical(q)[act] for q in log.q]), axis=0)
+        rates = np.gradient(angles, t, axis=0)
+        power = np.abs(torque * rates).sum(axis=1)
+        assert s.energy == pytest.approx(float(np.sum(0.5 * (power[:-1] + power[1:]) * np.diff(t))), rel=0.01)
+        # the signed work is the change of mechanical energy (the floor does no work on a fixed pivot)
+        assert s.work == pytest.approx(s.energy_change, abs=2e-3 + 2e-3 * abs(s.energy_change))
+        if s.distance > 0:
+            assert s.cost_of_transport == pytest.approx(s.energy / (seg.model.mass * 9.81 * s.distance), rel=1e-3)
+
+
+def test_multistep_csv_appends_step_and_case_to_todays_rows(chained: MultiStepResult, tmp_path: Path) -> None:
+    path = tmp_path / "steps.csv"
+    write_multistep_csv(chained, path)
+    lines = path.read_text().splitlines()
+    assert lines[0].split(",") == [*CSV_COLUMNS, *MULTISTEP_COLUMNS]
+    body = lines[1:]
+    assert len(body) == sum(len(seg.log.t) for seg in chained.segments)
+    i = 0
+    for seg in chained.segments:
+        single = tmp_path / f"single{seg.step}.csv"
+        write_csv(seg.log, str(single))
+        for line in single.read_text().splitlines()[1:]:  # today's columns, byte for byte
+            assert body[i] == f"{line},{seg.step},{seg.case}"
+            i += 1
+    rows = list(csv.DictReader(path.open()))
+    assert sum(r["event"] == "landed" for r in rows) == chained.landings
+    assert rows[-1]["event"] == chained.end
+    times = [float(r["t"]) for r in rows]
+    assert all(b >= a for a, b in zip(times, times[1:], strict=False))  # pre- and post-impact rows share a time
+
+
+def test_roll_validates_its_arguments(model: RobotModel) -> None:
+    with pytest.raises(ConfigError, match="steps"):
+        roll(model, "A", PAPER_Q0, PAPER_QD0, 0, CONFIG)
+    with pytest.raises(ConfigError, match="stop_on_event"):
+        roll(model, "A", PAPER_Q0, PAPER_QD0, 2, SimConfig(stop_on_event=False))
+
+
+def test_cli_steps_writes_csv_and_plots(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "run.csv"
+    strip, energy = tmp_path / "strip.png", tmp_path / "energy.png"
+    code = sim_main(["--steps", "3", "--mu", "0.6", "--duration", "2", "--csv", str(out), "--strip", str(strip),
+                     "--energy-plot", str(energy)])
+    assert code == 0
+    text = capsys.readouterr().out
+    assert "landing(s)" in text and "E_act J" in text
+    header = out.read_text().splitlines()[0].split(",")
+    assert header[-2:] == list(MULTISTEP_COLUMNS)
+    for png in (strip, energy):
+        assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert sim_main(["--steps", "0"]) == 2
+
+
+def test_cli_without_steps_keeps_the_single_step_csv(model: RobotModel, tmp_path: Path) -> None:
+    out = tmp_path / "one.csv"
+    assert sim_main(["--duration", "0.2", "--csv", str(out)]) == 0
+    cm = model.case_model("A")
+    log = RollingSimulator(cm, SwitchingController(cm, ControlParams()), SimConfig(duration=0.2)).run(PAPER_Q0, PAPER_QD0)
+    ref = tmp_path / "ref.csv"
+    write_csv(log, str(ref))
+    assert out.read_bytes() == ref.read_bytes()
+
+
+def test_cli_help_names_the_new_flags() -> None:
+    res = subprocess.run([sys.executable, "-m", "fivebar_ros.cli.sim", "--help"], capture_output=True, text=True,
+                         check=True)
+    for flag in ("--steps", "--strip", "--energy-plot"):
+        assert flag in res.stdout
