@@ -7,7 +7,8 @@ period and publishes what :meth:`DriverCore.complete_sample`, :meth:`DriverCore.
 :meth:`DriverCore.diagnostics` return. All times are integers in nanoseconds of one clock chosen by
 the caller (the node's clock; tests use synthetic clocks).
 
-Safety behaviour, in one place:
+Safety behaviour, in one place (the command gate and watchdog are
+:class:`fivebar_ros.command_gate.CommandGate`, the same implementation as the simulated robot's):
 
 - Every effort command is checked: a message with a NaN/inf effort, an unknown or non-actuated joint
   name, a duplicate name, a names/efforts length mismatch, or a stamp older than ``command_timeout``
@@ -60,7 +61,8 @@ from fivebar_ros.can_protocol.devices import (
     DeviceTable,
     clamp_command,
 )
-from fivebar_ros.errors import CanFrameError, DeviceConfigError
+from fivebar_ros.command_gate import CommandGate
+from fivebar_ros.errors import CanFrameError, ConfigError, DeviceConfigError
 
 NS_PER_S = 1_000_000_000
 
@@ -152,14 +154,12 @@ class _Runtime:
     feedback_ns: int | None = None
     enabled_reported: bool | None = None
     timeout_active: bool | None = None
-    # actuator commands
-    last_command_ns: int | None = None
+    # actuator commands (the newest accepted one and its time: the command gate's)
     last_effort: float = 0.0
     commands_sent: int = 0
     zero_frames_sent: int = 0
     clamped: int = 0
     tx_counter: int = 0
-    watchdog_zeroing: bool = True
     # gyro
     rate: float | None = None
     saturated: bool = False
@@ -200,7 +200,6 @@ class DriverCore:
         for name, value in (("command_timeout", self.command_timeout), ("device_timeout", self.device_timeout)):
             if not (math.isfinite(value) and value > 0.0):
                 raise DeviceConfigError(f"{name} must be a positive number of seconds, got {value!r}")
-        self._command_timeout_ns = round(self.command_timeout * NS_PER_S)
         self._device_timeout_ns = round(self.device_timeout * NS_PER_S)
         if codec is None and any(d.protocol == PROTOCOL_DBC for d in table.devices.values()):
             codec = DbcCodec.load()
@@ -230,7 +229,6 @@ class DriverCore:
         self._last_diag_ns: int | None = None
         self._frames_at_diag = 0
         self.last_malformed: str = ""
-        self.last_rejection: str = ""
         self.counters: dict[str, int] = dict.fromkeys(
             (
                 "commands_received",
@@ -263,6 +261,19 @@ class DriverCore:
             ),
             0,
         )
+        try:
+            self.gate = CommandGate(list(self._actuator_by_joint), self.command_timeout, clamp=self._clamp,
+                                    allow_zero_stamp=allow_zero_stamp, counters=self.counters)
+        except ConfigError as exc:
+            raise DeviceConfigError(f"device table: {exc}") from None
+
+    def _clamp(self, joint: str, effort: float) -> tuple[float, bool]:
+        """The device's limits at its present position and velocity (the gate's clamp)."""
+        rt = self._actuator_by_joint[joint]
+        value, clamped = clamp_command(rt.device, effort, rt.position, rt.velocity)
+        if clamped:
+            rt.clamped += 1
+        return value, clamped
 
     # --- setup -------------------------------------------------------------------------------
 
@@ -360,8 +371,7 @@ class DriverCore:
                     assert control is not None
                     frames.append(control)
                 frames.append(self._torque_frame(rt, 0.0, zero=True))
-                rt.last_command_ns = None
-                rt.watchdog_zeroing = True
+                self.gate.forget()
             self.enabled = True
             self._monitor_start_ns = now_ns
             return frames
@@ -383,10 +393,10 @@ class DriverCore:
             self.enabled = False
             return frames
 
-    def _reject(self, reason: str, text: str) -> list[can.Message]:
-        self.counters[reason] += 1
-        self.last_rejection = text
-        return []
+    @property
+    def last_rejection(self) -> str:
+        """Why the newest rejected command was rejected."""
+        return self.gate.last_rejection
 
     def command_frames(
         self,
@@ -401,51 +411,19 @@ class DriverCore:
         was rejected (the reason is counted and kept in :attr:`last_rejection`).
         """
         with self._lock:
-            self.counters["commands_received"] += 1
-            if not self.enabled:
-                return self._reject("rejected_inactive", "command while the actuators are not enabled")
-            names = list(names)
-            efforts = list(efforts)
-            if len(names) != len(efforts):
-                return self._reject(
-                    "rejected_malformed", f"{len(names)} names but {len(efforts)} efforts: {names!r}"
-                )
-            if len(set(names)) != len(names):
-                return self._reject("rejected_malformed", f"duplicate joint names in {names!r}")
-            unknown = [n for n in names if n not in self._actuator_by_joint]
-            if unknown:
-                return self._reject(
-                    "rejected_unknown_name",
-                    f"unknown or non-actuated joints {unknown!r} (actuated: {sorted(self._actuator_by_joint)})",
-                )
-            bad = [(n, e) for n, e in zip(names, efforts, strict=True) if not _finite(e)]
-            if bad:
-                return self._reject("rejected_nonfinite", f"non-finite efforts {bad!r}")
-            if stamp_ns <= 0 and not self.allow_zero_stamp:
-                return self._reject("rejected_stale", f"unstamped command (stamp {stamp_ns} ns)")
-            age = now_ns - stamp_ns
-            if stamp_ns > 0 and abs(age) > self._command_timeout_ns:
-                return self._reject(
-                    "rejected_stale",
-                    f"command stamp {age / NS_PER_S:+.4f} s old, limit {self.command_timeout} s",
-                )
-            self.counters["commands_accepted"] += 1
+            accepted = self.gate.offer(names, efforts, stamp_ns, now_ns, enabled=self.enabled)
+            if accepted is None:
+                return []
             faulted = self._faulted()
             if faulted:
                 self.counters["suppressed_by_fault"] += 1
             frames: list[can.Message] = []
-            for name, effort in zip(names, efforts, strict=True):
+            for name, value in accepted.items():
                 rt = self._actuator_by_joint[name]
-                rt.last_command_ns = now_ns
-                rt.watchdog_zeroing = False
                 if faulted:
                     rt.last_effort = 0.0
                     frames.append(self._torque_frame(rt, 0.0, zero=True))
                     continue
-                value, clamped = clamp_command(rt.device, float(effort), rt.position, rt.velocity)
-                if clamped:
-                    rt.clamped += 1
-                    self.counters["clamped"] += 1
                 rt.last_effort = value
                 frames.append(self._torque_frame(rt, value, zero=False))
             return frames
@@ -469,13 +447,10 @@ class DriverCore:
             if not self.enabled:
                 return []
             faulted = self._faulted()
+            stale_joints = set(self.gate.tick(now_ns))
             frames: list[can.Message] = []
             for rt in self._actuators():
-                stale = rt.last_command_ns is None or now_ns - rt.last_command_ns > self._command_timeout_ns
-                if stale and not rt.watchdog_zeroing:
-                    self.counters["watchdog_trips"] += 1
-                if stale:
-                    rt.watchdog_zeroing = True
+                stale = rt.device.joint in stale_joints
                 if stale or faulted:
                     rt.last_effort = 0.0
                     frames.append(self._torque_frame(rt, 0.0, zero=True))
@@ -739,10 +714,7 @@ class DriverCore:
     def watchdog_active(self, now_ns: int) -> bool:
         """True if any enabled actuator has had no fresh command for ``command_timeout``."""
         with self._lock:
-            return self.enabled and any(
-                rt.last_command_ns is None or now_ns - rt.last_command_ns > self._command_timeout_ns
-                for rt in self._actuators()
-            )
+            return self.enabled and self.gate.watchdog_active(now_ns)
 
     def clear_faults(self, now_ns: int | None = None) -> list[can.Message]:
         """Clear every latched fault; returns the CLEAR_FAULTS frames for the DBC devices.
@@ -955,7 +927,7 @@ class DriverCore:
                 zero_torque_frames=rt.zero_frames_sent,
                 clamped=rt.clamped,
                 last_effort=f"{rt.last_effort:.4f}",
-                watchdog_zeroing=rt.watchdog_zeroing,
+                watchdog_zeroing=rt.device.joint is None or self.gate.is_stale(rt.device.joint, now_ns),
             )
         if device.kind is DeviceKind.GYRO:
             values.update(rate=_fmt(rt.rate), saturated=rt.saturated, saturated_count=rt.saturated_count)

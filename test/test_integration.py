@@ -264,8 +264,8 @@ def test_mock_driver_interface_parameters_commands_watchdog(tmp_path: Path, para
         lambda nm, e: nm == ACTUATED and any(abs(v) > 6.0 for v in e if math.isfinite(v)))}
     n_nan, n_unknown, n_clamped = n.values()
     diag = _diag_values(bag)[-1]
-    assert int(diag["rejected_nan"]) == n_nan > 10 and int(diag["rejected_unknown_name"]) == n_unknown > 10
-    assert int(diag["commands_clamped"]) == 2 * n_clamped > 10  # counted per actuator
+    assert int(diag["rejected_nonfinite"]) == n_nan > 10 and int(diag["rejected_unknown_name"]) == n_unknown > 10
+    assert int(diag["clamped"]) == 2 * n_clamped > 10  # counted per actuator
     assert int(diag["watchdog_trips"]) >= 2 and int(diag["lockstep_timeouts"]) >= 10
     # the watchdog after the last command: held for exactly command_timeout, zero from one period later
     t_last = answers[-1][0]

@@ -17,9 +17,9 @@ Topics (relative names, like the real driver):
 
 QoS: publishers RELIABLE / VOLATILE / KEEP_LAST 10 (compatible with reliable and best-effort
 subscribers); the command subscription BEST_EFFORT / KEEP_LAST 1 (accepts either publisher kind;
-only the newest command matters). With ``clock`` = thread the command subscription lives on an
-internal node ``<name>_io`` (same namespace, topic resolved by this node so remapping applies) that
-no executor spins: the clock thread takes the commands itself at every physics tick.
+only the newest command matters), RELIABLE / KEEP_LAST 10 in lockstep (every command counts). The
+subscription is this node's (``ros2 node info /mock_driver`` lists it), served by the node's
+executor; the clock thread reads the command gate under a lock.
 
 Timing. A physics tick at ``physics_rate_hz`` steps the plant by the *wall* time elapsed (whole
 physics steps, at most ``MAX_STEPS_PER_TICK`` per tick, so a deficit is caught up over the next
@@ -47,11 +47,14 @@ simulator does) and the plant's time starts at 0, i.e. from then on the run matc
 started from the same state. The estimator must then be given ``phi0 = initial_phi`` (fivebar-trial
 does so). Diagnostics report ``plant_state`` (frozen|running|fault) and ``release_stamp``.
 
-Commands and watchdog. A command message is rejected (and counted) when it names an unknown joint,
-has a name/effort length mismatch, holds NaN/inf, or carries a stamp older than
-``command_timeout``. An actuator whose newest accepted command is older than ``command_timeout``
-gets zero torque until commands resume (watchdog trips counted). Applied torques are clamped to
-``torque_limit`` (per actuator, left_motor_joint, right_motor_joint order).
+Commands and watchdog: :class:`fivebar_ros.command_gate.CommandGate`, the CAN driver's own
+implementation and counter names. A command is rejected whole (and counted by reason) while
+inactive, when malformed (name/effort lengths, a joint twice), naming an unknown joint, holding
+NaN/inf, or stamped zero (unless ``allow_unstamped_commands``) or more than ``command_timeout`` away
+from now; accepted efforts are clamped to ``torque_limit`` (per actuator, left_motor_joint,
+right_motor_joint order; counted in ``clamped``). An actuator whose newest accepted command is older
+than ``command_timeout`` gets zero torque until commands resume (``watchdog_trips``). Times are the
+stamp clock: the node clock (``use_sim_time`` honoured), or simulated time in lockstep.
 
 Lifecycle. configure: validates the parameters, builds the (frozen) plant, creates publishers,
 subscription, service and diagnostics; activate: starts the clock (thread or timers) and the
@@ -86,12 +89,12 @@ from rclpy._rclpy_pybind11 import RCLError
 from rclpy.executors import ExternalShutdownException
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from builtin_interfaces.msg import Time
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
+from fivebar_ros.command_gate import GATE_COUNTERS, CommandGate
 from fivebar_ros.nodes.shutdown import is_shutdown_race
 from fivebar_ros import kinematics as kin
 from fivebar_ros.control import PAPER_SHAPE
@@ -154,6 +157,7 @@ class MockConfig:
     realtime_priority: int = 0
     lockstep: bool = False
     lockstep_timeout: float = 0.5
+    allow_unstamped_commands: bool = False
 
     def validate(self, model: RobotModel) -> MockConfig:
         """Return self or raise :class:`ConfigError` naming the first bad value."""
@@ -255,6 +259,7 @@ _DESCRIPTIONS: dict[str, tuple[str, object]] = {
     "realtime_priority": ("SCHED_FIFO priority of the clock thread (clock = thread; 0: normal scheduling). "
                           "Needs CAP_SYS_NICE; without it a warning and normal scheduling. At configure.",
                           [IntegerRange(from_value=0, to_value=99, step=1)]),
+    "allow_unstamped_commands": ("accept effort_command with a zero stamp (as the driver's parameter).", None),
     "lockstep": ("simulated time in lockstep: publish /clock, and advance one publish period only when the "
                  "effort_command stamped with the newest sensor sample's stamp has arrived (or after "
                  "lockstep_timeout). Needs clock 'thread'. At configure.", None),
@@ -264,7 +269,7 @@ _DESCRIPTIONS: dict[str, tuple[str, object]] = {
 }
 
 LIVE_FIELDS = ("encoder_counts", "gyro_noise_density", "gyro_bias", "gyro_range", "sensor_latency", "lockstep_timeout",
-               "dropout_probability", "command_timeout", "torque_limit")
+               "dropout_probability", "command_timeout", "torque_limit", "allow_unstamped_commands")
 
 
 def _percentile(values: list[float] | np.ndarray, p: float) -> float:
@@ -298,8 +303,8 @@ class MockDriverNode(LifecycleNode):
             raise ConfigError(f"mock_driver: invalid parameter: {err}") from None
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self._lock = threading.Lock()  # plant swaps (release) vs. the clock's ticks
-        self._io_node = None
-        self._io_exec: SingleThreadedExecutor | None = None
+        self._cmd_lock = threading.Lock()  # the command gate: the executor's command callback vs the clock thread
+        self._answered = threading.Condition(self._cmd_lock)  # lockstep: the tick's command has arrived
         self.pub_clock = None
         self.sub_cmd = None
         self._reset_state()
@@ -326,6 +331,10 @@ class MockDriverNode(LifecycleNode):
             return SetParametersResult(successful=False, reason=str(err))
         live = {name: getattr(cfg, name) for name in LIVE_FIELDS}
         self.cfg = replace(self.cfg, **live)
+        with self._cmd_lock:  # the gate's settings apply from the next command (limits) and tick (timeout)
+            self.gate.set_limits(cfg.torque_limit)
+            self.gate.set_timeout(cfg.command_timeout)
+            self.gate.allow_zero_stamp = cfg.allow_unstamped_commands
         self._pending = cfg  # the rest at the next configure / activate
         return SetParametersResult(successful=True, reason="")
 
@@ -343,14 +352,10 @@ class MockDriverNode(LifecycleNode):
         self._clock_stop = threading.Event()
         self.publish_missed = 0
         self._pubs: list = []
-        self._cmd = np.zeros(2)
-        self._cmd_time = np.full(2, -math.inf)
         self._watchdog_active = True
         self._ever_commanded = False
         self.applied = np.zeros(2)
-        self.counters = {k: 0 for k in ("commands_accepted", "commands_clamped", "rejected_unknown_name",
-                                        "rejected_nan", "rejected_malformed", "rejected_stale",
-                                        "ignored_inactive", "watchdog_trips", "joint_states_published",
+        self.counters = {k: 0 for k in (*GATE_COUNTERS, "joint_states_published",
                                         "imu_published", "joint_states_dropped", "imu_dropped",
                                         "physics_steps", "physics_overruns", "landings", "fell_back",
                                         "lift_from_rest", "lockstep_timeouts", "lockstep_resends")}
@@ -362,6 +367,9 @@ class MockDriverNode(LifecycleNode):
         self._release_requested = False
         self._tick_msgs: tuple[JointState | None, Imu | None] = (None, None)
         self._lockstep_warn = ""
+        # the command gate and watchdog: the same implementation as the CAN driver's (one vocabulary)
+        self.gate = CommandGate(self.actuated, self.cfg.command_timeout, limits=self.cfg.torque_limit,
+                                allow_zero_stamp=self.cfg.allow_unstamped_commands, counters=self.counters)
         self._samples: deque = deque()
         self._release_wall: float | None = None
         self._release_stamp_ns = 0
@@ -390,23 +398,9 @@ class MockDriverNode(LifecycleNode):
         self.pub_truth = self.create_lifecycle_publisher(RollingState, "~/ground_truth", SENSOR_QOS)
         self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
         self.pub_clock = self.create_publisher(Clock, "/clock", CLOCK_QOS) if cfg.lockstep else None
-        if cfg.clock == "thread":
-            # the clock thread takes the commands itself (each physics tick) from a subscription on an
-            # internal node that no executor spins: no executor wake-up per command and no GIL
-            # hand-over between threads. The topic is resolved by this node (namespace, remapping).
-            self._io_node = rclpy.create_node(f"{self.get_name()}_io", namespace=self.get_namespace(),
-                                              context=self.context, start_parameter_services=False,
-                                              enable_rosout=False)
-            # in lockstep the clock thread spins it (waiting for the tick's command without polling);
-            # otherwise it takes the queued messages itself (_take_commands)
-            self.sub_cmd = self._io_node.create_subscription(
-                JointState, self.resolve_topic_name("effort_command"), self._on_command,
-                LOCKSTEP_COMMAND_QOS if cfg.lockstep else COMMAND_QOS)
-            if cfg.lockstep:
-                self._io_exec = SingleThreadedExecutor(context=self.context)
-                self._io_exec.add_node(self._io_node)
-        else:
-            self.sub_cmd = self.create_subscription(JointState, "effort_command", self._on_command, COMMAND_QOS)
+        # on this node (ros2 node info lists it); in lockstep every command counts: reliable
+        self.sub_cmd = self.create_subscription(JointState, "effort_command", self._on_command,
+                                                LOCKSTEP_COMMAND_QOS if cfg.lockstep else COMMAND_QOS)
         self.srv_release = self.create_service(Trigger, "~/release", self._on_release)
         self._timers.append(self.create_timer(cfg.diagnostics_period, self._publish_diagnostics))
         gc.collect()
@@ -561,7 +555,7 @@ class MockDriverNode(LifecycleNode):
             self._lockstep_warn = (f"lockstep: no effort_command for the sample at t={now_ns * 1e-9:.3f} s within "
                                    f"{self.cfg.lockstep_timeout:g} s of wall time: advanced with the watchdog's torque")
             self.get_logger().warning(self._lockstep_warn, throttle_duration_sec=1.0)
-        self.applied = self.applied_torque(now_ns * 1e-9)
+        self.applied = self.applied_torque(now_ns)
         step_ns = period_ns
         if (self.frozen and self.active and self._connected_ns is not None and self.plant is not None
                 and not self.fault):
@@ -586,17 +580,15 @@ class MockDriverNode(LifecycleNode):
         self._sim_ns = now_ns + period_ns
 
     def _await_command(self, stamp_ns: int) -> bool:
-        """Spin the command subscription until a command stamped ``stamp_ns`` arrives (True) or
-        ``lockstep_timeout`` of wall time passes (False)."""
-        ex = self._io_exec
-        if ex is None:
-            return False
+        """Wait until a command stamped ``stamp_ns`` has arrived (True; the executor's command callback
+        notifies) or ``lockstep_timeout`` of wall time has passed (False)."""
         deadline = time.monotonic() + self.cfg.lockstep_timeout
-        while self._answered_ns != stamp_ns:
-            remaining = deadline - time.monotonic()
-            if remaining <= 0.0 or self._clock_stop.is_set():
-                return False
-            ex.spin_once(timeout_sec=min(remaining, LOCKSTEP_POLL))
+        with self._answered:
+            while self._answered_ns != stamp_ns:
+                remaining = deadline - time.monotonic()
+                if remaining <= 0.0 or self._clock_stop.is_set():
+                    return False
+                self._answered.wait(min(remaining, LOCKSTEP_POLL))
         return True
 
     def _publish_clock(self, now_ns: int) -> None:
@@ -605,8 +597,8 @@ class MockDriverNode(LifecycleNode):
             self.pub_clock.publish(Clock(clock=Time(sec=sec, nanosec=nsec)))
 
     def _now(self) -> float:
-        """Time base of commands, watchdog and sensor latency (s): simulated in lockstep, else monotonic."""
-        return self._sim_ns * 1e-9 if self.plant_cfg.lockstep else time.perf_counter()
+        """The stamp clock in s (the sensor-latency queue's time base)."""
+        return self._now_ns() * 1e-9
 
     def _now_ns(self) -> int:
         """The stamp time (ns): simulated in lockstep, else the node clock."""
@@ -626,9 +618,6 @@ class MockDriverNode(LifecycleNode):
 
     def _destroy_entities(self) -> None:
         self._stop_clock()
-        ex, self._io_exec = self._io_exec, None
-        if ex is not None:
-            ex.shutdown(timeout_sec=0.5)
         if self.pub_clock is not None:
             self.destroy_publisher(self.pub_clock)
             self.pub_clock = None
@@ -640,10 +629,6 @@ class MockDriverNode(LifecycleNode):
             if pub is not None:
                 self.destroy_lifecycle_publisher(pub)
                 setattr(self, name, None)
-        io, self._io_node = self._io_node, None
-        if io is not None:
-            io.destroy_node()  # with its command subscription
-            self.sub_cmd = None
         for name, destroy in (("pub_diag", self.destroy_publisher), ("sub_cmd", self.destroy_subscription),
                               ("srv_release", self.destroy_service)):
             ent = getattr(self, name, None)
@@ -692,46 +677,28 @@ class MockDriverNode(LifecycleNode):
         return response
 
     def _zero_commands(self) -> None:
-        self._cmd[:] = 0.0
-        self._cmd_time[:] = -math.inf
+        with self._cmd_lock:
+            self.gate.forget()
         self.applied = np.zeros(2)
 
-    def applied_torque(self, now: float) -> np.ndarray:
-        """The torques the actuators apply now: fresh commands clamped, zero where stale (watchdog)."""
-        # (1 ns of slack: in lockstep the times are whole ticks, and their float difference may round up)
-        fresh = (now - self._cmd_time) <= self.cfg.command_timeout + 1e-9
-        stale = not bool(np.all(fresh))
-        if stale and not self._watchdog_active:
-            self.counters["watchdog_trips"] += 1
-            if self.active:
-                self.get_logger().warning(f"watchdog: no fresh effort_command for {self.cfg.command_timeout:g} s "
-                                          f"on {[j for j, f in zip(self.actuated, fresh, strict=True) if not f]}: "
-                                          "zero torque")
+    def applied_torque(self, now_ns: int) -> np.ndarray:
+        """The torques the actuators apply at ``now_ns`` (the stamp clock): the gate's newest accepted
+        commands (clamped at acceptance), zero where stale (watchdog)."""
+        with self._cmd_lock:
+            applied = np.array(self.gate.applied(now_ns))
+            stale_joints = [j for j in self.actuated if self.gate.is_stale(j, now_ns)]
+        stale = bool(stale_joints)
+        if stale and not self._watchdog_active and self.active:
+            self.get_logger().warning(f"watchdog: no fresh effort_command for {self.cfg.command_timeout:g} s "
+                                      f"on {stale_joints}: zero torque")
         elif not stale and self._watchdog_active and self._ever_commanded:
             self.get_logger().info("watchdog: commands resumed")
         self._watchdog_active = stale
-        if not self.active:
-            return np.zeros(2)
-        lim = np.asarray(self.cfg.torque_limit, dtype=float)
-        return np.where(fresh, np.clip(self._cmd, -lim, lim), 0.0)
-
-    def _take_commands(self) -> None:
-        """Take the queued effort_command messages (clock = thread)."""
-        sub = self.sub_cmd
-        if sub is None:
-            return
-        while True:
-            with sub.handle:
-                taken = sub.handle.take_message(sub.msg_type, False)
-            if taken is None:
-                return
-            self._on_command(taken[0])
+        return applied if self.active else np.zeros(2)
 
     def _physics_tick(self) -> None:
-        if self._io_node is not None:
-            self._take_commands()
         now = time.perf_counter()
-        self.applied = self.applied_torque(now)
+        self.applied = self.applied_torque(self._now_ns())
         if self.plant is None or self.fault:
             return
         c = self.plant_cfg
@@ -763,35 +730,18 @@ class MockDriverNode(LifecycleNode):
 
     # -- commands -----------------------------------------------------------------------------
     def _on_command(self, msg: JointState) -> None:
-        if not self.active:
-            self.counters["ignored_inactive"] += 1
-            return
+        """effort_command: through the command gate (checks, clamp, counters: the CAN driver's)."""
         stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
-        self._answered_ns = stamp_ns  # lockstep: this tick has its answer (accepted or not)
-        names, effort = list(msg.name), list(msg.effort)
-        if not names or len(names) != len(effort):
-            self.counters["rejected_malformed"] += 1
+        with self._answered:
+            accepted = self.gate.offer(msg.name, msg.effort, stamp_ns, self._now_ns(), enabled=self.active)
+            if self.active:
+                self._answered_ns = stamp_ns  # lockstep: this tick has its answer (accepted or not)
+                self._answered.notify_all()
+        if accepted is None:
+            if self.active:
+                self.get_logger().warning(f"effort_command rejected: {self.gate.last_rejection}",
+                                          throttle_duration_sec=1.0)
             return
-        if any(n not in self.actuated for n in names) or len(set(names)) != len(names):
-            self.counters["rejected_unknown_name"] += 1
-            self.get_logger().warning(f"effort_command rejected: names {names} not a set of {list(self.actuated)}",
-                                      throttle_duration_sec=1.0)
-            return
-        if not all(math.isfinite(e) for e in effort):
-            self.counters["rejected_nan"] += 1
-            self.get_logger().warning(f"effort_command rejected: non-finite effort {effort}", throttle_duration_sec=1.0)
-            return
-        if stamp_ns > 0 and (self._now_ns() - stamp_ns) * 1e-9 > self.cfg.command_timeout:
-            self.counters["rejected_stale"] += 1
-            return
-        now = self._now()
-        lim = self.cfg.torque_limit
-        for n, e in zip(names, effort, strict=True):
-            i = self.actuated.index(n)
-            self._cmd[i], self._cmd_time[i] = e, now
-            if abs(e) > lim[i]:
-                self.counters["commands_clamped"] += 1
-        self.counters["commands_accepted"] += 1
         self._ever_commanded = True
 
     # -- sensors ------------------------------------------------------------------------------
