@@ -27,6 +27,8 @@ from collections.abc import Callable, Sequence
 from fivebar_ros.errors import ConfigError
 
 NS_PER_S = 1_000_000_000
+#: diagnostic_msgs/DiagnosticStatus levels
+OK, WARN, ERROR = 0, 1, 2
 
 #: the gate's counters (the vocabulary of both drivers' diagnostics)
 GATE_COUNTERS = ("commands_received", "commands_accepted", "rejected_inactive", "rejected_malformed",
@@ -170,3 +172,24 @@ class CommandGate:
             self.command[j] = 0.0
             self.received_ns[j] = None
             self._stale[j] = True
+
+    def status(self, now_ns: int, enabled: bool, fault: str = "") -> tuple[int, str, dict[str, object]]:
+        """The command path's diagnostic status, the same for both drivers: (level, message, values).
+
+        ERROR while ``fault`` (zero torque whatever the commands), WARN while enabled and the watchdog
+        zeroes a joint, else OK; the values are the gate's counters, its settings and the newest
+        rejection."""
+        watchdog = enabled and self.watchdog_active(now_ns)
+        if fault:
+            level, message = ERROR, f"fault: zero torque: {fault}"
+        elif not enabled:
+            level, message = OK, "actuators disabled"
+        elif watchdog:
+            level, message = WARN, f"watchdog: no fresh command for {self.command_timeout:g} s, zero torque"
+        else:
+            level, message = OK, "commands fresh"
+        values: dict[str, object] = {"enabled": enabled, "watchdog_active": watchdog,
+                                     "command_timeout_s": self.command_timeout,
+                                     **{k: self.counters[k] for k in GATE_COUNTERS},
+                                     "last_rejection": self.last_rejection}
+        return level, message, values

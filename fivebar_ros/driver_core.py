@@ -840,15 +840,9 @@ class DriverCore:
                 }
             )
             faulted = self._faulted()
-            watchdog = self.watchdog_active(now_ns)
-            if faulted:
-                level, message = ERROR, "fault: zero torque: " + "; ".join(self.fault_reasons())
-            elif not self.enabled:
-                level, message = OK, "actuators disabled"
-            elif watchdog:
-                level, message = WARN, f"watchdog: no fresh command for {self.command_timeout} s, zero torque"
-            else:
-                level, message = OK, "commands fresh"
+            # the command path's status is the gate's (the mock driver reports the same one)
+            level, message, gate_values = self.gate.status(
+                now_ns, self.enabled, "; ".join(self.fault_reasons()) if faulted else "")
             out.append(
                 {
                     "name": "fivebar_driver: commands",
@@ -857,19 +851,13 @@ class DriverCore:
                     "message": message,
                     "values": _strs(
                         {
-                            "enabled": self.enabled,
+                            **gate_values,
                             "faulted": faulted,
-                            "watchdog_active": watchdog,
-                            "command_timeout_s": self.command_timeout,
                             "device_timeout_s": self.device_timeout,
                             **{k: self.counters[k] for k in (
-                                "commands_received", "commands_accepted", "rejected_nonfinite",
-                                "rejected_unknown_name", "rejected_stale", "rejected_malformed",
-                                "rejected_inactive", "clamped", "suppressed_by_fault", "watchdog_trips",
-                                "zero_torque_frames", "device_timeouts", "device_faults", "faults_cleared",
-                                "joint_samples", "gyro_samples",
+                                "suppressed_by_fault", "zero_torque_frames", "device_timeouts", "device_faults",
+                                "faults_cleared", "joint_samples", "gyro_samples",
                             )},
-                            "last_rejection": self.last_rejection,
                         }
                     ),
                 }

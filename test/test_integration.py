@@ -267,6 +267,11 @@ def test_mock_driver_interface_parameters_commands_watchdog(tmp_path: Path, para
     assert int(diag["rejected_nonfinite"]) == n_nan > 10 and int(diag["rejected_unknown_name"]) == n_unknown > 10
     assert int(diag["clamped"]) == 2 * n_clamped > 10  # counted per actuator
     assert int(diag["watchdog_trips"]) >= 2 and int(diag["lockstep_timeouts"]) >= 10
+    # the command path's own status: the command gate's, as the CAN driver reports it
+    cmd_status = _diag_values(bag, ": commands")[-1]
+    assert {k: cmd_status[k] for k in ("rejected_nonfinite", "rejected_unknown_name", "clamped")} == \
+        {k: diag[k] for k in ("rejected_nonfinite", "rejected_unknown_name", "clamped")}
+    assert cmd_status["command_timeout_s"] == str(mock_cfg["command_timeout"])
     # the watchdog after the last command: held for exactly command_timeout, zero from one period later
     t_last = answers[-1][0]
     applied_at = uniq[:-1]

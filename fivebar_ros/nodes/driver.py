@@ -107,28 +107,28 @@ from typing import Any
 import can
 import numpy as np
 import rclpy
-from builtin_interfaces.msg import Time
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from diagnostic_msgs.msg import DiagnosticArray
 from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
 from rclpy.executors import ExternalShutdownException
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
 from fivebar_ros.can_protocol.devices import BusConfig, DeviceTable, load_device_table
-from fivebar_ros.driver_core import DriverCore, GyroSample, JointSample
+from fivebar_ros.driver_core import DriverCore
 from fivebar_ros.errors import ConfigError, FivebarError
+from fivebar_ros.nodes.driver_interface import (  # noqa: F401 - SENSOR_QOS, COMMAND_QOS: part of this module's API
+    COMMAND_QOS,
+    DIAGNOSTICS_QOS,
+    SENSOR_QOS,
+    diagnostic_array,
+    imu_msg,
+    joint_state_msg,
+    stamp_msg,
+)
 
 NS_PER_S = 1_000_000_000
-
-SENSOR_QOS = QoSProfile(
-    history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE,
-    durability=DurabilityPolicy.VOLATILE,
-)
-COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
-DIAGNOSTICS_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
 TX_TIMEOUT = 0.005
 """s a send may block (a full transmit queue); then it counts as a tx error."""
@@ -208,49 +208,6 @@ _DESCRIPTIONS: dict[str, tuple[str, Any]] = {
                           [IntegerRange(from_value=0, to_value=99, step=1)]),
     "autostart": ("configure and activate at start. Read once, at start.", None),
 }
-
-
-def stamp_msg(ns: int) -> Time:
-    """builtin_interfaces/Time of an integer ns time."""
-    return Time(sec=int(ns // NS_PER_S), nanosec=int(ns % NS_PER_S))
-
-
-def joint_state_msg(sample: JointSample) -> JointState:
-    """sensor_msgs/JointState of a complete joint sample."""
-    msg = JointState()
-    msg.header.stamp = stamp_msg(sample.stamp_ns)
-    msg.name = list(sample.names)
-    msg.position = list(sample.position)
-    msg.velocity = list(sample.velocity)
-    msg.effort = list(sample.effort)
-    return msg
-
-
-def imu_msg(sample: GyroSample) -> Imu:
-    """sensor_msgs/Imu of a gyro sample: angular velocity z only (orientation and acceleration absent)."""
-    msg = Imu()
-    msg.header.stamp = stamp_msg(sample.stamp_ns)
-    msg.header.frame_id = sample.link
-    msg.angular_velocity.z = float(sample.rate)
-    msg.angular_velocity_covariance = [float(v) for v in sample.covariance]
-    msg.orientation_covariance = [-1.0] + [0.0] * 8
-    msg.linear_acceleration_covariance = [-1.0] + [0.0] * 8
-    return msg
-
-
-def diagnostic_array(statuses: list[dict[str, Any]], stamp_ns: int) -> DiagnosticArray:
-    """diagnostic_msgs/DiagnosticArray of DriverCore-style plain-dict statuses."""
-    arr = DiagnosticArray()
-    arr.header.stamp = stamp_msg(stamp_ns)
-    for d in statuses:
-        st = DiagnosticStatus()
-        st.level = bytes([int(d["level"])])
-        st.name = str(d["name"])
-        st.message = str(d["message"])
-        st.hardware_id = str(d["hardware_id"])
-        st.values = [KeyValue(key=str(k), value=str(v)) for k, v in d["values"].items()]
-        arr.status.append(st)
-    return arr
 
 
 class DriverStats:

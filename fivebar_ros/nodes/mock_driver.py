@@ -95,6 +95,15 @@ from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
 from fivebar_ros.command_gate import GATE_COUNTERS, CommandGate
+from fivebar_ros.driver_core import GyroSample, JointSample
+from fivebar_ros.nodes.driver_interface import (
+    COMMAND_QOS,
+    LOCKSTEP_COMMAND_QOS,
+    SENSOR_QOS,
+    diagnostic_status,
+    imu_msg,
+    joint_state_msg,
+)
 from fivebar_ros.nodes.shutdown import is_shutdown_race
 from fivebar_ros import kinematics as kin
 from fivebar_ros.control import PAPER_SHAPE
@@ -118,10 +127,6 @@ NANO = 1_000_000_000
 #: s, a lockstep wait polls the stop flag at least this often
 LOCKSTEP_POLL = 0.05
 
-SENSOR_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
-COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1, reliability=ReliabilityPolicy.BEST_EFFORT)
-#: lockstep: every command counts (one in flight per tick), so reliable, and deep enough for resends
-LOCKSTEP_COMMAND_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
 #: /clock: reliable keep-last 10 (matches rclpy's best-effort time-source subscription and recorders)
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
 
@@ -774,8 +779,9 @@ class MockDriverNode(LifecycleNode):
         self._pub_times.append(wall)
         now = self._now()  # the time base of the latency queue: simulated in lockstep
         with self._lock:
-            stamp = self._stamp()
+            stamp_ns = self._now_ns()
             pos, vel, gyro, truth = self._measure()
+        stamp = Time(sec=stamp_ns // NANO, nanosec=stamp_ns % NANO)
         effort = np.array([self.applied[i] if i >= 0 else 0.0 for i in self._effort_index])
         self._samples.append((now, pos, vel, effort, gyro))
         while len(self._samples) > 1 and now - self._samples[1][0] >= self.cfg.sensor_latency - 1e-6:
@@ -787,26 +793,17 @@ class MockDriverNode(LifecycleNode):
         if p_drop > 0 and self.rng.random() < p_drop:
             self.counters["joint_states_dropped"] += 1
         else:
-            js = JointState()
-            js.header.stamp = stamp
-            js.name = list(self.encoders)
-            js.position = pos.tolist()
-            js.velocity = vel.tolist()
-            js.effort = effort.tolist()
+            js = joint_state_msg(JointSample(self.encoders, tuple(pos.tolist()), tuple(vel.tolist()),
+                                             tuple(effort.tolist()), stamp_ns))
             self.pub_joints.publish(js)
             self._tick_msgs = (js, self._tick_msgs[1])
             self.counters["joint_states_published"] += 1
         if p_drop > 0 and self.rng.random() < p_drop:
             self.counters["imu_dropped"] += 1
         else:
-            imu = Imu()
-            imu.header.stamp = stamp
-            imu.header.frame_id = "base_link"
-            imu.angular_velocity.z = float(gyro)
             var = (self.cfg.gyro_noise_density ** 2) * self.plant_cfg.publish_rate_hz
-            imu.angular_velocity_covariance = [1e3, 0.0, 0.0, 0.0, 1e3, 0.0, 0.0, 0.0, var]
-            imu.orientation_covariance[0] = -1.0
-            imu.linear_acceleration_covariance[0] = -1.0
+            imu = imu_msg(GyroSample("base_link", float(gyro), abs(gyro) >= self.cfg.gyro_range, stamp_ns,
+                                     (1e3, 0.0, 0.0, 0.0, 1e3, 0.0, 0.0, 0.0, var)))
             self.pub_imu.publish(imu)
             self._tick_msgs = (self._tick_msgs[0], imu)
             self.counters["imu_published"] += 1
@@ -890,9 +887,14 @@ class MockDriverNode(LifecycleNode):
         values.update({k: f"{v:.6g}" for k, v in stats.items()})
         values.update({k: str(v) for k, v in self.counters.items()})
         st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
+        now_ns = self._now_ns()
+        with self._cmd_lock:  # the command path: the same status as the CAN driver's
+            level, message, gate_values = self.gate.status(now_ns, self.active, self.fault)
+        commands = diagnostic_status({"name": f"{self.get_name()}: commands", "level": level, "message": message,
+                                      "hardware_id": "mock_driver (simulated actuators)", "values": gate_values})
         arr = DiagnosticArray()
         arr.header.stamp = self._stamp()
-        arr.status = [st]
+        arr.status = [st, commands]
         self.pub_diag.publish(arr)
 
 
