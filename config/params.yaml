@@ -32,6 +32,8 @@ mock_driver:
     lockstep: false                     # simulated time: publish /clock, advance a tick only when its command
                                         # has arrived (fivebar-trial --clock sim sets true; docs/architecture.md)
     lockstep_timeout: 0.5               # s of wall time a lockstep tick waits for its command, then advances
+    allow_unstamped_commands: false     # accept effort_command with a zero stamp (as the driver)
+    plant: "pinocchio"                  # pinocchio: the pinned-pivot model | mujoco: floor contact (slip, impacts)
 
 controller:
   ros__parameters:

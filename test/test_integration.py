@@ -345,6 +345,25 @@ def test_same_seed_same_ground_truth(fig6_trials: dict[str, Path]) -> None:
     assert np.array_equal(a["contact_case"][ia], b["contact_case"][ib])
 
 
+#: deg, issue 13: the MuJoCo plant's phi_G against the pinned-pivot offline run up to the first event
+MUJOCO_PHI_G_TOL_DEG = 0.5
+
+
+def test_mujoco_plant_through_the_suite(tmp_path: Path) -> None:
+    """The mock driver with ``plant: mujoco`` (floor contact) in a sim-time trial, recorded as a bag."""
+    pytest.importorskip("mujoco")
+    cmd = [sys.executable, "-m", "fivebar_ros.cli.trial", "--clock", "sim", "--kappa", "0.8", "--out", str(tmp_path),
+           "--no-plots", "--quiet", "--domain-id", str(_domain()), "--param", "mock_driver:plant:=mujoco"]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, f"fivebar-trial failed:\n{res.stdout}\n{res.stderr}"
+    s = _summary(tmp_path)
+    assert s["passed_90"] and s["end_event"] == "landed"
+    assert s["offline"]["offline_end"] == "landed" and s["offline"]["max_abs_deg"] < MUJOCO_PHI_G_TOL_DEG, s["offline"]
+    gt = read_bag(tmp_path / "bag")[GROUND_TRUTH]
+    assert len(gt) > 500 and "B" in set(gt["contact_case"])  # it landed on link 2: case B
+    assert s["processes"] == {"mock_driver": 0, "estimator": 0, "controller": 0}
+
+
 CLEAN_READER = r"""
 import json, sys
 from pathlib import Path

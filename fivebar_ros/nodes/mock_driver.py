@@ -121,6 +121,8 @@ MAX_LAG = 0.05
 GIL_SWITCH_INTERVAL = 2e-4
 #: values of the ``clock`` parameter
 CLOCKS = ("thread", "timers")
+#: values of the ``plant`` parameter: the pinned-pivot model, or MuJoCo with floor contact
+PLANTS = ("pinocchio", "mujoco")
 #: ns, simulated time of the first lockstep tick (not 0: a zero stamp means "unstamped" to the drivers)
 LOCKSTEP_T0_NS = 1_000_000_000
 NANO = 1_000_000_000
@@ -163,6 +165,7 @@ class MockConfig:
     lockstep: bool = False
     lockstep_timeout: float = 0.5
     allow_unstamped_commands: bool = False
+    plant: str = "pinocchio"
 
     def validate(self, model: RobotModel) -> MockConfig:
         """Return self or raise :class:`ConfigError` naming the first bad value."""
@@ -198,6 +201,8 @@ class MockConfig:
             raise ConfigError(f"realtime_priority={self.realtime_priority!r} must be an integer in [0, 99] (0: off)")
         if self.clock not in CLOCKS:
             raise ConfigError(f"clock={self.clock!r} is not one of {CLOCKS}")
+        if self.plant not in PLANTS:
+            raise ConfigError(f"plant={self.plant!r} is not one of {PLANTS}")
         if not isinstance(self.lockstep, bool):
             raise ConfigError(f"lockstep={self.lockstep!r} must be a bool")
         if self.lockstep:
@@ -265,6 +270,9 @@ _DESCRIPTIONS: dict[str, tuple[str, object]] = {
                           "Needs CAP_SYS_NICE; without it a warning and normal scheduling. At configure.",
                           [IntegerRange(from_value=0, to_value=99, step=1)]),
     "allow_unstamped_commands": ("accept effort_command with a zero stamp (as the driver's parameter).", None),
+    "plant": ("the simulated robot: 'pinocchio' (the pinned-pivot model of the offline simulator) or 'mujoco' "
+              "(floor contact with friction: slip, lift-off and landing impacts happen; fivebar_ros.mujoco_plant). "
+              "At configure.", None),
     "lockstep": ("simulated time in lockstep: publish /clock, and advance one publish period only when the "
                  "effort_command stamped with the newest sensor sample's stamp has arrived (or after "
                  "lockstep_timeout). Needs clock 'thread'. At configure.", None),
@@ -645,6 +653,13 @@ class MockDriverNode(LifecycleNode):
     # -- plant --------------------------------------------------------------------------------
     def _make_plant(self, qd0: np.ndarray) -> RollingPlant:
         c = self.plant_cfg
+        if c.plant == "mujoco":
+            try:
+                from fivebar_ros.mujoco_plant import MujocoPlant
+            except ImportError as exc:
+                raise ConfigError(f"plant='mujoco' needs the mujoco package: {exc}") from None
+            return MujocoPlant(self.model, c.contact_case, c.slope, c.q0, qd0,  # type: ignore[return-value]
+                               1.0 / c.physics_rate_hz)
         return RollingPlant(self.model, c.contact_case, c.slope, c.q0, qd0, 1.0 / c.physics_rate_hz)
 
     def release(self, stamp_ns: int | None = None) -> bool:
