@@ -345,6 +345,26 @@ def test_same_seed_same_ground_truth(fig6_trials: dict[str, Path]) -> None:
     assert np.array_equal(a["contact_case"][ia], b["contact_case"][ib])
 
 
+def test_demo_exits_1_with_the_reason_when_a_trial_is_not_reproduced(tmp_path: Path, params_file: Path) -> None:
+    """``make demo``'s self-check: a params file whose robot cannot do what the offline run assumes
+    (the mock's actuators limited to 2 N m, the controller's model still 6 N m) is NOT REPRODUCED."""
+    import yaml
+
+    params = yaml.safe_load(params_file.read_text())
+    params["mock_driver"]["ros__parameters"]["torque_limit"] = [2.0, 2.0]
+    bad = tmp_path / "weak_motors.yaml"
+    bad.write_text(yaml.safe_dump(params))
+    cmd = [sys.executable, "-m", "fivebar_ros.cli.demo", "--no-figures", "--kappas", "0.8", "--params-file", str(bad),
+           "--out", str(tmp_path / "out")]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 1, res.stdout[-2000:] + res.stderr[-2000:]
+    assert "kappa 0.8: NOT REPRODUCED" in res.stdout
+    reason = res.stderr.strip().splitlines()[-1]
+    assert reason.startswith("make demo: kappa 0.8 not reproduced: ") and "offline" in reason, reason
+    s = _summary(tmp_path / "out" / "trial_kappa_0.8")
+    assert s["reproduced"] is False and s["reproduced_reason"] in reason
+
+
 #: deg, issue 13: the MuJoCo plant's phi_G against the pinned-pivot offline run up to the first event
 MUJOCO_PHI_G_TOL_DEG = 0.5
 
