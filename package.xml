@@ -11,6 +11,7 @@
   <license>Apache-2.0</license>
 
   <buildtool_depend>ament_cmake</buildtool_depend>
+  <buildtool_depend>ament_cmake_python</buildtool_depend>
   <buildtool_depend>rosidl_default_generators</buildtool_depend>
 
   <depend>std_msgs</depend>
@@ -24,6 +25,8 @@
   <exec_depend>std_srvs</exec_depend>
   <exec_depend>lifecycle_msgs</exec_depend>
   <exec_depend>rcl_interfaces</exec_depend>
+  <!-- /clock of the simulated robot in lockstep (simulated time) -->
+  <exec_depend>rosgraph_msgs</exec_depend>
   <!-- launch/bringup.launch.py, and its record:=true (ros2 bag record, MCAP storage) -->
   <exec_depend>launch</exec_depend>
   <exec_depend>launch_ros</exec_depend>
@@ -38,7 +41,9 @@
   <exec_depend>pinocchio</exec_depend>
   <!-- pip-only on Ubuntu 24.04: rosdep resolves this key with pip -->
   <exec_depend>python3-cantools-pip</exec_depend>
-  <!-- rosbags (bag reading/writing in tests and tools) has no rosdep key: it is in requirements.txt -->
+  <!-- rosbags (bag reading and writing in fivebar-trial, fivebar-plot and the tests): a pip key -->
+  <exec_depend>python3-rosbags-pip</exec_depend>
+  <!-- mujoco (the plant: mujoco option only) has no rosdep key here: pip install mujoco (README) -->
 
   <test_depend>ament_cmake_pytest</test_depend>
   <test_depend>python3-pytest</test_depend>

@@ -22,6 +22,7 @@ GROUND_TRUTH = f"/{NODE_MOCK_DRIVER}/ground_truth"
 CONTROLLER_STATUS = f"/{NODE_CONTROLLER}/status"
 DIAGNOSTICS = "/diagnostics"
 PARAMETER_EVENTS = "/parameter_events"
+CLOCK = "/clock"
 
 #: every topic of the suite -> its ROS 2 message type (rosbag2 spelling ``pkg/msg/Name``)
 SUITE_TOPICS: dict[str, str] = {
@@ -33,15 +34,20 @@ SUITE_TOPICS: dict[str, str] = {
     CONTROLLER_STATUS: "fivebar_ros/msg/ControllerStatus",
     DIAGNOSTICS: "diagnostic_msgs/msg/DiagnosticArray",
     PARAMETER_EVENTS: "rcl_interfaces/msg/ParameterEvent",
+    CLOCK: "rosgraph_msgs/msg/Clock",
 }
 
 #: topics that exist only with the mock driver (not on the robot)
-MOCK_ONLY_TOPICS: tuple[str, ...] = (GROUND_TRUTH,)
+MOCK_ONLY_TOPICS: tuple[str, ...] = (GROUND_TRUTH, CLOCK)
+#: topics that exist only on simulated time (the mock driver in lockstep publishes the clock)
+SIM_ONLY_TOPICS: tuple[str, ...] = (CLOCK,)
 
 #: the custom message types of this package (their .msg text lives in msg/)
 CUSTOM_TYPES: tuple[str, ...] = ("fivebar_ros/msg/RollingState", "fivebar_ros/msg/ControllerStatus")
 
 
-def suite_topics(robot: bool = False) -> dict[str, str]:
-    """The topics to record: all of :data:`SUITE_TOPICS`, minus the mock-only ones with ``robot``."""
-    return {t: m for t, m in SUITE_TOPICS.items() if not (robot and t in MOCK_ONLY_TOPICS)}
+def suite_topics(robot: bool = False, sim: bool = False) -> dict[str, str]:
+    """The topics to record: all of :data:`SUITE_TOPICS`, minus the mock-only ones with ``robot`` and
+    the simulated-time ones (``/clock``) unless ``sim``."""
+    return {t: m for t, m in SUITE_TOPICS.items()
+            if not (robot and t in MOCK_ONLY_TOPICS) and (sim or t not in SIM_ONLY_TOPICS)}

@@ -3,6 +3,8 @@
     ros2 launch fivebar_ros bringup.launch.py                      # robot: driver, estimator, controller
     ros2 launch fivebar_ros bringup.launch.py use_mock:=true       # simulated robot (mock_driver)
     ros2 launch fivebar_ros bringup.launch.py record:=true bag:=trial1
+    ros2 launch fivebar_ros bringup.launch.py use_mock:=true lockstep:=true record:=true   # simulated time
+    ros2 launch fivebar_ros bringup.launch.py namespace:=robot1     # every node and topic under /robot1
 
 A thin mirror of what ``fivebar-trial`` starts (fivebar_ros/cli/trial.py): the same executables, the
 same params file (``params_file``, default share/fivebar_ros/config/params.yaml), the estimator's
@@ -16,6 +18,10 @@ activated, and the controller configured; the controller is activated too when
 with ``ros2 lifecycle set /controller activate`` once the robot rests and the estimate is valid).
 The mock driver releases its plant ``start_delay`` s after activation (params file), or on
 ``ros2 service call /mock_driver/release std_srvs/srv/Trigger`` with ``wait_for_release:=true``.
+
+``lockstep:=true`` (with ``use_mock:=true``) runs the suite on simulated time in lockstep, as
+``fivebar-trial --clock sim`` does (docs/architecture.md): the mock publishes ``/clock``, every node
+has ``use_sim_time``, and the bag records with ``--use-sim-time``.
 
 Not runnable on the PyPI-wheel machines (no launch, launch_ros, ros2cli there);
 test/test_launch_files.py checks what can be checked without them.
@@ -36,7 +42,16 @@ from launch_ros.event_handlers import OnStateTransition
 from launch_ros.events.lifecycle import ChangeState
 from lifecycle_msgs.msg import Transition
 
-from fivebar_ros.topics import NODE_CONTROLLER, NODE_DRIVER, NODE_ESTIMATOR, NODE_MOCK_DRIVER, suite_topics
+from fivebar_ros.topics import (
+    CLOCK,
+    DIAGNOSTICS,
+    NODE_CONTROLLER,
+    NODE_DRIVER,
+    NODE_ESTIMATOR,
+    NODE_MOCK_DRIVER,
+    PARAMETER_EVENTS,
+    suite_topics,
+)
 
 PACKAGE = "fivebar_ros"
 #: the node executables this file starts (lib/fivebar_ros/<name>)
@@ -69,6 +84,10 @@ def _setup(context, *args, **kwargs) -> list:  # noqa: ANN001, ANN002, ANN003 - 
     activate_controller = use_mock if act_ctrl in ("", "auto") else _true(act_ctrl)
     params_file = LaunchConfiguration("params_file").perform(context)
     bag = LaunchConfiguration("bag").perform(context)
+    namespace = LaunchConfiguration("namespace").perform(context)
+    sim = _true(LaunchConfiguration("lockstep").perform(context))
+    if sim and not use_mock:
+        raise RuntimeError("lockstep:=true is simulated time in lockstep with the mock driver: it needs use_mock:=true")
 
     with open(params_file, encoding="utf-8") as fh:
         params = yaml.safe_load(fh) or {}
@@ -79,12 +98,16 @@ def _setup(context, *args, **kwargs) -> list:  # noqa: ANN001, ANN002, ANN003 - 
         estimator_overrides = {"phi0": float(mock.get("initial_phi", 0.0)),
                                "contact_case": str(mock.get("contact_case", "A"))}
 
-    driver = LifecycleNode(package=PACKAGE, executable=driver_name, name=driver_name, namespace="",
-                           parameters=[params_file], output="screen")
-    estimator = Node(package=PACKAGE, executable=NODE_ESTIMATOR, name=NODE_ESTIMATOR,
-                     parameters=[params_file, estimator_overrides], output="screen")
-    controller = LifecycleNode(package=PACKAGE, executable=NODE_CONTROLLER, name=NODE_CONTROLLER, namespace="",
-                               parameters=[params_file], output="screen")
+    # lockstep:=true: simulated time in lockstep (docs/architecture.md), as fivebar-trial --clock sim
+    sim_driver = {"use_sim_time": True, "lockstep": True} if sim else {}
+    sim_estimator = {"use_sim_time": True, "pair_by_stamp": True} if sim else {}
+    sim_controller = {"use_sim_time": True, "trigger": "input"} if sim else {}
+    driver = LifecycleNode(package=PACKAGE, executable=driver_name, name=driver_name, namespace=namespace,
+                           parameters=[params_file, sim_driver], output="screen")
+    estimator = Node(package=PACKAGE, executable=NODE_ESTIMATOR, name=NODE_ESTIMATOR, namespace=namespace,
+                     parameters=[params_file, estimator_overrides, sim_estimator], output="screen")
+    controller = LifecycleNode(package=PACKAGE, executable=NODE_CONTROLLER, name=NODE_CONTROLLER,
+                               namespace=namespace, parameters=[params_file, sim_controller], output="screen")
     actions: list = [driver, estimator, controller]
     if autostart:
         actions += _lifecycle_up(driver, activate=True)
@@ -93,7 +116,13 @@ def _setup(context, *args, **kwargs) -> list:  # noqa: ANN001, ANN002, ANN003 - 
         cmd = ["ros2", "bag", "record", "-s", "mcap"]
         if bag:
             cmd += ["-o", bag]
-        cmd += list(suite_topics(robot=not use_mock))
+        if sim:
+            cmd += ["--use-sim-time"]
+        topics = list(suite_topics(robot=not use_mock, sim=sim))
+        if namespace:  # the suite's relative topics live under the namespace (the absolute ones do not)
+            ns = namespace.strip("/")
+            topics = [t if t in (DIAGNOSTICS, PARAMETER_EVENTS, CLOCK) else f"/{ns}{t}" for t in topics]
+        cmd += ["--topics", *topics]  # (positional topics are deprecated in Jazzy)
         actions.append(ExecuteProcess(cmd=cmd, output="screen"))
     return actions
 
@@ -110,5 +139,9 @@ def generate_launch_description() -> LaunchDescription:
                               description="configure+activate the driver, configure the controller"),
         DeclareLaunchArgument("activate_controller", default_value="auto",
                               description="activate the controller too (auto: only with use_mock)"),
+        DeclareLaunchArgument("lockstep", default_value="false",
+                              description="simulated time in lockstep with the mock driver (use_sim_time for every "
+                                          "node; deterministic; needs use_mock:=true)"),
+        DeclareLaunchArgument("namespace", default_value="", description="namespace of the suite's nodes"),
         OpaqueFunction(function=_setup),
     ])

@@ -69,11 +69,11 @@ def test_launch_records_the_suite_topics() -> None:
     calls = [n for n in ast.walk(tree) if isinstance(n, ast.Call) and getattr(n.func, "id", "") == "suite_topics"]
     assert len(calls) == 1
     literals = {n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, str)}
-    stray = {s for s in literals if s.startswith("/") or s in {t.lstrip("/") for t in T.SUITE_TOPICS}}
+    stray = {s for s in literals if (s.startswith("/") and s != "/") or s in {t.lstrip("/") for t in T.SUITE_TOPICS}}
     assert not stray, f"topic literals in the launch file instead of fivebar_ros.topics: {stray}"
     # the same list fivebar-trial's recorder subscribes
     trial_src = (REPO / "fivebar_ros" / "cli" / "trial.py").read_text()
-    assert "Recorder(suite_topics(self.robot)" in trial_src
+    assert "Recorder(suite_topics(self.robot, sim=self.sim)" in trial_src
 
 
 def _published_topics() -> dict[str, set[str]]:
@@ -122,4 +122,4 @@ def test_launch_description_record_command() -> None:  # pragma: no cover - need
     rec = [a for a in actions if isinstance(a, ExecuteProcess)]
     assert len(rec) == 1
     cmd = [c.perform(ctx) if hasattr(c, "perform") else str(c) for c in rec[0].cmd]
-    assert [c for c in cmd if c.startswith("/")] == list(T.suite_topics(robot=False))
+    assert cmd[cmd.index("--topics") + 1:] == list(T.suite_topics(robot=False))

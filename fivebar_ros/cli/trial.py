@@ -570,7 +570,7 @@ class Trial:
                                            self.overrides.get(name, {}), env, logs)
         if self.nice:
             _nice_once()
-        self.recorder = Recorder(suite_topics(self.robot), self.domain_id)
+        self.recorder = Recorder(suite_topics(self.robot, sim=self.sim), self.domain_id)
         self.meta["realtime"] = self.realtime and not self.sim
         how = "simulated time in lockstep, " if self.sim else (
             "wall clock, mock clock SCHED_FIFO, " if self.realtime and not self.robot else "wall clock, ")
