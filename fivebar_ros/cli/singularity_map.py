@@ -19,14 +19,18 @@ from fivebar_ros.singularity import condition_map
 
 def build_parser() -> argparse.ArgumentParser:
     """The CLI's flags."""
-    p = argparse.ArgumentParser(prog="fivebar-singularity-map", description=__doc__)
-    p.add_argument("--case", default="A")
-    p.add_argument("--grid", type=int, default=121, help="points per axis (default 121)")
-    p.add_argument("--cond-limit", type=positive_float, default=DEFAULT_COND_LIMIT)
-    p.add_argument("--kappa", type=finite_float, default=0.1, help="run whose trajectory is drawn (default 0.1)")
-    p.add_argument("--no-trajectory", action="store_true")
-    p.add_argument("--config", default=None)
-    p.add_argument("--out", default="fig8_singularity.png", help="PNG path")
+    p = argparse.ArgumentParser(prog="fivebar-singularity-map",
+                                description="Fig. 8: condition numbers of M_G and M_S over (theta2, theta4), the "
+                                            "singular areas (a), (b), (c) and a switching run's trajectory.")
+    p.add_argument("--case", default="A", help="contact case of config/cases.yaml (default %(default)s)")
+    p.add_argument("--grid", type=int, default=121, help="points per axis (default %(default)s)")
+    p.add_argument("--cond-limit", type=positive_float, default=DEFAULT_COND_LIMIT,
+                   help="condition number above which a configuration is singular (default %(default)s, Sec. 4.3)")
+    p.add_argument("--kappa", type=finite_float, default=0.1,
+                   help="kappa of the switching run whose trajectory is drawn (default %(default)s)")
+    p.add_argument("--no-trajectory", action="store_true", help="the map alone, no run drawn on it")
+    p.add_argument("--config", default=None, help="config directory or its robot.yaml (default: the package's)")
+    p.add_argument("--out", default="fig8_singularity.png", help="PNG path (default %(default)s)")
     p.add_argument("--npz", default=None, help="also save the grid (rad) and condition numbers here")
     return p
 

@@ -876,11 +876,17 @@ def trial_settings(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="fivebar-trial", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p = argparse.ArgumentParser(
+        prog="fivebar-trial",
+        description="One rolling trial with the node suite as processes (mock_driver or, with --robot, the "
+                    "driver; estimator; controller), recorded as a rosbag2 bag (MCAP) and reported: phi_G, "
+                    "torques and shapes plots, summary.txt/json with REPRODUCED or NOT REPRODUCED against the "
+                    "offline run of the same settings.",
+        epilog="--clock sim (default) runs on simulated time in lockstep: deterministic on any machine. "
+               "DDS stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST).")
     p.add_argument("--kappa", type=float, default=None, help="controller kappa (default: the params file's)")
     p.add_argument("--strategy", choices=STRATEGIES, default=None, help="controller strategy")
-    p.add_argument("--duration", type=float, default=1.5, help="s recorded after t = 0 (default 1.5)")
+    p.add_argument("--duration", type=float, default=1.5, help="s recorded after t = 0 (default %(default)s)")
     p.add_argument("--out", default=None, help="output directory (default out/trial_<time>)")
     p.add_argument("--robot", action="store_true", help="the real driver, no simulator")
     p.add_argument("--case", default=None, help="initial contact case (default: the params file's, A)")
@@ -892,7 +898,7 @@ def build_parser() -> argparse.ArgumentParser:
                         "the robot (default %(default)s; --robot implies wall)")
     p.add_argument("--domain-id", type=int, default=None,
                    help="ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID if set, else one from the pid)")
-    p.add_argument("--ready-timeout", type=float, default=60.0, help="s to wait for the suite (default 60)")
+    p.add_argument("--ready-timeout", type=float, default=60.0, help="s of wall time to wait for the suite to come up (default %(default)s)")
     p.add_argument("--no-plots", action="store_true", help="summary only")
     p.add_argument("--no-offline", action="store_true", help="skip the offline-simulator comparison")
     p.add_argument("--quiet", action="store_true", help="no progress lines")
