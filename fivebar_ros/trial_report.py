@@ -437,6 +437,14 @@ def summary_text(summary: dict[str, Any]) -> str:
         lines.append(("REPRODUCED" if s["reproduced"] else "NOT REPRODUCED") + f": {s['reproduced_reason']}")
     if s.get("faults"):
         lines.append(f"faults ({s.get('fault_steps', 0)} steps): " + "; ".join(s["faults"]))
+    if s.get("cpu") and s["cpu"].get("cpu_s"):
+        c = s["cpu"]
+        per = c["sim_s"] if c.get("sim_s") else c["wall_s"]
+        what = "per simulated s" if c.get("sim_s") else "of a core (wall clock)"
+        parts = [f"{n} {v / per:.2f}" for n, v in c["cpu_s"].items() if v is not None and per]
+        total = sum(v for n, v in c["cpu_s"].items() if v is not None and n != "recorder")
+        lines.append(f"cpu {what}: " + ", ".join(parts) + (f"; nodes total {total / per:.2f}" if per else "")
+                     + (f" ({c['wall_s']:.1f} s wall for {c['sim_s']:.2f} s simulated)" if c.get("sim_s") else ""))
     if s.get("processes"):
         lines.append("processes: " + ", ".join(f"{k} exit {v}" for k, v in s["processes"].items()))
     return "\n".join(lines) + "\n"

@@ -124,6 +124,19 @@ def _nice_once() -> None:
         _NICED = True
 
 
+def process_cpu_s(pid: int | None = None) -> float | None:
+    """CPU time (user + system, s) a process has used so far (/proc; None: this process' own via
+    os.times), or None if it is gone."""
+    if pid is None:
+        t = os.times()
+        return t.user + t.system
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def log(msg: str) -> None:
     print(f"[trial] {msg}", flush=True)
 
@@ -773,8 +786,29 @@ class Trial:
                 next_print += progress_period
             time.sleep(0.01)
 
+    def _cpu(self) -> dict[str, float | None]:
+        cpu = {name: process_cpu_s(p.pid) for name, p in self.procs.items()}
+        cpu["recorder"] = process_cpu_s()
+        return cpu
+
     def run_for(self, duration: float, progress_period: float = 0.25, stop_on_end: bool = True) -> str:
-        """Record for ``duration`` s after t = 0 (or until AFTER_END s after a landing/fall-back)."""
+        """Record for ``duration`` s after t = 0 (or until AFTER_END s after a landing/fall-back).
+
+        Also measures each process' CPU time over the run (``meta["cpu"]``): per wall second (the
+        fraction of a core) and, on the sim clock, per simulated second (the fraction of a core the
+        same work would take at real-time speed)."""
+        cpu0, wall0, sim0 = self._cpu(), time.monotonic(), self.sim_time() if self.sim else 0.0
+        try:
+            return self._run_for(duration, progress_period, stop_on_end)
+        finally:
+            cpu1, wall = self._cpu(), time.monotonic() - wall0
+            sim = (self.sim_time() - sim0) if self.sim else None
+            self.meta["cpu"] = {
+                "wall_s": wall, "sim_s": sim,
+                "cpu_s": {n: (cpu1[n] - c0) if c0 is not None and cpu1.get(n) is not None else None
+                          for n, c0 in cpu0.items()}}
+
+    def _run_for(self, duration: float, progress_period: float, stop_on_end: bool) -> str:
         if self.sim:
             return self.run_for_sim(duration, progress_period, stop_on_end)
         rec = self.recorder
@@ -958,7 +992,8 @@ def main(argv: list[str] | None = None) -> int:
         return code or 1
     from fivebar_ros.trial_report import report, summary_text
 
-    summary = report(bag, out, extra={"processes": trial.exit_codes, "end": trial.meta.get("end")},
+    summary = report(bag, out, extra={"processes": trial.exit_codes, "end": trial.meta.get("end"),
+                                      "cpu": trial.meta.get("cpu")},
                      plots=not args.no_plots, offline=not args.no_offline)
     print(summary_text(summary), end="")
     log(f"wrote {out}/summary.json, summary.txt" + ("" if args.no_plots else ", phi_g.png, torques.png, shapes.png"))
