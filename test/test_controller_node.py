@@ -61,6 +61,7 @@ from fivebar_ros.msg import RollingState  # noqa: E402
 from fivebar_ros.msg import ControllerStatus as CS  # noqa: E402
 from fivebar_ros.nodes.controller import PARAMETERS, ControllerNode, settings_from_values  # noqa: E402
 from fivebar_ros.nodes.convert import stamp_ns  # noqa: E402
+from fivebar_ros.supervisor import ControllerSettings, Fault, Mode  # noqa: E402
 
 NANO = 1_000_000_000
 RATE = 200.0  # Hz in the timing tests: a 5 ms period leaves room for a loaded machine
@@ -484,6 +485,19 @@ def test_settings_from_values_names_the_bad_value() -> None:
                       ("theta_ref", [0.0, 1.0, math.nan, 2.0]), ("contact_case", "Q"), ("strategy", "fast")):
         with pytest.raises(ConfigError, match=name):
             settings_from_values({**values, name: bad}, ["A"])
+
+
+def test_core_codes_equal_the_message_constants() -> None:
+    """The supervisor's Mode/Fault codes (ROS-free) are ControllerStatus.msg's MODE_*/FAULT_* constants."""
+    for prefix, enum in (("MODE_", Mode), ("FAULT_", Fault)):
+        msg_consts = {n[len(prefix):]: getattr(CS, n) for n in dir(CS) if n.startswith(prefix)}
+        assert msg_consts == {m.name: m.value for m in enum}, prefix
+
+
+def test_declared_defaults_are_the_core_defaults() -> None:
+    """The node's parameter defaults validate to the supervisor's default settings."""
+    values = {name: default for name, (default, _f) in PARAMETERS.items()}
+    assert settings_from_values(values, ["A"]) == ControllerSettings()
 
 
 REJECTED: list[tuple[str, Any]] = [

@@ -32,7 +32,10 @@ nothing and says why). Accepted sets are staged and swapped in at the start of t
 half-way through a step. ``autostart`` (read-only, default false, the convention on the robot) makes
 :func:`main` configure and activate the node at start (launch files of tests and trials set it true).
 
-Safety, checked every cycle in this order (the first that applies decides the cycle):
+Safety, checked every cycle in this order (the first that applies decides the cycle). These decisions,
+the rolling step's bookkeeping and the staged parameter swaps are the ROS-free
+:class:`fivebar_ros.supervisor.Supervisor` (tested on a synthetic clock in test/test_supervisor.py);
+this node converts the input, calls it once per cycle and publishes what it decided:
 
 1. no ``rolling_state`` yet (FAULT_INPUT_MISSING), older than ``input_timeout`` by its header stamp
    (FAULT_INPUT_TIMEOUT), ``valid`` false, a NaN/inf in theta/phi or their rates, a stamp more than
@@ -108,15 +111,27 @@ from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from fivebar_ros.control import PAPER_SHAPE, STRATEGIES, ControlParams, StepResult, SwitchingController
-from fivebar_ros.dynamics import CaseModel, RobotModel
+from fivebar_ros.control import PAPER_SHAPE, STRATEGIES, ControlParams
+from fivebar_ros.dynamics import RobotModel
 from fivebar_ros.errors import ConfigError, FivebarError
 from fivebar_ros.msg import ControllerStatus, RollingState
-from fivebar_ros.nodes.convert import StateArrays, rolling_state_to_arrays, stamp_ns
-
-NANO = 1_000_000_000
-#: highest accepted rate_hz (Hz)
-MAX_RATE_HZ = 2000.0
+from fivebar_ros.nodes.convert import rolling_state_to_input
+from fivebar_ros.supervisor import (
+    DEFAULT_INPUT_TIMEOUT,
+    DEFAULT_RATE_HZ,
+    DEFAULT_TORQUE_LIMIT,
+    MAX_INPUT_TIMEOUT,
+    MAX_RATE_HZ,
+    MAX_SLOPE,
+    MODE_CODES,
+    NANO,
+    TRIGGERS,
+    ControllerInput,
+    ControllerSettings,
+    CycleOutput,
+    Supervisor,
+    settings_from_values,
+)
 
 #: effort_command: reliable keep-last 1 (newest command only; matches reliable and best-effort readers)
 COMMAND_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1,
@@ -129,17 +144,8 @@ STATUS_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryP
                         durability=DurabilityPolicy.VOLATILE)
 
 CS = ControllerStatus
-MODE_CODES = {"idle": CS.MODE_IDLE, "passive": CS.MODE_IDLE, "cog": CS.MODE_COG, "shape": CS.MODE_SHAPE,
-              "hold": CS.MODE_HOLD, "fault": CS.MODE_FAULT}
 
 _D = ControlParams()
-#: default torque limit per actuator (N m): the joints' effort limit in config/devices.yaml, so
-#: that the saturation the status reports is the one the driver would otherwise apply silently
-DEFAULT_TORQUE_LIMIT = (6.0, 6.0)
-DEFAULT_INPUT_TIMEOUT = 0.05  # s
-DEFAULT_RATE_HZ = 500.0
-#: values of the ``trigger`` parameter
-TRIGGERS = ("timer", "input")
 #: rolling_state with trigger ``input``: reliable keep-last 10 (lockstep: one state in flight, none lost)
 INPUT_STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10,
                              durability=DurabilityPolicy.VOLATILE)
@@ -199,12 +205,12 @@ PARAMETERS: dict[str, tuple[Any, dict[str, Any]]] = {
                                        description="above this condition number of M_G / M_S a step is "
                                                    "singular (damped fallback, FAULT_SINGULAR)")),
     "input_timeout": (DEFAULT_INPUT_TIMEOUT, dict(
-        type=_DOUBLE, **_frange(1.0e-3, 10.0),
+        type=_DOUBLE, **_frange(1.0e-3, MAX_INPUT_TIMEOUT),
         description="s, a rolling_state older than this (header stamp) is a fault: zero torque")),
     "contact_case": ("", dict(type=ParameterType.PARAMETER_STRING,
                               description="'' : contact case from the estimator; otherwise a fixed case "
                                           "of config/cases.yaml")),
-    "slope": (0.0, dict(type=_DOUBLE, **_frange(-1.5, 1.5),
+    "slope": (0.0, dict(type=_DOUBLE, **_frange(-MAX_SLOPE, MAX_SLOPE),
                         description="rad, floor slope of the model (positive: rises in the rolling "
                                     "direction)")),
     "rate_hz": (DEFAULT_RATE_HZ, dict(type=_DOUBLE, **_frange(1.0, MAX_RATE_HZ),
@@ -221,84 +227,8 @@ CONTROL_FIELDS = ("strategy", "kappa", "kp", "kd", "theta_ref", "switch_phi_g", 
                   "cog_kp", "cog_kd", "cog_ref", "torque_limit", "cond_limit")
 
 
-@dataclass(frozen=True)
-class NodeSettings:
-    """Everything the parameters configure: the law's parameters plus the node's own (SI units)."""
-
-    control: ControlParams
-    rate_hz: float
-    input_timeout: float
-    contact_case: str
-    slope: float
-    trigger: str = "timer"
-
-    @property
-    def period(self) -> float:
-        """Control period (s)."""
-        return 1.0 / self.rate_hz
-
-
-def _finite_in(name: str, value: Any, lo: float, hi: float, open_lo: bool = False) -> float:
-    v = float(value)
-    if not math.isfinite(v) or v > hi or v < lo or (open_lo and v == lo):
-        bound = "(" if open_lo else "["
-        raise ConfigError(f"{name}={value!r} must be a finite number in {bound}{lo}, {hi}]")
-    return v
-
-
-def settings_from_values(values: dict[str, Any], cases: dict[str, Any] | list[str]) -> NodeSettings:
-    """Parameter values -> validated :class:`NodeSettings`; :class:`ConfigError` names a bad value."""
-    try:
-        control = ControlParams(
-            strategy=str(values["strategy"]), kappa=float(values["kappa"]), kp=float(values["kp"]),
-            kd=float(values["kd"]), theta_ref=tuple(float(v) for v in values["theta_ref"]),  # type: ignore[arg-type]
-            switch_phi_g=float(values["switch_phi_g"]), switch_delay=float(values["switch_delay"]),
-            cog_joint=int(values["cog_joint"]), cog_kp=float(values["cog_kp"]), cog_kd=float(values["cog_kd"]),
-            cog_ref=float(values["cog_ref"]),
-            torque_limit=tuple(float(v) for v in values["torque_limit"]),  # type: ignore[arg-type]
-            cond_limit=float(values["cond_limit"]),
-        ).validate()
-    except (TypeError, ValueError) as exc:
-        if isinstance(exc, ConfigError):
-            raise
-        raise ConfigError(f"bad controller parameter: {exc}") from exc
-    case = str(values["contact_case"])
-    if case and case not in cases:
-        raise ConfigError(f"contact_case={case!r} is not '' or one of {sorted(cases)}")
-    trigger = str(values.get("trigger", "timer"))
-    if trigger not in TRIGGERS:
-        raise ConfigError(f"trigger={trigger!r} is not one of {list(TRIGGERS)}")
-    return NodeSettings(
-        trigger=trigger,
-        control=control,
-        rate_hz=_finite_in("rate_hz", values["rate_hz"], 0.0, MAX_RATE_HZ, open_lo=True),
-        input_timeout=_finite_in("input_timeout", values["input_timeout"], 0.0, 10.0, open_lo=True),
-        contact_case=case,
-        slope=_finite_in("slope", values["slope"], -1.5, 1.5),
-    )
-
-
-@dataclass
-class _Input:
-    """The newest rolling_state: its stamp (int ns), the message and its numpy form."""
-
-    stamp_ns: int
-    msg: RollingState
-    state: StateArrays
-
-
-@dataclass
-class CycleOutput:
-    """What one cycle decided (torques per actuated joint, N m)."""
-
-    mode: str
-    torque: np.ndarray
-    fault_code: int = CS.FAULT_NONE
-    fault_text: str = ""
-    result: StepResult | None = None
-    contact_case: str = ""
-    input_age: float = float("nan")
-    phi_g: float = float("nan")
+#: the settings the parameters configure (the supervisor's, fivebar_ros.supervisor)
+NodeSettings = ControllerSettings
 
 
 @dataclass
@@ -319,18 +249,6 @@ class CycleRecord:
     compute: float
 
 
-def _nonfinite_field(state: StateArrays) -> str | None:
-    """Name of the first non-finite field the law uses, e.g. ``theta[1]=nan``, or None."""
-    for label, arr in (("theta", state.q[:4]), ("theta_dot", state.qd[:4])):
-        for i, v in enumerate(arr.tolist()):
-            if not math.isfinite(v):
-                return f"{label}[{i}]={v!r}"
-    for label, v in (("phi", float(state.q[4])), ("phi_dot", float(state.qd[4]))):
-        if not math.isfinite(v):
-            return f"{label}={v!r}"
-    return None
-
-
 class ControllerNode(LifecycleNode):
     """The switching controller as a lifecycle node (module docstring). ``kwargs`` go to LifecycleNode.
 
@@ -348,34 +266,29 @@ class ControllerNode(LifecycleNode):
                 if name == "contact_case":
                     fields["additional_constraints"] = f"'' or one of {sorted(self.model.cases)}"
                 self.declare_parameter(name, default, ParameterDescriptor(name=name, **fields))
-            self.settings = settings_from_values(self._values(), self.model.cases)
-            self._models = self._build_models(self.settings.slope)
+            # every decision of a cycle (checks, landing, law, staged swaps): the ROS-free supervisor;
+            # the law's time origin is the node clock now, and again at each activation
+            self.supervisor = Supervisor(self.model, settings_from_values(self._values(), self.model.cases),
+                                         epoch_ns=self.get_clock().now().nanoseconds,
+                                         log=self.get_logger().info)
         except BaseException:
             self.destroy_node()  # a bad parameter or config: leave no half-built node behind
             raise
-        self._staged: tuple[NodeSettings, dict[str, CaseModel]] | None = None
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.cycle_hook: Callable[[CycleRecord], None] | None = None
         self._effort_pub: LifecyclePublisher | None = None
         self._status_pub: LifecyclePublisher | None = None
-        self._step_case: str | None = None  # the rolling step's contact case (None: from the next input)
-        self._ctrl: SwitchingController | None = None  # the law for _ctrl_case
-        self._ctrl_case: str | None = None
-        self._landed = False
-        self._reset_requested = False
-        self._epoch_ns = 0  # ns, node clock at activation: the law's time origin
         self._timer: Any = None
         self._sub: Any = None
         self._reset_srv: Any = None
         self._signal_gc: Any = None
-        self._latest: _Input | None = None
+        self._latest: ControllerInput | None = None
         self._last_input_ns: int | None = None  # trigger input: the newest input stamp cycled on
         self._active = False
         self._cmd_msg = JointState()
         self._cmd_msg.name = self.joint_names
         self._status_msg = CS()
         self._status_msg.joint_names = self.joint_names
-        self._reset_cycle_state()
         self._last_report: tuple[int, str] = (-1, "")
 
     # -- parameters --------------------------------------------------------------------------------
@@ -384,8 +297,10 @@ class ControllerNode(LifecycleNode):
         values.update(changes or {})
         return values
 
-    def _build_models(self, slope: float) -> dict[str, CaseModel]:
-        return {name: self.model.case_model(name, slope) for name in self.model.cases}
+    @property
+    def settings(self) -> NodeSettings:
+        """The settings in force (the supervisor's; accepted parameter sets apply at a cycle boundary)."""
+        return self.supervisor.settings
 
     def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
         """Validate the whole new set; stage it for the next cycle boundary only if all is acceptable."""
@@ -393,44 +308,21 @@ class ControllerNode(LifecycleNode):
         if not changes:
             return SetParametersResult(successful=True)
         try:
-            settings = settings_from_values(self._values(changes), self.model.cases)
+            self.supervisor.stage_values(self._values(changes))
         except (FivebarError, TypeError, ValueError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
-        pending = self._staged[0] if self._staged is not None else self.settings
-        models = self._staged[1] if self._staged is not None else self._models
-        if settings.slope != pending.slope:
-            try:
-                models = self._build_models(settings.slope)
-            except FivebarError as exc:
-                return SetParametersResult(successful=False, reason=str(exc))
-        self._staged = (settings, models)
         return SetParametersResult(successful=True)
 
     def _swap_staged(self) -> None:
-        """Cycle boundary: apply the staged parameters (called at the start of a cycle)."""
-        if self._staged is None:
+        """Cycle boundary: apply the staged parameters (called at the start of a cycle) and the rate."""
+        old = self.supervisor.settings
+        if not self.supervisor.swap_staged():
             return
-        (new, models), self._staged = self._staged, None
-        old, self.settings = self.settings, new
-        if models is not self._models or new.contact_case != old.contact_case:
-            self._models = models
-            self._ctrl, self._ctrl_case = None, None  # rebuilt for the step's case by the next step
-            if new.contact_case != old.contact_case:
-                self._step_case, self._landed = None, False
-        elif self._ctrl is not None and new.control != old.control:
-            self._ctrl.set_params(new.control)
+        new = self.supervisor.settings
         if self._timer is not None and new.rate_hz != old.rate_hz:
             self._timer.timer_period_ns = int(round(NANO / new.rate_hz))
 
     # -- lifecycle ---------------------------------------------------------------------------------
-    def _reset_cycle_state(self) -> None:
-        self._step_case = None
-        self._ctrl = None
-        self._ctrl_case = None
-        self._landed = False
-        self._reset_requested = False
-        self._epoch_ns = self.get_clock().now().nanoseconds
-
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Create the publishers (disabled until activation), the subscription and ``~/reset``."""
         self._effort_pub = self.create_lifecycle_publisher(JointState, "effort_command", COMMAND_QOS)
@@ -444,7 +336,7 @@ class ControllerNode(LifecycleNode):
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Enable the publishers and start the control timer (a fresh rolling step)."""
         self._swap_staged()
-        self._reset_cycle_state()
+        self.supervisor.restart(self.get_clock().now().nanoseconds)  # a fresh rolling step
         self._last_report = (-1, "")
         ret = super().on_activate(state)
         on_tick = self._on_cycle if self.settings.trigger == "timer" else self._on_input_watchdog
@@ -522,7 +414,7 @@ class ControllerNode(LifecycleNode):
 
     # -- inputs ------------------------------------------------------------------------------------
     def _on_rolling_state(self, msg: RollingState) -> None:
-        latest = _Input(stamp_ns(msg.header.stamp), msg, rolling_state_to_arrays(msg))
+        latest = rolling_state_to_input(msg)
         if self.settings.trigger != "input":
             self._latest = latest
             return
@@ -539,7 +431,7 @@ class ControllerNode(LifecycleNode):
         # the cycle's time is the input's stamp; the node clock only if it is ahead (a late input) or
         # far behind (a stamp in the future: decide() faults on it); 0 = no clock yet (sim time)
         clock_ns = self.get_clock().now().nanoseconds
-        future = clock_ns > 0 and (latest.stamp_ns - clock_ns) * 1e-9 > self.settings.input_timeout
+        future = clock_ns > 0 and self.supervisor.is_future(clock_ns - latest.stamp_ns)
         self._on_cycle(clock_ns if future else max(latest.stamp_ns, clock_ns))
 
     def _on_input_watchdog(self) -> None:
@@ -549,11 +441,11 @@ class ControllerNode(LifecycleNode):
         if latest is None or self._last_input_ns is None:
             return
         now_ns = self.get_clock().now().nanoseconds
-        if (now_ns - latest.stamp_ns) * 1e-9 > self.settings.input_timeout:
+        if self.supervisor.is_stale(now_ns - latest.stamp_ns):
             self._on_cycle(now_ns)
 
     def _on_reset(self, request: Trigger.Request, response: Trigger.Response) -> Trigger.Response:
-        self._reset_requested = True
+        self.supervisor.reset()
         response.success = True
         response.message = ("rolling step restarts at the next cycle" if self._active
                             else "not active: the next activation starts a fresh rolling step")
@@ -566,10 +458,6 @@ class ControllerNode(LifecycleNode):
         if now_ns is None:
             now_ns = self.get_clock().now().nanoseconds
         self._swap_staged()
-        if self._reset_requested:
-            self._reset_requested = False
-            self._step_case, self._ctrl, self._ctrl_case, self._landed = None, None, None, False
-            self.get_logger().info("reset: new rolling step")
         out = self.decide(now_ns)
         compute = time.perf_counter() - t_start
         publish_ns = self._publish(now_ns, out, compute)
@@ -578,73 +466,10 @@ class ControllerNode(LifecycleNode):
             self.cycle_hook(CycleRecord(t_start, time.perf_counter(), now_ns,
                                         latest.stamp_ns if latest is not None else 0, publish_ns, compute))
 
-    def _fault(self, code: int, text: str, **kw: Any) -> CycleOutput:
-        return CycleOutput(mode="fault", torque=np.zeros(2), fault_code=code, fault_text=text, **kw)
-
     def decide(self, now_ns: int) -> CycleOutput:
-        """One cycle's decision at ``now_ns`` (node clock, ns) from the newest input: checks, law, guard."""
-        s = self.settings
-        latest = self._latest
-        if latest is None:
-            return self._fault(CS.FAULT_INPUT_MISSING, "no rolling_state received yet",
-                               contact_case=s.contact_case)
-        age = (now_ns - latest.stamp_ns) * 1e-9
-        st = latest.state
-        kw: dict[str, Any] = {"input_age": age, "contact_case": st.contact_case or s.contact_case,
-                              "phi_g": st.phi_g}
-        if age > s.input_timeout:
-            return self._fault(CS.FAULT_INPUT_TIMEOUT, f"rolling_state is {age:.4f} s old "
-                               f"(input_timeout {s.input_timeout:g} s)", **kw)
-        if age < -s.input_timeout:
-            return self._fault(CS.FAULT_INPUT_INVALID, f"rolling_state stamp is {-age:.4f} s in the future "
-                               f"(beyond input_timeout {s.input_timeout:g} s)", **kw)
-        if not st.valid:
-            return self._fault(CS.FAULT_INPUT_INVALID,
-                               f"rolling_state.valid is false: {st.reason or '(no reason given)'}", **kw)
-        bad = _nonfinite_field(st)
-        if bad is not None:
-            return self._fault(CS.FAULT_INPUT_INVALID, f"rolling_state.{bad}", **kw)
-        case_in = st.contact_case
-        if case_in and case_in not in self.model.cases:
-            return self._fault(CS.FAULT_INPUT_INVALID, f"rolling_state.contact_case={case_in!r} is not one of "
-                               f"{sorted(self.model.cases)}", **kw)
-        step_case = s.contact_case or self._step_case
-        if step_case is None and not case_in:
-            return self._fault(CS.FAULT_INPUT_INVALID, "rolling_state.contact_case is empty and the "
-                               "contact_case parameter is ''", **kw)
-        if self._landed:
-            return CycleOutput(mode="hold", torque=np.zeros(2), **kw)
-        if step_case is not None and case_in == self.model.cases[step_case].next_case:
-            self._landed = True
-            self.get_logger().info(f"landed: contact case {step_case} -> {case_in}; rolling step ended, "
-                                   "HOLD with zero torque until ~/reset")
-            return CycleOutput(mode="hold", torque=np.zeros(2), **kw)
-        if step_case is None:
-            step_case = self._step_case = case_in
-        elif case_in and case_in != step_case:
-            nxt = self.model.cases[step_case].next_case
-            return self._fault(CS.FAULT_INPUT_INVALID, f"rolling_state.contact_case={case_in!r} is neither the "
-                               f"rolling step's case {step_case!r} nor its landing case {nxt!r}", **kw)
-        kw["contact_case"] = step_case
-        if self._ctrl is None or self._ctrl_case != step_case:
-            self._ctrl = SwitchingController(self._models[step_case], s.control)
-            self._ctrl_case = step_case
-        try:
-            res = self._ctrl.step((now_ns - self._epoch_ns) * 1e-9, st.q, st.qd)
-        except (FivebarError, ArithmeticError, ValueError, np.linalg.LinAlgError) as exc:
-            return self._fault(CS.FAULT_MODEL, f"control law failed: {exc}", **kw)
-        kw["phi_g"] = res.phi_g
-        limit = np.asarray(s.control.torque_limit, dtype=float)
-        torque = np.clip(np.asarray(res.torque, dtype=float), -limit, limit)
-        if not np.isfinite(torque).all():
-            return self._fault(CS.FAULT_MODEL, f"control law returned a non-finite torque {res.torque.tolist()}",
-                               result=res, **kw)
-        out = CycleOutput(mode=res.mode, torque=torque, result=res, **kw)
-        if res.singular:
-            out.fault_code = CS.FAULT_SINGULAR
-            out.fault_text = (f"condition_number {res.cond:.4g} > cond_limit {s.control.cond_limit:g}: damped "
-                              "solve")
-        return out
+        """One cycle's decision at ``now_ns`` (node clock, ns) from the newest input: the supervisor's
+        cycle (staged swap, requested reset, checks, law, saturation, guard)."""
+        return self.supervisor.cycle(now_ns, self._latest)
 
     # -- output ------------------------------------------------------------------------------------
     def _publish(self, now_ns: int, out: CycleOutput, compute: float, force: bool = False) -> int:
@@ -670,7 +495,7 @@ class ControllerNode(LifecycleNode):
         res = out.result
         st = self._status_msg
         st.header.stamp.sec, st.header.stamp.nanosec = sec, nsec
-        st.mode = MODE_CODES[out.mode]
+        st.mode = int(MODE_CODES[out.mode])
         st.mode_name = "idle" if out.mode == "passive" else out.mode
         st.strategy = s.control.strategy
         st.contact_case = out.contact_case
@@ -683,17 +508,15 @@ class ControllerNode(LifecycleNode):
             st.phi_g_ddot_achieved = float(res.phi_g_ddot_achieved)
             st.phi_grav = float(res.phi_grav)
             st.condition_number = float(res.cond)
-            c0, c1 = float(res.torque_commanded[0]), float(res.torque_commanded[1])
-            st.torque_commanded = [c0 if math.isfinite(c0) else 0.0, c1 if math.isfinite(c1) else 0.0]
-            st.saturated = bool(res.saturated)
         else:
             nan = math.nan
             st.phi_g_ddot_desired = st.phi_g_ddot_achieved = st.phi_grav = st.condition_number = nan
-            st.torque_commanded = [0.0, 0.0]
-            st.saturated = False
+        c0, c1 = float(out.torque_commanded[0]), float(out.torque_commanded[1])
+        st.torque_commanded = [c0 if math.isfinite(c0) else 0.0, c1 if math.isfinite(c1) else 0.0]
+        st.saturated = bool(out.saturated)
         st.compute_time = float(compute)
         st.input_age = float(out.input_age)
-        st.fault_code = out.fault_code
+        st.fault_code = int(out.fault_code)
         st.fault_text = out.fault_text
         if self._status_pub is not None:
             if force:
@@ -801,7 +624,7 @@ def main(args: list[str] | None = None) -> None:
         sys.exit(1)
 
 
-__all__ = ["ControllerNode", "CycleOutput", "CycleRecord", "NodeSettings", "PARAMETERS", "main",
+__all__ = ["ControllerNode", "CycleOutput", "CycleRecord", "NodeSettings", "PARAMETERS", "TRIGGERS", "main",
            "settings_from_values"]
 
 

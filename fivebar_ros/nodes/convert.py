@@ -16,6 +16,7 @@ from sensor_msgs.msg import Imu, JointState
 
 from fivebar_ros.estimation import Estimate
 from fivebar_ros.msg import RollingState
+from fivebar_ros.supervisor import ControllerInput
 
 NANO = 1_000_000_000
 
@@ -149,4 +150,16 @@ def rolling_state_to_arrays(msg: RollingState, epoch_sec: int = 0) -> StateArray
         cog=np.array([msg.cog_x, msg.cog_y], dtype=float),
         cog_dot=np.array([msg.cog_x_dot, msg.cog_y_dot], dtype=float),
         closure_residual=float(msg.closure_residual),
+    )
+
+
+def rolling_state_to_input(msg: RollingState) -> ControllerInput:
+    """``fivebar_ros/RollingState`` -> the controller supervisor's :class:`ControllerInput` (stamp in
+    integer ns, q = (theta1..theta4, phi) rad, qd rad/s)."""
+    return ControllerInput(
+        stamp_ns=stamp_ns(msg.header.stamp), valid=bool(msg.valid), reason=msg.reason,
+        contact_case=msg.contact_case,
+        q=np.array([*msg.theta, msg.phi], dtype=float),
+        qd=np.array([*msg.theta_dot, msg.phi_dot], dtype=float),
+        phi_g=float(msg.phi_g),
     )

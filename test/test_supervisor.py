@@ -1,0 +1,348 @@
+"""The controller's supervisor (fivebar_ros.supervisor) on a synthetic clock: exact, without ROS or DDS.
+
+Times are integer nanoseconds chosen here (:data:`T0`, :data:`PERIOD_NS`); every assertion on a time
+rule is exact (the first faulting cycle, both sides of each boundary). The law is the real
+:class:`~fivebar_ros.control.SwitchingController` on the package's model (``RobotModel.load()``), at
+the paper's initial state of Sec. 4.1 (theta = (288, 108, 72, 72) deg, phi = 20 deg, phi_G 75.5 deg,
+COG mode) or with phi = 40 deg (phi_G 95.5 deg: past switch_phi_g = 90 deg, shape mode).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+import pytest
+
+from fivebar_ros.control import PAPER_SHAPE, SwitchingController
+from fivebar_ros.dynamics import RobotModel
+from fivebar_ros.errors import ConfigError, InputError
+from fivebar_ros.supervisor import (
+    ControllerInput,
+    ControllerSettings,
+    CycleOutput,
+    Fault,
+    Mode,
+    Supervisor,
+    settings_from_values,
+    settings_values,
+)
+
+NANO = 1_000_000_000
+T0 = 1_000_000_000  # ns, the first synthetic time (and the law's time origin)
+PERIOD_NS = 2_000_000  # ns, 500 Hz
+PHI_COG_DEG = 20.0  # deg, floor-link angle of the paper's initial state: phi_G 75.5 deg, COG mode
+PHI_SHAPE_DEG = 40.0  # deg: phi_G 95.5 deg > switch_phi_g (90 deg), shape mode at once
+PHI_DOT = math.radians(68.0)  # rad/s
+
+
+@pytest.fixture(scope="module")
+def model() -> RobotModel:
+    return RobotModel.load()
+
+
+def inp(stamp_ns: int, case: str = "A", valid: bool = True, phi_deg: float = PHI_COG_DEG,
+        qd_scale: float = 1.0, nan_theta: bool = False) -> ControllerInput:
+    """A rolling state stamped ``stamp_ns`` (ns) at the paper's shape with floor-link angle ``phi_deg``."""
+    q = np.array([*PAPER_SHAPE, math.radians(phi_deg)])
+    if nan_theta:
+        q[1] = math.nan
+    qd = np.array([0.0, 0.0, 0.0, 0.0, PHI_DOT]) * qd_scale
+    return ControllerInput(stamp_ns=stamp_ns, valid=valid, reason="" if valid else "synthetic: gyro lost",
+                           contact_case=case, q=q, qd=qd, phi_g=1.318)
+
+
+def make(model: RobotModel, log: list[str] | None = None, **overrides: Any) -> Supervisor:
+    """A supervisor with the default settings plus ``overrides`` (parameter names), epoch T0."""
+    values = {**settings_values(ControllerSettings()), **overrides}
+    return Supervisor(model, settings_from_values(values, model.cases), epoch_ns=T0,
+                      log=None if log is None else log.append)
+
+
+def assert_zero_fault(out: CycleOutput, code: Fault, text: str) -> None:
+    assert out.mode == "fault" and out.mode_code == Mode.FAULT, out
+    assert out.fault_code == code, (out.fault_code, out.fault_text)
+    assert text in out.fault_text, out.fault_text
+    assert out.torque.tolist() == [0.0, 0.0]
+
+
+def assert_controls(out: CycleOutput, mode: str = "cog") -> None:
+    assert out.fault_code == Fault.NONE and out.mode == mode, (out.mode, out.fault_text)
+    assert out.result is not None and np.isfinite(out.torque).all() and np.abs(out.torque).max() > 0.1
+
+
+# -- time rules ------------------------------------------------------------------------------------
+
+def test_missing_input_from_the_first_cycle(model: RobotModel) -> None:
+    sup = make(model)
+    out = sup.cycle(T0, None)
+    assert_zero_fault(out, Fault.INPUT_MISSING, "no rolling_state")
+    assert math.isnan(out.input_age) and math.isnan(out.phi_g) and out.result is None
+
+
+@pytest.mark.parametrize(("timeout", "timeout_ns"), [(0.05, 50_000_000), (0.03, 30_000_000), (0.001, 1_000_000)])
+def test_timeout_at_the_first_cycle_older_than_input_timeout(model: RobotModel, timeout: float,
+                                                             timeout_ns: int) -> None:
+    """Both sides of the boundary, in ns. 0.03 s: 30_000_000 * 1e-9 > 0.03 in floats, yet an input exactly
+    30 ms old is not older than input_timeout (the bound is input_timeout rounded to the ns)."""
+    sup = make(model, input_timeout=timeout)
+    assert sup.settings.input_timeout_ns == timeout_ns
+    stamp = T0
+    assert_controls(sup.cycle(stamp + timeout_ns, inp(stamp)))  # exactly input_timeout old: fresh
+    out = sup.cycle(stamp + timeout_ns + 1, inp(stamp))  # one ns older: stale
+    assert_zero_fault(out, Fault.INPUT_TIMEOUT, "input_timeout")
+    assert out.input_age == (timeout_ns + 1) * 1e-9
+
+    # a run of cycles one period apart on one input: the first faulting one is the first whose age
+    # exceeds input_timeout, and every later one faults
+    sup = make(model, input_timeout=timeout)
+    outs = [sup.cycle(stamp + k * PERIOD_NS, inp(stamp)) for k in range(40)]
+    first = next(k for k, o in enumerate(outs) if o.fault_code != Fault.NONE)
+    assert first == timeout_ns // PERIOD_NS + 1  # the periods divide these timeouts exactly
+    assert all(o.fault_code == Fault.INPUT_TIMEOUT for o in outs[first:])
+    assert all(o.mode == "cog" for o in outs[:first])
+
+
+def test_stamp_in_the_future_beyond_input_timeout(model: RobotModel) -> None:
+    sup = make(model)
+    timeout_ns = sup.settings.input_timeout_ns
+    now = T0 + 10 * PERIOD_NS
+    out = sup.cycle(now, inp(now + timeout_ns))  # exactly input_timeout ahead: accepted
+    assert_controls(out)
+    assert out.input_age == -timeout_ns * 1e-9
+    out = sup.cycle(now, inp(now + timeout_ns + 1))
+    assert_zero_fault(out, Fault.INPUT_INVALID, "in the future")
+    assert sup.is_future(-timeout_ns - 1) and not sup.is_future(-timeout_ns)
+    assert sup.is_stale(timeout_ns + 1) and not sup.is_stale(timeout_ns)
+
+
+# -- fault order -----------------------------------------------------------------------------------
+
+def _landed(model: RobotModel) -> Supervisor:
+    sup = make(model)
+    assert_controls(sup.cycle(T0, inp(T0)))
+    assert sup.cycle(T0 + PERIOD_NS, inp(T0 + PERIOD_NS, "B")).mode == "hold"
+    return sup
+
+
+STALE = -(NANO // 10)  # ns, stamp offset of an input 0.1 s old (input_timeout 0.05 s)
+FUTURE = NANO // 10  # ns, 0.1 s in the future
+
+#: (what, supervisor, stamp offset, input fields, expected mode, expected code, text): each row's input
+#: also breaks every rule after its own (where the rules can hold at once)
+ORDER: list[tuple[str, Callable[[RobotModel], Supervisor], int, dict[str, Any], str, Fault, str]] = [
+    ("stale + invalid + NaN + unknown case", make, STALE, dict(valid=False, nan_theta=True, case="Z"),
+     "fault", Fault.INPUT_TIMEOUT, "old"),
+    ("future + invalid + NaN + unknown case", make, FUTURE, dict(valid=False, nan_theta=True, case="Z"),
+     "fault", Fault.INPUT_INVALID, "in the future"),
+    ("invalid + NaN + unknown case", make, 0, dict(valid=False, nan_theta=True, case="Z"),
+     "fault", Fault.INPUT_INVALID, "valid is false: synthetic: gyro lost"),
+    ("NaN + unknown case", make, 0, dict(nan_theta=True, case="Z"), "fault", Fault.INPUT_INVALID, "theta[1]=nan"),
+    ("NaN + empty case, no step case", make, 0, dict(nan_theta=True, case=""), "fault", Fault.INPUT_INVALID,
+     "theta[1]=nan"),
+    ("empty case, no step case", make, 0, dict(case=""), "fault", Fault.INPUT_INVALID, "is empty"),
+    ("landed + stale", _landed, STALE, dict(case="C"), "fault", Fault.INPUT_TIMEOUT, "old"),
+    ("landed + unknown case", _landed, 0, dict(case="Z"), "fault", Fault.INPUT_INVALID, "'Z'"),
+    ("landed + neither case", _landed, 0, dict(case="C"), "hold", Fault.NONE, ""),
+]
+
+
+@pytest.mark.parametrize("row", ORDER, ids=[r[0] for r in ORDER])
+def test_fault_order(model: RobotModel, row: tuple[str, Callable[[RobotModel], Supervisor], int, dict[str, Any],
+                                                   str, Fault, str]) -> None:
+    _what, build, offset, fields, mode, code, text = row
+    sup = build(model)
+    now = T0 + 10 * PERIOD_NS
+    out = sup.cycle(now, inp(now + offset, **fields))
+    assert out.mode == mode and out.fault_code == code and text in out.fault_text, (out.mode, out.fault_text)
+    assert out.torque.tolist() == [0.0, 0.0]
+
+
+def test_case_mismatch_is_the_last_input_rule(model: RobotModel) -> None:
+    sup = make(model)
+    assert_controls(sup.cycle(T0, inp(T0, "A")))
+    out = sup.cycle(T0 + PERIOD_NS, inp(T0 + PERIOD_NS, "C"))
+    assert_zero_fault(out, Fault.INPUT_INVALID, "neither the rolling step's case 'A' nor its landing case 'B'")
+
+
+# -- recovery, landing, reset ----------------------------------------------------------------------
+
+def test_recovery_keeps_the_switch_latch_and_the_step_case(model: RobotModel) -> None:
+    sup = make(model)
+    t = T0
+    assert_controls(sup.cycle(t, inp(t, "A", phi_deg=PHI_SHAPE_DEG)), "shape")  # past 90 deg: latched
+    law = sup.law
+    t += PERIOD_NS
+    assert_zero_fault(sup.cycle(t, inp(t, "A", valid=False)), Fault.INPUT_INVALID, "valid is false")
+    t += PERIOD_NS
+    assert_zero_fault(sup.cycle(t, inp(t, "A", nan_theta=True)), Fault.INPUT_INVALID, "theta[1]")
+    stale_at = t + sup.settings.input_timeout_ns + 1
+    assert_zero_fault(sup.cycle(stale_at, inp(t, "A")), Fault.INPUT_TIMEOUT, "old")
+    # the first fresh valid input controls again: back below 90 deg and with no case of its own, it is
+    # still shape mode (the latch) in case A (the step's case), by the same law object
+    out = sup.cycle(stale_at + PERIOD_NS, inp(stale_at + PERIOD_NS, "", phi_deg=PHI_COG_DEG))
+    assert_controls(out, "shape")
+    assert out.contact_case == "A" and sup.step_case == "A" and sup.law is law
+    # cross-check: the same input on a fresh supervisor is COG mode (case A) or a fault (no case)
+    assert_controls(make(model).cycle(T0, inp(T0, "A")), "cog")
+    assert_zero_fault(make(model).cycle(T0, inp(T0, "")), Fault.INPUT_INVALID, "is empty")
+
+
+def test_landing_holds_whatever_comes_next_until_reset(model: RobotModel) -> None:
+    log: list[str] = []
+    sup = make(model, log=log)
+    t = T0
+    assert_controls(sup.cycle(t, inp(t, "A", phi_deg=PHI_SHAPE_DEG)), "shape")
+    t += PERIOD_NS
+    out = sup.cycle(t, inp(t, "B"))  # A's next case: landed
+    assert out.mode == "hold" and out.mode_code == Mode.HOLD and out.fault_code == Fault.NONE
+    assert out.torque.tolist() == [0.0, 0.0] and out.contact_case == "B" and sup.landed
+    assert len(log) == 1 and "landed: contact case A -> B" in log[0]
+    nexts: list[dict[str, Any]] = [dict(case="A"), dict(case="A", phi_deg=PHI_SHAPE_DEG), dict(case="C"), dict(case=""),
+             dict(case="B"), dict(case="A", valid=False), dict(case="A", nan_theta=True)]
+    for fields in nexts:
+        t += PERIOD_NS
+        out = sup.cycle(t, inp(t, **fields))
+        assert out.mode in ("hold", "fault") and out.torque.tolist() == [0.0, 0.0], (fields, out.mode)
+        assert out.mode == ("fault" if not fields.get("valid", True) or "nan_theta" in fields else "hold")
+    t += 100 * PERIOD_NS
+    assert sup.cycle(t, inp(t - NANO)).fault_code == Fault.INPUT_TIMEOUT  # the input checks come first
+    assert sup.cycle(t, inp(t)).mode == "hold"  # and then the step is still over
+    sup.reset()
+    assert sup.landed  # applied at the next cycle boundary, not before
+    t += PERIOD_NS
+    out = sup.cycle(t, inp(t, "A"))  # a new rolling step: COG mode again (the switch latch is gone too)
+    assert_controls(out, "cog")
+    assert not sup.landed and sup.step_case == "A" and log[-1] == "reset: new rolling step"
+    assert len(log) == 2  # one line per landing and per applied reset, never per cycle
+
+    # restart (activation): a new step at once, and a pending reset is dropped
+    t += PERIOD_NS
+    assert sup.cycle(t, inp(t, "B")).mode == "hold"
+    sup.reset()
+    sup.restart(t)
+    assert not sup.landed and sup.step_case is None and sup.epoch_ns == t and sup.law is None
+    t += PERIOD_NS
+    assert_controls(sup.cycle(t, inp(t, "A")))
+    assert len(log) == 3  # the landing; no reset line (the restart dropped the request)
+
+
+def test_fixed_contact_case_against_the_inputs(model: RobotModel) -> None:
+    sup = make(model, contact_case="A", strategy="shape")
+    t = T0
+    assert_zero_fault(sup.cycle(t, inp(t, "C")), Fault.INPUT_INVALID, "'C' is neither the rolling step's case 'A'")
+    t += PERIOD_NS
+    out = sup.cycle(t, inp(t, ""))  # an empty case is accepted: the parameter fixes it
+    assert_controls(out, "shape")
+    assert out.contact_case == "A" and math.isnan(out.result.phi_g_ddot_desired)  # type: ignore[union-attr]
+    t += PERIOD_NS
+    assert_controls(sup.cycle(t, inp(t, "A")), "shape")
+    assert sup.step_case is None  # the parameter, not the inputs, fixes the case
+    t += PERIOD_NS
+    assert sup.cycle(t, inp(t, "B")).mode == "hold" and sup.landed
+
+    sup = make(model, contact_case="C")
+    assert_zero_fault(sup.cycle(T0, inp(T0, "A")), Fault.INPUT_INVALID, "'A' is neither the rolling step's case 'C'")
+
+    # a staged contact_case change starts a new step (the landing is forgotten)
+    sup = make(model, contact_case="A")
+    assert sup.cycle(T0, inp(T0, "B")).mode == "hold"
+    sup.stage_values({**settings_values(sup.settings), "contact_case": ""})
+    assert sup.landed
+    out = sup.cycle(T0 + PERIOD_NS, inp(T0 + PERIOD_NS, "A"))
+    assert_controls(out)
+    assert not sup.landed and sup.step_case == "A"
+
+
+# -- staged settings -------------------------------------------------------------------------------
+
+def test_staged_settings_apply_at_the_next_cycle_boundary(model: RobotModel) -> None:
+    sup = make(model)
+    t = T0
+    out = sup.cycle(t, inp(t))
+    assert out.result is not None and out.result.phi_g_ddot_desired == 0.8 * out.result.phi_grav
+    law, settings = sup.law, sup.settings
+    values = settings_values(settings)
+    sup.stage_values({**values, "kappa": 0.5})
+    sup.stage_values({**values, "kappa": 0.4})  # replaces the earlier staged set
+    assert sup.settings is settings and sup.staged is not None and sup.staged.control.kappa == 0.4
+    assert sup.decide(t, inp(t)).result.phi_g_ddot_desired == 0.8 * out.result.phi_grav  # type: ignore[union-attr]
+
+    # a rejected set raises, naming the value, and changes nothing: neither what is in force nor what is staged
+    for name, bad in (("kappa", math.nan), ("kp", -1.0), ("rate_hz", 0.0), ("contact_case", "Z"),
+                      ("torque_limit", [1.0]), ("input_timeout", 0.0), ("trigger", "sometimes")):
+        with pytest.raises(ConfigError, match=name):
+            sup.stage_values({**values, name: bad})
+    assert sup.settings is settings and sup.staged is not None and sup.staged.control.kappa == 0.4
+
+    t += PERIOD_NS
+    out = sup.cycle(t, inp(t))  # the boundary: swapped in before the decision
+    assert sup.staged is None and sup.settings.control.kappa == 0.4
+    assert out.result is not None and out.result.phi_g_ddot_desired == 0.4 * out.result.phi_grav
+    assert sup.law is law and law is not None and law.params.kappa == 0.4  # the same law (its latch kept)
+    assert not sup.swap_staged()  # nothing left to swap
+
+    # a new slope: new case models and a new law for them, at the boundary
+    sup.stage_values({**settings_values(sup.settings), "slope": 0.1})
+    assert sup.law is law and sup.models["A"].slope == 0.0
+    t += PERIOD_NS
+    assert_controls(sup.cycle(t, inp(t)))
+    assert sup.law is not law and sup.law is not None and sup.law.model.slope == 0.1
+    assert sup.models["A"].slope == 0.1
+
+
+def test_settings_round_trip(model: RobotModel) -> None:
+    settings = make(model, kappa=0.3, torque_limit=[2.0, 3.0], contact_case="C", slope=-0.2, trigger="input").settings
+    assert settings_from_values(settings_values(settings), model.cases) == settings
+    assert settings.control.torque_limit == (2.0, 3.0) and settings.trigger == "input"
+
+
+# -- the law's output: saturation and the guard ----------------------------------------------------
+
+def test_saturation_is_reported_and_applied(model: RobotModel) -> None:
+    free = make(model, torque_limit=[100.0, 100.0]).cycle(T0, inp(T0))
+    assert_controls(free)
+    assert not free.saturated and free.torque.tolist() == free.torque_commanded.tolist()
+    limit = np.array([1.0, 1.5])  # N m, below the (4.9, 2.5) N m the law asks for here
+    out = make(model, torque_limit=limit.tolist()).cycle(T0, inp(T0))
+    assert out.mode == "cog" and out.fault_code == Fault.NONE and out.saturated
+    assert out.torque.tolist() == limit.tolist()
+    # the commanded torque is the law's, before saturation: the unsaturated run's (same state, same law)
+    np.testing.assert_allclose(out.torque_commanded, free.torque_commanded, rtol=1e-12, atol=0.0)
+    assert (np.abs(out.torque_commanded) > limit).all()
+
+    sup = make(model)  # the step on its own: per actuator, symmetric, NaN left for the guard
+    torque, clamped = sup.saturate(np.array([7.0, -9.0]))
+    assert torque.tolist() == [6.0, -6.0] and clamped
+    torque, clamped = sup.saturate(np.array([5.0, -6.0]))
+    assert torque.tolist() == [5.0, -6.0] and not clamped
+    assert math.isnan(sup.saturate(np.array([math.nan, 0.0]))[0][0])
+
+
+def test_singular_step_keeps_its_mode_with_a_bounded_torque(model: RobotModel) -> None:
+    out = make(model, cond_limit=20.0).cycle(T0, inp(T0))  # cond(M_G) is 54 at this state
+    assert out.mode == "cog" and out.fault_code == Fault.SINGULAR and "cond_limit 20" in out.fault_text
+    assert out.result is not None and out.result.cond > 20.0
+    assert np.isfinite(out.torque).all() and 0.1 < np.abs(out.torque).max() <= 6.0
+
+
+def test_a_law_returning_nan_never_yields_a_non_finite_torque(model: RobotModel) -> None:
+    """Rates of 1e200 rad/s are finite (they pass the input checks) but overflow the law's terms: the
+    real law returns a NaN torque, which the supervisor never passes on."""
+    big = inp(T0, qd_scale=1e200)
+    with np.errstate(all="ignore"):
+        direct = SwitchingController(model.case_model("A", 0.0)).step(0.0, big.q, big.qd)
+        assert not np.isfinite(direct.torque).all()  # the law itself: non-finite
+        sup = make(model)
+        out = sup.cycle(T0, big)
+    assert_zero_fault(out, Fault.MODEL, "non-finite torque")
+    assert np.isfinite(out.torque).all() and out.result is not None
+    t = T0 + PERIOD_NS
+    assert_controls(sup.cycle(t, inp(t)))  # the next sane input controls again
+
+
+def test_input_shapes_are_checked_at_construction() -> None:
+    with pytest.raises(InputError, match="5-vectors"):
+        ControllerInput(stamp_ns=T0, valid=True, reason="", contact_case="A", q=np.zeros(4), qd=np.zeros(5))
