@@ -9,8 +9,14 @@ physical names, front view). Contacts:
 - **resting** on the floor link (phi held at 0 by the floor) when phi reaches 0 with phi_dot <= 0;
   the robot leaves the rest when the floor would have to pull (the phi acceleration with phi free
   turns positive);
-- **landing**: when the far end of link 2 reaches the floor the impact is taken as perfectly
-  inelastic (all velocities to zero) and the case becomes ``case.next_case``, resting on its floor link.
+- **landing**: when the far end of link 2 reaches the floor, the contact instant is located inside
+  the physics step (:func:`fivebar_ros.multistep.locate_contact`) and the closed-chain impact map
+  (:func:`fivebar_ros.impact.impact_map`: the new contact sticks and stops, the loop stays closed, the
+  old pivot lifts or, if it would have to enter the floor, stops too) gives the post-impact state in
+  ``case.next_case``, the new floor link's case: rolling on about the new pivot ("release"), or lying
+  on the new floor link with the shape still moving ("rest"), as the offline multi-step runner does.
+  The rest of the step is integrated in the new case. :attr:`RollingPlant.impacts` keeps each
+  :class:`~fivebar_ros.impact.ImpactResult`.
 """
 
 from __future__ import annotations
@@ -21,7 +27,7 @@ import numpy as np
 
 from fivebar_ros import kinematics as kin
 from fivebar_ros.dynamics import CaseModel, RobotModel
-from fivebar_ros.errors import InputError
+from fivebar_ros.errors import InputError, ModelError
 from fivebar_ros.simulator import PAPER_Q0, PAPER_QD0, RollingSimulator, SimConfig
 
 
@@ -37,6 +43,10 @@ class Sensors:
     base_angle: float
 
 
+#: s, a remainder of a physics step after a landing shorter than this is not integrated (round-off)
+MIN_REMAINDER = 1e-9
+
+
 class RollingPlant:
     """The simulated robot. ``step(torque, dt)`` advances by ``dt`` s with actuator torques held (N m)."""
 
@@ -47,6 +57,7 @@ class RollingPlant:
         self.physics_dt = float(physics_dt)
         self.t = 0.0
         self.landings = 0
+        self.impacts: list = []  # ImpactResult per landing (fivebar_ros.impact)
         self._set_case(case)
         q, qd = np.array(q0, dtype=float), np.array(qd0, dtype=float)
         self.q, self.qd = self._sim.project(q, qd)
@@ -81,42 +92,74 @@ class RollingPlant:
         n = max(1, int(np.ceil(dt / self.physics_dt - 1e-9)))
         h = dt / n
         for _ in range(n):
-            tau_model = self.case_model.torque_columns @ torque
-            if self.resting:
-                free, _ = self._sim.accelerations(self.q, self.qd, tau_model)
-                if free[4] > 0.0:
-                    self.resting = False
-                    events.append("lift_from_rest")
-            if self.resting:
-                a = self._rest_accelerations(self.q, self.qd, tau_model)
-                qd = self.qd + h * a
-                qd[4] = 0.0
-                q = self.q + h * qd
-                q[4] = 0.0
-                self.q, self.qd = self._sim.project(q, qd)
-            else:
-                q, qd = self._sim.rk4(self.q, self.qd, tau_model, h)
-                self.q, self.qd = self._sim.project(q, qd)
-                if self.q[4] <= 0.0 and self.qd[4] <= 0.0:
-                    self.q[4], self.qd[4] = 0.0, 0.0
-                    self.q, self.qd = self._sim.project(self.q, self.qd)
-                    self.resting = True
-                    events.append("fell_back")
-                elif self.case_model.vertices(self.q)[1, 1] <= 0.0:
-                    self._land()
-                    events.append("landed")
+            self._advance(torque, h, events)
             self.t += h
         return events
 
-    def _land(self) -> None:
-        """Perfectly inelastic landing on link 2: continue in the next case, at rest on its floor link."""
-        x = self.case.to_physical(self.q)
-        self._set_case(self.case.next_case)
-        q = self.case.to_model(x)
-        q[4] = 0.0
-        self.q, self.qd = self._sim.project(q, np.zeros(5))
-        self.resting = True
+    def _advance(self, torque: np.ndarray, h: float, events: list[str]) -> None:
+        """One physics step of ``h`` s (a landing inside it: the impact, then the rest of it in the new case)."""
+        tau_model = self.case_model.torque_columns @ torque
+        if self.resting:
+            free, _ = self._sim.accelerations(self.q, self.qd, tau_model)
+            if free[4] > 0.0:
+                self.resting = False
+                events.append("lift_from_rest")
+        if self.resting:
+            a = self._rest_accelerations(self.q, self.qd, tau_model)
+            qd = self.qd + h * a
+            qd[4] = 0.0
+            q = self.q + h * qd
+            q[4] = 0.0
+            self.q, self.qd = self._sim.project(q, qd)
+            self.qd[4] = 0.0  # exactly: the floor holds the floor link (the loop does not involve phi)
+            return
+        q_prev, qd_prev = self.q, self.qd
+        q, qd = self._sim.rk4(self.q, self.qd, tau_model, h)
+        self.q, self.qd = self._sim.project(q, qd)
+        if self.q[4] <= 0.0 and self.qd[4] <= 0.0:
+            self.q[4], self.qd[4] = 0.0, 0.0
+            self.q, self.qd = self._sim.project(self.q, self.qd)
+            self.qd[4] = 0.0
+            self.resting = True
+            events.append("fell_back")
+        elif self.case_model.vertices(self.q)[1, 1] <= 0.0:
+            t_contact = self._land(q_prev, qd_prev, tau_model, h)
+            events.append("landed")
+            rest = h - t_contact
+            if rest > MIN_REMAINDER:
+                self._advance(torque, rest, events)
+
+    def _land(self, q: np.ndarray, qd: np.ndarray, tau_model: np.ndarray, h: float) -> float:
+        """The landing inside the step of ``h`` s from (q, qd): the impact map at the contact instant;
+        the plant goes on in the next case. Returns the contact time after the step's start (s)."""
+        from fivebar_ros.impact import impact_map
+        from fivebar_ros.multistep import locate_contact
+
+        t_contact, qc, qdc = locate_contact(self._sim, q, qd, tau_model, h)
+        try:
+            res = impact_map(self.robot_model, self.case.name, qc, qdc, self.slope)
+        except (InputError, ModelError):
+            # no consistent impact at the located contact (round-off at a grazing landing): as a
+            # perfectly inelastic one, at rest on the new floor link
+            x = self.case.to_physical(qc)
+            self._set_case(self.case.next_case)
+            q_new = self.case.to_model(x)
+            q_new[4] = 0.0
+            self.q, self.qd = self._sim.project(q_new, np.zeros(5))
+            self.resting = True
+            self.landings += 1
+            return t_contact
+        self.impacts.append(res)
+        self._set_case(res.case)
+        q_new, qd_new = res.q.copy(), res.qd.copy()
+        self.resting = res.mode == "rest" or (q_new[4] <= 0.0 and qd_new[4] <= 0.0)
+        if self.resting:  # lying on the new floor link: phi held at 0 by the floor
+            q_new[4], qd_new[4] = 0.0, 0.0
+        self.q, self.qd = self._sim.project(q_new, qd_new)
+        if self.resting:
+            self.qd[4] = 0.0
         self.landings += 1
+        return t_contact
 
     def physical(self) -> tuple[np.ndarray, np.ndarray]:
         """Physical coordinates and rates: (encoder joints..., base_link angle), front view, rad."""

@@ -422,7 +422,8 @@ def test_trial_bag_decodes_with_rosbags_alone(fig6_trials: dict[str, Path], tmp_
                          cwd=tmp_path, env=env, timeout=120)
     assert res.returncode == 0, res.stderr
     out = json.loads(res.stdout)
-    assert out["counts"] == out["expected"]
+    # every message the bag's index announces decodes (a topic recorded with none has no messages to read)
+    assert out["counts"] == {t: n for t, n in out["expected"].items() if n}
     assert set(out["counts"]) >= set(SUITE_TOPICS) - {"/parameter_events"}
     assert out["types"][ROLLING_STATE] == "fivebar_ros/msg/RollingState"
     assert out["types"][CONTROLLER_STATUS] == "fivebar_ros/msg/ControllerStatus"

@@ -137,6 +137,10 @@ def process_cpu_s(pid: int | None = None) -> float | None:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
 
 
+def _cpu_delta(before: float | None, after: float | None) -> float | None:
+    return None if before is None or after is None else after - before
+
+
 def log(msg: str) -> None:
     print(f"[trial] {msg}", flush=True)
 
@@ -805,8 +809,7 @@ class Trial:
             sim = (self.sim_time() - sim0) if self.sim else None
             self.meta["cpu"] = {
                 "wall_s": wall, "sim_s": sim,
-                "cpu_s": {n: (cpu1[n] - c0) if c0 is not None and cpu1.get(n) is not None else None
-                          for n, c0 in cpu0.items()}}
+                "cpu_s": {n: _cpu_delta(c0, cpu1.get(n)) for n, c0 in cpu0.items()}}
 
     def _run_for(self, duration: float, progress_period: float, stop_on_end: bool) -> str:
         if self.sim:
