@@ -55,6 +55,7 @@ controller:
     contact_case: ""                    # "": from the estimator; otherwise a fixed case of cases.yaml
     slope: 0.0                          # rad, floor slope of the model
     rate_hz: 500.0                      # Hz (holds 1000)
+    steps: 1                            # rolling steps: 1 = HOLD after the first landing; N = carry on, N steps
     trigger: "timer"                    # timer: a cycle per rate_hz period (the robot); input: a cycle per
                                         # rolling_state (fivebar-trial --clock sim, lockstep)
     autostart: false                    # configure + activate at start; the tests and trials pass autostart:=true

@@ -55,6 +55,8 @@ MAX_RATE_HZ = 2000.0
 MAX_INPUT_TIMEOUT = 10.0
 #: largest accepted |slope| of the floor (rad)
 MAX_SLOPE = 1.5
+#: most rolling steps one sequence may roll (``steps``)
+MAX_STEPS = 1000
 #: default torque limit per actuator (N m): the joints' effort limit in config/devices.yaml, so
 #: that the saturation the status reports is the one the driver would otherwise apply silently
 DEFAULT_TORQUE_LIMIT = (6.0, 6.0)
@@ -105,7 +107,9 @@ class ControllerSettings:
     ``rate_hz`` (Hz) control rate; ``input_timeout`` (s) the oldest (and the furthest in the future)
     an input may be stamped relative to the cycle; ``contact_case`` '' (from the inputs) or a fixed
     case of config/cases.yaml; ``slope`` (rad) the floor slope of the model; ``trigger`` one of
-    :data:`TRIGGERS`. Built and validated by :func:`settings_from_values`.
+    :data:`TRIGGERS`; ``steps`` the rolling steps to roll (1: HOLD after the first landing, the
+    paper's single roll-over; N: after each landing carry on in the new case's law, up to N steps,
+    then HOLD). Built and validated by :func:`settings_from_values`.
     """
 
     control: ControlParams = ControlParams(torque_limit=DEFAULT_TORQUE_LIMIT)
@@ -114,6 +118,7 @@ class ControllerSettings:
     contact_case: str = ""
     slope: float = 0.0
     trigger: str = "timer"
+    steps: int = 1
 
     @property
     def period(self) -> float:
@@ -159,8 +164,12 @@ def settings_from_values(values: Mapping[str, Any], cases: Mapping[str, Any] | l
     trigger = str(values.get("trigger", "timer"))
     if trigger not in TRIGGERS:
         raise ConfigError(f"trigger={trigger!r} is not one of {list(TRIGGERS)}")
+    steps = values.get("steps", 1)
+    if isinstance(steps, bool) or not isinstance(steps, int) or not 1 <= steps <= MAX_STEPS:
+        raise ConfigError(f"steps={steps!r} must be an integer in [1, {MAX_STEPS}]")
     return ControllerSettings(
         trigger=trigger,
+        steps=steps,
         control=control,
         rate_hz=_finite_in("rate_hz", values["rate_hz"], 0.0, MAX_RATE_HZ, open_lo=True),
         input_timeout=_finite_in("input_timeout", values["input_timeout"], 0.0, MAX_INPUT_TIMEOUT, open_lo=True),
@@ -177,7 +186,7 @@ def settings_values(settings: ControllerSettings) -> dict[str, Any]:
             "cog_kp": c.cog_kp, "cog_kd": c.cog_kd, "cog_ref": c.cog_ref, "torque_limit": list(c.torque_limit),
             "cond_limit": c.cond_limit, "input_timeout": settings.input_timeout,
             "contact_case": settings.contact_case, "slope": settings.slope, "rate_hz": settings.rate_hz,
-            "trigger": settings.trigger}
+            "trigger": settings.trigger, "steps": settings.steps}
 
 
 # -- input and output ------------------------------------------------------------------------------
@@ -277,6 +286,7 @@ class Supervisor:
         self._law: SwitchingController | None = None  # the law of _law_case
         self._law_case: str | None = None
         self._landed = False
+        self._steps_done = 0  # landings of this rolling sequence (steps > 1 carries on after them)
         self._reset_requested = False
         self._epoch_ns = int(epoch_ns)
 
@@ -380,6 +390,12 @@ class Supervisor:
 
     def _new_step(self) -> None:
         self._step_case, self._law, self._law_case, self._landed = None, None, None, False
+        self._steps_done = 0
+
+    @property
+    def steps_done(self) -> int:
+        """Landings since the rolling sequence started (activation or reset)."""
+        return self._steps_done
 
     # -- the cycle ---------------------------------------------------------------------------------
     def cycle(self, now_ns: int, inp: ControllerInput | None) -> CycleOutput:
@@ -408,6 +424,15 @@ class Supervisor:
         if self._landed:
             return CycleOutput(mode="hold", torque=_zeros(), **kw)
         if step_case is not None and case_in == self.model.cases[step_case].next_case:
+            self._steps_done += 1
+            if self._steps_done < s.steps and not s.contact_case:
+                # multi-step rolling: the next step, in the new case's law (a fresh switch latch)
+                self._say(f"landed: contact case {step_case} -> {case_in}; step {self._steps_done + 1} of "
+                          f"{s.steps} in case {case_in}")
+                step_case = self._step_case = case_in
+                self._law, self._law_case = None, None
+                kw["contact_case"] = step_case
+                return self._control(now_ns, step_case, inp, kw)
             self._landed = True
             self._say(f"landed: contact case {step_case} -> {case_in}; rolling step ended, "
                       "HOLD with zero torque until ~/reset")

@@ -22,7 +22,7 @@ import json
 import math
 from dataclasses import dataclass, fields
 from pathlib import Path
-from typing import Any
+from typing import Any, TypedDict
 
 import matplotlib
 
@@ -193,6 +193,69 @@ def offline_reference(trial: dict[str, Any], duration: float | None = None):  # 
     return sim.run(np.asarray(trial["q0"], dtype=float), np.asarray(trial["qd0"], dtype=float))
 
 
+def _offline_settings(trial: dict[str, Any]) -> tuple[Any, Any, SimConfigArgs]:
+    """(ControlParams, CaseModel, SimConfig keyword arguments) of the trial's settings."""
+    from fivebar_ros.control import ControlParams
+    from fivebar_ros.dynamics import RobotModel
+
+    ctrl = dict(trial.get("controller", {}))
+    names = {f.name for f in fields(ControlParams)}
+    kw: dict[str, Any] = {k: (tuple(v) if isinstance(v, list) else v) for k, v in ctrl.items() if k in names}
+    if kw.get("strategy") == "idle":
+        kw["strategy"] = "passive"
+    params = ControlParams(**kw).validate()
+    model = RobotModel.load()
+    rate = float(ctrl.get("rate_hz", 500.0))
+    cfg: SimConfigArgs = {"rate_hz": rate, "physics_dt": min(1e-3, 1.0 / rate),
+                          "duration": float(trial.get("duration", 1.5))}
+    return params, model, cfg
+
+
+#: deg: a multi-step trial matches its offline multi-step run when phi_G stays within this of it in
+#: every step (issue 12)
+STEPS_PHI_G_TOL_DEG = 0.5
+
+
+def offline_steps(trial: dict[str, Any]):  # noqa: ANN201 - MultiStepResult
+    """The offline multi-step run (fivebar_ros.multistep.roll) of a trial with ``steps`` > 1, or None."""
+    from fivebar_ros.multistep import roll
+    from fivebar_ros.simulator import SimConfig
+
+    steps = int(trial.get("controller", {}).get("steps", 1) or 1)
+    if steps <= 1 or "q0" not in trial:
+        return None
+    params, model, cfg = _offline_settings(trial)
+    return roll(model, str(trial.get("case", "A")), np.asarray(trial["q0"], dtype=float),
+                np.asarray(trial["qd0"], dtype=float), steps, SimConfig(**cfg), params_for=lambda _c: params,
+                slope=float(trial.get("slope", 0.0)))
+
+
+def compare_steps(data: TrialData, result: Any) -> list[dict[str, Any]]:
+    """Per step of the offline multi-step run: its case, how it ended, and the trial's ground-truth
+    phi_G against it in that case up to END_MARGIN s before the step's end (deg)."""
+    rows: list[dict[str, Any]] = []
+    truth = data.truth
+    for seg, rep in zip(result.segments, result.steps, strict=True):
+        row: dict[str, Any] = {"step": rep.step, "case": seg.case, "offline_end": rep.end,
+                               "offline_t_start": rep.t_start, "offline_t_end": rep.t_end}
+        t_off = np.asarray(seg.log.t)
+        pg_off = np.asarray(seg.log.phi_g)
+        if truth is None or not len(truth):
+            rows.append(row)
+            continue
+        ok = (truth.values["contact_case"] == seg.case) & np.isfinite(truth.values["phi_g"])
+        ok &= (truth.t >= rep.t_start - 1e-9) & (truth.t <= rep.t_end)
+        t_end = rep.t_end - END_MARGIN if rep.end != "duration" else rep.t_end
+        if ok.sum() >= 2:
+            t_end = min(t_end, float(truth.t[ok][-1]))
+            m = (t_off >= max(float(truth.t[ok][0]), rep.t_start)) & (t_off <= t_end)
+            if m.sum() >= 2:
+                err = (np.interp(t_off[m], truth.t[ok], truth.values["phi_g"][ok]) - pg_off[m]) * DEG
+                row.update({"max_abs_deg": float(np.max(np.abs(err))), "window_s": [float(t_off[m][0]), t_end]})
+        rows.append(row)
+    return rows
+
+
 #: s before the first end event (landing, fall-back) of either run where the phi_G comparison stops:
 #: near an impact phi_G moves fast and a few ms of event timing dominate; the event times are
 #: compared instead (``offline_end_time``)
@@ -242,6 +305,14 @@ def compare_offline(data: TrialData, log: Any) -> dict[str, Any]:
             "offline_end_time": float(next((t for t, e in log.events if e != "singular"), t_sim[-1])),
             "offline_switch_time": next((float(t) for t, mo in zip(log.t, log.mode, strict=True) if mo == "shape"),
                                         None)}
+
+
+class SimConfigArgs(TypedDict):
+    """Keyword arguments of fivebar_ros.simulator.SimConfig the trial report sets."""
+
+    rate_hz: float
+    physics_dt: float
+    duration: float
 
 
 #: a reproduced trial's phi_G stays within this of the offline run up to its end event (deg, issue 9)
@@ -370,6 +441,20 @@ def summarize(data: TrialData, offline: bool = True) -> dict[str, Any]:
             out["offline"] = {"error": str(err)}
         out["end_event"] = trial_end(out)
         out["reproduced"], out["reproduced_reason"] = reproduction(out, 1.0 / float(ctrl.get("rate_hz", 500.0)))
+        try:
+            result = offline_steps(trial)
+        except Exception as err:  # noqa: BLE001 - the comparison is an extra: report, don't fail
+            out["steps"] = {"error": str(err)}
+        else:
+            if result is not None:
+                rows = compare_steps(data, result)
+                bad = [r for r in rows if r.get("max_abs_deg", math.inf) > STEPS_PHI_G_TOL_DEG]
+                out["steps"] = {"offline_end": result.end, "offline_landings": result.landings, "rows": rows,
+                                "matched": not bad,
+                                "why": "; ".join(f"step {r['step']} ({r['case']}): "
+                                                 + (f"phi_G differs by up to {r['max_abs_deg']:.3f} deg"
+                                                    if "max_abs_deg" in r else "no trial samples to compare")
+                                                 for r in bad)}
     return out
 
 
@@ -433,6 +518,14 @@ def summary_text(summary: dict[str, Any]) -> str:
         lines.append(f"loop: largest command gap {f(lp.get('command_gap_max_s'), '{:.4f}', ' s')}, cycles without a "
                      f"command {lp.get('missed_cycles', '-')}, input age median "
                      f"{f(lp.get('input_age_median_s'), '{:.4f}', ' s')}, max {f(lp.get('input_age_max_s'), '{:.4f}', ' s')}")
+    if isinstance(s.get("steps"), dict) and "rows" in s["steps"]:
+        st = s["steps"]
+        lines.append(f"multi-step vs offline (fivebar-sim --steps): offline {st['offline_landings']} landing(s), "
+                     f"ends {st['offline_end']}; " + ("MATCHED" if st["matched"] else f"NOT MATCHED: {st['why']}"))
+        for r in st["rows"]:
+            lines.append(f"  step {r['step']} case {r['case']}: offline {r['offline_t_start']:.3f}-"
+                         f"{r['offline_t_end']:.3f} s, ends {r['offline_end']}; max |d phi_G| "
+                         f"{f(r.get('max_abs_deg'), '{:.3f}', ' deg')}")
     if "reproduced" in s:
         lines.append(("REPRODUCED" if s["reproduced"] else "NOT REPRODUCED") + f": {s['reproduced_reason']}")
     if s.get("faults"):

@@ -365,6 +365,24 @@ def test_demo_exits_1_with_the_reason_when_a_trial_is_not_reproduced(tmp_path: P
     assert s["reproduced"] is False and s["reproduced_reason"] in reason
 
 
+def test_multi_step_through_the_suite_matches_the_offline_run(tmp_path: Path) -> None:
+    """``fivebar-trial --steps 5`` (sim clock): the controller carries on after the landing, the plant
+    lands through the impact map, and every step's phi_G matches ``fivebar-sim --steps`` (0.5 deg)."""
+    cmd = [sys.executable, "-m", "fivebar_ros.cli.trial", "--clock", "sim", "--kappa", "0.8", "--steps", "5",
+           "--duration", "3", "--out", str(tmp_path), "--no-plots", "--quiet", "--domain-id", str(_domain())]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, f"fivebar-trial failed:\n{res.stdout}\n{res.stderr}"
+    s = _summary(tmp_path)
+    st = s["steps"]
+    assert st["matched"], st
+    assert len(st["rows"]) >= 2 and all(r["max_abs_deg"] < 0.5 for r in st["rows"]), st["rows"]
+    assert [r["case"] for r in st["rows"][:2]] == ["A", "B"] and st["rows"][0]["offline_end"] == "landed"
+    # the trial itself went on in case B after the landing (no HOLD): the controller's modes there
+    status = read_bag(tmp_path / "bag")[CONTROLLER_STATUS]
+    in_b = [m for m, c in zip(status["mode_name"], status["contact_case"], strict=True) if c == "B"]
+    assert in_b and "hold" not in in_b[:20] and {"cog"} & set(in_b), set(in_b)
+
+
 #: deg, issue 13: the MuJoCo plant's phi_G against the pinned-pivot offline run up to the first event
 MUJOCO_PHI_G_TOL_DEG = 0.5
 

@@ -346,3 +346,38 @@ def test_a_law_returning_nan_never_yields_a_non_finite_torque(model: RobotModel)
 def test_input_shapes_are_checked_at_construction() -> None:
     with pytest.raises(InputError, match="5-vectors"):
         ControllerInput(stamp_ns=T0, valid=True, reason="", contact_case="A", q=np.zeros(4), qd=np.zeros(5))
+
+
+def test_multi_step_rolls_on_through_the_next_cases_then_holds(model: RobotModel) -> None:
+    """``steps`` 3: after each landing the law of the new case carries on (a fresh switch latch, the
+    step's case moves on), and after the third landing the supervisor holds."""
+    log: list[str] = []
+    sup = make(model, log=log, steps=3)
+    t = T0
+    assert_controls(sup.cycle(t, inp(t, "A", phi_deg=PHI_SHAPE_DEG)), "shape")
+    for k, case in enumerate(("B", "C")):
+        t += PERIOD_NS
+        out = sup.cycle(t, inp(t, case))  # landed in `case`: step k + 2 rolls there
+        assert out.mode in ("cog", "shape") and out.contact_case == case and not sup.landed, (case, out.mode)
+        assert out.fault_code in (Fault.NONE, Fault.SINGULAR) and sup.step_case == case and sup.steps_done == k + 1
+        assert sup.law is not None and sup.law.model.case.name == case
+        assert out.mode == "cog"  # a new step starts in COG mode: the switch latch is the new law's
+        assert f"step {k + 2} of 3 in case {case}" in log[-1]
+        t += PERIOD_NS
+        # an input in the previous case now is neither this step's case nor its landing case
+        assert sup.cycle(t, inp(t, "A")).fault_code == Fault.INPUT_INVALID
+    t += PERIOD_NS
+    out = sup.cycle(t, inp(t, "D"))  # the third landing: steps done, HOLD
+    assert out.mode == "hold" and sup.landed and sup.steps_done == 3
+    assert "rolling step ended" in log[-1]
+    sup.reset()
+    t += PERIOD_NS
+    assert sup.cycle(t, inp(t, "D")).mode in ("cog", "shape") and sup.steps_done == 0 and sup.step_case == "D"
+
+
+def test_steps_is_validated(model: RobotModel) -> None:
+    values = settings_values(ControllerSettings())
+    for bad in (0, -1, 1001, 1.5, True, "2"):
+        with pytest.raises(ConfigError, match="steps"):
+            settings_from_values({**values, "steps": bad}, model.cases)
+    assert settings_from_values({**values, "steps": 5}, model.cases).steps == 5

@@ -519,6 +519,38 @@ def wait_until(cond: Callable[[], bool], timeout: float, what: str, procs: list[
 
 
 # -- one trial -------------------------------------------------------------------------------------
+#: rad: a floor-link angle above this counts as rolling in the case; at or below FELL_PHI after
+#: rolling, the robot fell back onto its floor link
+ROLLING_PHI = 1e-6
+FELL_PHI = 1e-9
+
+
+class EndWatch:
+    """When to stop recording: after ``steps`` landings (contact-case changes) or a fall-back (phi back
+    to 0 in a case after it had rolled there; lying on the new floor link after a landing is not one)."""
+
+    def __init__(self, steps: int = 1) -> None:
+        self.steps = steps
+        self.case: str | None = None
+        self.rolled = False
+        self.landings = 0
+
+    def update(self, case: str, phi: float, t: float) -> str:
+        """One state at t s after t = 0; returns '' or why the trial is over (``landed``, ``fell back``)."""
+        if not case:
+            return ""
+        if self.case is None or case != self.case:
+            if self.case is not None:
+                self.landings += 1
+            self.case, self.rolled = case, phi > ROLLING_PHI
+            return "landed" if self.landings >= self.steps else ""
+        if phi > ROLLING_PHI:
+            self.rolled = True
+        elif self.rolled and t > 0.05 and phi <= FELL_PHI:
+            return "fell back"
+        return ""
+
+
 class Trial:
     """The suite as processes plus the recorder, one trial in steps (module docstring):
     :meth:`start`, :meth:`bring_up`, :meth:`go`, :meth:`run_for`, :meth:`stop`, :meth:`write`,
@@ -552,6 +584,7 @@ class Trial:
                                      "clock": clock}
         self.t_release: float | None = None  # monotonic
         self.release_ns: int | None = None  # sim: the release stamp (simulated ns)
+        self.steps = int(self.node_params(NODE_CONTROLLER).get("steps", 1))  # the controller's: when to stop
         self.exit_codes: dict[str, int] = {}
 
     def say(self, msg: str) -> None:
@@ -759,7 +792,7 @@ class Trial:
         a landing/fall-back); gives up after SIM_WALL_FACTOR wall seconds per simulated second."""
         rec = self.recorder
         assert rec is not None and self.release_ns is not None
-        case0 = None
+        watch = EndWatch(self.steps)
         end_at = duration
         reason = "duration"
         wall_end = time.monotonic() + 30.0 + SIM_WALL_FACTOR * (duration + AFTER_END)
@@ -777,11 +810,7 @@ class Trial:
                 return "stalled"
             gt = rec.latest_msg(GROUND_TRUTH)
             if gt is not None and stop_on_end and reason == "duration":
-                case0 = case0 or gt.contact_case
-                if gt.contact_case != case0 and gt.contact_case:
-                    reason = "landed"
-                elif t > 0.05 and gt.phi <= 1e-9:
-                    reason = "fell back"
+                reason = watch.update(gt.contact_case, gt.phi, t) or "duration"
                 if reason != "duration":
                     self.say(f"{reason} at t {t:.3f} s (simulated)")
                     end_at = min(end_at, t + AFTER_END)
@@ -819,6 +848,7 @@ class Trial:
         case0 = None
         end_at = self.t_release + duration
         reason = "duration"
+        watch = EndWatch(self.steps)
         next_print = time.monotonic()
         while time.monotonic() < end_at:
             for p in self.proc_list:
@@ -827,11 +857,8 @@ class Trial:
                     return f"{p.name} exited"
             src = rec.latest_msg(GROUND_TRUTH) if not self.robot else rec.latest_msg(ROLLING_STATE)
             if src is not None and stop_on_end and reason == "duration":
-                case0 = case0 or src.contact_case
-                if src.contact_case != case0 and src.contact_case:
-                    reason = "landed"
-                elif not self.robot and time.monotonic() - self.t_release > 0.05 and src.phi <= 1e-9:
-                    reason = "fell back"
+                t = time.monotonic() - self.t_release
+                reason = watch.update(src.contact_case, src.phi if not self.robot else 1.0, t) or "duration"
                 if reason != "duration":
                     self.say(f"{reason} at t {time.monotonic() - self.t_release:.2f} s")
                     end_at = min(end_at, time.monotonic() + AFTER_END)
@@ -897,6 +924,8 @@ def trial_settings(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
     if args.case is not None:
         ov[NODE_MOCK_DRIVER]["contact_case"] = args.case
         ov[NODE_ESTIMATOR]["contact_case"] = args.case
+    if args.steps is not None:
+        ov[NODE_CONTROLLER]["steps"] = int(args.steps)
     if args.slope_deg is not None:
         ov[NODE_MOCK_DRIVER]["slope"] = math.radians(args.slope_deg)
         ov[NODE_CONTROLLER]["slope"] = math.radians(args.slope_deg)  # the law's model of the floor
@@ -923,6 +952,9 @@ def build_parser() -> argparse.ArgumentParser:
                "DDS stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST).")
     p.add_argument("--kappa", type=float, default=None, help="controller kappa (default: the params file's)")
     p.add_argument("--strategy", choices=STRATEGIES, default=None, help="controller strategy")
+    p.add_argument("--steps", type=int, default=None,
+                   help="rolling steps: the controller carries on after each landing, up to N (default: the "
+                        "params file's, 1: HOLD after the first landing)")
     p.add_argument("--duration", type=float, default=1.5, help="s recorded after t = 0 (default %(default)s)")
     p.add_argument("--out", default=None, help="output directory (default out/trial_<time>)")
     p.add_argument("--robot", action="store_true", help="the real driver, no simulator")

@@ -123,6 +123,7 @@ from fivebar_ros.supervisor import (
     MAX_INPUT_TIMEOUT,
     MAX_RATE_HZ,
     MAX_SLOPE,
+    MAX_STEPS,
     MODE_CODES,
     NANO,
     TRIGGERS,
@@ -215,6 +216,9 @@ PARAMETERS: dict[str, tuple[Any, dict[str, Any]]] = {
                                     "direction)")),
     "rate_hz": (DEFAULT_RATE_HZ, dict(type=_DOUBLE, **_frange(1.0, MAX_RATE_HZ),
                                       description="Hz, control rate (one step per timer period)")),
+    "steps": (1, dict(type=ParameterType.PARAMETER_INTEGER, **_irange(1, MAX_STEPS),
+                      description="rolling steps to roll: 1 holds (zero torque) after the first landing until "
+                                  "~/reset; N carries on in each new case's law after a landing, up to N steps")),
     "trigger": ("timer", dict(type=ParameterType.PARAMETER_STRING, read_only=True,
                               additional_constraints=f"one of {list(TRIGGERS)}",
                               description="timer: a cycle per rate_hz period (the robot); input: a cycle per "
