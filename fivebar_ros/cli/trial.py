@@ -845,7 +845,6 @@ class Trial:
             return self.run_for_sim(duration, progress_period, stop_on_end)
         rec = self.recorder
         assert rec is not None and self.t_release is not None
-        case0 = None
         end_at = self.t_release + duration
         reason = "duration"
         watch = EndWatch(self.steps)
