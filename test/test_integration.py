@@ -337,9 +337,14 @@ def test_fig6_kappa_0_8_passes_90_deg_and_lands(fig6_trials: dict[str, Path]) ->
 
 def test_same_seed_same_ground_truth(fig6_trials: dict[str, Path]) -> None:
     a, b = (read_bag(fig6_trials[k] / "bag")[GROUND_TRUTH] for k in ("0.8", "0.8 again"))
-    # the samples both recordings hold (a recorder may miss a sample at its very start)
-    common, ia, ib = np.intersect1d(np.round(a.stamp * NS), np.round(b.stamp * NS), return_indices=True)
-    assert len(common) > 1000 and len(common) >= max(len(a), len(b)) - 2
+    # the samples both recordings hold: each records from its subscription's match to its stop, so
+    # they overlap over a window; inside it every tick is in both (none lost, none different)
+    sa, sb = np.round(a.stamp * NS).astype(np.int64), np.round(b.stamp * NS).astype(np.int64)
+    common, ia, ib = np.intersect1d(sa, sb, return_indices=True)
+    lo, hi = max(sa[0], sb[0]), min(sa[-1], sb[-1])
+    assert len(common) > 1000
+    assert np.array_equal(common, np.unique(sa[(sa >= lo) & (sa <= hi)]))
+    assert np.array_equal(common, np.unique(sb[(sb >= lo) & (sb <= hi)]))
     for field in ("phi_g", "phi", "phi_g_dot"):
         assert np.max(np.abs(a[field][ia] - b[field][ib])) <= 1e-6, field
     assert np.array_equal(a["contact_case"][ia], b["contact_case"][ib])
