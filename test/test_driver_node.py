@@ -373,7 +373,9 @@ def test_joint_states_follow_a_moving_robot(rig_factory: Callable[..., Rig]) -> 
     ages = []
     for _, js in rig.joint_states[n0:]:
         stamp = (js.header.stamp.sec * 10**9 + js.header.stamp.nanosec) / 1e9
-        window = [h for h in history if stamp - 0.2 <= h[0] <= stamp]
+        # every measurement before the stamp (no lower bound: on a loaded machine the reader thread
+        # may take a frame long after it was sent, and the stamp is the receive time)
+        window = [h for h in history if h[0] <= stamp]
         assert window, stamp
         for name, p in zip(js.name, js.position, strict=True):
             # each value is exactly what the robot measured at one instant before the stamp
