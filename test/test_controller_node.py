@@ -245,7 +245,8 @@ class Harness:
         self.node.destroy_node()
 
     # -- waiting -----------------------------------------------------------------------------------
-    def wait_for(self, cond: Callable[[], Any], timeout: float = 5.0, what: str = "condition") -> Any:
+    def wait_for(self, cond: Callable[[], Any], timeout: float = 30.0, what: str = "condition") -> Any:
+        """Poll ``cond`` until true (generous: only a failure waits the whole ``timeout``, s)."""
         deadline = time.monotonic() + timeout
         while time.monotonic() < deadline:
             value = cond()
@@ -254,7 +255,7 @@ class Harness:
             time.sleep(0.002)
         raise AssertionError(f"timed out after {timeout} s waiting for {what}")
 
-    def call(self, future: Any, timeout: float = 5.0) -> Any:
+    def call(self, future: Any, timeout: float = 30.0) -> Any:
         self.wait_for(future.done, timeout, "service response")
         return future.result()
 
@@ -270,7 +271,7 @@ class Harness:
         with self.lock:
             return [c for c in self.commands if c.stamp_ns >= t_ns]
 
-    def wait_status(self, pred: Callable[[Any], bool], since_ns: int = 0, timeout: float = 5.0,
+    def wait_status(self, pred: Callable[[Any], bool], since_ns: int = 0, timeout: float = 30.0,
                     what: str = "status") -> Any:
         def find() -> Any:
             return next((s for s in self.statuses_since(since_ns) if pred(s)), None)
@@ -423,17 +424,6 @@ def _assert_no_nan(h: Harness) -> None:
         for s in h.statuses:
             assert all(math.isfinite(v) for v in s.torque_saturated) and all(math.isfinite(v) for v in
                                                                                  s.torque_commanded)
-
-
-def _reaction(h: Harness, since_ns: int, code: int, what: str) -> float:
-    """Seconds from ``since_ns`` to the first zero command whose status carries ``code``."""
-    st = h.wait_status(lambda s: s.fault_code == code, since_ns, timeout=2.0, what=what)
-    t_fault = stamp_ns(st.header.stamp)
-    assert st.mode == CS.MODE_FAULT and list(st.torque_saturated) == [0.0, 0.0] and st.fault_text
-    # the command of that cycle (or, if the probe missed it, the next ones) is zero
-    h.wait_for(lambda: h.commands_since(t_fault), 2.0, "its command")
-    assert all(_zero(c) for c in h.commands_since(t_fault) if c.stamp_ns < t_fault + 2 * NANO // int(RATE))
-    return (t_fault - since_ns) / NANO
 
 
 # -- parameters ------------------------------------------------------------------------------------

@@ -143,7 +143,13 @@ def ros() -> Iterator[Ros]:
     sys.setswitchinterval(old)
 
 
+#: waits for an event that must come are this many times longer than on an idle machine: only a
+#: failure waits that long, and a loaded CI machine never decides a test (no test here bounds a time)
+WAIT_SCALE = 10.0
+
+
 def wait_for(cond: Callable[[], Any], timeout: float, what: str = "condition") -> Any:
+    timeout *= WAIT_SCALE
     deadline = time.monotonic() + timeout
     while True:
         value = cond()

@@ -1,0 +1,109 @@
+"""fivebar_ros.robustness: the perturbed plant model, the run classification and the two executors.
+
+Cross-checks: the in-memory model built from robot.yaml's parameters equals the URDF-built one;
+a uniformly scaled plant scales M(q) and the total mass; the robustness loop on the nominal plant
+reproduces RollingSimulator.run; a 2x2 map plus a noisy run gives identical results on a local
+process pool and on a Dask LocalCluster (loopback only, no dashboard) that the test starts.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from fivebar_ros import robustness as rb
+from fivebar_ros.control import ControlParams, SwitchingController
+from fivebar_ros.simulator import PAPER_Q0, PAPER_QD0, RollingSimulator, SimConfig
+
+#: tolerance of model terms computed along two code paths (round-off of Pinocchio, kg m^2)
+MODEL_TOL = 1e-12
+#: a state off the paper's initial one (rad, rad/s), so the check is not at a special point
+Q_TEST = PAPER_Q0 + np.array([0.0, 0.0, 0.0, 0.0, 0.3])
+QD_TEST = np.array([0.1, -0.2, 0.3, -0.1, 1.2])
+
+
+def test_unit_scales_rebuild_the_urdf_model() -> None:
+    nominal = rb.nominal_model()
+    rebuilt = rb.perturbed_model(nominal, rb.uniform_scales())
+    a, b = nominal.case_model("A"), rebuilt.case_model("A")
+    Ma, ba = a.mass_and_bias(Q_TEST, QD_TEST)
+    Mb, bb = b.mass_and_bias(Q_TEST, QD_TEST)
+    np.testing.assert_allclose(Mb, Ma, rtol=0, atol=MODEL_TOL)
+    np.testing.assert_allclose(bb, ba, rtol=0, atol=MODEL_TOL)
+    np.testing.assert_allclose(b.lengths, a.lengths, rtol=0, atol=1e-15)
+
+
+def test_perturbed_model_changes_the_plant() -> None:
+    nominal = rb.nominal_model()
+    a = nominal.case_model("A")
+    # mass and inertia x1.1, lengths kept: M and C + G scale by 1.1 exactly, the COG does not move
+    heavy = rb.perturbed_model(nominal, rb.uniform_scales(mass=1.1, length=1.0)).case_model("A")
+    assert heavy.mass == pytest.approx(1.1 * a.mass, rel=1e-12)
+    assert rb.plant_model(rb.uniform_scales(mass=1.1)).robot.total_mass == pytest.approx(1.1 * nominal.robot.total_mass)
+    Ma, ba = a.mass_and_bias(Q_TEST, QD_TEST)
+    Mh, bh = heavy.mass_and_bias(Q_TEST, QD_TEST)
+    np.testing.assert_allclose(Mh, 1.1 * Ma, rtol=1e-12)
+    np.testing.assert_allclose(bh, 1.1 * ba, rtol=1e-12)
+    np.testing.assert_allclose(heavy.com(Q_TEST), a.com(Q_TEST), atol=1e-14)
+    # lengths x0.9 (inertia ~ m l^2): every length and the COG shrink by 0.9, the angles still close
+    small = rb.perturbed_model(nominal, rb.uniform_scales(length=0.9)).case_model("A")
+    np.testing.assert_allclose(small.lengths, 0.9 * a.lengths, rtol=1e-12)
+    np.testing.assert_allclose(small.com(Q_TEST), 0.9 * a.com(Q_TEST), rtol=1e-12)
+    # one link's mass alone: the total changes by exactly that link's share
+    scales = list(rb.uniform_scales())
+    scales[0] = (1.2, 1.0, 1.0)
+    first = nominal.robot.links[nominal.robot.loop_links[0]].mass
+    assert rb.plant_model(tuple(scales)).robot.total_mass == pytest.approx(nominal.robot.total_mass + 0.2 * first)
+
+
+def test_nominal_run_reproduces_the_simulator() -> None:
+    for kappa in (0.8, 1.0):
+        cm = rb.nominal_model().case_model("A")
+        log = RollingSimulator(cm, SwitchingController(cm, ControlParams(kappa=kappa)), SimConfig()).run(
+            PAPER_Q0, PAPER_QD0)
+        res = rb.run_one(rb.RunSpec(kappa=kappa))
+        ends = [e for _, e in log.events if e != "singular"]
+        assert res.end_event == ends[0]
+        assert res.t_end == pytest.approx(log.t[-1], abs=1e-12)
+        # same integrator on the same torques: phi_G agrees to round-off
+        assert res.max_phi_g == pytest.approx(max(log.phi_g), abs=1e-9)
+        peak = float(np.max(np.abs(np.asarray(log.torque_commanded)))) / ControlParams().torque_limit[0]
+        assert res.peak_torque_ratio == pytest.approx(peak, abs=1e-9)
+
+
+def _tiny_specs() -> list[rb.RunSpec]:
+    # 2x2: kappa {0.8, 1.0} x plant {nominal, mass +10 %}, then a low-friction floor (pinned flag)
+    # and a noisy, late sensor (a seeded realisation that must be the same on both executors)
+    specs = [rb.RunSpec(kappa=k, link_scales=s) for s in ((), rb.uniform_scales(mass=1.1)) for k in (0.8, 1.0)]
+    specs.append(rb.RunSpec(mu=0.2))
+    specs.append(rb.RunSpec(latency=0.01, sigma_q=math.radians(0.3), sigma_qd=math.radians(6.0), seed=1234))
+    return specs
+
+
+def test_map_cells_are_real_runs() -> None:
+    specs = _tiny_specs()
+    with rb.open_executor(None, workers=2) as ex:
+        res = rb.run_specs(specs, ex, progress=False)
+    outcomes = [r.outcome for r in res]
+    assert outcomes[0] == "success"            # the paper's point passes 90 deg and lands
+    assert outcomes[1] == "fell_back"          # kappa 1.0 (Fig. 6) falls back
+    assert outcomes[2] != "success"            # a 10 % heavier plant than the controller's model fails
+    assert res[2].total_mass == pytest.approx(1.1 * res[0].total_mass)
+    assert outcomes[4] == "slip"               # mu 0.2 is below the roll's |F_t|/F_n
+    assert res[0].max_friction_ratio < 0.3 < 1.0  # ...which mu 1.0 (the paper's) holds
+    assert res[4].max_friction_ratio > 0.2
+
+
+def test_process_pool_and_dask_cluster_agree() -> None:
+    import distributed  # type: ignore[import-untyped,unused-ignore]  # pinned in requirements.txt
+    specs = _tiny_specs()
+    with rb.open_executor(None, workers=2) as ex:
+        local = rb.run_specs(specs, ex, progress=False)
+    with distributed.LocalCluster(n_workers=1, threads_per_worker=1, processes=True, host="127.0.0.1",
+                                  dashboard_address=None) as cluster:
+        assert cluster.scheduler_address.startswith("tcp://127.0.0.1:")
+        with rb.open_executor(cluster.scheduler_address) as ex:
+            remote = rb.run_specs(specs, ex, progress=False)
+    assert remote == local  # bitwise: the same pure function of the same specs and seeds
