@@ -59,9 +59,11 @@ install(PROGRAMS
 # User command-line tools.
 install(PROGRAMS
   scripts/bin/fivebar-sim
+  scripts/bin/fivebar-plan
   scripts/bin/fivebar-singularity-map
   scripts/bin/fivebar-trial
   scripts/bin/fivebar-plot
+  scripts/bin/fivebar-robustness
   DESTINATION bin
 )
 

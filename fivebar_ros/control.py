@@ -37,7 +37,13 @@ DEFAULT_COND_LIMIT = 200.0
 #: Sec. 3.4: switch from COG to shape mode once phi_G exceeds this (rad)
 DEFAULT_SWITCH_PHI_G = math.pi / 2
 
-STRATEGIES = ("switching", "cog", "shape", "passive", "idle")
+#: strategy ``auto``: kappa from the energy margin (see :meth:`SwitchingController.auto_kappa`);
+#: COG mode asks for kinetic energy >= this factor times the potential energy still to climb
+AUTO_SAFETY_FACTOR = 1.5
+#: strategy ``auto``: the smallest kappa it asks for (a kappa well below 0 distorts the shape fast)
+AUTO_KAPPA_MIN = -1.0
+
+STRATEGIES = ("switching", "cog", "shape", "passive", "idle", "auto")
 MODES = ("idle", "cog", "shape", "hold", "fault", "passive")
 
 #: shape joints (1-based theta indices) per arrangement: the actuated joints where both are among
@@ -55,6 +61,13 @@ class ControlParams:
     PD gains of the COG-mode joint (0, 0: desired acceleration 0, the paper's simulation).
     ``torque_limit`` is per actuator (N m). ``switch_delay`` (s) keeps COG mode that long after
     phi_G first exceeds ``switch_phi_g``.
+
+    ``kappa_phi_g`` (rad, strictly increasing, COG angle from the horizontal) and ``kappa_values``
+    give a kappa schedule, interpolated linearly and held beyond its ends; empty (the default) means
+    the constant ``kappa``. ``kappa_ramp`` (s, 0: off) blends kappa in from 1 (the rigid roll the
+    robot starts in) over that time after the first step, so the COG mode's demand does not jump.
+    ``auto_safety`` and ``auto_kappa_min`` are used by strategy ``auto`` only (kappa from the energy
+    margin each cycle, :meth:`SwitchingController.auto_kappa`; modes and switch as ``switching``).
     """
 
     strategy: str = "switching"
@@ -70,6 +83,11 @@ class ControlParams:
     cog_ref: float = PAPER_SHAPE[1]
     torque_limit: tuple[float, float] = (6.0, 6.0)  # N m, the actuators of config/devices.yaml
     cond_limit: float = DEFAULT_COND_LIMIT
+    kappa_phi_g: tuple[float, ...] = ()
+    kappa_values: tuple[float, ...] = ()
+    auto_safety: float = AUTO_SAFETY_FACTOR
+    auto_kappa_min: float = AUTO_KAPPA_MIN
+    kappa_ramp: float = 0.0
 
     def validate(self) -> ControlParams:
         """Return self, or raise :class:`ConfigError` naming the first bad value."""
@@ -96,7 +114,25 @@ class ControlParams:
         lim = tuple(self.torque_limit)
         if len(lim) != 2 or not all(math.isfinite(v) and v > 0 for v in lim):
             raise ConfigError(f"torque_limit={list(lim)!r} must be 2 positive torques (N m)")
+        knots, values = tuple(self.kappa_phi_g), tuple(self.kappa_values)
+        if len(knots) != len(values) or not all(math.isfinite(v) for v in knots + values):
+            raise ConfigError(f"kappa_phi_g={list(knots)!r} and kappa_values={list(values)!r} must be "
+                              "finite and of equal length")
+        if any(b <= a for a, b in zip(knots, knots[1:], strict=False)):
+            raise ConfigError(f"kappa_phi_g={list(knots)!r} must be strictly increasing (rad)")
+        if not (math.isfinite(self.kappa_ramp) and self.kappa_ramp >= 0):
+            raise ConfigError(f"kappa_ramp={self.kappa_ramp!r} must be a finite number >= 0 (s)")
+        if not (math.isfinite(self.auto_safety) and self.auto_safety > 0):
+            raise ConfigError(f"auto_safety={self.auto_safety!r} must be a finite number > 0")
+        if not (math.isfinite(self.auto_kappa_min) and self.auto_kappa_min <= 1.0):
+            raise ConfigError(f"auto_kappa_min={self.auto_kappa_min!r} must be finite and <= 1")
         return self
+
+    def kappa_at(self, phi_g: float) -> float:
+        """kappa at the COG angle ``phi_g`` (rad from the horizontal): the schedule, or ``kappa``."""
+        if not self.kappa_phi_g:
+            return self.kappa
+        return float(np.interp(phi_g, self.kappa_phi_g, self.kappa_values))
 
     def with_(self, **changes: object) -> ControlParams:
         """A validated copy with ``changes`` applied."""
@@ -225,7 +261,8 @@ class SwitchingController:
     """COG mode, shape mode and the switch between them, for one contact case.
 
     ``step(t, q, qd)`` is pure with respect to its inputs except for the switch latch (once shape
-    mode is entered it stays, Sec. 3.4) and the delay timer; ``reset()`` clears both.
+    mode is entered it stays, Sec. 3.4), the delay timer and the time of the first step (for
+    ``kappa_ramp``); ``reset()`` clears them.
     """
 
     def __init__(self, model: CaseModel, params: ControlParams | None = None) -> None:
@@ -242,6 +279,7 @@ class SwitchingController:
         """Forget the switch: the next step starts in the strategy's first mode."""
         self._latched_shape = False
         self._crossed_at: float | None = None
+        self._t_first: float | None = None
 
     def set_params(self, params: ControlParams) -> None:
         """Replace the parameters (validated); takes effect at the next :meth:`step`."""
@@ -269,6 +307,40 @@ class SwitchingController:
                 return "shape"
         return "cog"
 
+    def energy_margin(self, terms: Terms) -> tuple[float, float]:
+        """(E_need, E_have) in J at this state, for strategy ``auto``.
+
+        ``E_need = m g (r_G - h_G)``: the potential energy that carries the COG over the pivot with
+        the current shape held (r_G the COG's distance from the pivot, h_G its height above the
+        pivot along -gravity); 0 once the COG is past the top. ``E_have`` is the rigid-body part of
+        the kinetic energy, ``0.5 (I_G + m r_G^2) phi_G_dot^2``, counted only while phi_G grows:
+        the shape's own motion cannot be relied on to lift the COG.
+        """
+        g = self.model.gravity_vector
+        g_norm = float(np.hypot(*g))
+        com = terms.com
+        r2 = float(com @ com)
+        height = -float(g @ com) / g_norm
+        past_top = terms.phi_g - self.model.slope >= math.pi / 2
+        need = 0.0 if past_top else terms.mass * g_norm * max(math.sqrt(r2) - height, 0.0)
+        have = 0.5 * (terms.inertia_g + terms.mass * r2) * terms.phi_g_dot ** 2 if terms.phi_g_dot > 0 else 0.0
+        return need, have
+
+    def auto_kappa(self, terms: Terms) -> float:
+        """Strategy ``auto``: kappa = E_have / (auto_safety E_need), clipped to [auto_kappa_min, 1].
+
+        With a rigid shape, phi_G_ddot = kappa phi_grav takes kappa times the climb's potential
+        energy out of the rotation, so this kappa arrives at the top with a fraction
+        1 - 1/auto_safety of the kinetic energy left; recomputed every cycle it is a feedback (the
+        ratio E_have/E_need grows as the COG climbs, so kappa rises toward 1, the rigid, torque-free
+        roll, as soon as the energy suffices).
+        """
+        p = self.params
+        need, have = self.energy_margin(terms)
+        if need <= 0.0:
+            return 1.0
+        return float(min(1.0, max(p.auto_kappa_min, have / (p.auto_safety * need))))
+
     def step(self, t: float, q: np.ndarray, qd: np.ndarray, terms: Terms | None = None) -> StepResult:
         """One control step at time ``t`` (s) from the state (q rad, qd rad/s), paper labels."""
         q = np.asarray(q, dtype=float)
@@ -286,7 +358,19 @@ class SwitchingController:
         a, b = self.shape_joints
         ref = p.theta_ref
         cog_acc = p.cog_kp * wrap(p.cog_ref - q[j]) - p.cog_kd * qd[j]
-        phi_g_des = p.kappa * terms.phi_grav
+        if p.strategy == "auto":
+            kappa = self.auto_kappa(terms)
+        elif p.kappa_phi_g:
+            kappa = p.kappa_at(terms.phi_g - self.model.slope)
+        else:
+            kappa = p.kappa  # today's law, untouched
+        if p.kappa_ramp > 0.0:
+            if self._t_first is None:
+                self._t_first = t
+            blend = (t - self._t_first) / p.kappa_ramp
+            if blend < 1.0:
+                kappa = 1.0 + (kappa - 1.0) * max(blend, 0.0)
+        phi_g_des = kappa * terms.phi_grav
         acc_a = p.kp * wrap(ref[a] - q[a]) - p.kd * qd[a]  # Eq. (21)
         acc_b = p.kp * wrap(ref[b] - q[b]) - p.kd * qd[b]
         fixed_g = (j, ModeMatrices.PHI_G_COL)

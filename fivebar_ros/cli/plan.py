@@ -1,0 +1,101 @@
+"""fivebar-plan: plan one roll-over of a contact case within the robot's limits (issue 12).
+
+From the Sec. 4.1 start (pentagon, phi 20 deg, phi_dot 68 deg/s) it searches the controller settings
+(kappa schedule, switch angle and delay, shape references and gain, COG-mode joint and its PD) that
+pass phi_G = 90 deg and land with the commanded torque, the normal force, the friction and the mode
+matrix's condition number within their limits all the way, using the least actuator energy. The
+result, feasible or the evidence that it is not, goes into the plans file (one entry per case).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+
+from fivebar_ros.cli.common import load_model, positive_float, run_cli
+from fivebar_ros.control import DEFAULT_COND_LIMIT
+from fivebar_ros.errors import ConfigError
+from fivebar_ros.planner import (DEFAULT_BUDGET, DEFAULT_DURATION, DEFAULT_MAXITER, DEFAULT_MU, DEFAULT_RATE_HZ,
+                                 DEFAULT_TORQUE_LIMIT, NORMAL_FORCE_MARGIN, Limits, plan_case, warm_start,
+                                 write_plan)
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value <= 0:
+        raise argparse.ArgumentTypeError(f"{text!r} must be > 0")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The CLI's flags."""
+    p = argparse.ArgumentParser(prog="fivebar-plan", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--case", required=True, nargs="+",
+                   help="contact case(s) of config/cases.yaml to plan, e.g. A or A B C")
+    p.add_argument("--mu", type=positive_float, default=DEFAULT_MU,
+                   help="pivot friction coefficient (default %(default)s)")
+    p.add_argument("--torque-limit", type=positive_float, default=DEFAULT_TORQUE_LIMIT,
+                   help="per actuator, N m, on the commanded (unclamped) torque (default %(default)s)")
+    p.add_argument("--cond-limit", type=positive_float, default=DEFAULT_COND_LIMIT,
+                   help="largest condition number of the active mode matrix (default %(default)s)")
+    p.add_argument("--rate", type=positive_float, default=DEFAULT_RATE_HZ,
+                   help="control rate of the simulations, Hz (default %(default)s)")
+    p.add_argument("--duration", type=positive_float, default=DEFAULT_DURATION,
+                   help="simulated time per candidate, s; it must land within it (default %(default)s)")
+    p.add_argument("--budget", type=_positive_int, default=DEFAULT_BUDGET,
+                   help="most simulations per case (default %(default)s)")
+    p.add_argument("--maxiter", type=_positive_int, default=DEFAULT_MAXITER,
+                   help="most differential-evolution generations per case (default %(default)s)")
+    p.add_argument("--out", default="config/plans.yaml",
+                   help="plans file to write; other cases' entries are kept (default %(default)s)")
+    p.add_argument("--config", default=None, help="config directory (or its robot.yaml) (default: the package's)")
+    p.add_argument("--warm", action="store_true",
+                   help="also start from the plan already in --out for the same limits (default %(default)s)")
+    p.add_argument("--quiet", action="store_true", help="only the final line per case (default %(default)s)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; exit code 0 when every case has a feasible plan, 1 when one has none, 2 on a bad flag."""
+    args = build_parser().parse_args(argv)
+
+    def run() -> int:
+        model = load_model(args.config)
+        if args.cond_limit <= 1.0:
+            raise ConfigError(f"--cond-limit {args.cond_limit} must be > 1")
+        limits = Limits(mu=args.mu, torque_limit=args.torque_limit, cond_limit=args.cond_limit,
+                        rate_hz=args.rate, duration=args.duration).validate()
+        for case in args.case:
+            model.case(case)  # unknown case: ModelError before any work
+        print(f"fivebar-plan: limits mu {limits.mu:g}, |tau| <= {limits.torque_limit:g} N m, N >= "
+              f"{NORMAL_FORCE_MARGIN:g} N, cond <= {limits.cond_limit:g}; {limits.rate_hz:g} Hz, "
+              f"{limits.duration:g} s; budget {args.budget} simulations / {args.maxiter} generations per case",
+              flush=True)
+        status = 0
+        for case in args.case:
+            warm = warm_start(args.out, case, limits) if args.warm else None
+            result = plan_case(model.case_model(case), limits, budget=args.budget, maxiter=args.maxiter,
+                               progress=None if args.quiet else (lambda msg: print(msg, flush=True)), warm=warm)
+            write_plan(args.out, result)
+            ev = result.strict_evaluation
+            verdict = "plan found" if result.feasible else "NO feasible plan found"
+            print(f"case {case}: {verdict}: {ev.end} at {ev.t_end:.3f} s, max phi_G "
+                  f"{math.degrees(ev.max_phi_g):.2f} deg, peak |tau| {ev.peak_torque:.2f} N m, min N "
+                  f"{ev.min_normal:.2f} N, friction used {ev.friction_used:.3f}, energy {ev.energy:.3f} J"
+                  + ("" if result.feasible else f"; binding {result.evaluation.binding}, margins "
+                     + ", ".join(f"{k} {v:+.3f}" for k, v in result.evaluation.margins.items()))
+                  + f" -> {args.out}", flush=True)
+            if not result.feasible:
+                status = 1
+        return status
+
+    return run_cli(run)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
