@@ -1,0 +1,145 @@
+"""fivebar-robustness: success maps of the Sec. 4.1 roll (passes phi_G 90 deg and lands within the limits).
+
+Maps (each a PNG heatmap with the paper's point marked, plus a CSV of its cells): kappa x initial rate;
+plant mass scale x length scale (the controller keeps Table 1's model); latency x sensor noise;
+floor friction x kappa (MuJoCo plant by default). Also a seeded random sample of plants inside the
++-10 % mismatch box around the paper's point, whose success fraction is printed.
+
+Success: phi_G passes 90 deg, the robot lands, the law's commanded torque never exceeds the limit
+(a saturated run fails), no slip or lift-off, the active mode matrix's condition number <= 200.
+Runs go over a local process pool, or a Dask cluster with --cluster tcp://host:port (the same runs,
+the same results). Angles on the command line are degrees (flags say _deg); results are SI.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+from pathlib import Path
+
+from fivebar_ros import robustness as rb
+from fivebar_ros.cli.common import run_cli
+from fivebar_ros.errors import ConfigError
+
+MAP_BUILDERS = ("kappa", "mismatch", "sensing", "friction")
+
+
+def _maps(text: str) -> list[str]:
+    names = [s.strip() for s in text.split(",") if s.strip()]
+    bad = [n for n in names if n not in (*MAP_BUILDERS, "sample")]
+    if bad or not names:
+        raise argparse.ArgumentTypeError(f"{text!r}: maps are a comma-separated subset of "
+                                         f"{','.join((*MAP_BUILDERS, 'sample'))}")
+    return names
+
+
+def _vary(text: str) -> list[str]:
+    names = [s.strip() for s in text.split(",") if s.strip()]
+    if not names or any(n not in rb.SAMPLE_PARAMETERS for n in names):
+        raise argparse.ArgumentTypeError(f"{text!r}: a comma-separated subset of {','.join(rb.SAMPLE_PARAMETERS)}")
+    return names
+
+
+def _count(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} must be >= 1")
+    return v
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The CLI's flags."""
+    p = argparse.ArgumentParser(prog="fivebar-robustness", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--maps", type=_maps, default=",".join((*MAP_BUILDERS, "sample")),
+                   help="comma-separated maps to run (default %(default)s)")
+    p.add_argument("--n", type=_count, default=9, help="cells per axis of each map (default %(default)s)")
+    p.add_argument("--samples", type=_count, default=48,
+                   help="plants in the random +-10 %% mismatch sample (default %(default)s)")
+    p.add_argument("--sample-vary", type=_vary, default=",".join(rb.SAMPLE_PARAMETERS),
+                   help="link parameters the random sample perturbs, comma-separated (default %(default)s)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the noise and the mismatch sample (default %(default)s)")
+    p.add_argument("--friction-plant", choices=rb.PLANTS, default="mujoco",
+                   help="plant of the friction map: mujoco simulates slip, pinocchio only flags it "
+                        "(default %(default)s)")
+    p.add_argument("--mu-min", type=float, default=0.1, help="lowest floor friction of the friction map (default %(default)s)")
+    p.add_argument("--latency-max-ms", type=float, default=20.0, help="largest latency, ms (default %(default)s)")
+    p.add_argument("--sigma-q-max-deg", type=float, default=0.5,
+                   help=f"largest angle noise sigma, deg; rate noise is {rb.NOISE_RATE_RATIO:g}/s times it "
+                        "(default %(default)s)")
+    p.add_argument("--workers", type=_count, default=os.cpu_count() or 1,
+                   help="local processes (ignored with --cluster) (default %(default)s)")
+    p.add_argument("--cluster", default=None,
+                   help="Dask scheduler address tcp://host:port; default %(default)s: a local process pool")
+    p.add_argument("--out", default="robustness", help="output directory for PNGs and CSVs (default %(default)s)")
+    p.add_argument("--no-progress", action="store_true", help="no tqdm progress bar (default %(default)s)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point; returns the exit code (2 on a bad flag or configuration)."""
+    args = build_parser().parse_args(argv)
+
+    def run() -> int:
+        for name in ("mu_min", "latency_max_ms", "sigma_q_max_deg"):
+            v = getattr(args, name)
+            if not (math.isfinite(v) and v >= 0):
+                raise ConfigError(f"--{name.replace('_', '-')}={v!r} must be a finite number >= 0")
+        if not 0 < args.mu_min <= 1.0:
+            raise ConfigError(f"--mu-min={args.mu_min!r} must be in (0, 1]")
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        builders = {
+            "kappa": lambda: rb.kappa_map(args.n),
+            "mismatch": lambda: rb.mismatch_map(args.n),
+            "sensing": lambda: rb.sensing_map(args.n, (0.0, args.latency_max_ms), (0.0, args.sigma_q_max_deg),
+                                              seed=args.seed),
+            "friction": lambda: rb.friction_map(args.n, (args.mu_min, 1.0), plant=args.friction_plant),
+        }
+        progress = not args.no_progress
+        where = args.cluster or f"local process pool ({args.workers} workers)"
+        with rb.open_executor(args.cluster, args.workers) as ex:
+            for name in args.maps:
+                t0 = time.perf_counter()
+                if name == "sample":
+                    specs = rb.mismatch_sample(args.samples, seed=args.seed, vary=tuple(args.sample_vary))
+                    results = rb.run_specs(specs, ex, progress, desc="sample")
+                    full = tuple(args.sample_vary) == rb.SAMPLE_PARAMETERS
+                    path = out / ("mismatch_sample.png" if full else f"mismatch_sample_{'_'.join(args.sample_vary)}.png")
+                    rb.plot_sample(specs, results, str(path), vary=tuple(args.sample_vary))
+                    frac = rb.success_fraction(results)
+                    counts = {o: sum(r.outcome == o for r in results) for o in rb.OUTCOMES}
+                    print(f"mismatch sample ({','.join(args.sample_vary)} per link): success fraction in the "
+                          f"+-{100 * rb.MISMATCH_BOX:.0f} % box around the paper's point: {frac:.3f} "
+                          f"({sum(r.success for r in results)}/{len(results)}; passed and landed, saturation "
+                          f"allowed: {rb.landed_fraction(results):.3f}); outcomes "
+                          f"{ {k: v for k, v in counts.items() if v} } ({time.perf_counter() - t0:.1f} s, {where}) "
+                          f"-> {path}")
+                    continue
+                m = rb.run_map(builders[name](), ex, progress)
+                rb.plot_map(m, str(out / f"{name}.png"))
+                rb.write_map_csv(m, str(out / f"{name}.csv"))
+                paper = [r for k, r in enumerate(m.results) if _is_paper(m, k)]
+                print(f"{name}: success {rb.success_fraction(m.results):.3f} of {len(m.results)} runs "
+                      f"(passed and landed, saturation allowed: {rb.landed_fraction(m.results):.3f})"
+                      f"{'' if not paper else f', paper point: {paper[0].outcome}'}"
+                      f" ({time.perf_counter() - t0:.1f} s, {where}) -> {out / (name + '.png')}")
+        return 0
+
+    return run_cli(run)
+
+
+def _is_paper(m: rb.MapSpec, idx: int) -> bool:
+    """Whether cell ``idx`` of the map is at the paper's point (if the grid contains it)."""
+    i, j = divmod(idx, len(m.x))
+    return math.isclose(m.x[j], m.paper[0], abs_tol=1e-9) and math.isclose(m.y[i], m.paper[1], abs_tol=1e-9)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
