@@ -56,6 +56,8 @@ controller:
     slope: 0.0                          # rad, floor slope of the model
     rate_hz: 500.0                      # Hz (holds 1000)
     steps: 1                            # rolling steps: 1 = HOLD after the first landing; N = carry on, N steps
+    plan_file: ""                       # "" or fivebar-plan's plans file: each planned case runs its plan
+    plan_mu: 0.6                        # the floor friction the plans must have been made for
     trigger: "timer"                    # timer: a cycle per rate_hz period (the robot); input: a cycle per
                                         # rolling_state (fivebar-trial --clock sim, lockstep)
     autostart: false                    # configure + activate at start; the tests and trials pass autostart:=true

@@ -57,6 +57,9 @@ MAX_INPUT_TIMEOUT = 10.0
 MAX_SLOPE = 1.5
 #: most rolling steps one sequence may roll (``steps``)
 MAX_STEPS = 1000
+#: the floor friction coefficient a plan must have been made for, unless ``plan_mu`` says otherwise
+#: (fivebar_ros.planner's default)
+DEFAULT_PLAN_MU = 0.6
 #: default torque limit per actuator (N m): the joints' effort limit in config/devices.yaml, so
 #: that the saturation the status reports is the one the driver would otherwise apply silently
 DEFAULT_TORQUE_LIMIT = (6.0, 6.0)
@@ -119,6 +122,14 @@ class ControllerSettings:
     slope: float = 0.0
     trigger: str = "timer"
     steps: int = 1
+    plan_file: str = ""
+    plan_mu: float = DEFAULT_PLAN_MU
+    #: case -> the plan's law settings (loaded from plan_file; cases without a feasible plan run ``control``)
+    plans: Mapping[str, ControlParams] = field(default_factory=dict, compare=False)
+
+    def control_for(self, case: str) -> ControlParams:
+        """The law's settings in ``case``: its stored plan, else the parameters' ``control``."""
+        return self.plans.get(case, self.control)
 
     @property
     def period(self) -> float:
@@ -167,11 +178,18 @@ def settings_from_values(values: Mapping[str, Any], cases: Mapping[str, Any] | l
     steps = values.get("steps", 1)
     if isinstance(steps, bool) or not isinstance(steps, int) or not 1 <= steps <= MAX_STEPS:
         raise ConfigError(f"steps={steps!r} must be an integer in [1, {MAX_STEPS}]")
+    plan_file = str(values.get("plan_file", ""))
+    plan_mu = _finite_in("plan_mu", values.get("plan_mu", DEFAULT_PLAN_MU), 0.0, 10.0, open_lo=True)
+    rate_hz = _finite_in("rate_hz", values["rate_hz"], 0.0, MAX_RATE_HZ, open_lo=True)
+    plans = load_plans(plan_file, cases, control, plan_mu, rate_hz) if plan_file else {}
     return ControllerSettings(
         trigger=trigger,
         steps=steps,
+        plan_file=plan_file,
+        plan_mu=plan_mu,
+        plans=plans,
         control=control,
-        rate_hz=_finite_in("rate_hz", values["rate_hz"], 0.0, MAX_RATE_HZ, open_lo=True),
+        rate_hz=rate_hz,
         input_timeout=_finite_in("input_timeout", values["input_timeout"], 0.0, MAX_INPUT_TIMEOUT, open_lo=True),
         contact_case=case,
         slope=_finite_in("slope", values["slope"], -MAX_SLOPE, MAX_SLOPE),
@@ -186,7 +204,30 @@ def settings_values(settings: ControllerSettings) -> dict[str, Any]:
             "cog_kp": c.cog_kp, "cog_kd": c.cog_kd, "cog_ref": c.cog_ref, "torque_limit": list(c.torque_limit),
             "cond_limit": c.cond_limit, "input_timeout": settings.input_timeout,
             "contact_case": settings.contact_case, "slope": settings.slope, "rate_hz": settings.rate_hz,
-            "trigger": settings.trigger, "steps": settings.steps}
+            "trigger": settings.trigger, "steps": settings.steps, "plan_file": settings.plan_file,
+            "plan_mu": settings.plan_mu}
+
+
+def load_plans(path: str, cases: Mapping[str, Any] | list[str], control: ControlParams, mu: float,
+               rate_hz: float) -> dict[str, ControlParams]:
+    """Every feasible plan of the plans file ``path`` (fivebar-plan's config/plans.yaml) for a known case,
+    validated now: each must have been made for this controller's torque limit, cond_limit and rate and
+    for a floor of friction ``mu`` (:func:`fivebar_ros.planner.load_plan` names the mismatch). Cases
+    stored as infeasible are left out (they run ``control``). Raises :class:`ConfigError`."""
+    from fivebar_ros.planner import Limits, load_plan, read_plans
+
+    lim = control.torque_limit
+    if lim[0] != lim[1]:
+        raise ConfigError(f"plan_file: plans are made for one torque limit; torque_limit={list(lim)!r} differs")
+    limits = Limits(mu=mu, torque_limit=float(lim[0]), cond_limit=float(control.cond_limit), rate_hz=rate_hz)
+    stored = read_plans(path)
+    out = {}
+    for case, entry in stored.items():
+        if case in cases and isinstance(entry, dict) and entry.get("feasible") is True:
+            out[case] = load_plan(path, case, limits)
+    if not out:
+        raise ConfigError(f"plan_file={path!r} holds no feasible plan for any contact case")
+    return out
 
 
 # -- input and output ------------------------------------------------------------------------------
@@ -473,7 +514,7 @@ class Supervisor:
         """The law of ``step_case``, then saturation and the final guard."""
         s = self._settings
         if self._law is None or self._law_case != step_case:
-            self._law = self._law_factory(self._models[step_case], s.control)
+            self._law = self._law_factory(self._models[step_case], s.control_for(step_case))
             self._law_case = step_case
         try:
             res = self._law.step((now_ns - self._epoch_ns) * 1e-9, inp.q, inp.qd)

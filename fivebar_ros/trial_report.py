@@ -22,6 +22,7 @@ import json
 import math
 from dataclasses import dataclass, fields
 from pathlib import Path
+from collections.abc import Callable
 from typing import Any, TypedDict
 
 import matplotlib
@@ -168,47 +169,48 @@ def _case_change(s: Series | None) -> float | None:
 
 def offline_reference(trial: dict[str, Any], duration: float | None = None):  # noqa: ANN201 - SimLog
     """The offline simulator run of the trial's settings (case, slope, initial state, control
-    parameters of the controller, its rate); None without the metadata."""
-    from fivebar_ros.control import ControlParams, SwitchingController
-    from fivebar_ros.dynamics import RobotModel
+    parameters of the controller or its plan, its rate); None without the metadata."""
+    from fivebar_ros.control import SwitchingController
     from fivebar_ros.simulator import RollingSimulator, SimConfig
 
     if not trial or "q0" not in trial:
         return None
-    ctrl = dict(trial.get("controller", {}))
-    names = {f.name for f in fields(ControlParams)}
-    kw: dict[str, Any] = {}
-    for k, v in ctrl.items():
-        if k in names:
-            kw[k] = tuple(v) if isinstance(v, list) else v
-    if kw.get("strategy") == "idle":
-        kw["strategy"] = "passive"
-    params = ControlParams(**kw).validate()
-    model = RobotModel.load().case_model(trial.get("case", "A"), float(trial.get("slope", 0.0)))
-    rate = float(ctrl.get("rate_hz", 500.0))
-    physics_dt = min(1e-3, 1.0 / rate)
-    dur = float(duration if duration is not None else trial.get("duration", 1.5))
-    sim = RollingSimulator(model, SwitchingController(model, params),
-                           SimConfig(rate_hz=rate, physics_dt=physics_dt, duration=dur))
+    params_for, robot_model, cfg = _offline_settings(trial)
+    if duration is not None:
+        cfg["duration"] = float(duration)
+    case = str(trial.get("case", "A"))
+    model = robot_model.case_model(case, float(trial.get("slope", 0.0)))
+    sim = RollingSimulator(model, SwitchingController(model, params_for(case)), SimConfig(**cfg))
     return sim.run(np.asarray(trial["q0"], dtype=float), np.asarray(trial["qd0"], dtype=float))
 
 
-def _offline_settings(trial: dict[str, Any]) -> tuple[Any, Any, SimConfigArgs]:
-    """(ControlParams, CaseModel, SimConfig keyword arguments) of the trial's settings."""
+def _offline_settings(trial: dict[str, Any]) -> tuple[Callable[[str], Any], Any, SimConfigArgs]:
+    """(case -> ControlParams, RobotModel, SimConfig keyword arguments) of the trial's settings.
+
+    The law's settings are the controller's parameters, or, for the cases its ``plan_file`` plans,
+    the plan's. The control rate is the controller's ``rate_hz`` on the wall clock, and the sensor
+    rate (one cycle per sample) on the sim clock; the physics step the mock driver's."""
     from fivebar_ros.control import ControlParams
     from fivebar_ros.dynamics import RobotModel
 
     ctrl = dict(trial.get("controller", {}))
+    mock = dict(trial.get("mock_driver", {}))
     names = {f.name for f in fields(ControlParams)}
     kw: dict[str, Any] = {k: (tuple(v) if isinstance(v, list) else v) for k, v in ctrl.items() if k in names}
     if kw.get("strategy") == "idle":
         kw["strategy"] = "passive"
     params = ControlParams(**kw).validate()
     model = RobotModel.load()
-    rate = float(ctrl.get("rate_hz", 500.0))
-    cfg: SimConfigArgs = {"rate_hz": rate, "physics_dt": min(1e-3, 1.0 / rate),
-                          "duration": float(trial.get("duration", 1.5))}
-    return params, model, cfg
+    rate = float(mock.get("publish_rate_hz", 500.0)) if trial.get("clock") == "sim" else float(ctrl.get("rate_hz", 500.0))
+    physics_dt = min(1.0 / float(mock.get("physics_rate_hz", 1000.0)), 1.0 / rate)
+    plans: dict[str, Any] = {}
+    if ctrl.get("plan_file"):
+        from fivebar_ros.supervisor import DEFAULT_PLAN_MU, load_plans
+
+        plans = load_plans(str(ctrl["plan_file"]), model.cases, params,
+                           float(ctrl.get("plan_mu", DEFAULT_PLAN_MU)), float(ctrl.get("rate_hz", rate)))
+    cfg: SimConfigArgs = {"rate_hz": rate, "physics_dt": physics_dt, "duration": float(trial.get("duration", 1.5))}
+    return (lambda case: plans.get(case, params)), model, cfg
 
 
 #: deg: a multi-step trial matches its offline multi-step run when phi_G stays within this of it in
@@ -224,9 +226,9 @@ def offline_steps(trial: dict[str, Any]):  # noqa: ANN201 - MultiStepResult
     steps = int(trial.get("controller", {}).get("steps", 1) or 1)
     if steps <= 1 or "q0" not in trial:
         return None
-    params, model, cfg = _offline_settings(trial)
+    params_for, model, cfg = _offline_settings(trial)
     return roll(model, str(trial.get("case", "A")), np.asarray(trial["q0"], dtype=float),
-                np.asarray(trial["qd0"], dtype=float), steps, SimConfig(**cfg), params_for=lambda _c: params,
+                np.asarray(trial["qd0"], dtype=float), steps, SimConfig(**cfg), params_for=params_for,
                 slope=float(trial.get("slope", 0.0)))
 
 

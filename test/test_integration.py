@@ -388,6 +388,21 @@ def test_multi_step_through_the_suite_matches_the_offline_run(tmp_path: Path) ->
     assert in_b and "hold" not in in_b[:20] and {"cog"} & set(in_b), set(in_b)
 
 
+def test_stored_plans_through_the_suite_match_the_offline_run(tmp_path: Path) -> None:
+    """``fivebar-trial --plan --steps 5`` (sim clock, 1 kHz): the controller loads config/plans.yaml (the
+    plan made offline is what runs), lands case A as planned and matches the offline multi-step run."""
+    cmd = [sys.executable, "-m", "fivebar_ros.cli.trial", "--clock", "sim", "--plan", "--steps", "5", "--duration",
+           "3", "--out", str(tmp_path), "--no-plots", "--quiet", "--domain-id", str(_domain())]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
+    assert res.returncode == 0, f"fivebar-trial failed:\n{res.stdout}\n{res.stderr}"
+    s = _summary(tmp_path)
+    assert s["reproduced"], s["reproduced_reason"]
+    assert s["passed_90"] and s["landing_time"] is not None
+    st = s["steps"]
+    assert st["matched"] and st["rows"][0]["offline_end"] == "landed", st
+    assert all(r["max_abs_deg"] < 0.5 for r in st["rows"]), st["rows"]
+
+
 #: deg, issue 13: the MuJoCo plant's phi_G against the pinned-pivot offline run up to the first event
 MUJOCO_PHI_G_TOL_DEG = 0.5
 

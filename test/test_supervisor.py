@@ -381,3 +381,32 @@ def test_steps_is_validated(model: RobotModel) -> None:
         with pytest.raises(ConfigError, match="steps"):
             settings_from_values({**values, "steps": bad}, model.cases)
     assert settings_from_values({**values, "steps": 5}, model.cases).steps == 5
+
+
+def test_a_plans_file_sets_the_law_of_each_planned_case(model: RobotModel, tmp_path: Any) -> None:
+    """``plan_file``: a case with a feasible plan runs the plan's law settings (validated on load for
+    this controller's limits); a case without one runs the parameters'."""
+    from fivebar_ros.planner import default_plans_path, load_plan, read_plans
+
+    path = default_plans_path()
+    stored = read_plans(path)
+    planned = sorted(c for c, e in stored.items() if e.get("feasible") is True)
+    unplanned = sorted(set(model.cases) - set(planned))
+    assert planned and unplanned
+    values = {**settings_values(ControllerSettings()), "plan_file": str(path), "rate_hz": 1000.0}
+    settings = settings_from_values(values, model.cases)
+    assert sorted(settings.plans) == planned
+    case = planned[0]
+    assert settings.control_for(case) == load_plan(path, case)
+    assert settings.control_for(unplanned[0]) == settings.control
+    sup = Supervisor(model, settings, epoch_ns=T0)
+    sup.cycle(T0, inp(T0, case))
+    assert sup.law is not None and sup.law.params == load_plan(path, case)
+    # validated on load: plans made for another rate, torque limit or floor are refused, naming it
+    for bad, text in (({"rate_hz": 500.0}, "rate_hz"), ({"torque_limit": [5.0, 5.0]}, "torque_limit"),
+                      ({"plan_mu": 1.0}, "mu"), ({"plan_file": str(tmp_path / "missing.yaml")}, "missing.yaml")):
+        with pytest.raises(ConfigError, match=text):
+            settings_from_values({**values, **bad}, model.cases)
+    (tmp_path / "none.yaml").write_text("version: 1\nplans: {}\n")
+    with pytest.raises(ConfigError, match="no feasible plan"):
+        settings_from_values({**values, "plan_file": str(tmp_path / "none.yaml")}, model.cases)

@@ -925,6 +925,14 @@ def trial_settings(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
         ov[NODE_ESTIMATOR]["contact_case"] = args.case
     if args.steps is not None:
         ov[NODE_CONTROLLER]["steps"] = int(args.steps)
+    if args.plan:
+        # the plans are made for a 1 kHz law: the controller at 1 kHz, and on the sim clock (one cycle
+        # per sample) the mock's sensors too
+        from fivebar_ros.planner import DEFAULT_RATE_HZ, default_plans_path
+
+        ov[NODE_CONTROLLER]["plan_file"] = str(Path(args.plans_file or default_plans_path()).resolve())
+        ov[NODE_CONTROLLER]["rate_hz"] = DEFAULT_RATE_HZ
+        ov[NODE_MOCK_DRIVER]["publish_rate_hz"] = DEFAULT_RATE_HZ
     if args.slope_deg is not None:
         ov[NODE_MOCK_DRIVER]["slope"] = math.radians(args.slope_deg)
         ov[NODE_CONTROLLER]["slope"] = math.radians(args.slope_deg)  # the law's model of the floor
@@ -951,6 +959,9 @@ def build_parser() -> argparse.ArgumentParser:
                "DDS stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST).")
     p.add_argument("--kappa", type=float, default=None, help="controller kappa (default: the params file's)")
     p.add_argument("--strategy", choices=STRATEGIES, default=None, help="controller strategy")
+    p.add_argument("--plan", action="store_true",
+                   help="run the stored plans (fivebar-plan): each planned case's law settings, at 1 kHz")
+    p.add_argument("--plans-file", default=None, help="with --plan: the plans file (default: config/plans.yaml)")
     p.add_argument("--steps", type=int, default=None,
                    help="rolling steps: the controller carries on after each landing, up to N (default: the "
                         "params file's, 1: HOLD after the first landing)")

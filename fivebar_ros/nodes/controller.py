@@ -118,6 +118,7 @@ from fivebar_ros.msg import ControllerStatus, RollingState
 from fivebar_ros.nodes.convert import rolling_state_to_input
 from fivebar_ros.supervisor import (
     DEFAULT_INPUT_TIMEOUT,
+    DEFAULT_PLAN_MU,
     DEFAULT_RATE_HZ,
     DEFAULT_TORQUE_LIMIT,
     MAX_INPUT_TIMEOUT,
@@ -216,6 +217,13 @@ PARAMETERS: dict[str, tuple[Any, dict[str, Any]]] = {
                                     "direction)")),
     "rate_hz": (DEFAULT_RATE_HZ, dict(type=_DOUBLE, **_frange(1.0, MAX_RATE_HZ),
                                       description="Hz, control rate (one step per timer period)")),
+    "plan_file": ("", dict(type=ParameterType.PARAMETER_STRING,
+                           description="'' or a plans file of fivebar-plan (config/plans.yaml): each case with a "
+                                       "feasible plan runs the plan's law settings instead of these parameters' "
+                                       "(validated on set: made for torque_limit, cond_limit, rate_hz, plan_mu)")),
+    "plan_mu": (DEFAULT_PLAN_MU, dict(type=_DOUBLE, **_frange(1e-3, 10.0),
+                                      description="dimensionless, the floor friction coefficient the plans must "
+                                                  "have been made for")),
     "steps": (1, dict(type=ParameterType.PARAMETER_INTEGER, **_irange(1, MAX_STEPS),
                       description="rolling steps to roll: 1 holds (zero torque) after the first landing until "
                                   "~/reset; N carries on in each new case's law after a landing, up to N steps")),
