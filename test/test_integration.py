@@ -235,7 +235,9 @@ def test_mock_driver_interface_parameters_commands_watchdog(tmp_path: Path, para
     ticks_ns = np.unique(np.round(js.stamp * NS).astype(np.int64))
     assert ticks_ns[0] == first[0]
     assert np.all(np.diff(ticks_ns) == round(PERIOD * NS))
-    assert np.array_equal(np.unique(np.round(imu.stamp * NS).astype(np.int64)), ticks_ns)
+    imu_ns = np.unique(np.round(imu.stamp * NS).astype(np.int64))
+    hi = min(imu_ns[-1], ticks_ns[-1])  # (the recording stops with the newest tick's messages in flight)
+    assert np.array_equal(imu_ns[imu_ns <= hi], ticks_ns[ticks_ns <= hi])
     # frozen at the Sec. 4.1 pose with zero rates; the gyro reads bias + noise
     assert np.all(gt["valid"]) and set(gt["contact_case"]) == {"A"}
     assert np.allclose(gt["phi"], math.radians(20.0)) and np.allclose(gt["theta"][0], mock_cfg["initial_theta"])
