@@ -21,10 +21,15 @@ from fivebar_ros.simulator import PAPER_Q0, PAPER_QD0, RollingSimulator, SimConf
 
 def build_parser() -> argparse.ArgumentParser:
     """The CLI's flags."""
-    p = argparse.ArgumentParser(prog="fivebar-sim", description=__doc__,
-                                formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--case", default="A", help="contact case (config/cases.yaml), default A")
-    p.add_argument("--strategy", default="switching", choices=("switching", "cog", "shape", "passive", "auto"))
+    p = argparse.ArgumentParser(prog="fivebar-sim",
+                                description="One offline rolling simulation (Sec. 4): the paper's switching "
+                                            "control on Pinocchio closed-chain dynamics, as CSV and/or a phi_G plot. "
+                                            "Defaults: Sec. 4.1 (case A, pentagon, phi 20 deg, 68 deg/s, kappa 0.8). "
+                                            "Angles on the command line in deg (flags say _deg); output SI.")
+    p.add_argument("--case", default="A", help="contact case (config/cases.yaml) (default %(default)s)")
+    p.add_argument("--strategy", default="switching", choices=("switching", "cog", "shape", "passive", "auto"),
+                   help="switching: COG then shape mode (Sec. 3.4); cog / shape: one mode; passive: no torque; "
+                        "auto: kappa from the energy margin (default %(default)s)")
     p.add_argument("--kappa", type=finite_float, default=0.8, help="Eq. (17) gain (default 0.8)")
     p.add_argument("--rate", type=positive_float, default=500.0, help="control rate, Hz (default 500)")
     p.add_argument("--duration", type=positive_float, default=1.5, help="s (default 1.5)")
