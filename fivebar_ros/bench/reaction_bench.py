@@ -75,12 +75,13 @@ def driver_watchdog(repeats: int) -> list[float]:
     thread.start()
     delays: list[float] = []
     names = ["left_motor_joint", "right_motor_joint"]
+    devices = [d.name for d in emu.table.devices.values() if d.is_actuator]
     try:
         node.trigger_configure()
         node.trigger_activate()
         time.sleep(0.5)
         for _ in range(repeats):
-            t_start = time.time()
+            t_start = time.monotonic()  # (the emulator's event times are monotonic)
             end = time.monotonic() + 0.2
             while time.monotonic() < end:
                 m = JointState()
@@ -89,8 +90,8 @@ def driver_watchdog(repeats: int) -> list[float]:
                 pub.publish(m)
                 time.sleep(0.002)
             time.sleep(0.1)
-            for name in names:
-                torques = emu.events(name, kinds=("torque",), since=t_start)
+            for device in devices:
+                torques = emu.events(device, kinds=("torque",), since=t_start)
                 nonzero = [e for e in torques if abs(e.value) > 1.0]
                 if not nonzero:
                     continue
