@@ -28,6 +28,10 @@ import numpy as np
 from fivebar_ros import kinematics as kin
 from fivebar_ros.dynamics import CaseModel, RobotModel
 from fivebar_ros.errors import InputError, ModelError
+# (imported here, not at the first landing: the mock driver's real-time clock thread steps the plant,
+# and importing scipy.optimize there stalled it for ~0.24 s)
+from fivebar_ros.impact import impact_map
+from fivebar_ros.multistep import locate_contact
 from fivebar_ros.simulator import PAPER_Q0, PAPER_QD0, RollingSimulator, SimConfig
 
 
@@ -132,9 +136,6 @@ class RollingPlant:
     def _land(self, q: np.ndarray, qd: np.ndarray, tau_model: np.ndarray, h: float) -> float:
         """The landing inside the step of ``h`` s from (q, qd): the impact map at the contact instant;
         the plant goes on in the next case. Returns the contact time after the step's start (s)."""
-        from fivebar_ros.impact import impact_map
-        from fivebar_ros.multistep import locate_contact
-
         t_contact, qc, qdc = locate_contact(self._sim, q, qd, tau_model, h)
         try:
             res = impact_map(self.robot_model, self.case.name, qc, qdc, self.slope)

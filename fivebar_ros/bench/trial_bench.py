@@ -74,20 +74,24 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory(prefix="fivebar_trial_bench_") as tmp:
         for clock in clocks:
             for kappa in kappas:
-                ok, reasons, walls, health = 0, [], [], []
+                ok, same, reasons, walls, health = 0, 0, [], [], []
                 for i in range(args.trials):
                     domain = 1 + domain % 100
                     t0 = time.monotonic()
                     s = one_trial(Path(tmp) / f"{clock}_{kappa:g}_{i}", kappa, clock, domain)
                     walls.append(time.monotonic() - t0)
                     ok += bool(s.get("reproduced"))
+                    o = s.get("offline") or {}
+                    same += bool(o) and "error" not in o and bool(s.get("passed_90")) == bool(o.get("offline_passed_90")) \
+                        and s.get("end_event") == o.get("offline_end")
                     if not s.get("reproduced"):
                         reasons.append(s.get("reproduced_reason", "?"))
                     if "loop" in s:
                         health.append(s["loop"])
                     print(f"  {clock} kappa {kappa:g} #{i + 1}: {'REPRODUCED' if s.get('reproduced') else 'NOT'}"
                           f" ({s.get('reproduced_reason', '')}), {walls[-1]:.1f} s", flush=True)
-                line = (f"{clock:4} clock, kappa {kappa:g}: {ok} of {args.trials} reproduced; "
+                line = (f"{clock:4} clock, kappa {kappa:g}: {ok} of {args.trials} reproduced, {same} of {args.trials} "
+                        "with the offline outcome (passed 90 deg, end event); "
                         f"{np.median(walls):.1f} s wall per trial (median)")
                 if health:
                     gap = max(h["command_gap_max_s"] for h in health)
