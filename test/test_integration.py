@@ -553,8 +553,15 @@ def test_parameters_mid_trial_and_controller_killed(tmp_path: Path, file_params:
     # applied torque is measured one sample later), then applies zero
     timeout_ns = round(file_params["mock_driver"]["command_timeout"] * NS)
     cmd_ns = np.round(cmd.stamp * NS).astype(np.int64)
-    t_last = int(cmd_ns[-1])
-    held = np.clip(np.asarray(cmd["effort"])[-1], -6.0, 6.0)
+    # the last command the mock applied: the sample after its tick shows it (a SIGKILL mid-publish can
+    # deliver the very last command to this recorder and not to the mock, whose tick then times out)
+    cmd_eff = np.clip(np.asarray(cmd["effort"]), -6.0, 6.0)
+    sample = dict(zip(t.tolist(), eff, strict=True))
+    applied = [k for k, c in enumerate(cmd_ns.tolist())
+               if c + period_ns in sample and np.array_equal(sample[c + period_ns], cmd_eff[k])]
+    assert applied and applied[-1] >= len(cmd_ns) - 2, (applied[-3:], len(cmd_ns))
+    t_last = int(cmd_ns[applied[-1]])
+    held = cmd_eff[applied[-1]]
     assert np.any(held != 0.0), "the controller was commanding zero torque when it was killed"
     window = (t > t_last) & (t <= t_last + timeout_ns + period_ns)
     assert window.sum() == timeout_ns // period_ns + 1 and np.array_equal(eff[window], np.tile(held, (window.sum(), 1)))

@@ -30,7 +30,7 @@ from fivebar_ros.bench.sleeper import Sleeper
 def one_trial(out: Path, kappa: float, clock: str, domain_id: int, duration: float = 1.5) -> dict[str, Any]:
     """One trial as ``fivebar-trial --clock CLOCK --kappa K`` runs it; returns its summary (or an error)."""
     from fivebar_ros.cli.trial import Trial
-    from fivebar_ros.topics import NODE_CONTROLLER, NODE_MOCK_DRIVER
+    from fivebar_ros.topics import NODE_CONTROLLER
     from fivebar_ros.trial_report import report
 
     tr = Trial(out, overrides={NODE_CONTROLLER: {"kappa": kappa}}, domain_id=domain_id, quiet=True, clock=clock)
@@ -38,12 +38,7 @@ def one_trial(out: Path, kappa: float, clock: str, domain_id: int, duration: flo
     try:
         tr.start()
         tr.bring_up(60.0)
-        mock = tr.meta.get(NODE_MOCK_DRIVER, {})
-        ctrl = tr.meta.get("controller", {})
-        tr.meta.update({"kappa": ctrl.get("kappa"), "strategy": ctrl.get("strategy"), "duration": duration,
-                        "case": mock.get("contact_case", "A"), "slope": mock.get("slope", 0.0),
-                        "q0": [*mock.get("initial_theta", []), mock.get("initial_phi")],
-                        "qd0": [*mock.get("initial_theta_dot", [0.0] * 4), mock.get("initial_phi_dot")]})
+        tr.note_settings(duration)
         tr.go()
         tr.meta["end"] = tr.run_for(duration)
     except (RuntimeError, TimeoutError) as exc:

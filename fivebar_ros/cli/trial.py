@@ -779,6 +779,19 @@ class Trial:
             parts.append(f"mode {st.mode_name} tau ({tau}) N m" + (f" {st.fault_text}" if st.fault_text else ""))
         return " | ".join(parts)
 
+    def note_settings(self, duration: float, case: str = "A") -> None:
+        """Put the trial's settings into the bag's metadata (after :meth:`bring_up`, which read the
+        nodes' parameters): gain, strategy, duration, case, slope and the initial state, what the
+        report's offline reference run needs."""
+        mock = self.meta.get(self.driver_name, {}) if not self.robot else {}
+        ctrl = self.meta.get("controller", {})
+        self.meta.update({"kappa": ctrl.get("kappa"), "strategy": ctrl.get("strategy"), "duration": duration,
+                          "case": mock.get("contact_case", case), "slope": mock.get("slope", 0.0),
+                          "slope_deg": math.degrees(mock.get("slope", 0.0))})
+        if mock:
+            self.meta["q0"] = [*mock.get("initial_theta", []), mock.get("initial_phi")]
+            self.meta["qd0"] = [*mock.get("initial_theta_dot", [0.0] * 4), mock.get("initial_phi_dot")]
+
     def sim_time(self) -> float:
         """Sim clock: simulated seconds since the release (from the newest ground truth), or 0."""
         rec = self.recorder
@@ -1009,15 +1022,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         trial.start()
         trial.bring_up(args.ready_timeout)
-        mock = trial.meta.get(NODE_MOCK_DRIVER, {})
-        ctrl = trial.meta.get("controller", {})
-        trial.meta.update({
-            "kappa": ctrl.get("kappa"), "strategy": ctrl.get("strategy"), "duration": args.duration,
-            "case": mock.get("contact_case", args.case or "A"), "slope": mock.get("slope", 0.0),
-            "slope_deg": math.degrees(mock.get("slope", 0.0))})
-        if mock:
-            trial.meta["q0"] = [*mock.get("initial_theta", []), mock.get("initial_phi")]
-            trial.meta["qd0"] = [*mock.get("initial_theta_dot", [0.0] * 4), mock.get("initial_phi_dot")]
+        trial.note_settings(args.duration, args.case or "A")
         trial.go()
         end = trial.run_for(args.duration)
         trial.meta["end"] = end
