@@ -90,7 +90,9 @@ class RunSpec:
     ``link_scales``: per loop link (``RobotParams.loop_links`` order) the factors on (mass, inertia,
     length) of the *plant*; the COG distance scales with the length; ``()`` is the nominal plant.
     ``latency`` s, ``sigma_q`` rad, ``sigma_qd`` rad/s, ``phi_dot0`` rad/s, ``rate_hz`` Hz,
-    ``duration`` s. ``seed`` drives the noise only.
+    ``duration`` s. ``seed`` drives the noise only. ``case``: the contact case of the run (Sec. 4.1's
+    start in its model labels); ``plan``: the law is that case's stored plan (fivebar-plan's
+    config/plans.yaml, run at its own rate) instead of the paper's law with ``kappa``.
     """
 
     kappa: float = PAPER_KAPPA
@@ -104,6 +106,8 @@ class RunSpec:
     seed: int = 0
     rate_hz: float = 500.0
     duration: float = 1.5
+    case: str = CASE
+    plan: bool = False
 
     def validate(self) -> RunSpec:
         """Return self or raise :class:`ConfigError` naming the bad value."""
@@ -231,12 +235,21 @@ def run_one(spec: RunSpec) -> RunResult:
                          f"{type(exc).__name__}: {exc}")
 
 
+def law_params(spec: RunSpec) -> ControlParams:
+    """The controller settings of a run: the case's stored plan, or the paper's law with ``kappa``."""
+    if not spec.plan:
+        return ControlParams(kappa=spec.kappa)
+    from fivebar_ros.planner import load_plan
+
+    return load_plan(None, spec.case)
+
+
 def _run_pinned(spec: RunSpec) -> RunResult:
     """The pinned-pivot plant of :class:`RollingSimulator` (its integrator, projection and events)
     under a controller with the nominal model, fed the (delayed, noisy) plant state."""
-    ctrl_cm = nominal_model().case_model(CASE)
-    plant_cm = plant_model(spec.link_scales).case_model(CASE)
-    params = ControlParams(kappa=spec.kappa)
+    ctrl_cm = nominal_model().case_model(spec.case)
+    plant_cm = plant_model(spec.link_scales).case_model(spec.case)
+    params = law_params(spec)
     ctrl = SwitchingController(ctrl_cm, params)
     sim = RollingSimulator(plant_cm, None, SimConfig(rate_hz=spec.rate_hz, duration=spec.duration, mu=spec.mu))
     cfg = sim.config
@@ -309,10 +322,10 @@ def _run_mujoco(spec: RunSpec) -> RunResult:
     from fivebar_ros.mujoco_plant import MujocoPlant, run_plant
 
     rm = plant_model(spec.link_scales)
-    ctrl_cm = nominal_model().case_model(CASE)
-    params = ControlParams(kappa=spec.kappa)
-    q0, qd0 = _initial_state(spec, rm.case_model(CASE).lengths)
-    plant = MujocoPlant(rm, CASE, q0=q0, qd0=qd0, params=MujocoParams(mu=spec.mu))
+    ctrl_cm = nominal_model().case_model(spec.case)
+    params = law_params(spec)
+    q0, qd0 = _initial_state(spec, rm.case_model(spec.case).lengths)
+    plant = MujocoPlant(rm, spec.case, q0=q0, qd0=qd0, params=MujocoParams(mu=spec.mu))
     log = run_plant(plant, SwitchingController(ctrl_cm, params), spec.rate_hz, spec.duration)
     end_event = "duration"
     for _, ev in log.contact_events:
@@ -406,10 +419,11 @@ SAMPLE_PARAMETERS = ("mass", "inertia", "length")
 
 
 def mismatch_sample(n: int = 64, box: float = MISMATCH_BOX, seed: int = 0,
-                    vary: tuple[str, ...] = SAMPLE_PARAMETERS) -> tuple[RunSpec, ...]:
+                    vary: tuple[str, ...] = SAMPLE_PARAMETERS, base: RunSpec | None = None) -> tuple[RunSpec, ...]:
     """``n`` plants with each link's parameters in ``vary`` (of mass, inertia, length) drawn
     uniformly in [1 - box, 1 + box] (independently per link; seeded), the others nominal, at the
-    paper's point. The draw is the same whatever ``vary`` is, so samples differ only in what varies."""
+    paper's point (or ``base``'s settings, e.g. a stored plan). The draw is the same whatever ``vary``
+    is, so samples differ only in what varies."""
     if n < 1:
         raise ConfigError(f"n={n!r} must be >= 1")
     bad = [v for v in vary if v not in SAMPLE_PARAMETERS]
@@ -420,7 +434,8 @@ def mismatch_sample(n: int = 64, box: float = MISMATCH_BOX, seed: int = 0,
     for k, name in enumerate(SAMPLE_PARAMETERS):
         if name not in vary:
             f[:, :, k] = 1.0
-    return tuple(RunSpec(link_scales=tuple((float(a), float(b), float(c)) for a, b, c in run)) for run in f)
+    base = base if base is not None else RunSpec()
+    return tuple(replace(base, link_scales=tuple((float(a), float(b), float(c)) for a, b, c in run)) for run in f)
 
 
 @contextmanager

@@ -53,6 +53,12 @@ def _count(text: str) -> int:
     return v
 
 
+#: the stored plans' simulation (fivebar_ros.planner's defaults): 1 kHz, mu 0.6, 3 s
+PLAN_RATE_HZ = 1000.0
+PLAN_MU = 0.6
+PLAN_DURATION = 3.0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The CLI's flags."""
     p = argparse.ArgumentParser(prog="fivebar-robustness", description=__doc__,
@@ -64,6 +70,9 @@ def build_parser() -> argparse.ArgumentParser:
                    help="plants in the random +-10 %% mismatch sample (default %(default)s)")
     p.add_argument("--sample-vary", type=_vary, default=",".join(rb.SAMPLE_PARAMETERS),
                    help="link parameters the random sample perturbs, comma-separated (default %(default)s)")
+    p.add_argument("--plan-cases", default="",
+                   help="also the +-10 %% mismatch sample around the stored plans of these cases, comma-separated "
+                        "(e.g. A,B,C,D; fivebar-plan's config/plans.yaml, at 1 kHz; default none)")
     p.add_argument("--seed", type=int, default=0, help="seed of the noise and the mismatch sample (default %(default)s)")
     p.add_argument("--friction-plant", choices=rb.PLANTS, default="mujoco",
                    help="plant of the friction map: mujoco simulates slip, pinocchio only flags it "
@@ -130,6 +139,17 @@ def main(argv: list[str] | None = None) -> int:
                       f"(passed and landed, saturation allowed: {rb.landed_fraction(m.results):.3f})"
                       f"{'' if not paper else f', paper point: {paper[0].outcome}'}"
                       f" ({time.perf_counter() - t0:.1f} s, {where}) -> {out / (name + '.png')}")
+            for case in [c.strip() for c in args.plan_cases.split(",") if c.strip()]:
+                # the margin around a plan: the same seeded +-10 % plants, the plan's law at its rate
+                base = rb.RunSpec(case=case, plan=True, rate_hz=PLAN_RATE_HZ, mu=PLAN_MU, duration=PLAN_DURATION)
+                specs = rb.mismatch_sample(args.samples, seed=args.seed, vary=tuple(args.sample_vary), base=base)
+                results = rb.run_specs(specs, ex, progress, desc=f"plan {case}")
+                path = out / f"plan_{case}_sample.png"
+                rb.plot_sample(specs, results, str(path), vary=tuple(args.sample_vary))
+                counts = {o: sum(r.outcome == o for r in results) for o in rb.OUTCOMES}
+                print(f"plan of case {case}: success fraction in the +-{100 * rb.MISMATCH_BOX:.0f} % box: "
+                      f"{rb.success_fraction(results):.3f} ({sum(r.success for r in results)}/{len(results)}); "
+                      f"outcomes { {k: v for k, v in counts.items() if v} } -> {path}")
         return 0
 
     return run_cli(run)
