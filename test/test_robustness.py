@@ -107,3 +107,15 @@ def test_process_pool_and_dask_cluster_agree() -> None:
         with rb.open_executor(cluster.scheduler_address) as ex:
             remote = rb.run_specs(specs, ex, progress=False)
     assert remote == local  # bitwise: the same pure function of the same specs and seeds
+
+
+def test_a_run_around_a_stored_plan() -> None:
+    """``plan=True``: the case's stored plan is the law (nominal plant: it succeeds, as the planner
+    found), and a mismatch sample keeps the base run's settings."""
+    base = rb.RunSpec(case="A", plan=True, rate_hz=1000.0, mu=0.6, duration=3.0)
+    from fivebar_ros.planner import load_plan
+
+    assert rb.law_params(base) == load_plan(None, "A")
+    assert rb.run_one(base).outcome == "success"
+    specs = rb.mismatch_sample(3, base=base)
+    assert all(s.plan and s.case == "A" and s.rate_hz == 1000.0 and s.link_scales for s in specs)
