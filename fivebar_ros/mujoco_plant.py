@@ -50,7 +50,7 @@ from fivebar_ros.mujoco_model import (
     generate_mjcf,
     gravity_vector,
 )
-from fivebar_ros.plant import Sensors
+from fivebar_ros.plant import Sensors, sensor_view
 from fivebar_ros.simulator import PAPER_Q0, PAPER_QD0, RollingSimulator, SimConfig, SimLog
 
 try:  # an optional dependency of the core: only this module and mujoco_model.compile_model need it
@@ -360,10 +360,7 @@ class MujocoPlant:
     def sensors(self) -> Sensors:
         """The four encoders and the gyro as the robot measures them (noise-free; add noise outside)."""
         x, xd = self.physical()
-        robot = self.robot_model.robot
-        effort = np.array([self.torque[list(robot.actuated_joints).index(j)] if j in robot.actuated_joints else 0.0
-                           for j in robot.encoder_joints])
-        return Sensors(tuple(robot.encoder_joints), x[:4].copy(), xd[:4].copy(), effort, float(xd[4]), float(x[4]))
+        return sensor_view(self.robot_model, x, xd, self.torque)
 
     def _com(self) -> tuple[np.ndarray, np.ndarray]:
         """World centre of mass (x, z) and its velocity (m, m/s)."""

@@ -47,6 +47,16 @@ class Sensors:
     base_angle: float
 
 
+def sensor_view(robot_model: RobotModel, x: np.ndarray, xd: np.ndarray, torque: np.ndarray) -> Sensors:
+    """What the sensors see of the physical state (x, xd: the encoder joints then the base_link angle,
+    rad, rad/s, front view) under the actuators' ``torque`` (N m): the four encoders, their rates and
+    measured efforts (the actuators' torques on their joints, 0 on the passive ones), the gyro rate."""
+    robot = robot_model.robot
+    actuated = list(robot.actuated_joints)
+    effort = np.array([torque[actuated.index(j)] if j in actuated else 0.0 for j in robot.encoder_joints])
+    return Sensors(tuple(robot.encoder_joints), x[:4].copy(), xd[:4].copy(), effort, float(xd[4]), float(x[4]))
+
+
 #: s, a remainder of a physics step after a landing shorter than this is not integrated (round-off)
 MIN_REMAINDER = 1e-9
 
@@ -169,11 +179,7 @@ class RollingPlant:
     def sensors(self) -> Sensors:
         """The four encoders and the gyro as the robot measures them (noise-free; add noise outside)."""
         x, xd = self.physical()
-        robot = self.robot_model.robot
-        # measured effort: the actuators' torques on their joints, 0 on the passive ones
-        effort = np.array([self.torque[list(robot.actuated_joints).index(j)] if j in robot.actuated_joints else 0.0
-                           for j in robot.encoder_joints])
-        return Sensors(tuple(robot.encoder_joints), x[:4].copy(), xd[:4].copy(), effort, float(xd[4]), float(x[4]))
+        return sensor_view(self.robot_model, x, xd, self.torque)
 
     def ground_truth(self) -> dict[str, object]:
         """Model-label truth: case, q, qd, phi_G and its rate, COG and its rate (floor frame)."""
