@@ -510,19 +510,23 @@ class MockDriverNode(LifecycleNode):
                 # always give up the GIL (the executor thread takes the commands); never busy-run
                 time.sleep(max(0.0, min(next_p, next_o) - time.perf_counter()))
             except Exception as err:  # noqa: BLE001 - the context goes away on shutdown
-                if not rclpy.ok() or self._clock_stop.is_set():
-                    return
-                self.fault = f"clock loop: {type(err).__name__}: {err}"
-                self.get_logger().error(self.fault)
+                self._loop_failed("clock loop", err)
                 return
+
+    def _loop_failed(self, where: str, err: Exception) -> None:
+        """A clock thread's loop ended on ``err``: a fault, unless the node is shutting down."""
+        if not rclpy.ok() or self._clock_stop.is_set():
+            return
+        self.fault = f"{where}: {type(err).__name__}: {err}"
+        self.get_logger().error(self.fault)
 
     # -- lockstep (simulated time) ------------------------------------------------------------
     def _lockstep_loop(self) -> None:
         """Ticks of simulated time, one publish period each, in lockstep with the command chain.
 
-        A tick at simulated time t: publish ``/clock`` = t, release the plant if due, publish the
-        sensors stamped t, then wait for the ``effort_command`` stamped t (the controller's answer to
-        this sample through the estimator). Until the first tick is answered the tick's sample is
+        A tick at simulated time t: publish ``/clock`` = t and the sensors stamped t, then wait for
+        the ``effort_command`` stamped t (the controller's answer to this sample through the
+        estimator); a due release happens half a tick later (see :meth:`_lockstep_tick`). Until the first tick is answered the tick's sample is
         re-sent (the same messages: re-measuring would draw new noise) every ``lockstep_timeout``
         and time does not advance; afterwards a tick unanswered for ``lockstep_timeout`` of wall time
         advances with what the watchdog allows (counted, WARN). Then the plant steps one period with
@@ -535,10 +539,7 @@ class MockDriverNode(LifecycleNode):
             try:
                 self._lockstep_tick(period_ns)
             except Exception as err:  # noqa: BLE001 - the context goes away on shutdown
-                if not rclpy.ok() or self._clock_stop.is_set():
-                    return
-                self.fault = f"lockstep loop: {type(err).__name__}: {err}"
-                self.get_logger().error(self.fault)
+                self._loop_failed("lockstep loop", err)
                 return
 
     def _lockstep_tick(self, period_ns: int) -> None:
