@@ -1,6 +1,6 @@
 # The ten contact cases: the robot rests on one of its five links (floor_link) and rolls over one of
 # that link's two ends (pivot_joint). The model labels of the paper (theta1..theta4, phi; links 1..5)
-# follow from the pair (fivebar_ros.cases): link 3 is the floor link, theta2 the pivot, chain A
+# follow from the pair (fivebar_ros.model.cases): link 3 is the floor link, theta2 the pivot, chain A
 # (link 2, theta1, link 1) starts at the pivot, chain B (theta3, link 4, theta4, link 5) at the far
 # end of link 3, and the coupling between link 1 and link 5 is the model's passive theta5.
 # `arrangement` is the paper's Fig. 4 label, i.e. which model joints are actuated:

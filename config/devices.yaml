@@ -1,5 +1,5 @@
 # Device table of the fivebar CAN bus (issue 5). Loaded and validated by
-# fivebar_ros/can_protocol/devices.py; every error names the key and the bad value.
+# fivebar_ros/can/devices.py; every error names the key and the bad value.
 #
 # Conventions (device = what goes over the bus, joint = the physical joint of docs/architecture.md):
 #   joint position = direction * device position / gear_ratio + offset        [rad]

@@ -1,7 +1,7 @@
 # MIT mini-cheetah protocol ranges per actuator model (T-Motor AK / CubeMars).
 #
 # The MIT protocol scales every quantity linearly into an unsigned integer over [min, max]
-# (16 bits position, 12 bits velocity, kp, kd, torque; fivebar_ros/can_protocol/mit.py), so host and
+# (16 bits position, 12 bits velocity, kp, kd, torque; fivebar_ros/can/mit.py), so host and
 # firmware must use the SAME ranges or every value is silently wrong. The ranges are set in the
 # actuator firmware and have changed between firmware versions: check yours (the CubeMars/T-Motor
 # manual of your firmware, or R-Link / the upper-computer tool) before using a model here.

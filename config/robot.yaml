@@ -7,7 +7,7 @@
 #   - inertia (Table 1's I_i) is about the link's own centre of mass, axis normal to the plane.
 #   - Links 2 and 4 carry the motors at their far ends (1.37 kg, l_c = 0.175 m).
 # paper_label is the link number of Table 1 (= the model label in contact case A).
-# config/fivebar.urdf is generated from this file: python -m fivebar_ros.urdf > config/fivebar.urdf
+# config/fivebar.urdf is generated from this file: python -m fivebar_ros.model.urdf > config/fivebar.urdf
 gravity: 9.81          # m/s^2
 links:
   base_link:           {paper_label: 3, length: 0.25, mass: 0.94, com_from: left_base_joint,   com_distance: 0.125, inertia: 1.8e-2}

@@ -1,5 +1,5 @@
 """The command gate and watchdog of a torque driver: one implementation, ROS-free, for the CAN driver
-(:class:`fivebar_ros.driver_core.DriverCore`) and the simulated robot (the mock driver).
+(:class:`fivebar_ros.can.driver_core.DriverCore`) and the simulated robot (the mock driver).
 
 An effort command (joint names, efforts in N m, its header stamp, and the receiver's time, integer
 ns of one clock) is accepted or rejected whole, in this order, each reason counted under one name:

@@ -63,7 +63,7 @@ python - <<'EOF' || fail "the core does not import without ROS"
 import sys
 
 import fivebar_ros
-import fivebar_ros.robot  # noqa: F401
+import fivebar_ros.model.robot  # noqa: F401
 from fivebar_ros import config_dir
 
 assert "rclpy" not in sys.modules, "importing the core imported rclpy"

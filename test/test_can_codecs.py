@@ -10,9 +10,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from fivebar_ros.can_protocol import docgen, mit
-from fivebar_ros.can_protocol.bus_budget import bus_load, frame_bits, FrameRate
-from fivebar_ros.can_protocol.dbc_codec import (
+from fivebar_ros.can import docgen, mit
+from fivebar_ros.can.bus_budget import bus_load, frame_bits, FrameRate
+from fivebar_ros.can.dbc_codec import (
     ERROR_FLAG_SIGNALS,
     KINDS,
     ControlCommand,
@@ -114,7 +114,7 @@ def test_dbc_cycle_times() -> None:
 
 def test_docs_are_generated_from_the_dbc() -> None:
     committed = (REPO / "docs" / "can_protocol.md").read_text()
-    assert committed == docgen.render(), "regenerate: python -m fivebar_ros.can_protocol.docgen > docs/can_protocol.md"
+    assert committed == docgen.render(), "regenerate: python -m fivebar_ros.can.docgen > docs/can_protocol.md"
 
 
 # --- DBC round trips ---------------------------------------------------------------------------

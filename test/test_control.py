@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from fivebar_ros import kinematics as kin
-from fivebar_ros.control import (PAPER_SHAPE, ControlParams, ModeMatrices, SwitchingController,
+from fivebar_ros.model import kinematics as kin
+from fivebar_ros.control.law import (PAPER_SHAPE, ControlParams, ModeMatrices, SwitchingController,
                                  condition_numbers, saturate)
-from fivebar_ros.dynamics import RobotModel
+from fivebar_ros.model.dynamics import RobotModel
 from fivebar_ros.errors import ConfigError, InputError
 
 Q0 = np.array([*PAPER_SHAPE, math.radians(20.0)])
@@ -155,7 +155,7 @@ def test_nan_state_raises(model: RobotModel) -> None:
 
 
 def test_singular_fallback_is_continuous_at_the_limit_and_bounded() -> None:
-    from fivebar_ros.control import _clamped_solve
+    from fivebar_ros.control.law import _clamped_solve
 
     rng = np.random.default_rng(9)
     U, _ = np.linalg.qr(rng.standard_normal((8, 8)))

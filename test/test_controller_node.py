@@ -61,7 +61,7 @@ from fivebar_ros.msg import RollingState  # noqa: E402
 from fivebar_ros.msg import ControllerStatus as CS  # noqa: E402
 from fivebar_ros.nodes.controller import PARAMETERS, ControllerNode, settings_from_values  # noqa: E402
 from fivebar_ros.nodes.convert import stamp_ns  # noqa: E402
-from fivebar_ros.supervisor import ControllerSettings, Fault, Mode  # noqa: E402
+from fivebar_ros.control.supervisor import ControllerSettings, Fault, Mode  # noqa: E402
 
 NANO = 1_000_000_000
 RATE = 200.0  # Hz in the timing tests: a 5 ms period leaves room for a loaded machine

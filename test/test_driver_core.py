@@ -14,8 +14,8 @@ import yaml
 from hypothesis import given
 from hypothesis import strategies as st
 
-from fivebar_ros.can_protocol import mit
-from fivebar_ros.can_protocol.dbc_codec import (
+from fivebar_ros.can import mit
+from fivebar_ros.can.dbc_codec import (
     ControlCommand,
     ControlFrame,
     DbcCodec,
@@ -27,7 +27,7 @@ from fivebar_ros.can_protocol.dbc_codec import (
     TorqueCommand,
     TorqueMode,
 )
-from fivebar_ros.can_protocol.devices import (
+from fivebar_ros.can.devices import (
     Device,
     DeviceKind,
     DeviceTable,
@@ -36,7 +36,7 @@ from fivebar_ros.can_protocol.devices import (
     load_device_table,
     parse_device_table,
 )
-from fivebar_ros.driver_core import (
+from fivebar_ros.can.driver_core import (
     CAN_ERR_BUSOFF,
     CAN_ERR_CRTL,
     CAN_ERR_CRTL_TX_PASSIVE,
@@ -50,7 +50,7 @@ from fivebar_ros.driver_core import (
     DriverCore,
 )
 from fivebar_ros.errors import DeviceConfigError
-from fivebar_ros.robot import RobotParams
+from fivebar_ros.model.robot import RobotParams
 
 REPO = Path(__file__).resolve().parents[1]
 CODEC = DbcCodec.load()

@@ -1,7 +1,7 @@
 """The real driver node against the CAN-side robot emulator (issue 5).
 
 Each test runs :class:`fivebar_ros.nodes.driver.DriverNode` in this process against a
-:class:`fivebar_ros.emulator.RobotEmulator` on a python-can ``virtual`` bus with a channel name of
+:class:`fivebar_ros.sim.emulator.RobotEmulator` on a python-can ``virtual`` bus with a channel name of
 its own, and a probe node (subscriptions, command publisher, service clients) in a namespace of its
 own; DDS stays on localhost with the run's domain id (test/conftest.py). The SIGINT/SIGTERM tests
 run the *installed* executable (lib/fivebar_ros/driver) in a child process together with the
@@ -40,8 +40,8 @@ from rclpy.parameter import Parameter  # noqa: E402
 from sensor_msgs.msg import Imu, JointState  # noqa: E402
 from std_srvs.srv import Trigger  # noqa: E402
 
-from fivebar_ros.can_protocol import mit  # noqa: E402
-from fivebar_ros.can_protocol.dbc_codec import (  # noqa: E402
+from fivebar_ros.can import mit  # noqa: E402
+from fivebar_ros.can.dbc_codec import (  # noqa: E402
     ControlCommand,
     ControlFrame,
     DbcCodec,
@@ -49,8 +49,8 @@ from fivebar_ros.can_protocol.dbc_codec import (  # noqa: E402
     TorqueCommand,
     TorqueMode,
 )
-from fivebar_ros.can_protocol.devices import DeviceTable, parse_device_table  # noqa: E402
-from fivebar_ros.emulator import DEFAULT_DBC_FIRMWARE_LIMIT, RobotEmulator  # noqa: E402
+from fivebar_ros.can.devices import DeviceTable, parse_device_table  # noqa: E402
+from fivebar_ros.sim.emulator import DEFAULT_DBC_FIRMWARE_LIMIT, RobotEmulator  # noqa: E402
 from fivebar_ros.nodes.driver import SENSOR_QOS, DriverNode  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
@@ -579,8 +579,8 @@ CHILD = r"""
 import json, runpy, signal, sys, threading, time
 signal.signal(signal.SIGINT, signal.default_int_handler)  # even if the test runner ignores SIGINT
 signal.signal(signal.SIGTERM, signal.SIG_DFL)
-from fivebar_ros.can_protocol.devices import load_device_table
-from fivebar_ros.emulator import RobotEmulator
+from fivebar_ros.can.devices import load_device_table
+from fivebar_ros.sim.emulator import RobotEmulator
 exe, channel, table_path, ns = sys.argv[1:5]
 emu = RobotEmulator(channel, load_device_table(table_path), hold=True).start()
 

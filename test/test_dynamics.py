@@ -14,9 +14,9 @@ import numpy as np
 import pinocchio as pin
 import pytest
 
-from fivebar_ros import kinematics as kin
-from fivebar_ros.cases import ContactCase
-from fivebar_ros.dynamics import CaseModel, RobotModel
+from fivebar_ros.model import kinematics as kin
+from fivebar_ros.model.cases import ContactCase
+from fivebar_ros.model.dynamics import CaseModel, RobotModel
 
 H = 1e-6
 RNG_SEED = 11

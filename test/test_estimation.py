@@ -1,4 +1,4 @@
-"""The estimator core (fivebar_ros.estimation) on recorded-like inputs from the core simulator.
+"""The estimator core (fivebar_ros.estimation.estimator) on recorded-like inputs from the core simulator.
 
 Ground truth: RollingSimulator, SwitchingController kappa 0.8, the Fig. 6 trial (Sec. 4.1 start:
 shape (288, 108, 72, 72) deg, phi 20 deg, phi_dot 68 deg/s), run at 1 kHz until it lands. Before it,
@@ -22,11 +22,11 @@ import math
 import numpy as np
 import pytest
 
-from fivebar_ros import kinematics as kin
-from fivebar_ros.control import PAPER_SHAPE, ControlParams, SwitchingController
-from fivebar_ros.dynamics import RobotModel
+from fivebar_ros.model import kinematics as kin
+from fivebar_ros.control.law import PAPER_SHAPE, ControlParams, SwitchingController
+from fivebar_ros.model.dynamics import RobotModel
 from fivebar_ros.errors import ConfigError
-from fivebar_ros.estimation import (
+from fivebar_ros.estimation.estimator import (
     BiasSettings,
     Estimate,
     Estimator,
@@ -36,7 +36,7 @@ from fivebar_ros.estimation import (
     project_encoders,
     synthesize,
 )
-from fivebar_ros.simulator import PAPER_Q0, RollingSimulator, SimConfig
+from fivebar_ros.sim.simulator import PAPER_Q0, RollingSimulator, SimConfig
 
 RATE = 1000.0
 DT = 1.0 / RATE

@@ -26,9 +26,9 @@ from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.parameter_client import AsyncParameterClient  # noqa: E402
 from sensor_msgs.msg import Imu, JointState  # noqa: E402
 
-from fivebar_ros.control import PAPER_SHAPE  # noqa: E402
+from fivebar_ros.control.law import PAPER_SHAPE  # noqa: E402
 from fivebar_ros.errors import ConfigError  # noqa: E402
-from fivebar_ros.estimation import Estimate  # noqa: E402
+from fivebar_ros.estimation.estimator import Estimate  # noqa: E402
 from fivebar_ros.msg import RollingState  # noqa: E402
 from fivebar_ros.nodes.convert import (  # noqa: E402
     estimate_to_rolling_state,

@@ -1,4 +1,4 @@
-"""Landing impact map (fivebar_ros.impact): momentum, rest of the new contact, energy, cross-checks.
+"""Landing impact map (fivebar_ros.model.impact): momentum, rest of the new contact, energy, cross-checks.
 
 Contact states are drawn at random (seeded): a shape near the pentagon (theta2, theta4 within
 +-12 deg, the loop closed by kinematics.solve_closure), phi such that the far end of link 2 is on
@@ -14,16 +14,16 @@ import pinocchio as pin
 import pytest
 from scipy.linalg import null_space
 
-from fivebar_ros import kinematics as kin
-from fivebar_ros.dynamics import VERTEX_NAMES, CaseModel, RobotModel
+from fivebar_ros.model import kinematics as kin
+from fivebar_ros.model.dynamics import VERTEX_NAMES, CaseModel, RobotModel
 from fivebar_ros.errors import InputError
-from fivebar_ros.impact import (
+from fivebar_ros.model.impact import (
     contact_jacobian,
     floating_mass_matrix,
     impact_map,
     loop_jacobian,
 )
-from fivebar_ros.simulator import PAPER_Q0
+from fivebar_ros.sim.simulator import PAPER_Q0
 
 CASES = ("A", "B", "C", "D", "E", "A_rev", "C_rev")
 N_SAMPLES = 12

@@ -53,8 +53,8 @@ import pytest
 
 rclpy = pytest.importorskip("rclpy")
 
-from fivebar_ros.bag import read_bag  # noqa: E402
-from fivebar_ros.cli.trial import NodeProcess, Recorder, Trial, load_params, suite_env, wait_until  # noqa: E402
+from fivebar_ros.trial.bag import read_bag  # noqa: E402
+from fivebar_ros.trial.runner import NodeProcess, Recorder, Trial, load_params, suite_env, wait_until  # noqa: E402
 from fivebar_ros.topics import (  # noqa: E402
     CONTROLLER_STATUS,
     DIAGNOSTICS,
@@ -66,7 +66,7 @@ from fivebar_ros.topics import (  # noqa: E402
     SUITE_TOPICS,
 )
 
-PHI_G_TOL_DEG = 0.3  # deg, the REPRODUCED criterion of fivebar_ros.trial_report
+PHI_G_TOL_DEG = 0.3  # deg, the REPRODUCED criterion of fivebar_ros.trial.report
 ESTIMATE_TOL_DEG = 0.5  # deg, as the estimator's own tests on recorded-like inputs
 PERIOD = 1.0 / 500.0  # s, the control and sensor period of config/params.yaml (checked below)
 #: s, event times (landing, fall-back) agree with the offline run within this: the plant checks
@@ -218,7 +218,7 @@ def test_mock_driver_interface_parameters_commands_watchdog(tmp_path: Path, para
     finally:
         proc.stop(3.0)
         rec.close()
-    from fivebar_ros.bag import write_bag
+    from fivebar_ros.trial.bag import write_bag
 
     bag = read_bag(write_bag(tmp_path / "bag", {t: SUITE_TOPICS[t] for t in rec.subs}, records))
     js, imu, gt = bag[JOINT_STATES], bag[IMU], bag[GROUND_TRUTH]

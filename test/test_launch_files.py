@@ -72,7 +72,7 @@ def test_launch_records_the_suite_topics() -> None:
     stray = {s for s in literals if (s.startswith("/") and s != "/") or s in {t.lstrip("/") for t in T.SUITE_TOPICS}}
     assert not stray, f"topic literals in the launch file instead of fivebar_ros.topics: {stray}"
     # the same list fivebar-trial's recorder subscribes
-    trial_src = (REPO / "fivebar_ros" / "cli" / "trial.py").read_text()
+    trial_src = (REPO / "fivebar_ros" / "trial" / "runner.py").read_text()
     assert "Recorder(suite_topics(self.robot, sim=self.sim)" in trial_src
 
 

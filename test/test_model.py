@@ -11,13 +11,13 @@ import numpy as np
 import pytest
 import yaml
 
-from fivebar_ros import kinematics as kin
-from fivebar_ros.cases import ARRANGEMENTS, load_cases
-from fivebar_ros.dynamics import RobotModel, read_urdf_geometry
+from fivebar_ros.model import kinematics as kin
+from fivebar_ros.model.cases import ARRANGEMENTS, load_cases
+from fivebar_ros.model.dynamics import RobotModel, read_urdf_geometry
 from fivebar_ros.errors import ClosureError, ConfigError, FivebarError, InputError, ModelError
 from fivebar_ros.resources import config_dir
-from fivebar_ros.robot import RobotParams
-from fivebar_ros.urdf import generate_urdf
+from fivebar_ros.model.robot import RobotParams
+from fivebar_ros.model.urdf import generate_urdf
 
 PENTAGON = np.radians([288.0, 108.0, 72.0, 72.0])
 L025 = np.full(5, 0.25)
@@ -118,7 +118,7 @@ def test_bad_case_names_the_value(model: RobotModel) -> None:
     with pytest.raises(ModelError, match="'Z'"):
         model.case("Z")
     with pytest.raises(ModelError, match="pivot_joint"):
-        from fivebar_ros.cases import build_case
+        from fivebar_ros.model.cases import build_case
 
         build_case(model.robot, "X", "base_link", "coupling_joint", "A", "A")
     assert issubclass(ModelError, FivebarError)

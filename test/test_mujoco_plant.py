@@ -19,14 +19,14 @@ import mujoco
 import numpy as np
 import pytest
 
-from fivebar_ros import kinematics as kin
-from fivebar_ros.control import ControlParams, SwitchingController
-from fivebar_ros.dynamics import VERTEX_NAMES, RobotModel
+from fivebar_ros.model import kinematics as kin
+from fivebar_ros.control.law import ControlParams, SwitchingController
+from fivebar_ros.model.dynamics import VERTEX_NAMES, RobotModel
 from fivebar_ros.errors import ConfigError, InputError
-from fivebar_ros.mujoco_model import MujocoParams, compile_model, device_torque_limits, generate_mjcf, vertex_sites
-from fivebar_ros.mujoco_plant import SLIP_DISTANCE, MujocoPlant, PlantLog, run_plant
-from fivebar_ros.simulator import PAPER_Q0, PAPER_QD0, RollingSimulator, SimConfig, SimLog
-from fivebar_ros.urdf import com_in_link_frame
+from fivebar_ros.sim.mujoco_model import MujocoParams, compile_model, device_torque_limits, generate_mjcf, vertex_sites
+from fivebar_ros.sim.mujoco_plant import SLIP_DISTANCE, MujocoPlant, PlantLog, run_plant
+from fivebar_ros.sim.simulator import PAPER_Q0, PAPER_QD0, RollingSimulator, SimConfig, SimLog
+from fivebar_ros.model.urdf import com_in_link_frame
 
 RATE = 1000.0
 PHI_G_TOL = math.radians(0.5)
@@ -129,7 +129,7 @@ def test_step_validates_saturates_and_keeps_time(model: RobotModel) -> None:
 
 
 def test_default_path_does_not_import_mujoco() -> None:
-    code = ("import sys, fivebar_ros.cli.sim, fivebar_ros.plant, fivebar_ros.simulator, fivebar_ros.mujoco_model; "
+    code = ("import sys, fivebar_ros.cli.sim, fivebar_ros.sim.plant, fivebar_ros.sim.simulator, fivebar_ros.sim.mujoco_model; "
             "sys.exit(1 if 'mujoco' in sys.modules else 0)")
     assert subprocess.run([sys.executable, "-c", code], check=False).returncode == 0
 
@@ -233,7 +233,7 @@ def test_fast_start_lifts_off(model: RobotModel) -> None:
 
 def test_interface_matches_rolling_plant(model: RobotModel) -> None:
     """The mock driver's view: the same constructor arguments, sensors and ground-truth keys."""
-    from fivebar_ros.plant import RollingPlant
+    from fivebar_ros.sim.plant import RollingPlant
 
     pin, mj = RollingPlant(model, "A", 0.0, PAPER_Q0, PAPER_QD0, 1e-3), MujocoPlant(model, "A", 0.0, PAPER_Q0, PAPER_QD0, 1e-3)
     assert set(pin.ground_truth()) <= set(mj.ground_truth())

@@ -1,4 +1,4 @@
-"""Multi-step rolling (fivebar_ros.multistep): chaining through ``next``, CSV, per-step figures, CLI.
+"""Multi-step rolling (fivebar_ros.sim.multistep): chaining through ``next``, CSV, per-step figures, CLI.
 
 The chained run: Sec. 4.1 start in case A with kappa 0.8, kappa 0.5 in the later cases, mu 0.6,
 500 Hz. It lands twice (A, then B after lying on link 2 for a while) and slips in C: enough to
@@ -15,13 +15,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fivebar_ros import kinematics as kin
+from fivebar_ros.model import kinematics as kin
 from fivebar_ros.cli.sim import main as sim_main
-from fivebar_ros.control import ControlParams, SwitchingController
-from fivebar_ros.dynamics import RobotModel
+from fivebar_ros.control.law import ControlParams, SwitchingController
+from fivebar_ros.model.dynamics import RobotModel
 from fivebar_ros.errors import ConfigError
-from fivebar_ros.impact import LANDING_VERTEX
-from fivebar_ros.multistep import (
+from fivebar_ros.model.impact import LANDING_VERTEX
+from fivebar_ros.sim.multistep import (
     LAUNCH_PHI,
     MULTISTEP_COLUMNS,
     MultiStepResult,
@@ -29,7 +29,7 @@ from fivebar_ros.multistep import (
     roll,
     write_multistep_csv,
 )
-from fivebar_ros.simulator import CSV_COLUMNS, PAPER_Q0, PAPER_QD0, TERMINAL_EVENTS, RollingSimulator, SimConfig, write_csv
+from fivebar_ros.sim.simulator import CSV_COLUMNS, PAPER_Q0, PAPER_QD0, TERMINAL_EVENTS, RollingSimulator, SimConfig, write_csv
 
 MU = 0.6
 CONFIG = SimConfig(rate_hz=500.0, duration=3.0, mu=MU)

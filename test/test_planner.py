@@ -5,7 +5,7 @@ The independent evaluation re-simulates a stored plan with the project's simulat
 trajectory alone: the pivot reaction by Newton's law for the whole robot, ``F = m (a_G - g)``, with
 ``a_G`` the finite difference of the COG velocity over each control period (Pinocchio's COG
 Jacobian times the logged q_dot), phi_G as ``atan2`` of the COG positions (centerOfMass), the landing from the vertices, the cond of the active mode
-from :func:`fivebar_ros.control.condition_numbers` (numpy's SVD, not the law's LAPACK call), the
+from :func:`fivebar_ros.control.law.condition_numbers` (numpy's SVD, not the law's LAPACK call), the
 energy from the physical joint rates (the case's labelling matrix, not the torque columns).
 """
 
@@ -20,13 +20,13 @@ import yaml
 
 from fivebar_ros.cli import plan as plan_cli
 from fivebar_ros.cli import sim as sim_cli
-from fivebar_ros.control import (AUTO_SAFETY_FACTOR, SHAPE_JOINTS, ControlParams, SwitchingController,
+from fivebar_ros.control.law import (AUTO_SAFETY_FACTOR, SHAPE_JOINTS, ControlParams, SwitchingController,
                                  condition_numbers)
-from fivebar_ros.dynamics import RobotModel
+from fivebar_ros.model.dynamics import RobotModel
 from fivebar_ros.errors import ConfigError
-from fivebar_ros.planner import (CREST_RATE_MIN, NORMAL_FORCE_MARGIN, PLANS_VERSION, Limits, default_plans_path, evaluate,
+from fivebar_ros.planning.planner import (CREST_RATE_MIN, NORMAL_FORCE_MARGIN, PLANS_VERSION, Limits, default_plans_path, evaluate,
                                  load_plan, params_for, params_from_vector, read_plans, simulate, warm_start)
-from fivebar_ros.simulator import PAPER_Q0, PAPER_QD0
+from fivebar_ros.sim.simulator import PAPER_Q0, PAPER_QD0
 
 LIMITS = Limits()  # the issue's: mu 0.6, 6 N m, cond 200, 1000 Hz, 3 s
 #: N: the reaction from the COG velocity's change over a control period is the mean over the

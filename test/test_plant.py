@@ -1,4 +1,4 @@
-"""The simulated robot (fivebar_ros.plant.RollingPlant): rolling, resting, falling back, landing through
+"""The simulated robot (fivebar_ros.sim.plant.RollingPlant): rolling, resting, falling back, landing through
 the closed-chain impact map, and the sensor view. ROS-free."""
 
 from __future__ import annotations
@@ -8,14 +8,14 @@ import math
 import numpy as np
 import pytest
 
-from fivebar_ros import kinematics as kin
-from fivebar_ros.control import ControlParams, SwitchingController
-from fivebar_ros.dynamics import RobotModel
+from fivebar_ros.model import kinematics as kin
+from fivebar_ros.control.law import ControlParams, SwitchingController
+from fivebar_ros.model.dynamics import RobotModel
 from fivebar_ros.errors import InputError
-from fivebar_ros.impact import LANDING_VERTEX, impact_map
-from fivebar_ros.multistep import locate_contact
-from fivebar_ros.plant import RollingPlant
-from fivebar_ros.simulator import PAPER_Q0, PAPER_QD0, RollingSimulator, SimConfig
+from fivebar_ros.model.impact import LANDING_VERTEX, impact_map
+from fivebar_ros.sim.multistep import locate_contact
+from fivebar_ros.sim.plant import RollingPlant
+from fivebar_ros.sim.simulator import PAPER_Q0, PAPER_QD0, RollingSimulator, SimConfig
 
 PERIOD = 0.002  # s, the control period of the trials
 

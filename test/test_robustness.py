@@ -1,4 +1,4 @@
-"""fivebar_ros.robustness: the perturbed plant model, the run classification and the two executors.
+"""fivebar_ros.planning.robustness: the perturbed plant model, the run classification and the two executors.
 
 Cross-checks: the in-memory model built from robot.yaml's parameters equals the URDF-built one;
 a uniformly scaled plant scales M(q) and the total mass; the robustness loop on the nominal plant
@@ -13,9 +13,9 @@ import math
 import numpy as np
 import pytest
 
-from fivebar_ros import robustness as rb
-from fivebar_ros.control import ControlParams, SwitchingController
-from fivebar_ros.simulator import PAPER_Q0, PAPER_QD0, RollingSimulator, SimConfig
+from fivebar_ros.planning import robustness as rb
+from fivebar_ros.control.law import ControlParams, SwitchingController
+from fivebar_ros.sim.simulator import PAPER_Q0, PAPER_QD0, RollingSimulator, SimConfig
 
 #: tolerance of model terms computed along two code paths (round-off of Pinocchio, kg m^2)
 MODEL_TOL = 1e-12
@@ -113,7 +113,7 @@ def test_a_run_around_a_stored_plan() -> None:
     """``plan=True``: the case's stored plan is the law (nominal plant: it succeeds, as the planner
     found), and a mismatch sample keeps the base run's settings."""
     base = rb.RunSpec(case="A", plan=True, rate_hz=1000.0, mu=0.6, duration=3.0)
-    from fivebar_ros.planner import load_plan
+    from fivebar_ros.planning.planner import load_plan
 
     assert rb.law_params(base) == load_plan(None, "A")
     assert rb.run_one(base).outcome == "success"

@@ -10,10 +10,10 @@ import sys
 import numpy as np
 import pytest
 
-from fivebar_ros.control import ControlParams, SwitchingController
-from fivebar_ros.dynamics import RobotModel
+from fivebar_ros.control.law import ControlParams, SwitchingController
+from fivebar_ros.model.dynamics import RobotModel
 from fivebar_ros.errors import ConfigError, InputError
-from fivebar_ros.simulator import CSV_COLUMNS, PAPER_Q0, RollingSimulator, SimConfig
+from fivebar_ros.sim.simulator import CSV_COLUMNS, PAPER_Q0, RollingSimulator, SimConfig
 
 
 @pytest.fixture(scope="module")

@@ -1,8 +1,8 @@
-"""The controller's supervisor (fivebar_ros.supervisor) on a synthetic clock: exact, without ROS or DDS.
+"""The controller's supervisor (fivebar_ros.control.supervisor) on a synthetic clock: exact, without ROS or DDS.
 
 Times are integer nanoseconds chosen here (:data:`T0`, :data:`PERIOD_NS`); every assertion on a time
 rule is exact (the first faulting cycle, both sides of each boundary). The law is the real
-:class:`~fivebar_ros.control.SwitchingController` on the package's model (``RobotModel.load()``), at
+:class:`~fivebar_ros.control.law.SwitchingController` on the package's model (``RobotModel.load()``), at
 the paper's initial state of Sec. 4.1 (theta = (288, 108, 72, 72) deg, phi = 20 deg, phi_G 75.5 deg,
 COG mode) or with phi = 40 deg (phi_G 95.5 deg: past switch_phi_g = 90 deg, shape mode).
 """
@@ -16,10 +16,10 @@ from typing import Any
 import numpy as np
 import pytest
 
-from fivebar_ros.control import PAPER_SHAPE, SwitchingController
-from fivebar_ros.dynamics import RobotModel
+from fivebar_ros.control.law import PAPER_SHAPE, SwitchingController
+from fivebar_ros.model.dynamics import RobotModel
 from fivebar_ros.errors import ConfigError, InputError
-from fivebar_ros.supervisor import (
+from fivebar_ros.control.supervisor import (
     ControllerInput,
     ControllerSettings,
     CycleOutput,
@@ -386,7 +386,7 @@ def test_steps_is_validated(model: RobotModel) -> None:
 def test_a_plans_file_sets_the_law_of_each_planned_case(model: RobotModel, tmp_path: Any) -> None:
     """``plan_file``: a case with a feasible plan runs the plan's law settings (validated on load for
     this controller's limits); a case without one runs the parameters'."""
-    from fivebar_ros.planner import default_plans_path, load_plan, read_plans
+    from fivebar_ros.planning.planner import default_plans_path, load_plan, read_plans
 
     path = default_plans_path()
     stored = read_plans(path)

@@ -13,9 +13,9 @@ import time
 import numpy as np
 import pinocchio as pin
 
-from fivebar_ros.control import ControlParams, SwitchingController
-from fivebar_ros.dynamics import RobotModel
-from fivebar_ros.simulator import PAPER_Q0, PAPER_QD0, RollingSimulator, SimConfig
+from fivebar_ros.control.law import ControlParams, SwitchingController
+from fivebar_ros.model.dynamics import RobotModel
+from fivebar_ros.sim.simulator import PAPER_Q0, PAPER_QD0, RollingSimulator, SimConfig
 
 PERIOD_1KHZ = 1e-3
 

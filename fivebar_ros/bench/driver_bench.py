@@ -1,7 +1,7 @@
 """Driver benchmark (issue 5): frames decoded and published per second, frame -> joint_states latency.
 
 The real :class:`fivebar_ros.nodes.driver.DriverNode` runs in this process against a
-:class:`fivebar_ros.emulator.RobotEmulator` on a python-can ``virtual`` bus (DDS on localhost), as in
+:class:`fivebar_ros.sim.emulator.RobotEmulator` on a python-can ``virtual`` bus (DDS on localhost), as in
 test/test_driver_node.py. Printed, per emulator streaming rate:
 
 - the bus's own frame rate (every frame the emulator sent or received: feedback, gyro, heartbeats,
@@ -32,10 +32,10 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from fivebar_ros.can_protocol.dbc_codec import DbcCodec, GyroRate, JointFeedback
-from fivebar_ros.can_protocol.devices import load_device_table
-from fivebar_ros.driver_core import DriverCore
-from fivebar_ros.emulator import RobotEmulator
+from fivebar_ros.can.dbc_codec import DbcCodec, GyroRate, JointFeedback
+from fivebar_ros.can.devices import load_device_table
+from fivebar_ros.can.driver_core import DriverCore
+from fivebar_ros.sim.emulator import RobotEmulator
 
 
 def _pct(values: Sequence[float], p: float) -> float:
@@ -62,7 +62,7 @@ def decode_cost(n: int = 20000) -> float:
 
 def message_cost(n: int = 5000) -> float:
     """us to build one sensor_msgs/JointState from a JointSample (the node's joint_state_msg)."""
-    from fivebar_ros.driver_core import JointSample
+    from fivebar_ros.can.driver_core import JointSample
     from fivebar_ros.nodes.driver import joint_state_msg
 
     sample = JointSample(("a", "b", "c", "d"), (0.1, 0.2, 0.3, 0.4), (0.0,) * 4, (0.5, 0.6, float("nan"), float("nan")), 1)

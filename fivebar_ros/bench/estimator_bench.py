@@ -16,10 +16,10 @@ import time
 
 import numpy as np
 
-from fivebar_ros.control import ControlParams, SwitchingController
-from fivebar_ros.dynamics import RobotModel
-from fivebar_ros.estimation import Estimator, EstimatorSettings, SensorModel, synthesize
-from fivebar_ros.simulator import PAPER_Q0, RollingSimulator, SimConfig
+from fivebar_ros.control.law import ControlParams, SwitchingController
+from fivebar_ros.model.dynamics import RobotModel
+from fivebar_ros.estimation.estimator import Estimator, EstimatorSettings, SensorModel, synthesize
+from fivebar_ros.sim.simulator import PAPER_Q0, RollingSimulator, SimConfig
 
 PERIOD = 1e-3  # s, the 1 kHz sample period the figures are relative to
 REST = 600

@@ -52,8 +52,8 @@ def _mock_diagnostics(bag: Any) -> list[dict[str, str]]:
 
 def run_once(clock: str, seconds: float, out: Path, rt: int = 0) -> dict[str, Any]:
     """One suite run with the mock's ``clock``; returns the figures."""
-    from fivebar_ros.bag import read_bag
-    from fivebar_ros.cli.trial import Trial
+    from fivebar_ros.trial.bag import read_bag
+    from fivebar_ros.trial.runner import Trial
 
     load_before = os.getloadavg()
     trial = Trial(out, overrides={"mock_driver": {"clock": clock, "physics_rate_hz": PHYSICS_HZ,
@@ -143,7 +143,7 @@ def main(argv: list[str] | None = None) -> None:
     with tempfile.TemporaryDirectory(prefix="fivebar-mock-bench-") as tmp:
         for clock in args.clock:
             rows.append(run_once(clock, args.seconds, Path(tmp) / clock))
-        from fivebar_ros.cli.trial import realtime_available
+        from fivebar_ros.trial.runner import realtime_available
 
         if args.rt and realtime_available():
             rows.append(run_once("thread", args.seconds, Path(tmp) / "rt", rt=args.rt))

@@ -10,7 +10,7 @@ Prints, from one run:
   at the end of the compression (the landing vertex stops approaching the floor) and 5 ms after the
   touch (case B labels), and the energy the contact dissipates: the drop of kinetic + potential
   energy minus the motors' work over the window (the controller's last torque is held); next to
-  them the rigid impact map of :mod:`fivebar_ros.impact` when it is present.
+  them the rigid impact map of :mod:`fivebar_ros.model.impact` when it is present.
 
 Also (the figures of docs/mujoco.md): the agreement with the pinned-pivot simulator on the passive
 and Fig. 6 runs (phi_G and the pivot force up to the first event), ``--figure PATH`` a PNG of it,
@@ -29,12 +29,12 @@ import time
 import mujoco
 import numpy as np
 
-from fivebar_ros.control import ControlParams, SwitchingController
-from fivebar_ros.dynamics import RobotModel
-from fivebar_ros.mujoco_model import MujocoParams
-from fivebar_ros.mujoco_plant import MujocoPlant, PlantLog, run_plant
-from fivebar_ros.plant import RollingPlant
-from fivebar_ros.simulator import RollingSimulator, SimConfig, SimLog
+from fivebar_ros.control.law import ControlParams, SwitchingController
+from fivebar_ros.model.dynamics import RobotModel
+from fivebar_ros.sim.mujoco_model import MujocoParams
+from fivebar_ros.sim.mujoco_plant import MujocoPlant, PlantLog, run_plant
+from fivebar_ros.sim.plant import RollingPlant
+from fivebar_ros.sim.simulator import RollingSimulator, SimConfig, SimLog
 
 RATE = 1000.0
 PERIOD = 1.0 / RATE
@@ -123,7 +123,7 @@ def landing_report(model: RobotModel) -> None:
     print(f"  +{(end[0] - t_touch) * 1e3:.1f} ms  case {plant.case.name}  qd = {np.degrees(end[1])} deg/s, "
           f"dissipated {e_pre - end[2] + end[3]:.4f} J (motor work {end[3]:+.4f} J), contacts {sorted(plant.contacts)}")
     try:
-        from fivebar_ros.impact import impact_map
+        from fivebar_ros.model.impact import impact_map
     except ImportError:
         return
     # the rigid map needs the landing vertex on the floor: turn the pre-impact shape about the pivot

@@ -50,7 +50,7 @@ def driver_watchdog(repeats: int) -> list[float]:
     from sensor_msgs.msg import JointState
 
     import rclpy
-    from fivebar_ros.emulator import RobotEmulator
+    from fivebar_ros.sim.emulator import RobotEmulator
     from fivebar_ros.nodes.driver import DriverNode
 
     channel = f"fivebar-reaction-{uuid.uuid4().hex}"

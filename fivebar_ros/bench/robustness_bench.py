@@ -17,7 +17,7 @@ import os
 import time
 from typing import Any
 
-from fivebar_ros import robustness as rb
+from fivebar_ros.planning import robustness as rb
 
 
 def main(argv: list[str] | None = None) -> int:

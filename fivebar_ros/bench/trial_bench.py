@@ -2,7 +2,7 @@
 
 Runs ``--trials`` K trials of each ``--kappas`` gain with ``fivebar-trial``'s API (the suite as
 processes, recorded, reported; each trial on a DDS domain of its own) and prints, per clock and
-gain, how many the report calls REPRODUCED (fivebar_ros.trial_report.reproduction: the same pass of
+gain, how many the report calls REPRODUCED (fivebar_ros.trial.report.reproduction: the same pass of
 90 deg and end event, the switch within one control period, phi_G within 0.3 deg of the offline run
 up to the end), the reasons of the others, and the wall time per trial. On the wall clock it also
 prints the loop's health over the rolling step (command gaps, cycles without a command, input ages),
@@ -29,9 +29,9 @@ from fivebar_ros.bench.sleeper import Sleeper
 
 def one_trial(out: Path, kappa: float, clock: str, domain_id: int, duration: float = 1.5) -> dict[str, Any]:
     """One trial as ``fivebar-trial --clock CLOCK --kappa K`` runs it; returns its summary (or an error)."""
-    from fivebar_ros.cli.trial import Trial
+    from fivebar_ros.trial.runner import Trial
     from fivebar_ros.topics import NODE_CONTROLLER
-    from fivebar_ros.trial_report import report
+    from fivebar_ros.trial.report import report
 
     tr = Trial(out, overrides={NODE_CONTROLLER: {"kappa": kappa}}, domain_id=domain_id, quiet=True, clock=clock)
     err = ""

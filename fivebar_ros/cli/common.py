@@ -8,7 +8,7 @@ import sys
 from collections.abc import Callable
 from pathlib import Path
 
-from fivebar_ros.dynamics import RobotModel
+from fivebar_ros.model.dynamics import RobotModel
 from fivebar_ros.errors import FivebarError
 
 #: exit code of a bad flag or configuration (argparse's convention)

@@ -19,10 +19,10 @@ from pathlib import Path
 import numpy as np
 
 from fivebar_ros.cli.common import load_model, run_cli
-from fivebar_ros.control import DEFAULT_COND_LIMIT, ControlParams, SwitchingController
-from fivebar_ros.plotting import plot_phi_g, plot_shapes, plot_singularity_map
-from fivebar_ros.simulator import RollingSimulator, SimConfig, write_csv
-from fivebar_ros.singularity import condition_map
+from fivebar_ros.control.law import DEFAULT_COND_LIMIT, ControlParams, SwitchingController
+from fivebar_ros.trial.plotting import plot_phi_g, plot_shapes, plot_singularity_map
+from fivebar_ros.sim.simulator import RollingSimulator, SimConfig, write_csv
+from fivebar_ros.control.singularity import condition_map
 
 KAPPAS = (1.0, 0.8, 0.1)
 #: the trials through the node suite (issue 6): the paper's failing and passing gains

@@ -14,9 +14,9 @@ import math
 import sys
 
 from fivebar_ros.cli.common import load_model, positive_float, run_cli
-from fivebar_ros.control import DEFAULT_COND_LIMIT
+from fivebar_ros.control.law import DEFAULT_COND_LIMIT
 from fivebar_ros.errors import ConfigError
-from fivebar_ros.planner import (DEFAULT_BUDGET, DEFAULT_DURATION, DEFAULT_MAXITER, DEFAULT_MU, DEFAULT_RATE_HZ,
+from fivebar_ros.planning.planner import (DEFAULT_BUDGET, DEFAULT_DURATION, DEFAULT_MAXITER, DEFAULT_MU, DEFAULT_RATE_HZ,
                                  DEFAULT_TORQUE_LIMIT, NORMAL_FORCE_MARGIN, Limits, plan_case, warm_start,
                                  write_plan)
 

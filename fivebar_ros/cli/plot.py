@@ -32,7 +32,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {bag} is not a rosbag2 directory (no metadata.yaml)", file=sys.stderr)
         return 2
     out = Path(args.out) if args.out else bag.resolve().parent
-    from fivebar_ros.trial_report import report, summary_text
+    from fivebar_ros.trial.report import report, summary_text
 
     try:
         summary = report(bag, out, plots=not args.no_plots, offline=not args.no_offline)

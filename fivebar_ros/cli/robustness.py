@@ -20,7 +20,7 @@ import sys
 import time
 from pathlib import Path
 
-from fivebar_ros import robustness as rb
+from fivebar_ros.planning import robustness as rb
 from fivebar_ros.cli.common import run_cli
 from fivebar_ros.errors import ConfigError
 
@@ -53,7 +53,7 @@ def _count(text: str) -> int:
     return v
 
 
-#: the stored plans' simulation (fivebar_ros.planner's defaults): 1 kHz, mu 0.6, 3 s
+#: the stored plans' simulation (fivebar_ros.planning.planner's defaults): 1 kHz, mu 0.6, 3 s
 PLAN_RATE_HZ = 1000.0
 PLAN_MU = 0.6
 PLAN_DURATION = 3.0

@@ -14,9 +14,9 @@ import sys
 import numpy as np
 
 from fivebar_ros.cli.common import finite_float, floats_deg, load_model, positive_float, run_cli
-from fivebar_ros.control import ControlParams, SwitchingController
+from fivebar_ros.control.law import ControlParams, SwitchingController
 from fivebar_ros.errors import ConfigError
-from fivebar_ros.simulator import PAPER_Q0, PAPER_QD0, RollingSimulator, SimConfig, write_csv
+from fivebar_ros.sim.simulator import PAPER_Q0, PAPER_QD0, RollingSimulator, SimConfig, write_csv
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -73,7 +73,7 @@ def main(argv: list[str] | None = None) -> int:
                                kappa=args.kappa, kp=args.kp, kd=args.kd, switch_delay=args.switch_delay,
                                torque_limit=(args.torque_limit, args.torque_limit)).validate()
         if args.plan:
-            from fivebar_ros.planner import plan_for_sim
+            from fivebar_ros.planning.planner import plan_for_sim
 
             params = plan_for_sim(args)
         q0 = np.array(args.init_deg) if args.init_deg is not None else PAPER_Q0.copy()
@@ -82,11 +82,11 @@ def main(argv: list[str] | None = None) -> int:
         if args.physics_dt > 1.0 / args.rate:
             raise ConfigError(f"--physics-dt {args.physics_dt} s exceeds the control period {1.0 / args.rate} s")
         if args.steps is not None:
-            from fivebar_ros.multistep import run_steps_cli
+            from fivebar_ros.cli.steps import run_steps_cli
 
             return run_steps_cli(args, model, params, q0, qd0)
         if args.plant == "mujoco":
-            from fivebar_ros.mujoco_plant import run_mujoco_cli
+            from fivebar_ros.sim.mujoco_plant import run_mujoco_cli
 
             log = run_mujoco_cli(args, model, case_model, params, q0, qd0)
         else:
@@ -97,7 +97,7 @@ def main(argv: list[str] | None = None) -> int:
         if args.csv:
             write_csv(log, args.csv)
         if args.plot:
-            from fivebar_ros.plotting import plot_phi_g
+            from fivebar_ros.trial.plotting import plot_phi_g
 
             plot_phi_g([(f"case {args.case}, {args.strategy}, kappa {args.kappa:g}", log)], args.plot)
         print(f"case {args.case} strategy {args.strategy} kappa {args.kappa:g}: {log.summary()}")

@@ -12,9 +12,9 @@ import sys
 import numpy as np
 
 from fivebar_ros.cli.common import finite_float, load_model, positive_float, run_cli
-from fivebar_ros.control import DEFAULT_COND_LIMIT, ControlParams, SwitchingController
-from fivebar_ros.simulator import RollingSimulator, SimConfig
-from fivebar_ros.singularity import condition_map
+from fivebar_ros.control.law import DEFAULT_COND_LIMIT, ControlParams, SwitchingController
+from fivebar_ros.sim.simulator import RollingSimulator, SimConfig
+from fivebar_ros.control.singularity import condition_map
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -40,7 +40,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
 
     def run() -> int:
-        from fivebar_ros.plotting import plot_singularity_map
+        from fivebar_ros.trial.plotting import plot_singularity_map
 
         if args.grid < 3:
             raise SystemExit("error: --grid must be >= 3")

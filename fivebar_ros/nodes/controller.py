@@ -1,4 +1,4 @@
-"""Controller node: the switching control law (fivebar_ros.control) on ROS topics at a fixed rate.
+"""Controller node: the switching control law (fivebar_ros.control.law) on ROS topics at a fixed rate.
 
 A lifecycle node (``rclpy.lifecycle``) called ``controller``. Unconfigured or inactive it commands
 nothing; active, a timer at ``rate_hz`` runs one control step on the newest ``rolling_state`` and
@@ -34,7 +34,7 @@ half-way through a step. ``autostart`` (read-only, default false, the convention
 
 Safety, checked every cycle in this order (the first that applies decides the cycle). These decisions,
 the rolling step's bookkeeping and the staged parameter swaps are the ROS-free
-:class:`fivebar_ros.supervisor.Supervisor` (tested on a synthetic clock in test/test_supervisor.py);
+:class:`fivebar_ros.control.supervisor.Supervisor` (tested on a synthetic clock in test/test_supervisor.py);
 this node converts the input, calls it once per cycle and publishes what it decided:
 
 1. no ``rolling_state`` yet (FAULT_INPUT_MISSING), older than ``input_timeout`` by its header stamp
@@ -111,12 +111,12 @@ from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from fivebar_ros.control import PAPER_SHAPE, STRATEGIES, ControlParams
-from fivebar_ros.dynamics import RobotModel
+from fivebar_ros.control.law import PAPER_SHAPE, STRATEGIES, ControlParams
+from fivebar_ros.model.dynamics import RobotModel
 from fivebar_ros.errors import ConfigError, FivebarError
 from fivebar_ros.msg import ControllerStatus, RollingState
 from fivebar_ros.nodes.convert import rolling_state_to_input
-from fivebar_ros.supervisor import (
+from fivebar_ros.control.supervisor import (
     DEFAULT_INPUT_TIMEOUT,
     DEFAULT_PLAN_MU,
     DEFAULT_RATE_HZ,
@@ -239,7 +239,7 @@ CONTROL_FIELDS = ("strategy", "kappa", "kp", "kd", "theta_ref", "switch_phi_g", 
                   "cog_kp", "cog_kd", "cog_ref", "torque_limit", "cond_limit")
 
 
-#: the settings the parameters configure (the supervisor's, fivebar_ros.supervisor)
+#: the settings the parameters configure (the supervisor's, fivebar_ros.control.supervisor)
 NodeSettings = ControllerSettings
 
 

@@ -14,9 +14,9 @@ import numpy as np
 from builtin_interfaces.msg import Time
 from sensor_msgs.msg import Imu, JointState
 
-from fivebar_ros.estimation import Estimate
+from fivebar_ros.estimation.estimator import Estimate
 from fivebar_ros.msg import RollingState
-from fivebar_ros.supervisor import ControllerInput
+from fivebar_ros.control.supervisor import ControllerInput
 
 NANO = 1_000_000_000
 
@@ -72,7 +72,7 @@ def imu_to_sample(msg: Imu) -> tuple[float, np.ndarray | None]:
 # -- rolling state ---------------------------------------------------------------------------------
 
 def estimate_to_rolling_state(est: Estimate, stamp: Time, frame_id: str = "floor") -> RollingState:
-    """Core :class:`~fivebar_ros.estimation.Estimate` -> ``fivebar_ros/RollingState`` stamped ``stamp``."""
+    """Core :class:`~fivebar_ros.estimation.estimator.Estimate` -> ``fivebar_ros/RollingState`` stamped ``stamp``."""
     msg = RollingState()
     msg.header.stamp = stamp
     msg.header.frame_id = frame_id

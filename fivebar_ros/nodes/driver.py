@@ -1,6 +1,6 @@
 """The driver node (issue 5): the CAN bus to topics, the only code that touches the hardware.
 
-A lifecycle node (``ros2 run fivebar_ros driver``) over :class:`fivebar_ros.driver_core.DriverCore`
+A lifecycle node (``ros2 run fivebar_ros driver``) over :class:`fivebar_ros.can.driver_core.DriverCore`
 (the ROS-free policy: command checks and clamps, watchdog, faults, diagnostics) and a python-can bus.
 
 Lifecycle
@@ -115,8 +115,8 @@ from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackRet
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
-from fivebar_ros.can_protocol.devices import BusConfig, DeviceTable, load_device_table
-from fivebar_ros.driver_core import DriverCore
+from fivebar_ros.can.devices import BusConfig, DeviceTable, load_device_table
+from fivebar_ros.can.driver_core import DriverCore
 from fivebar_ros.errors import ConfigError, FivebarError
 from fivebar_ros.nodes.driver_interface import (  # noqa: F401 - SENSOR_QOS, COMMAND_QOS: part of this module's API
     COMMAND_QOS,

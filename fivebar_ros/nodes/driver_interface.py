@@ -1,7 +1,7 @@
 """The ROS interface both drivers share: the CAN ``driver`` and the simulated robot ``mock_driver``.
 
 The same QoS profiles, the same sensor_msgs/JointState and sensor_msgs/Imu building from the core's
-samples (:class:`fivebar_ros.driver_core.JointSample`, :class:`~fivebar_ros.driver_core.GyroSample`),
+samples (:class:`fivebar_ros.can.driver_core.JointSample`, :class:`~fivebar_ros.can.driver_core.GyroSample`),
 and the same DiagnosticArray building from plain-dict statuses; the command gate and watchdog behind
 ``effort_command`` are :class:`fivebar_ros.command_gate.CommandGate` in both.
 """
@@ -15,7 +15,7 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, JointState
 
-from fivebar_ros.driver_core import GyroSample, JointSample
+from fivebar_ros.can.driver_core import GyroSample, JointSample
 
 NS_PER_S = 1_000_000_000
 

@@ -1,6 +1,6 @@
 """Estimator node: ``joint_states`` + ``imu/data_raw`` -> ``rolling_state`` and ``/diagnostics``.
 
-The maths is :class:`fivebar_ros.estimation.Estimator` (see its module docstring for the filter,
+The maths is :class:`fivebar_ros.estimation.estimator.Estimator` (see its module docstring for the filter,
 the gyro-bias rule and every input check); this node converts messages and owns the parameters.
 
 Topics (relative names, so namespaces and remapping work):
@@ -56,9 +56,9 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from sensor_msgs.msg import Imu, JointState
 
 from fivebar_ros.nodes.shutdown import is_shutdown_race
-from fivebar_ros.dynamics import RobotModel
+from fivebar_ros.model.dynamics import RobotModel
 from fivebar_ros.errors import FivebarError
-from fivebar_ros.estimation import BiasSettings, Estimate, Estimator, EstimatorSettings
+from fivebar_ros.estimation.estimator import BiasSettings, Estimate, Estimator, EstimatorSettings
 from fivebar_ros.msg import RollingState
 from fivebar_ros.nodes.convert import (
     estimate_to_rolling_state,

@@ -1,4 +1,4 @@
-"""Mock driver: the simulated robot (:class:`fivebar_ros.plant.RollingPlant`) behind the driver's ROS
+"""Mock driver: the simulated robot (:class:`fivebar_ros.sim.plant.RollingPlant`) behind the driver's ROS
 interface (docs/architecture.md, issue 6).
 
 Topics (relative names, like the real driver):
@@ -95,7 +95,7 @@ from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
 from fivebar_ros.command_gate import GATE_COUNTERS, CommandGate
-from fivebar_ros.driver_core import GyroSample, JointSample
+from fivebar_ros.can.driver_core import GyroSample, JointSample
 from fivebar_ros.nodes.driver_interface import (
     COMMAND_QOS,
     LOCKSTEP_COMMAND_QOS,
@@ -105,12 +105,12 @@ from fivebar_ros.nodes.driver_interface import (
     joint_state_msg,
 )
 from fivebar_ros.nodes.shutdown import is_shutdown_race
-from fivebar_ros import kinematics as kin
-from fivebar_ros.control import PAPER_SHAPE
-from fivebar_ros.dynamics import RobotModel
+from fivebar_ros.model import kinematics as kin
+from fivebar_ros.control.law import PAPER_SHAPE
+from fivebar_ros.model.dynamics import RobotModel
 from fivebar_ros.errors import ConfigError, FivebarError
 from fivebar_ros.msg import RollingState
-from fivebar_ros.plant import RollingPlant
+from fivebar_ros.sim.plant import RollingPlant
 
 #: at most this many physics steps per physics tick: a deficit is caught up over several ticks, so
 #: that one late tick does not delay the next publication by a burst of steps
@@ -271,7 +271,7 @@ _DESCRIPTIONS: dict[str, tuple[str, object]] = {
                           [IntegerRange(from_value=0, to_value=99, step=1)]),
     "allow_unstamped_commands": ("accept effort_command with a zero stamp (as the driver's parameter).", None),
     "plant": ("the simulated robot: 'pinocchio' (the pinned-pivot model of the offline simulator) or 'mujoco' "
-              "(floor contact with friction: slip, lift-off and landing impacts happen; fivebar_ros.mujoco_plant). "
+              "(floor contact with friction: slip, lift-off and landing impacts happen; fivebar_ros.sim.mujoco_plant). "
               "At configure.", None),
     "lockstep": ("simulated time in lockstep: publish /clock, and advance one publish period only when the "
                  "effort_command stamped with the newest sensor sample's stamp has arrived (or after "
@@ -656,7 +656,7 @@ class MockDriverNode(LifecycleNode):
         c = self.plant_cfg
         if c.plant == "mujoco":
             try:
-                from fivebar_ros.mujoco_plant import MujocoPlant
+                from fivebar_ros.sim.mujoco_plant import MujocoPlant
             except ImportError as exc:
                 raise ConfigError(f"plant='mujoco' needs the mujoco package: {exc}") from None
             return MujocoPlant(self.model, c.contact_case, c.slope, c.q0, qd0,  # type: ignore[return-value]
@@ -877,7 +877,7 @@ class MockDriverNode(LifecycleNode):
         stats = self.timing_stats()
         st = DiagnosticStatus()
         st.name = f"{self.get_name()}: plant"
-        st.hardware_id = "mock_driver (fivebar_ros.plant.RollingPlant)"
+        st.hardware_id = "mock_driver (fivebar_ros.sim.plant.RollingPlant)"
         state = "fault" if self.fault else ("frozen" if self.frozen else "running")
         if self.fault:
             st.level, st.message = DiagnosticStatus.ERROR, self.fault

@@ -1,0 +1,566 @@
+"""The device table (config/devices.yaml): which device on the bus is which joint, and its limits.
+
+Device-side quantities (what a frame carries) and joint-side quantities (what ROS topics carry) are
+related by each device's ``direction`` (+1/-1), ``offset`` (rad) and ``gear_ratio`` (device turns per
+joint turn)::
+
+    joint position = direction * device position / gear_ratio + offset        rad
+    joint velocity = direction * device velocity / gear_ratio                 rad/s
+    joint effort   = direction * device torque * gear_ratio                   N.m
+    device torque  = direction * joint effort / gear_ratio                    N.m
+
+Every validation error is a :class:`~fivebar_ros.errors.DeviceConfigError` that names the file,
+the key path and the bad value.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from enum import Enum
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from fivebar_ros.can.mit import MitModel, load_mit_models
+from fivebar_ros.errors import DeviceConfigError
+
+PROTOCOL_DBC = "fivebar_dbc"
+PROTOCOL_MIT = "mit"
+PROTOCOLS = (PROTOCOL_DBC, PROTOCOL_MIT)
+
+
+class DeviceKind(str, Enum):
+    """What a device is: an actuator (torque motor with encoder), an encoder, or a gyro."""
+
+    ACTUATOR = "actuator"
+    ENCODER = "encoder"
+    GYRO = "gyro"
+
+
+# can_ids keys each (protocol, kind) must / may have.
+_REQUIRED_IDS: dict[tuple[str, DeviceKind], tuple[str, ...]] = {
+    (PROTOCOL_DBC, DeviceKind.ACTUATOR): ("control", "command", "timeout_config", "feedback", "heartbeat"),
+    (PROTOCOL_DBC, DeviceKind.ENCODER): ("feedback", "heartbeat"),
+    (PROTOCOL_DBC, DeviceKind.GYRO): ("rate", "heartbeat"),
+    (PROTOCOL_MIT, DeviceKind.ACTUATOR): ("command", "reply"),
+}
+_OPTIONAL_IDS: dict[tuple[str, DeviceKind], tuple[str, ...]] = {
+    (PROTOCOL_DBC, DeviceKind.ACTUATOR): (),
+    (PROTOCOL_DBC, DeviceKind.ENCODER): ("control",),
+    (PROTOCOL_DBC, DeviceKind.GYRO): ("control",),
+    (PROTOCOL_MIT, DeviceKind.ACTUATOR): (),
+}
+
+_DEVICE_KEYS = {
+    "kind", "protocol", "joint", "link", "can_ids", "direction", "offset", "gear_ratio", "limits",
+    "mit_model", "bias", "rate_range", "angular_velocity_covariance",
+}
+_DRIVER_KEYS = {
+    "control_rate", "command_timeout", "device_timeout", "device_command_timeout", "auto_recover",
+    "recover_backoff_initial", "recover_backoff_max",
+}
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Joint-side command limits: |effort| <= effort N.m, position [lo, hi] rad, |velocity| rad/s."""
+
+    effort: float
+    position: tuple[float, float] = (-math.inf, math.inf)
+    velocity: float = math.inf
+
+
+@dataclass(frozen=True)
+class Device:
+    """One device of the table. Joint-side <-> device-side conversions are methods."""
+
+    name: str
+    kind: DeviceKind
+    protocol: str
+    can_ids: Mapping[str, int]
+    joint: str | None = None
+    link: str | None = None
+    direction: float = 1.0
+    offset: float = 0.0
+    gear_ratio: float = 1.0
+    limits: Limits | None = None
+    mit_model: MitModel | None = None
+    bias: float = 0.0
+    rate_range: float = math.inf
+    angular_velocity_covariance: tuple[float, ...] = (0.0,) * 9
+
+    # --- device -> joint -------------------------------------------------------------------
+
+    def joint_position(self, device_position: float) -> float:
+        """Joint position (rad) from the device position (rad)."""
+        return self.direction * device_position / self.gear_ratio + self.offset
+
+    def joint_velocity(self, device_velocity: float) -> float:
+        """Joint velocity (rad/s) from the device velocity (rad/s)."""
+        return self.direction * device_velocity / self.gear_ratio
+
+    def joint_effort(self, device_torque: float) -> float:
+        """Joint effort (N.m) from the device torque (N.m)."""
+        return self.direction * device_torque * self.gear_ratio
+
+    def gyro_rate(self, device_rate: float) -> float:
+        """Angular rate about the link's z (rad/s) from the device rate: direction * rate - bias."""
+        return self.direction * device_rate - self.bias
+
+    # --- joint -> device -------------------------------------------------------------------
+
+    def device_position(self, joint_position: float) -> float:
+        """Device position (rad) for a joint position (rad)."""
+        return (joint_position - self.offset) * self.gear_ratio * self.direction
+
+    def device_velocity(self, joint_velocity: float) -> float:
+        """Device velocity (rad/s) for a joint velocity (rad/s)."""
+        return joint_velocity * self.gear_ratio * self.direction
+
+    def device_torque(self, joint_effort: float) -> float:
+        """Device torque (N.m) for a joint effort (N.m)."""
+        return self.direction * joint_effort / self.gear_ratio
+
+    def device_rate(self, rate: float) -> float:
+        """Inverse of :meth:`gyro_rate` (for emulators): device rate for a link rate (rad/s)."""
+        return (rate + self.bias) * self.direction
+
+    @property
+    def is_actuator(self) -> bool:
+        """True for a torque actuator."""
+        return self.kind is DeviceKind.ACTUATOR
+
+    @property
+    def has_encoder(self) -> bool:
+        """True if the device reports a joint position (actuators and encoders)."""
+        return self.kind in (DeviceKind.ACTUATOR, DeviceKind.ENCODER)
+
+
+@dataclass(frozen=True)
+class BusConfig:
+    """python-can bus parameters: ``can.Bus(interface=..., channel=..., bitrate=...)``."""
+
+    interface: str = "socketcan"
+    channel: str = "can0"
+    bitrate: int = 1_000_000
+
+
+@dataclass(frozen=True)
+class DriverSettings:
+    """Driver timing (s, Hz) and recovery policy, from the table's ``driver`` section."""
+
+    control_rate: float = 500.0
+    command_timeout: float = 0.020
+    device_timeout: float = 0.100
+    device_command_timeout: float = 0.050
+    auto_recover: bool = False
+    recover_backoff_initial: float = 0.1
+    recover_backoff_max: float = 5.0
+
+
+@dataclass(frozen=True)
+class DeviceTable:
+    """The parsed, validated device table."""
+
+    devices: Mapping[str, Device]
+    bus: BusConfig = field(default_factory=BusConfig)
+    driver: DriverSettings = field(default_factory=DriverSettings)
+    source: str = "<dict>"
+
+    def actuators(self) -> list[Device]:
+        """Actuators in table order."""
+        return [d for d in self.devices.values() if d.kind is DeviceKind.ACTUATOR]
+
+    def encoder_devices(self) -> list[Device]:
+        """Every device that reports a joint position (actuators and encoders), in table order."""
+        return [d for d in self.devices.values() if d.has_encoder]
+
+    def encoder_joints(self) -> list[str]:
+        """Joint names with an encoder, in table order."""
+        return [d.joint for d in self.encoder_devices() if d.joint is not None]
+
+    def actuated_joints(self) -> list[str]:
+        """Actuated joint names, in table order."""
+        return [d.joint for d in self.actuators() if d.joint is not None]
+
+    def gyros(self) -> list[Device]:
+        """Gyro devices in table order."""
+        return [d for d in self.devices.values() if d.kind is DeviceKind.GYRO]
+
+    def by_joint(self, joint: str) -> Device:
+        """The device that reports (or drives) ``joint``; raises KeyError if none."""
+        for device in self.devices.values():
+            if device.joint == joint:
+                return device
+        raise KeyError(joint)
+
+    def check_coverage(
+        self,
+        encoder_joints: Iterable[str],
+        actuated_joints: Iterable[str],
+        gyro_link: str | None = None,
+    ) -> None:
+        """Check the table covers exactly the robot's joints (e.g. from config/robot.yaml).
+
+        Raises DeviceConfigError naming the missing or extra joints.
+        """
+        want_enc, have_enc = set(encoder_joints), set(self.encoder_joints())
+        want_act, have_act = set(actuated_joints), set(self.actuated_joints())
+        problems = []
+        if want_enc != have_enc:
+            problems.append(
+                f"encoder joints missing {sorted(want_enc - have_enc)}, extra {sorted(have_enc - want_enc)}"
+            )
+        if want_act != have_act:
+            problems.append(
+                f"actuated joints missing {sorted(want_act - have_act)}, extra {sorted(have_act - want_act)}"
+            )
+        if gyro_link is not None and [g.link for g in self.gyros()] != [gyro_link]:
+            problems.append(f"expected one gyro on {gyro_link!r}, got {[g.link for g in self.gyros()]}")
+        if problems:
+            raise DeviceConfigError(f"{self.source}: " + "; ".join(problems))
+
+
+def clamp_command(
+    device: Device,
+    effort: float,
+    position: float | None = None,
+    velocity: float | None = None,
+) -> tuple[float, bool]:
+    """Clamp a joint-side effort (N.m) to the device's limits; returns (effort, was_clamped).
+
+    ``|effort|`` is limited to ``limits.effort``. If the joint's present ``position`` (rad) is at or
+    beyond a position limit, or its ``velocity`` (rad/s) beyond the velocity limit, effort that
+    pushes further out is removed (set to 0) while restoring effort passes. ``effort`` must be
+    finite (the driver rejects NaN/inf before clamping); a non-finite value raises ValueError.
+    """
+    if not math.isfinite(effort):
+        raise ValueError(f"effort {effort!r} for {device.name} is not finite")
+    if device.limits is None:
+        raise ValueError(f"device {device.name} has no limits (not an actuator)")
+    lim = device.limits
+    out = min(max(effort, -lim.effort), lim.effort)
+    if position is not None and math.isfinite(position):
+        lo, hi = lim.position
+        if (position >= hi and out > 0.0) or (position <= lo and out < 0.0):
+            out = 0.0
+    if velocity is not None and math.isfinite(velocity) and abs(velocity) > lim.velocity and out * velocity > 0.0:
+        out = 0.0
+    return out, out != effort
+
+
+# --- parsing -------------------------------------------------------------------------------------
+
+
+def _number(value: Any, where: str, *, positive: bool = False, nonneg: bool = False) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise DeviceConfigError(f"{where}: expected a number, got {value!r}")
+    value = float(value)
+    if not math.isfinite(value):
+        raise DeviceConfigError(f"{where}: expected a finite number, got {value!r}")
+    if positive and value <= 0.0:
+        raise DeviceConfigError(f"{where}: expected a positive number, got {value!r}")
+    if nonneg and value < 0.0:
+        raise DeviceConfigError(f"{where}: expected a number >= 0, got {value!r}")
+    return value
+
+
+def _can_id(value: Any, where: str) -> int:
+    if isinstance(value, bool) or not isinstance(value, int):
+        raise DeviceConfigError(f"{where}: expected an integer CAN id, got {value!r}")
+    if not 0 <= value <= 0x7FF:
+        raise DeviceConfigError(f"{where}: CAN id {value!r} (0x{value:X}) is not an 11-bit id (0..0x7FF)")
+    return value
+
+
+def _limits(raw: Any, where: str) -> Limits:
+    if not isinstance(raw, Mapping):
+        raise DeviceConfigError(f"{where}: expected a mapping with effort, position, velocity, got {raw!r}")
+    unknown = set(raw) - {"effort", "position", "velocity"}
+    if unknown:
+        raise DeviceConfigError(f"{where}: unknown keys {sorted(unknown)}")
+    if "effort" not in raw:
+        raise DeviceConfigError(f"{where}.effort is missing")
+    effort = _number(raw["effort"], f"{where}.effort", positive=True)
+    position = (-math.inf, math.inf)
+    if "position" in raw:
+        pos = raw["position"]
+        if not isinstance(pos, (list, tuple)) or len(pos) != 2:
+            raise DeviceConfigError(f"{where}.position: expected [min, max] in rad, got {pos!r}")
+        lo = _number(pos[0], f"{where}.position[0]")
+        hi = _number(pos[1], f"{where}.position[1]")
+        if not lo < hi:
+            raise DeviceConfigError(f"{where}.position: min {lo!r} must be below max {hi!r}")
+        position = (lo, hi)
+    velocity = _number(raw["velocity"], f"{where}.velocity", positive=True) if "velocity" in raw else math.inf
+    return Limits(effort=effort, position=position, velocity=velocity)
+
+
+def _covariance(raw: Any, where: str) -> tuple[float, ...]:
+    if not isinstance(raw, (list, tuple)) or len(raw) not in (3, 9):
+        raise DeviceConfigError(f"{where}: expected 3 (diagonal) or 9 (row-major) numbers, got {raw!r}")
+    values = [_number(v, f"{where}[{i}]") for i, v in enumerate(raw)]
+    if len(values) == 3:
+        values = [values[0], 0.0, 0.0, 0.0, values[1], 0.0, 0.0, 0.0, values[2]]
+    for i in (0, 4, 8):
+        if values[i] < 0.0:
+            raise DeviceConfigError(f"{where}: diagonal variance {values[i]!r} is negative")
+    return tuple(values)
+
+
+def _parse_device(name: str, raw: Any, models: Mapping[str, MitModel], src: str) -> Device:
+    where = f"{src}: devices.{name}"
+    if not isinstance(raw, Mapping):
+        raise DeviceConfigError(f"{where}: expected a mapping, got {raw!r}")
+    unknown = set(raw) - _DEVICE_KEYS
+    if unknown:
+        raise DeviceConfigError(f"{where}: unknown keys {sorted(unknown)}")
+    try:
+        kind = DeviceKind(raw.get("kind"))
+    except ValueError:
+        raise DeviceConfigError(
+            f"{where}.kind: expected one of {[k.value for k in DeviceKind]}, got {raw.get('kind')!r}"
+        ) from None
+    protocol = raw.get("protocol")
+    if protocol not in PROTOCOLS:
+        raise DeviceConfigError(f"{where}.protocol: expected one of {list(PROTOCOLS)}, got {protocol!r}")
+    if (protocol, kind) not in _REQUIRED_IDS:
+        raise DeviceConfigError(f"{where}: protocol {protocol!r} does not support kind {kind.value!r}")
+
+    ids_raw = raw.get("can_ids")
+    if not isinstance(ids_raw, Mapping):
+        raise DeviceConfigError(f"{where}.can_ids: expected a mapping, got {ids_raw!r}")
+    required = _REQUIRED_IDS[(protocol, kind)]
+    allowed = set(required) | set(_OPTIONAL_IDS[(protocol, kind)])
+    missing = [k for k in required if k not in ids_raw]
+    if missing:
+        raise DeviceConfigError(f"{where}.can_ids: missing {missing} (a {protocol} {kind.value} needs {list(required)})")
+    extra = set(ids_raw) - allowed
+    if extra:
+        raise DeviceConfigError(f"{where}.can_ids: unknown keys {sorted(extra)} (allowed: {sorted(allowed)})")
+    can_ids = {str(k): _can_id(v, f"{where}.can_ids.{k}") for k, v in ids_raw.items()}
+
+    direction = _number(raw.get("direction", 1), f"{where}.direction")
+    if direction not in (1.0, -1.0):
+        raise DeviceConfigError(f"{where}.direction: expected +1 or -1, got {raw.get('direction')!r}")
+    gear_ratio = _number(raw.get("gear_ratio", 1.0), f"{where}.gear_ratio", positive=True)
+    offset = _number(raw.get("offset", 0.0), f"{where}.offset")
+
+    joint = raw.get("joint")
+    link = raw.get("link")
+    if kind is DeviceKind.GYRO:
+        if not isinstance(link, str) or not link:
+            raise DeviceConfigError(f"{where}.link: a gyro needs the link it is on, got {link!r}")
+        if joint is not None:
+            raise DeviceConfigError(f"{where}.joint: a gyro has no joint, got {joint!r}")
+    else:
+        if not isinstance(joint, str) or not joint:
+            raise DeviceConfigError(f"{where}.joint: expected a joint name, got {joint!r}")
+
+    limits: Limits | None = None
+    if kind is DeviceKind.ACTUATOR:
+        if "limits" not in raw:
+            raise DeviceConfigError(f"{where}.limits is missing (every actuator needs torque limits)")
+        limits = _limits(raw["limits"], f"{where}.limits")
+    elif "limits" in raw:
+        raise DeviceConfigError(f"{where}.limits: only actuators take command limits")
+
+    model: MitModel | None = None
+    if protocol == PROTOCOL_MIT:
+        model_name = raw.get("mit_model")
+        if not isinstance(model_name, str) or model_name not in models:
+            raise DeviceConfigError(f"{where}.mit_model: {model_name!r} is not one of {sorted(models)}")
+        model = models[model_name]
+        assert limits is not None
+        device_limit = limits.effort / gear_ratio
+        if device_limit > model.torque_limit:
+            raise DeviceConfigError(
+                f"{where}.limits.effort: {limits.effort!r} N.m (= {device_limit!r} N.m at the device with "
+                f"gear_ratio {gear_ratio!r}) exceeds the {model.name} MIT torque range {model.torque_limit!r} N.m"
+            )
+    elif "mit_model" in raw:
+        raise DeviceConfigError(f"{where}.mit_model: only protocol 'mit' takes a model, got {raw['mit_model']!r}")
+
+    gyro_keys = {"bias", "rate_range", "angular_velocity_covariance"}
+    if kind is not DeviceKind.GYRO and gyro_keys & set(raw):
+        raise DeviceConfigError(f"{where}: {sorted(gyro_keys & set(raw))} are gyro-only keys")
+    bias = _number(raw.get("bias", 0.0), f"{where}.bias")
+    rate_range = math.inf
+    covariance: tuple[float, ...] = (0.0,) * 9
+    if kind is DeviceKind.GYRO:
+        if "rate_range" not in raw:
+            raise DeviceConfigError(f"{where}.rate_range is missing (rad/s)")
+        rate_range = _number(raw["rate_range"], f"{where}.rate_range", positive=True)
+        if "angular_velocity_covariance" not in raw:
+            raise DeviceConfigError(f"{where}.angular_velocity_covariance is missing")
+        covariance = _covariance(raw["angular_velocity_covariance"], f"{where}.angular_velocity_covariance")
+
+    return Device(
+        name=name,
+        kind=kind,
+        protocol=str(protocol),
+        can_ids=can_ids,
+        joint=joint,
+        link=link,
+        direction=direction,
+        offset=offset,
+        gear_ratio=gear_ratio,
+        limits=limits,
+        mit_model=model,
+        bias=bias,
+        rate_range=rate_range,
+        angular_velocity_covariance=covariance,
+    )
+
+
+def _check_ids(devices: Mapping[str, Device], src: str) -> None:
+    owners: dict[int, tuple[str, str, str]] = {}
+    for device in devices.values():
+        for key, frame_id in device.can_ids.items():
+            owner = owners.get(frame_id)
+            # MIT actuators all reply on the firmware's CAN_MASTER id; data[0] tells them apart.
+            shared_ok = (
+                owner is not None
+                and key == "reply"
+                and owner[1] == "reply"
+                and owner[2] == PROTOCOL_MIT
+                and device.protocol == PROTOCOL_MIT
+            )
+            if owner is not None and not shared_ok:
+                raise DeviceConfigError(
+                    f"{src}: devices.{device.name}.can_ids.{key} = 0x{frame_id:03X} is already "
+                    f"devices.{owner[0]}.can_ids.{owner[1]}"
+                )
+            owners[frame_id] = (device.name, key, device.protocol)
+    mit_command_ids = [d.can_ids["command"] for d in devices.values() if d.protocol == PROTOCOL_MIT]
+    for device in devices.values():
+        if device.protocol == PROTOCOL_MIT and device.can_ids["command"] > 0xFF:
+            raise DeviceConfigError(
+                f"{src}: devices.{device.name}.can_ids.command = 0x{device.can_ids['command']:03X}: an MIT "
+                "actuator id must fit in one byte (the reply carries it in data[0])"
+            )
+    if len(set(mit_command_ids)) != len(mit_command_ids):
+        raise DeviceConfigError(f"{src}: MIT command ids {mit_command_ids} are not unique")
+
+
+def parse_device_table(
+    data: Any,
+    mit_models: Mapping[str, MitModel] | None = None,
+    source: str = "<dict>",
+) -> DeviceTable:
+    """Validate parsed YAML into a :class:`DeviceTable`.
+
+    ``mit_models`` is required only if a device uses protocol ``mit`` (default: config/mit_models.yaml).
+    """
+    src = source
+    if not isinstance(data, Mapping):
+        raise DeviceConfigError(f"{src}: expected a mapping with bus, driver, devices, got {data!r}")
+    unknown = set(data) - {"bus", "driver", "devices"}
+    if unknown:
+        raise DeviceConfigError(f"{src}: unknown top-level keys {sorted(unknown)}")
+
+    bus_raw = data.get("bus", {}) or {}
+    if not isinstance(bus_raw, Mapping):
+        raise DeviceConfigError(f"{src}: bus: expected a mapping, got {bus_raw!r}")
+    unknown = set(bus_raw) - {"interface", "channel", "bitrate"}
+    if unknown:
+        raise DeviceConfigError(f"{src}: bus: unknown keys {sorted(unknown)}")
+    interface = bus_raw.get("interface", "socketcan")
+    channel = bus_raw.get("channel", "can0")
+    bitrate = bus_raw.get("bitrate", 1_000_000)
+    if not isinstance(interface, str) or not interface:
+        raise DeviceConfigError(f"{src}: bus.interface: expected a python-can interface name, got {interface!r}")
+    if not isinstance(channel, (str, int)) or isinstance(channel, bool):
+        raise DeviceConfigError(f"{src}: bus.channel: expected a channel name, got {channel!r}")
+    if isinstance(bitrate, bool) or not isinstance(bitrate, int) or not 10_000 <= bitrate <= 1_000_000:
+        raise DeviceConfigError(f"{src}: bus.bitrate: expected an integer 10000..1000000 bit/s, got {bitrate!r}")
+    bus = BusConfig(interface=interface, channel=str(channel), bitrate=bitrate)
+
+    drv_raw = data.get("driver", {}) or {}
+    if not isinstance(drv_raw, Mapping):
+        raise DeviceConfigError(f"{src}: driver: expected a mapping, got {drv_raw!r}")
+    unknown = set(drv_raw) - _DRIVER_KEYS
+    if unknown:
+        raise DeviceConfigError(f"{src}: driver: unknown keys {sorted(unknown)}")
+    defaults = DriverSettings()
+    auto = drv_raw.get("auto_recover", defaults.auto_recover)
+    if not isinstance(auto, bool):
+        raise DeviceConfigError(f"{src}: driver.auto_recover: expected true or false, got {auto!r}")
+    driver = DriverSettings(
+        control_rate=_number(drv_raw.get("control_rate", defaults.control_rate), f"{src}: driver.control_rate", positive=True),
+        command_timeout=_number(
+            drv_raw.get("command_timeout", defaults.command_timeout), f"{src}: driver.command_timeout", positive=True
+        ),
+        device_timeout=_number(
+            drv_raw.get("device_timeout", defaults.device_timeout), f"{src}: driver.device_timeout", positive=True
+        ),
+        device_command_timeout=_number(
+            drv_raw.get("device_command_timeout", defaults.device_command_timeout),
+            f"{src}: driver.device_command_timeout",
+            nonneg=True,
+        ),
+        auto_recover=auto,
+        recover_backoff_initial=_number(
+            drv_raw.get("recover_backoff_initial", defaults.recover_backoff_initial),
+            f"{src}: driver.recover_backoff_initial",
+            positive=True,
+        ),
+        recover_backoff_max=_number(
+            drv_raw.get("recover_backoff_max", defaults.recover_backoff_max),
+            f"{src}: driver.recover_backoff_max",
+            positive=True,
+        ),
+    )
+    if driver.recover_backoff_max < driver.recover_backoff_initial:
+        raise DeviceConfigError(
+            f"{src}: driver.recover_backoff_max {driver.recover_backoff_max!r} is below "
+            f"recover_backoff_initial {driver.recover_backoff_initial!r}"
+        )
+
+    devs_raw = data.get("devices")
+    if not isinstance(devs_raw, Mapping) or not devs_raw:
+        raise DeviceConfigError(f"{src}: devices: expected a non-empty mapping, got {devs_raw!r}")
+    uses_mit = any(isinstance(v, Mapping) and v.get("protocol") == PROTOCOL_MIT for v in devs_raw.values())
+    if uses_mit and mit_models is None:
+        mit_models = load_mit_models()
+    models = mit_models or {}
+    devices: dict[str, Device] = {}
+    joints: dict[str, str] = {}
+    for name, raw in devs_raw.items():
+        device = _parse_device(str(name), raw, models, src)
+        if device.joint is not None:
+            if device.joint in joints:
+                raise DeviceConfigError(
+                    f"{src}: devices.{name}.joint: {device.joint!r} is already devices.{joints[device.joint]}.joint"
+                )
+            joints[device.joint] = device.name
+        devices[device.name] = device
+    _check_ids(devices, src)
+    if not any(d.is_actuator for d in devices.values()):
+        raise DeviceConfigError(f"{src}: devices: no actuator in the table")
+    return DeviceTable(devices=devices, bus=bus, driver=driver, source=src)
+
+
+def load_device_table(
+    path: str | Path | None = None,
+    mit_models: Mapping[str, MitModel] | str | Path | None = None,
+) -> DeviceTable:
+    """Load and validate config/devices.yaml (or ``path``).
+
+    ``mit_models``: a model table, or the path of one (default config/mit_models.yaml, read only if
+    a device uses protocol ``mit``).
+    """
+    if path is None:
+        from fivebar_ros.resources import config_file
+
+        path = config_file("devices.yaml")
+    path = Path(path)
+    try:
+        data = yaml.safe_load(path.read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise DeviceConfigError(f"cannot read device table {path}: {exc}") from exc
+    models = load_mit_models(mit_models) if isinstance(mit_models, (str, Path)) else mit_models
+    return parse_device_table(data, models, source=str(path))

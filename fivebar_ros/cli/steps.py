@@ -1,0 +1,70 @@
+"""``fivebar-sim --steps N``: multi-step rolling from the command line (fivebar_ros.sim.multistep),
+with the stored plans per case (``--plan``), the per-step table, the CSV and the plots."""
+
+from __future__ import annotations
+
+import argparse
+import math
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from fivebar_ros.control.law import ControlParams
+from fivebar_ros.model.dynamics import RobotModel
+from fivebar_ros.sim.multistep import roll, write_multistep_csv
+from fivebar_ros.sim.simulator import SimConfig
+
+
+def _stored_plans(args: argparse.Namespace, params: ControlParams) -> Callable[[str], ControlParams]:
+    """``--plan --steps``: each case's stored plan (fivebar_ros.planning.planner, made for the run's mu,
+    torque limit and rate); a case the plans file lacks runs the command line's law, said once."""
+    from fivebar_ros.control import plans as planner
+
+    path = Path(args.plans_file) if getattr(args, "plans_file", None) else planner.default_plans_path()
+    limits = planner.Limits(mu=float(args.mu), torque_limit=float(args.torque_limit), rate_hz=float(args.rate))
+    stored = planner.read_plans(path)
+    noted: set[str] = set()
+
+    def params_for(case: str) -> ControlParams:
+        if case in stored:
+            return planner.load_plan(path, case, limits, allow_infeasible=True)
+        if case not in noted:
+            noted.add(case)
+            print(f"note: {path} has no plan for case {case}: it runs the command line's law")
+        return params
+
+    return params_for
+
+
+def run_steps_cli(args: argparse.Namespace, model: RobotModel, params: ControlParams, q0: np.ndarray,
+                  qd0: np.ndarray, params_for: Callable[[str], ControlParams] | None = None) -> int:
+    """``fivebar-sim --steps N``: roll, print the per-step table, write the CSV and the plots.
+
+    ``params`` is the law the command line describes; it serves every case unless ``params_for``
+    is given (e.g. stored per-case plans).
+    """
+    config = SimConfig(rate_hz=args.rate, physics_dt=args.physics_dt, duration=args.duration, mu=args.mu)
+    if params_for is None and getattr(args, "plan", False):
+        params_for = _stored_plans(args, params)
+    result = roll(model, args.case, q0, qd0, args.steps, config, params_for or (lambda _name: params),
+                  math.radians(args.slope_deg))
+    if args.csv:
+        write_multistep_csv(result, args.csv)
+    if args.plot:
+        from fivebar_ros.trial.plotting import plot_phi_g
+
+        plot_phi_g([(f"step {s.step} ({s.case})", s.log) for s in result.segments], args.plot,
+                   title=f"phi_G per step (each in its own case) from case {args.case}")
+    if getattr(args, "strip", None):
+        from fivebar_ros.trial.plotting import plot_strip
+
+        plot_strip(result, args.strip)
+    if getattr(args, "energy_plot", None):
+        from fivebar_ros.trial.plotting import plot_energy
+
+        plot_energy(result, args.energy_plot)
+    print(f"case {args.case} strategy {args.strategy} kappa {args.kappa:g}, up to {args.steps} steps: "
+          f"{result.summary()}")
+    print(result.table())
+    return 0

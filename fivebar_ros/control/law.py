@@ -1,0 +1,417 @@
+"""The paper's control law: COG mode (Eqs. 15-17), shape mode (Eqs. 19-21) and the switch (Sec. 3.4).
+
+Both modes solve Eq. (14), eight equations in ten unknowns (q_ddot, phi_G_ddot, f, and the two
+actuator torques), after fixing two of the unknowns:
+
+- COG mode fixes ``phi_G_ddot = kappa * phi_grav`` (Eq. 17) and the acceleration of one joint
+  (``cog_joint``, theta2 with 0 in the paper's simulation; a PD law toward ``cog_ref`` as an option,
+  Sec. 4.3);
+- shape mode fixes the accelerations of the case's two shape joints by the PD law of Eq. (21).
+
+The 8x8 matrices ``M_G`` and ``M_S`` are built exactly as Eqs. (15) and (19) build them
+(paper-conventions.md): the columns of Eq. (14)'s left-hand side without the two fixed unknowns, plus
+one torque column per actuator (the actuator's generalised force, negated, in the five dynamics rows).
+Their 2-norm condition numbers are computed every step. The solve goes through the SVD: when the
+active matrix's condition number exceeds ``cond_limit`` the step is flagged singular and its singular
+values below ``sigma_max / cond_limit`` are raised to that value (the solve of the nearest matrix whose
+condition number is ``cond_limit``), which bounds the torque; saturation to ``torque_limit`` is a
+separate, visible step after the solve.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+from scipy.linalg import lapack
+
+from fivebar_ros.model.dynamics import CaseModel, Terms
+from fivebar_ros.model.kinematics import wrap
+from fivebar_ros.errors import ConfigError, InputError, SingularError
+
+#: Sec. 4.1 initial and reference shape (theta1..theta4), rad
+PAPER_SHAPE = tuple(math.radians(a) for a in (288.0, 108.0, 72.0, 72.0))
+#: Sec. 4.3: a mode matrix whose condition number exceeds this is a singular configuration
+DEFAULT_COND_LIMIT = 200.0
+#: Sec. 3.4: switch from COG to shape mode once phi_G exceeds this (rad)
+DEFAULT_SWITCH_PHI_G = math.pi / 2
+
+#: strategy ``auto``: kappa from the energy margin (see :meth:`SwitchingController.auto_kappa`);
+#: COG mode asks for kinetic energy >= this factor times the potential energy still to climb
+AUTO_SAFETY_FACTOR = 1.5
+#: strategy ``auto``: the smallest kappa it asks for (a kappa well below 0 distorts the shape fast)
+AUTO_KAPPA_MIN = -1.0
+
+STRATEGIES = ("switching", "cog", "shape", "passive", "idle", "auto")
+MODES = ("idle", "cog", "shape", "hold", "fault", "passive")
+
+#: shape joints (1-based theta indices) per arrangement: the actuated joints where both are among
+#: theta1..theta4; where one actuator drives the model coupling theta5 (B, E), the joint of chain B
+#: that completes a pair determining the shape is used instead.
+SHAPE_JOINTS = {"A": (1, 4), "B": (2, 4), "C": (1, 3), "D": (2, 4), "E": (1, 3)}
+
+
+@dataclass(frozen=True)
+class ControlParams:
+    """Parameters of the law (SI, rad). Validated by :meth:`validate`.
+
+    ``kp`` (1/s^2) and ``kd`` (1/s): shape-mode PD of Eq. (21); the defaults (100, 20) make it
+    critically damped at 10 rad/s, well inside a 500 Hz loop. ``cog_kp``/``cog_kd`` are the optional
+    PD gains of the COG-mode joint (0, 0: desired acceleration 0, the paper's simulation).
+    ``torque_limit`` is per actuator (N m). ``switch_delay`` (s) keeps COG mode that long after
+    phi_G first exceeds ``switch_phi_g``.
+
+    ``kappa_phi_g`` (rad, strictly increasing, COG angle from the horizontal) and ``kappa_values``
+    give a kappa schedule, interpolated linearly and held beyond its ends; empty (the default) means
+    the constant ``kappa``. ``kappa_ramp`` (s, 0: off) blends kappa in from 1 (the rigid roll the
+    robot starts in) over that time after the first step, so the COG mode's demand does not jump.
+    ``auto_safety`` and ``auto_kappa_min`` are used by strategy ``auto`` only (kappa from the energy
+    margin each cycle, :meth:`SwitchingController.auto_kappa`; modes and switch as ``switching``).
+    """
+
+    strategy: str = "switching"
+    kappa: float = 0.8
+    kp: float = 100.0
+    kd: float = 20.0
+    theta_ref: tuple[float, float, float, float] = PAPER_SHAPE  # type: ignore[assignment]
+    switch_phi_g: float = DEFAULT_SWITCH_PHI_G
+    switch_delay: float = 0.0
+    cog_joint: int = 2
+    cog_kp: float = 0.0
+    cog_kd: float = 0.0
+    cog_ref: float = PAPER_SHAPE[1]
+    torque_limit: tuple[float, float] = (6.0, 6.0)  # N m, the actuators of config/devices.yaml
+    cond_limit: float = DEFAULT_COND_LIMIT
+    kappa_phi_g: tuple[float, ...] = ()
+    kappa_values: tuple[float, ...] = ()
+    auto_safety: float = AUTO_SAFETY_FACTOR
+    auto_kappa_min: float = AUTO_KAPPA_MIN
+    kappa_ramp: float = 0.0
+
+    def validate(self) -> ControlParams:
+        """Return self, or raise :class:`ConfigError` naming the first bad value."""
+        if self.strategy not in STRATEGIES:
+            raise ConfigError(f"strategy={self.strategy!r} is not one of {STRATEGIES}")
+        finite = {"kappa": self.kappa, "kp": self.kp, "kd": self.kd, "switch_phi_g": self.switch_phi_g,
+                  "switch_delay": self.switch_delay, "cog_kp": self.cog_kp, "cog_kd": self.cog_kd,
+                  "cog_ref": self.cog_ref, "cond_limit": self.cond_limit}
+        for name, value in finite.items():
+            if not isinstance(value, (int, float)) or not math.isfinite(value):
+                raise ConfigError(f"{name}={value!r} must be a finite number")
+        for name in ("kp", "kd", "cog_kp", "cog_kd", "switch_delay"):
+            if finite[name] < 0:
+                raise ConfigError(f"{name}={finite[name]!r} must be >= 0")
+        if not 0.0 < self.switch_phi_g < math.pi:
+            raise ConfigError(f"switch_phi_g={self.switch_phi_g!r} must be in (0, pi) rad")
+        if self.cond_limit <= 1.0:
+            raise ConfigError(f"cond_limit={self.cond_limit!r} must be > 1")
+        if self.cog_joint not in (1, 2, 3, 4):
+            raise ConfigError(f"cog_joint={self.cog_joint!r} must be a theta index 1..4")
+        ref = tuple(self.theta_ref)
+        if len(ref) != 4 or not all(math.isfinite(v) for v in ref):
+            raise ConfigError(f"theta_ref={list(ref)!r} must be 4 finite angles (rad)")
+        lim = tuple(self.torque_limit)
+        if len(lim) != 2 or not all(math.isfinite(v) and v > 0 for v in lim):
+            raise ConfigError(f"torque_limit={list(lim)!r} must be 2 positive torques (N m)")
+        knots, values = tuple(self.kappa_phi_g), tuple(self.kappa_values)
+        if len(knots) != len(values) or not all(math.isfinite(v) for v in knots + values):
+            raise ConfigError(f"kappa_phi_g={list(knots)!r} and kappa_values={list(values)!r} must be "
+                              "finite and of equal length")
+        if any(b <= a for a, b in zip(knots, knots[1:], strict=False)):
+            raise ConfigError(f"kappa_phi_g={list(knots)!r} must be strictly increasing (rad)")
+        if not (math.isfinite(self.kappa_ramp) and self.kappa_ramp >= 0):
+            raise ConfigError(f"kappa_ramp={self.kappa_ramp!r} must be a finite number >= 0 (s)")
+        if not (math.isfinite(self.auto_safety) and self.auto_safety > 0):
+            raise ConfigError(f"auto_safety={self.auto_safety!r} must be a finite number > 0")
+        if not (math.isfinite(self.auto_kappa_min) and self.auto_kappa_min <= 1.0):
+            raise ConfigError(f"auto_kappa_min={self.auto_kappa_min!r} must be finite and <= 1")
+        return self
+
+    def kappa_at(self, phi_g: float) -> float:
+        """kappa at the COG angle ``phi_g`` (rad from the horizontal): the schedule, or ``kappa``."""
+        if not self.kappa_phi_g:
+            return self.kappa
+        return float(np.interp(phi_g, self.kappa_phi_g, self.kappa_values))
+
+    def with_(self, **changes: object) -> ControlParams:
+        """A validated copy with ``changes`` applied."""
+        return replace(self, **changes).validate()  # type: ignore[arg-type]
+
+
+@dataclass
+class StepResult:
+    """One control step. Torques are per actuator (``RobotParams.actuated_joints`` order), N m.
+
+    ``torque_commanded`` is the law's output before saturation; ``torque`` is what is sent.
+    ``cond_g``/``cond_s`` are the condition numbers of M_G and M_S at this state; ``cond`` is the
+    active mode's (nan in modes that solve nothing). ``qdd``/``force`` are the accelerations and
+    constraint force the law solved for; ``phi_g_ddot_achieved`` is the forward-dynamics prediction
+    of phi_G_ddot under the saturated torque.
+    """
+
+    mode: str
+    torque: np.ndarray
+    torque_commanded: np.ndarray
+    saturated: bool
+    singular: bool
+    cond: float
+    cond_g: float
+    cond_s: float
+    phi_g: float
+    phi_g_dot: float
+    phi_grav: float
+    phi_g_ddot_desired: float
+    phi_g_ddot_achieved: float
+    qdd: np.ndarray = field(repr=False)
+    force: np.ndarray = field(repr=False)
+
+
+def saturate(torque: np.ndarray, limit: np.ndarray) -> tuple[np.ndarray, bool]:
+    """Clamp each actuator torque to +-limit (N m); returns (clamped, whether any was clamped)."""
+    out = np.minimum(np.maximum(torque, -limit), limit)
+    return out, not np.array_equal(out, torque)
+
+
+
+
+class ModeMatrices:
+    """Eq. (14)'s left-hand side and the mode matrices M_G and M_S for one state.
+
+    Unknown order of Eq. (14): ``(q_ddot[0..4], phi_G_ddot, -f_x, -f_y)``; the extended system
+    appends the two actuator torques: ``[W Z] (x, tau) = h0`` with ``h0 = (-C-G, -K, -Psi_dot q_dot)``.
+    """
+
+    PHI_G_COL = 5
+
+    def __init__(self, terms: Terms, torque_columns: np.ndarray, buffer: np.ndarray | None = None) -> None:
+        # ``buffer``: an 8x10 array from a previous call with the same torque columns, whose
+        # constant entries (zeros, the -1 of phi_G, the torque columns) are already in place
+        if buffer is None:
+            W = np.zeros((8, 10))
+            W[5, 5] = -1.0
+            W[:5, 8:10] = -torque_columns
+        else:
+            W = buffer
+        W[:5, :5] = terms.M
+        W[:5, 6:8] = terms.psi.T
+        W[5, :5] = terms.L
+        W[6:8, :5] = terms.psi
+        self.W = W
+        h0 = np.empty(8)
+        h0[:5] = -(terms.C + terms.G)
+        h0[5] = -terms.K
+        h0[6:8] = -terms.psi_dot_qdot
+        self.h0 = h0
+
+    @staticmethod
+    def unknown_columns(fixed: tuple[int, int]) -> np.ndarray:
+        """The 8 columns of ``[W Z]`` that stay unknown when the two ``fixed`` ones are given."""
+        return np.array([c for c in range(10) if c not in fixed])
+
+    def mode_system(self, fixed: tuple[int, int], values: tuple[float, float],
+                    cols: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(matrix, rhs, unknown columns) with the columns ``fixed`` moved to the right at ``values``."""
+        cols = self.unknown_columns(fixed) if cols is None else cols
+        W = self.W
+        rhs = self.h0 - W[:, fixed[0]] * values[0] - W[:, fixed[1]] * values[1]
+        return W[:, cols], rhs, cols
+
+
+def solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Dense solve through LAPACK's dgesv (numpy's wrapper costs 4x more per call at this size)."""
+    _lu, _piv, x, info = lapack.dgesv(A, b)
+    if info != 0:
+        raise SingularError(f"exactly singular {A.shape[0]}x{A.shape[1]} system (LAPACK info {info})")
+    return x
+
+
+def singular_values(A: np.ndarray) -> np.ndarray:
+    """Singular values of A, largest first (LAPACK dgesdd)."""
+    s, info = lapack.dgesdd(A, compute_uv=0)[1::2]
+    if info != 0:
+        raise SingularError(f"SVD did not converge (LAPACK info {info})")
+    return s
+
+
+def _clamped_solve(A: np.ndarray, b: np.ndarray, cond_limit: float) -> np.ndarray:
+    """Solve with the spectrum clamped: singular values below s_max/cond_limit are raised to it.
+
+    The effective condition number is then cond_limit, so |x| <= |b| cond_limit / s_max, and the
+    result is continuous where cond crosses the limit (at the limit it is the exact solve).
+    """
+    U, s, Vt = np.linalg.svd(A)
+    return Vt.T @ ((U.T @ b) / np.maximum(s, s[0] / cond_limit))
+
+
+def condition_numbers(terms: Terms, torque_columns: np.ndarray, cog_joint: int, shape_joints: tuple[int, int]
+                      ) -> tuple[float, float]:
+    """2-norm condition numbers of (M_G, M_S) at a state (Sec. 4.3); joints are 0-based theta indices.
+
+    They depend on q only (the fixed accelerations enter the right-hand side, not the matrices).
+    """
+    mats = ModeMatrices(terms, torque_columns)
+    MG, _, _ = mats.mode_system((cog_joint, ModeMatrices.PHI_G_COL), (0.0, 0.0))
+    MS, _, _ = mats.mode_system(shape_joints, (0.0, 0.0))
+    s = np.linalg.svd(np.stack([MG, MS]), compute_uv=False)
+    return float(s[0, 0] / s[0, -1]), float(s[1, 0] / s[1, -1])
+
+
+class SwitchingController:
+    """COG mode, shape mode and the switch between them, for one contact case.
+
+    ``step(t, q, qd)`` is pure with respect to its inputs except for the switch latch (once shape
+    mode is entered it stays, Sec. 3.4), the delay timer and the time of the first step (for
+    ``kappa_ramp``); ``reset()`` clears them.
+    """
+
+    def __init__(self, model: CaseModel, params: ControlParams | None = None) -> None:
+        self.model = model
+        self.params = (params or ControlParams()).validate()
+        arrangement = model.case.arrangement
+        self.shape_joints = tuple(j - 1 for j in SHAPE_JOINTS[arrangement])
+        self._col_cache: dict[tuple[int, int], np.ndarray] = {}
+        self._w_buffer: np.ndarray | None = None
+        self._limit = np.asarray(self.params.torque_limit, dtype=float)
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the switch: the next step starts in the strategy's first mode."""
+        self._latched_shape = False
+        self._crossed_at: float | None = None
+        self._t_first: float | None = None
+
+    def set_params(self, params: ControlParams) -> None:
+        """Replace the parameters (validated); takes effect at the next :meth:`step`."""
+        self.params = params.validate()
+        self._limit = np.asarray(self.params.torque_limit, dtype=float)
+
+    def choose_mode(self, t: float, phi_g: float) -> str:
+        """Sec. 3.4: COG mode while phi_G <= switch_phi_g, shape mode after (+ switch_delay).
+
+        ``phi_g`` is the floor-frame COG angle (Eq. 11). The switch angle is taken from the
+        horizontal: on a floor sloping by ``s`` (uphill positive) gravity starts to accelerate the
+        roll when the COG passes above the pivot, at phi_G = pi/2 + s, so the condition is
+        ``phi_G - s > switch_phi_g``; on a flat floor this is the paper's phi_G > 90 deg.
+        """
+        p = self.params
+        if p.strategy in ("cog", "shape", "passive", "idle"):
+            return p.strategy
+        if self._latched_shape:
+            return "shape"
+        if phi_g - self.model.slope > p.switch_phi_g:
+            if self._crossed_at is None:
+                self._crossed_at = t
+            if t - self._crossed_at >= p.switch_delay:
+                self._latched_shape = True
+                return "shape"
+        return "cog"
+
+    def energy_margin(self, terms: Terms) -> tuple[float, float]:
+        """(E_need, E_have) in J at this state, for strategy ``auto``.
+
+        ``E_need = m g (r_G - h_G)``: the potential energy that carries the COG over the pivot with
+        the current shape held (r_G the COG's distance from the pivot, h_G its height above the
+        pivot along -gravity); 0 once the COG is past the top. ``E_have`` is the rigid-body part of
+        the kinetic energy, ``0.5 (I_G + m r_G^2) phi_G_dot^2``, counted only while phi_G grows:
+        the shape's own motion cannot be relied on to lift the COG.
+        """
+        g = self.model.gravity_vector
+        g_norm = float(np.hypot(*g))
+        com = terms.com
+        r2 = float(com @ com)
+        height = -float(g @ com) / g_norm
+        past_top = terms.phi_g - self.model.slope >= math.pi / 2
+        need = 0.0 if past_top else terms.mass * g_norm * max(math.sqrt(r2) - height, 0.0)
+        have = 0.5 * (terms.inertia_g + terms.mass * r2) * terms.phi_g_dot ** 2 if terms.phi_g_dot > 0 else 0.0
+        return need, have
+
+    def auto_kappa(self, terms: Terms) -> float:
+        """Strategy ``auto``: kappa = E_have / (auto_safety E_need), clipped to [auto_kappa_min, 1].
+
+        With a rigid shape, phi_G_ddot = kappa phi_grav takes kappa times the climb's potential
+        energy out of the rotation, so this kappa arrives at the top with a fraction
+        1 - 1/auto_safety of the kinetic energy left; recomputed every cycle it is a feedback (the
+        ratio E_have/E_need grows as the COG climbs, so kappa rises toward 1, the rigid, torque-free
+        roll, as soon as the energy suffices).
+        """
+        p = self.params
+        need, have = self.energy_margin(terms)
+        if need <= 0.0:
+            return 1.0
+        return float(min(1.0, max(p.auto_kappa_min, have / (p.auto_safety * need))))
+
+    def step(self, t: float, q: np.ndarray, qd: np.ndarray, terms: Terms | None = None) -> StepResult:
+        """One control step at time ``t`` (s) from the state (q rad, qd rad/s), paper labels."""
+        q = np.asarray(q, dtype=float)
+        qd = np.asarray(qd, dtype=float)
+        # a NaN or inf anywhere makes the sum non-finite (one check instead of ten)
+        if q.shape != (5,) or qd.shape != (5,) or not math.isfinite(q.sum() + qd.sum()):
+            raise InputError(f"state must be finite 5-vectors, got q={q.tolist()} qd={qd.tolist()}")
+        p = self.params
+        terms = terms if terms is not None else self.model.terms(q, qd)
+        mode = self.choose_mode(t, terms.phi_g)
+        # the matrix buffer is reused: the step runs in one thread, and StepResult keeps no view of it
+        mats = ModeMatrices(terms, self.model.torque_columns, self._w_buffer)
+        self._w_buffer = mats.W
+        j = p.cog_joint - 1
+        a, b = self.shape_joints
+        ref = p.theta_ref
+        cog_acc = p.cog_kp * wrap(p.cog_ref - q[j]) - p.cog_kd * qd[j]
+        if p.strategy == "auto":
+            kappa = self.auto_kappa(terms)
+        elif p.kappa_phi_g:
+            kappa = p.kappa_at(terms.phi_g - self.model.slope)
+        else:
+            kappa = p.kappa  # today's law, untouched
+        if p.kappa_ramp > 0.0:
+            if self._t_first is None:
+                self._t_first = t
+            blend = (t - self._t_first) / p.kappa_ramp
+            if blend < 1.0:
+                kappa = 1.0 + (kappa - 1.0) * max(blend, 0.0)
+        phi_g_des = kappa * terms.phi_grav
+        acc_a = p.kp * wrap(ref[a] - q[a]) - p.kd * qd[a]  # Eq. (21)
+        acc_b = p.kp * wrap(ref[b] - q[b]) - p.kd * qd[b]
+        fixed_g = (j, ModeMatrices.PHI_G_COL)
+        MG, rG, colsG = mats.mode_system(fixed_g, (cog_acc, phi_g_des), self._cols(fixed_g))
+        MS, rS, colsS = mats.mode_system((a, b), (acc_a, acc_b), self._cols((a, b)))
+        # both condition numbers every step (Sec. 4.3 reports them along the trajectory)
+        sg, ss = singular_values(MG), singular_values(MS)
+        cond_g, cond_s = float(sg[0] / sg[-1]), float(ss[0] / ss[-1])
+        singular = False
+        sol: np.ndarray | None = None
+        if mode in ("cog", "shape"):
+            cog = mode == "cog"
+            A, rhs, cols = (MG, rG, colsG) if cog else (MS, rS, colsS)
+            cond = cond_g if cog else cond_s
+            singular = cond > p.cond_limit
+            x = _clamped_solve(A, rhs, p.cond_limit) if singular else solve(A, rhs)
+            tau_cmd = x[6:8].copy()  # the torque columns are the last two unknowns
+            desired = phi_g_des if cog else float("nan")
+            if not singular:
+                sol = np.empty(10)
+                sol[cols] = x
+                sol[list(fixed_g if cog else (a, b))] = (cog_acc, phi_g_des) if cog else (acc_a, acc_b)
+        else:  # passive, idle: no torque
+            tau_cmd, cond, desired = np.zeros(2), float("nan"), float("nan")
+        # saturation: a separate step on the law's output
+        tau, saturated = saturate(tau_cmd, self._limit)
+        if sol is None or saturated:
+            # forward dynamics under the torque actually sent: Eq. (14) with tau known (an exact
+            # mode solve already is that, unless saturation or damping changed the torque); a
+            # loop that has lost rank (Psi singular) has no prediction, the torque stays defined
+            try:
+                sol = solve(mats.W[:, :8], mats.h0 - mats.W[:, 8:10] @ tau)
+            except SingularError:
+                sol = np.full(10, np.nan)
+        return StepResult(mode=mode, torque=tau, torque_commanded=tau_cmd, saturated=saturated,
+                          singular=singular, cond=cond, cond_g=cond_g, cond_s=cond_s, phi_g=terms.phi_g,
+                          phi_g_dot=terms.phi_g_dot, phi_grav=terms.phi_grav, phi_g_ddot_desired=desired,
+                          phi_g_ddot_achieved=float(sol[5]), qdd=sol[:5], force=-sol[6:8])
+
+    def _cols(self, fixed: tuple[int, int]) -> np.ndarray:
+        cols = self._col_cache.get(fixed)
+        if cols is None:
+            cols = self._col_cache[fixed] = ModeMatrices.unknown_columns(fixed)
+        return cols

@@ -1,0 +1,194 @@
+"""The plans file (config/plans.yaml): the controller settings per contact case made offline by
+``fivebar-plan`` (fivebar_ros.planning.planner), the limits they were made for, and their loading and
+validation for the offline simulator, the multi-step runner and the controller node.
+
+The format lives here, beside the control law it parametrises, so that the controller (and its
+supervisor) can load a plan without importing the planner and its simulator.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from fivebar_ros.control.law import DEFAULT_COND_LIMIT, ControlParams
+from fivebar_ros.errors import ConfigError
+from fivebar_ros.resources import config_dir
+
+#: default plan settings: the issue's done-when run
+DEFAULT_RATE_HZ = 1000.0
+DEFAULT_DURATION = 3.0
+DEFAULT_MU = 0.6
+DEFAULT_TORQUE_LIMIT = 6.0
+#: the plans file, relative to the config directory
+PLANS_FILE = "plans.yaml"
+#: the plan file format version
+PLANS_VERSION = 1
+#: relative tolerance when a stored plan's limits are compared with the flags
+LIMIT_RTOL = 1e-9
+
+
+@dataclass(frozen=True)
+class Limits:
+    """The limits a plan is made for (SI): friction coefficient, torque per actuator (N m), cond limit,
+    and the simulation it is checked with (rate Hz, duration s)."""
+
+    mu: float = DEFAULT_MU
+    torque_limit: float = DEFAULT_TORQUE_LIMIT
+    cond_limit: float = DEFAULT_COND_LIMIT
+    rate_hz: float = DEFAULT_RATE_HZ
+    duration: float = DEFAULT_DURATION
+
+    def validate(self) -> Limits:
+        """Return self or raise :class:`ConfigError` naming the bad value."""
+        for name in ("mu", "torque_limit", "rate_hz", "duration"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ConfigError(f"{name}={v!r} must be a finite number > 0")
+        if not (isinstance(self.cond_limit, (int, float)) and math.isfinite(self.cond_limit) and self.cond_limit > 1):
+            raise ConfigError(f"cond_limit={self.cond_limit!r} must be a finite number > 1")
+        return self
+
+    def as_dict(self) -> dict[str, float]:
+        """The limits as plain floats (for YAML)."""
+        return {k: float(getattr(self, k)) for k in ("mu", "torque_limit", "cond_limit", "rate_hz", "duration")}
+
+
+def params_to_dict(p: ControlParams) -> dict[str, Any]:
+    """The plan's :class:`ControlParams` fields as plain YAML types (SI, rad)."""
+    return {"strategy": p.strategy, "kappa": float(p.kappa), "kappa_phi_g": [float(v) for v in p.kappa_phi_g],
+            "kappa_values": [float(v) for v in p.kappa_values], "kp": float(p.kp), "kd": float(p.kd),
+            "theta_ref": [float(v) for v in p.theta_ref], "switch_phi_g": float(p.switch_phi_g),
+            "switch_delay": float(p.switch_delay), "cog_joint": int(p.cog_joint), "cog_kp": float(p.cog_kp),
+            "cog_kd": float(p.cog_kd), "cog_ref": float(p.cog_ref), "kappa_ramp": float(p.kappa_ramp)}
+
+
+def default_plans_path() -> Path:
+    """``plans.yaml`` of the config directory; the source tree's when an install has none yet."""
+    path = config_dir() / PLANS_FILE
+    if path.is_file():
+        return path
+    source = Path(__file__).resolve().parents[2] / "config" / PLANS_FILE
+    return source if source.is_file() else path
+
+
+def read_plans(path: str | Path) -> dict[str, Any]:
+    """The ``plans`` mapping of a plans file; :class:`ConfigError` on a missing or malformed file."""
+    path = Path(path)
+    try:
+        raw: Any = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ConfigError(f"cannot read plans file {path}: {exc}") from exc
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"plans file {path} is not valid YAML: {exc}") from exc
+    if not isinstance(raw, dict) or not isinstance(raw.get("plans"), dict):
+        raise ConfigError(f"plans file {path}: expected a mapping with a 'plans' mapping, got {raw!r:.80}")
+    if raw.get("version") != PLANS_VERSION:
+        raise ConfigError(f"plans file {path}: version={raw.get('version')!r}, expected {PLANS_VERSION}")
+    return raw["plans"]
+
+
+def _float_tuple(name: str, value: Any, n: int | None = None) -> tuple[float, ...]:
+    if not isinstance(value, (list, tuple)) or (n is not None and len(value) != n):
+        raise ConfigError(f"{name}={value!r} must be a list of {n if n is not None else 'some'} numbers")
+    try:
+        return tuple(float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{name}={value!r} must be a list of numbers") from None
+
+
+def params_from_dict(d: Any, where: str = "plan") -> ControlParams:
+    """A stored ``params`` mapping -> validated :class:`ControlParams` (unknown keys are errors)."""
+    if not isinstance(d, dict):
+        raise ConfigError(f"{where}: params={d!r} must be a mapping")
+    known = {"strategy", "kappa", "kappa_phi_g", "kappa_values", "kp", "kd", "theta_ref", "switch_phi_g",
+             "switch_delay", "cog_joint", "cog_kp", "cog_kd", "cog_ref", "kappa_ramp"}
+    unknown = sorted(set(d) - known)
+    if unknown:
+        raise ConfigError(f"{where}: unknown params {unknown}")
+    kw: dict[str, Any] = {}
+    for k, v in d.items():
+        if k == "strategy":
+            kw[k] = str(v)
+        elif k == "cog_joint":
+            if isinstance(v, bool) or not isinstance(v, int):
+                raise ConfigError(f"{where}: cog_joint={v!r} must be an integer 1..4")
+            kw[k] = v
+        elif k == "theta_ref":
+            kw[k] = _float_tuple(f"{where}: theta_ref", v, 4)
+        elif k in ("kappa_phi_g", "kappa_values"):
+            kw[k] = _float_tuple(f"{where}: {k}", v)
+        else:
+            if isinstance(v, bool) or not isinstance(v, (int, float)):
+                raise ConfigError(f"{where}: {k}={v!r} must be a number")
+            kw[k] = float(v)
+    try:
+        return ControlParams(**kw).validate()
+    except ConfigError as exc:
+        raise ConfigError(f"{where}: {exc}") from None
+
+
+def check_limits(stored: Any, limits: Limits, where: str) -> None:
+    """:class:`ConfigError` unless the plan was made for ``limits`` (mu, torque, cond limit, rate).
+
+    The duration is not compared: a plan is the same for any run long enough to reach its landing.
+    """
+    if not isinstance(stored, dict):
+        raise ConfigError(f"{where}: limits={stored!r} must be a mapping")
+    for name in ("mu", "torque_limit", "cond_limit", "rate_hz"):
+        want = float(getattr(limits, name))
+        have = stored.get(name)
+        if isinstance(have, bool) or not isinstance(have, (int, float)):
+            raise ConfigError(f"{where}: limits.{name}={have!r} is missing or not a number")
+        if not math.isclose(float(have), want, rel_tol=LIMIT_RTOL):
+            raise ConfigError(f"{where}: made for {name}={have!r}, asked for {name}={want!r}; "
+                              f"run fivebar-plan for these limits")
+
+
+def load_plan(path: str | Path | None, case: str, limits: Limits | None = None, *,
+              allow_infeasible: bool = False) -> ControlParams:
+    """The stored plan of ``case`` as validated :class:`ControlParams`.
+
+    ``limits``: the limits the run will use; the plan must have been made for them (else
+    :class:`ConfigError` naming the mismatch). A plan stored as infeasible (the planner's best
+    candidate, kept as evidence) is refused unless ``allow_infeasible``. The torque and cond limits
+    of the returned params are the plan's.
+    """
+    path = Path(path) if path is not None else default_plans_path()
+    plans = read_plans(path)
+    if case not in plans:
+        raise ConfigError(f"plans file {path} has no plan for case {case!r} (it has {sorted(plans)})")
+    entry = plans[case]
+    where = f"{path}: case {case}"
+    if not isinstance(entry, dict):
+        raise ConfigError(f"{where}: entry {entry!r:.80} must be a mapping")
+    stored = entry.get("limits")
+    if limits is not None:
+        check_limits(stored, limits, where)
+    feasible = entry.get("feasible")
+    if not isinstance(feasible, bool):
+        raise ConfigError(f"{where}: feasible={feasible!r} must be true or false")
+    if not feasible and not allow_infeasible:
+        evidence = entry.get("evidence", {})
+        raise ConfigError(f"{where}: stored as infeasible (binding constraint "
+                          f"{evidence.get('binding', '?')!r}, best violation {evidence.get('best_violation', '?')})")
+    params = params_from_dict(entry.get("params"), where)
+    if isinstance(stored, dict):
+        try:
+            t = float(stored["torque_limit"])
+            c = float(stored["cond_limit"])
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ConfigError(f"{where}: limits={stored!r} lack torque_limit/cond_limit") from exc
+        params = params.with_(torque_limit=(t, t), cond_limit=c)
+    return params
+
+
+def params_for(case: str, limits: Limits | None = None, path: str | Path | None = None, *,
+               allow_infeasible: bool = False) -> ControlParams:
+    """The controller settings to run ``case`` with: its stored plan (default file and limits:
+    ``Limits()``, i.e. mu 0.6, 6 N m, cond 200, 1000 Hz). For the multi-step runner, per case."""
+    return load_plan(path, case, limits if limits is not None else Limits(), allow_infeasible=allow_infeasible)

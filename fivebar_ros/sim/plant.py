@@ -1,0 +1,189 @@
+"""A simulated robot for the mock driver and the CAN emulator: the rolling simulator's plant with
+contact changes, resting on the floor, and the physical sensor view.
+
+State is kept in the current contact case's model coordinates; :meth:`RollingPlant.sensors` gives
+what the robot's sensors see (the four encoder angles and rates, the gyro rate of base_link,
+physical names, front view). Contacts:
+
+- **rolling** about the pivot: the constrained dynamics of :class:`fivebar_ros.sim.simulator.RollingSimulator`;
+- **resting** on the floor link (phi held at 0 by the floor) when phi reaches 0 with phi_dot <= 0;
+  the robot leaves the rest when the floor would have to pull (the phi acceleration with phi free
+  turns positive);
+- **landing**: when the far end of link 2 reaches the floor, the contact instant is located inside
+  the physics step (:func:`fivebar_ros.sim.multistep.locate_contact`) and the closed-chain impact map
+  (:func:`fivebar_ros.model.impact.impact_map`: the new contact sticks and stops, the loop stays closed, the
+  old pivot lifts or, if it would have to enter the floor, stops too) gives the post-impact state in
+  ``case.next_case``, the new floor link's case: rolling on about the new pivot ("release"), or lying
+  on the new floor link with the shape still moving ("rest"), as the offline multi-step runner does.
+  The rest of the step is integrated in the new case. :attr:`RollingPlant.impacts` keeps each
+  :class:`~fivebar_ros.model.impact.ImpactResult`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from fivebar_ros.model import kinematics as kin
+from fivebar_ros.model.dynamics import CaseModel, RobotModel
+from fivebar_ros.errors import InputError, ModelError
+# (imported here, not at the first landing: the mock driver's real-time clock thread steps the plant,
+# and importing scipy.optimize there stalled it for ~0.24 s)
+from fivebar_ros.model.impact import impact_map
+from fivebar_ros.sim.multistep import locate_contact
+from fivebar_ros.sim.simulator import PAPER_Q0, PAPER_QD0, RollingSimulator, SimConfig
+
+
+@dataclass
+class Sensors:
+    """What the robot's sensors measure at one instant (rad, rad/s; front view)."""
+
+    joint_names: tuple[str, ...]
+    position: np.ndarray
+    velocity: np.ndarray
+    effort: np.ndarray
+    gyro_rate: float
+    base_angle: float
+
+
+def sensor_view(robot_model: RobotModel, x: np.ndarray, xd: np.ndarray, torque: np.ndarray) -> Sensors:
+    """What the sensors see of the physical state (x, xd: the encoder joints then the base_link angle,
+    rad, rad/s, front view) under the actuators' ``torque`` (N m): the four encoders, their rates and
+    measured efforts (the actuators' torques on their joints, 0 on the passive ones), the gyro rate."""
+    robot = robot_model.robot
+    actuated = list(robot.actuated_joints)
+    effort = np.array([torque[actuated.index(j)] if j in actuated else 0.0 for j in robot.encoder_joints])
+    return Sensors(tuple(robot.encoder_joints), x[:4].copy(), xd[:4].copy(), effort, float(xd[4]), float(x[4]))
+
+
+#: s, a remainder of a physics step after a landing shorter than this is not integrated (round-off)
+MIN_REMAINDER = 1e-9
+
+
+class RollingPlant:
+    """The simulated robot. ``step(torque, dt)`` advances by ``dt`` s with actuator torques held (N m)."""
+
+    def __init__(self, robot_model: RobotModel, case: str = "A", slope: float = 0.0,
+                 q0: np.ndarray = PAPER_Q0, qd0: np.ndarray = PAPER_QD0, physics_dt: float = 1e-3) -> None:
+        self.robot_model = robot_model
+        self.slope = float(slope)
+        self.physics_dt = float(physics_dt)
+        self.t = 0.0
+        self.landings = 0
+        self.impacts: list = []  # ImpactResult per landing (fivebar_ros.model.impact)
+        self._set_case(case)
+        q, qd = np.array(q0, dtype=float), np.array(qd0, dtype=float)
+        self.q, self.qd = self._sim.project(q, qd)
+        self.resting = bool(self.q[4] <= 0.0 and self.qd[4] <= 0.0)
+        self.torque = np.zeros(2)
+
+    def _set_case(self, name: str) -> None:
+        self.case_model: CaseModel = self.robot_model.case_model(name, self.slope)
+        self.case = self.case_model.case
+        self._sim = RollingSimulator(self.case_model, None, SimConfig(physics_dt=self.physics_dt, rate_hz=1.0 / self.physics_dt))
+
+    def _rest_accelerations(self, q: np.ndarray, qd: np.ndarray, tau_model: np.ndarray) -> np.ndarray:
+        """Accelerations with phi locked by the floor (phi_ddot = 0)."""
+        M, bias = self.case_model.mass_and_bias(q, qd)
+        P = kin.psi(q[:4], self.case_model.lengths)
+        A = np.vstack([P, np.eye(5)[4]])
+        w = self._sim.config.baumgarte_omega
+        c = kin.closure_residual(q[:4], self.case_model.lengths)
+        gamma = np.concatenate([-kin.psi_dot_qdot(q[:4], qd[:4], self.case_model.lengths)
+                                - 2 * w * (P @ qd) - w * w * c, [0.0]])
+        kkt = np.zeros((8, 8))
+        kkt[:5, :5], kkt[:5, 5:], kkt[5:, :5] = M, A.T, A
+        return np.linalg.solve(kkt, np.concatenate([tau_model - bias, gamma]))[:5]
+
+    def step(self, torque: np.ndarray, dt: float) -> list[str]:
+        """Advance ``dt`` s under ``torque`` (2,, N m, held); returns the contact events that happened."""
+        torque = np.asarray(torque, dtype=float)
+        if torque.shape != (2,) or not np.all(np.isfinite(torque)):
+            raise InputError(f"plant torque must be 2 finite numbers (N m), got {torque.tolist()}")
+        self.torque = torque.copy()
+        events: list[str] = []
+        n = max(1, int(np.ceil(dt / self.physics_dt - 1e-9)))
+        h = dt / n
+        for _ in range(n):
+            self._advance(torque, h, events)
+            self.t += h
+        return events
+
+    def _advance(self, torque: np.ndarray, h: float, events: list[str]) -> None:
+        """One physics step of ``h`` s (a landing inside it: the impact, then the rest of it in the new case)."""
+        tau_model = self.case_model.torque_columns @ torque
+        if self.resting:
+            free, _ = self._sim.accelerations(self.q, self.qd, tau_model)
+            if free[4] > 0.0:
+                self.resting = False
+                events.append("lift_from_rest")
+        if self.resting:
+            a = self._rest_accelerations(self.q, self.qd, tau_model)
+            qd = self.qd + h * a
+            qd[4] = 0.0
+            q = self.q + h * qd
+            q[4] = 0.0
+            self.q, self.qd = self._sim.project(q, qd)
+            self.qd[4] = 0.0  # exactly: the floor holds the floor link (the loop does not involve phi)
+            return
+        q_prev, qd_prev = self.q, self.qd
+        q, qd = self._sim.rk4(self.q, self.qd, tau_model, h)
+        self.q, self.qd = self._sim.project(q, qd)
+        if self.q[4] <= 0.0 and self.qd[4] <= 0.0:
+            self.q[4], self.qd[4] = 0.0, 0.0
+            self.q, self.qd = self._sim.project(self.q, self.qd)
+            self.qd[4] = 0.0
+            self.resting = True
+            events.append("fell_back")
+        elif self.case_model.vertices(self.q)[1, 1] <= 0.0:
+            t_contact = self._land(q_prev, qd_prev, tau_model, h)
+            events.append("landed")
+            rest = h - t_contact
+            if rest > MIN_REMAINDER:
+                self._advance(torque, rest, events)
+
+    def _land(self, q: np.ndarray, qd: np.ndarray, tau_model: np.ndarray, h: float) -> float:
+        """The landing inside the step of ``h`` s from (q, qd): the impact map at the contact instant;
+        the plant goes on in the next case. Returns the contact time after the step's start (s)."""
+        t_contact, qc, qdc = locate_contact(self._sim, q, qd, tau_model, h)
+        try:
+            res = impact_map(self.robot_model, self.case.name, qc, qdc, self.slope)
+        except (InputError, ModelError):
+            # no consistent impact at the located contact (round-off at a grazing landing): as a
+            # perfectly inelastic one, at rest on the new floor link
+            x = self.case.to_physical(qc)
+            self._set_case(self.case.next_case)
+            q_new = self.case.to_model(x)
+            q_new[4] = 0.0
+            self.q, self.qd = self._sim.project(q_new, np.zeros(5))
+            self.resting = True
+            self.landings += 1
+            return t_contact
+        self.impacts.append(res)
+        self._set_case(res.case)
+        q_new, qd_new = res.q.copy(), res.qd.copy()
+        self.resting = res.mode == "rest" or (q_new[4] <= 0.0 and qd_new[4] <= 0.0)
+        if self.resting:  # lying on the new floor link: phi held at 0 by the floor
+            q_new[4], qd_new[4] = 0.0, 0.0
+        self.q, self.qd = self._sim.project(q_new, qd_new)
+        if self.resting:
+            self.qd[4] = 0.0
+        self.landings += 1
+        return t_contact
+
+    def physical(self) -> tuple[np.ndarray, np.ndarray]:
+        """Physical coordinates and rates: (encoder joints..., base_link angle), front view, rad."""
+        return self.case.to_physical(self.q), self.case.to_physical_rate(self.qd)
+
+    def sensors(self) -> Sensors:
+        """The four encoders and the gyro as the robot measures them (noise-free; add noise outside)."""
+        x, xd = self.physical()
+        return sensor_view(self.robot_model, x, xd, self.torque)
+
+    def ground_truth(self) -> dict[str, object]:
+        """Model-label truth: case, q, qd, phi_G and its rate, COG and its rate (floor frame)."""
+        phi_g, phi_g_dot, com, com_dot = self.case_model.phi_g(self.q, self.qd)
+        return {"case": self.case.name, "q": self.q.copy(), "qd": self.qd.copy(), "phi_g": phi_g,
+                "phi_g_dot": phi_g_dot, "com": com, "com_dot": com_dot, "resting": self.resting,
+                "residual": float(np.hypot(*kin.closure_residual(self.q[:4], self.case_model.lengths)))}
