@@ -63,14 +63,25 @@ python - <<'EOF' || fail "the core does not import without ROS"
 import sys
 
 import fivebar_ros
-import fivebar_ros.model.robot  # noqa: F401
+import importlib
+import pkgutil
+from pathlib import Path
+
 from fivebar_ros import config_dir
+
+# every module of the core imports without ROS (the wheel leaves out nodes/ and the ROS-side trial
+# runner needs rclpy only lazily); the wheel ships py.typed
+core = [m.name for m in pkgutil.walk_packages(fivebar_ros.__path__, "fivebar_ros.")
+        if not m.name.startswith(("fivebar_ros.nodes", "fivebar_ros.msg", "fivebar_ros.bench"))]
+for name in core:
+    importlib.import_module(name)
+assert (Path(fivebar_ros.__file__).parent / "py.typed").is_file(), "the wheel has no py.typed"
 
 assert "rclpy" not in sys.modules, "importing the core imported rclpy"
 cfg = config_dir()
 assert cfg.name == "_config" and cfg.parent.name == "fivebar_ros", f"config_dir() is {cfg}"
 assert any(cfg.glob("*.yaml")), f"no YAML files in {cfg}"
-print(f"check-pip: core imports, config_dir() = {cfg}")
+print(f"check-pip: {len(core)} core modules import, config_dir() = {cfg}")
 EOF
 
 HEADER="t,mode,phi,phi_dot,phi_g,phi_g_dot,theta1,theta2,theta3,theta4,theta1_dot,theta2_dot,theta3_dot,theta4_dot,tau1,tau2,tau3,tau4,cond,event"

@@ -9,7 +9,8 @@ Sensor figures (SensorModel, seeded RNG):
 - encoders: 4096 counts per revolution (positions rounded to the count, 1.53 mrad);
 - reported joint velocities (the driver's): white noise 0.01 rad/s, then quantised to 0.0371 rad/s
   (the MIT protocol's 12 bits over +-76 rad/s of an AK80-6);
-- gyro (MEMS): white noise density 0.01 deg/s/sqrt(Hz) at 1 kHz (0.22 deg/s per sample), constant
+- gyro (MEMS): white noise density 0.01 deg/s/sqrt(Hz) at 1 kHz (0.32 deg/s per sample,
+  fivebar_ros/model/sensors.py), constant
   bias 0.5 deg/s;
 - accelerometer (when used): white noise 0.03 m/s^2 per axis, at the base_link origin (the case-A
   pivot, which stays put while rolling in case A).

@@ -187,6 +187,135 @@ def load_plan(path: str | Path | None, case: str, limits: Limits | None = None, 
     return params
 
 
+# -- per-step plans of a multi-step sequence ---------------------------------------------------------
+#: rad, rad/s: a step's actual start differs from the start its plan was made for by more than this
+#: (largest absolute difference over q and qd): the plan runs off its design point (the runner says so)
+START_TOL = 1e-6
+#: the key of the sequences mapping in the plans file (optional; files without it are version 1 too)
+SEQUENCES_KEY = "sequences"
+
+
+@dataclass(frozen=True)
+class StepStart:
+    """The state a step of a multi-step sequence starts from: its contact case, the state in that
+    case's model coordinates (q rad, qd rad/s), whether it starts lying on its floor link (after a
+    ``rest`` landing: the step begins with the rest phase), and the global time (s) of the sequence."""
+
+    case: str
+    q: tuple[float, ...]
+    qd: tuple[float, ...]
+    resting: bool = False
+    t: float = 0.0
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain YAML types (SI)."""
+        return {"case": self.case, "q": [float(v) for v in self.q], "qd": [float(v) for v in self.qd],
+                "resting": bool(self.resting), "t": float(self.t)}
+
+    @classmethod
+    def from_dict(cls, d: Any, where: str = "start") -> StepStart:
+        """A stored ``start`` mapping -> :class:`StepStart`; :class:`ConfigError` naming the bad value."""
+        if not isinstance(d, dict):
+            raise ConfigError(f"{where}: start={d!r:.80} must be a mapping")
+        case, resting, t = d.get("case"), d.get("resting", False), d.get("t", 0.0)
+        if not isinstance(case, str) or not case:
+            raise ConfigError(f"{where}: start.case={case!r} must be a case name")
+        if not isinstance(resting, bool):
+            raise ConfigError(f"{where}: start.resting={resting!r} must be true or false")
+        if isinstance(t, bool) or not isinstance(t, (int, float)) or not math.isfinite(t):
+            raise ConfigError(f"{where}: start.t={t!r} must be a finite number (s)")
+        q = _float_tuple(f"{where}: start.q", d.get("q"), 5)
+        qd = _float_tuple(f"{where}: start.qd", d.get("qd"), 5)
+        if not all(math.isfinite(v) for v in q + qd):
+            raise ConfigError(f"{where}: start q={list(q)!r} qd={list(qd)!r} must be finite")
+        return cls(case=case, q=q, qd=qd, resting=resting, t=float(t))
+
+    def distance(self, case: str, q: Any, qd: Any, resting: bool) -> float:
+        """Largest |difference| (rad, rad/s) between this start and an actual one; inf if the case or
+        the resting flag differ."""
+        if case != self.case or bool(resting) != self.resting:
+            return math.inf
+        a = [float(v) for v in q] + [float(v) for v in qd]
+        b = list(self.q) + list(self.qd)
+        if len(a) != len(b):
+            return math.inf
+        return max(abs(x - y) for x, y in zip(a, b, strict=True))
+
+
+@dataclass(frozen=True)
+class StepPlan:
+    """One stored step of a sequence: its number (1-based), case, the start it was made for, whether
+    it is feasible, and the law's settings (torque and cond limits the plan's)."""
+
+    step: int
+    case: str
+    start: StepStart
+    feasible: bool
+    params: ControlParams
+
+
+def read_sequences(path: str | Path) -> dict[str, Any]:
+    """The ``sequences`` mapping of a plans file (first case -> sequence entry); {} if it has none."""
+    path = Path(path)
+    try:
+        raw: Any = yaml.safe_load(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ConfigError(f"cannot read plans file {path}: {exc}") from exc
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"plans file {path} is not valid YAML: {exc}") from exc
+    read_plans(path)  # the version and the per-case plans are checked as always
+    seqs = raw.get(SEQUENCES_KEY, {}) if isinstance(raw, dict) else {}
+    if seqs is None:
+        return {}
+    if not isinstance(seqs, dict):
+        raise ConfigError(f"plans file {path}: {SEQUENCES_KEY}={seqs!r:.80} must be a mapping")
+    return seqs
+
+
+def load_step_plans(path: str | Path | None, first_case: str, limits: Limits | None = None, *,
+                    allow_infeasible: bool = False) -> list[StepPlan]:
+    """The stored per-step plans of the sequence that starts in ``first_case`` from the Sec. 4.1 start
+    (``fivebar-plan --steps N``), in step order, up to the first infeasible one (included only if
+    ``allow_infeasible``). [] if the file has no such sequence. ``limits`` as for :func:`load_plan`."""
+    path = Path(path) if path is not None else default_plans_path()
+    seq = read_sequences(path).get(first_case)
+    if seq is None:
+        return []
+    where = f"{path}: sequence {first_case}"
+    if not isinstance(seq, dict) or not isinstance(seq.get("steps"), list):
+        raise ConfigError(f"{where}: expected a mapping with a 'steps' list, got {seq!r:.80}")
+    stored = seq.get("limits")
+    if limits is not None:
+        check_limits(stored, limits, where)
+    if not isinstance(stored, dict):
+        raise ConfigError(f"{where}: limits={stored!r} must be a mapping")
+    try:
+        t, c = float(stored["torque_limit"]), float(stored["cond_limit"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ConfigError(f"{where}: limits={stored!r} lack torque_limit/cond_limit") from exc
+    out: list[StepPlan] = []
+    for i, entry in enumerate(seq["steps"], start=1):
+        w = f"{where} step {i}"
+        if not isinstance(entry, dict):
+            raise ConfigError(f"{w}: entry {entry!r:.80} must be a mapping")
+        if entry.get("step") != i:
+            raise ConfigError(f"{w}: step={entry.get('step')!r}, expected {i} (steps in order from 1)")
+        feasible = entry.get("feasible")
+        if not isinstance(feasible, bool):
+            raise ConfigError(f"{w}: feasible={feasible!r} must be true or false")
+        start = StepStart.from_dict(entry.get("start"), w)
+        case = entry.get("case")
+        if case != start.case:
+            raise ConfigError(f"{w}: case={case!r} differs from its start's case {start.case!r}")
+        if not feasible and not allow_infeasible:
+            break
+        params = params_from_dict(entry.get("params"), w).with_(torque_limit=(t, t), cond_limit=c)
+        out.append(StepPlan(step=i, case=str(case), start=start, feasible=feasible, params=params))
+        if not feasible:
+            break
+    return out
+
+
 def params_for(case: str, limits: Limits | None = None, path: str | Path | None = None, *,
                allow_infeasible: bool = False) -> ControlParams:
     """The controller settings to run ``case`` with: its stored plan (default file and limits:

@@ -63,6 +63,8 @@ from typing import Any
 import numpy as np
 
 from fivebar_ros.model import kinematics as kin
+from fivebar_ros.model.contact import NEXT_PIVOT_VERTEX, landing_vertex
+from fivebar_ros.model.sensors import white_noise_sigma
 from fivebar_ros.model.cases import ContactCase
 from fivebar_ros.model.dynamics import CaseModel, RobotModel
 from fivebar_ros.errors import ConfigError, InputError, ModelError
@@ -570,7 +572,7 @@ class Estimator:
         x = np.append(enc_hat, alpha)
         x_dot = np.append(vel_hat, self._rate)
         q, qd = self._model_state(x, x_dot)
-        if self.case_model.vertices(q)[1, 1] <= s.landing_tolerance:
+        if landing_vertex(self.case_model.vertices(q), s.landing_tolerance) == NEXT_PIVOT_VERTEX:
             old = self.case.name
             self._set_case(self.case.next_case)
             self.counts["landings"] += 1
@@ -621,7 +623,8 @@ class SensorModel:
     """Sensor imperfections for synthetic inputs.
 
     ``counts_per_rev``: encoder resolution (positions rounded to the count); ``gyro_noise_density``
-    (rad/s/sqrt(Hz)): white rate noise, per-sample sigma = density * sqrt(rate_hz / 2);
+    (rad/s/sqrt(Hz)): white rate noise, per-sample sigma = density * sqrt(rate_hz) (the package's
+    convention, fivebar_ros/model/sensors.py);
     ``gyro_bias`` (rad/s, constant); ``velocity_noise`` (rad/s, sigma of reported joint velocities,
     None: velocities not reported) and ``velocity_resolution`` (rad/s, their quantisation step, 0:
     none); ``accel_noise`` (m/s^2 per axis, None: no accelerometer).
@@ -647,7 +650,7 @@ def synthesize(t: np.ndarray, x: np.ndarray, x_dot: np.ndarray, sensor: SensorMo
     a sensor at a fixed point such as the case-A pivot) and ``g = (0, -gravity)``.
     """
     step = 2.0 * math.pi / sensor.counts_per_rev
-    sigma_g = sensor.gyro_noise_density * math.sqrt(sensor.rate_hz / 2.0)
+    sigma_g = white_noise_sigma(sensor.gyro_noise_density, sensor.rate_hz)
     out = []
     for k in range(len(t)):
         enc = np.round(x[k, :4] / step) * step

@@ -41,11 +41,12 @@ from dataclasses import dataclass
 import numpy as np
 
 from fivebar_ros.model import kinematics as kin
+from fivebar_ros.model.contact import NEXT_PIVOT_VERTEX
 from fivebar_ros.model.dynamics import CaseModel, RobotModel
 from fivebar_ros.errors import InputError, ModelError
 
 #: index of the landing vertex (model theta1 joint, the far end of link 2) in CaseModel.vertices
-LANDING_VERTEX = 1
+LANDING_VERTEX = NEXT_PIVOT_VERTEX
 #: the map applies at the contact: the landing vertex must be this close to the floor (m)
 CONTACT_HEIGHT_TOL = 1e-6
 #: a landing vertex moving up faster than this (m/s) is separating: there is no impact to map

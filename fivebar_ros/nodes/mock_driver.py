@@ -106,6 +106,7 @@ from fivebar_ros.nodes.driver_interface import (
 )
 from fivebar_ros.nodes.shutdown import is_shutdown_race
 from fivebar_ros.model import kinematics as kin
+from fivebar_ros.model.sensors import white_noise_sigma, white_noise_variance
 from fivebar_ros.control.law import PAPER_SHAPE
 from fivebar_ros.model.dynamics import RobotModel
 from fivebar_ros.errors import ConfigError, FivebarError
@@ -783,7 +784,7 @@ class MockDriverNode(LifecycleNode):
             res = 2.0 * math.pi / c.encoder_counts
             pos = np.round(pos / res) * res
         pos = kin.wrap_angle(pos)
-        sigma = c.gyro_noise_density * math.sqrt(self.plant_cfg.publish_rate_hz)
+        sigma = white_noise_sigma(c.gyro_noise_density, self.plant_cfg.publish_rate_hz)
         gyro = gyro + c.gyro_bias + (sigma * float(self.rng.standard_normal()) if sigma > 0 else 0.0)
         gyro = min(max(gyro, -c.gyro_range), c.gyro_range)
         return pos, vel, gyro, truth
@@ -817,7 +818,7 @@ class MockDriverNode(LifecycleNode):
         if p_drop > 0 and self.rng.random() < p_drop:
             self.counters["imu_dropped"] += 1
         else:
-            var = (self.cfg.gyro_noise_density ** 2) * self.plant_cfg.publish_rate_hz
+            var = white_noise_variance(self.cfg.gyro_noise_density, self.plant_cfg.publish_rate_hz)
             imu = imu_msg(GyroSample("base_link", float(gyro), abs(gyro) >= self.cfg.gyro_range, stamp_ns,
                                      (1e3, 0.0, 0.0, 0.0, 1e3, 0.0, 0.0, 0.0, var)))
             self.pub_imu.publish(imu)

@@ -156,8 +156,15 @@ def actuator_energy(model: CaseModel, log: SimLog, rate_hz: float) -> float:
     return float(np.sum(np.abs(tau * omega)) / rate_hz)
 
 
-def evaluate_log(model: CaseModel, log: SimLog, limits: Limits) -> Evaluation:
-    """Measure a run against the plan's constraints (the whole log up to its end)."""
+def evaluate_log(model: CaseModel, log: SimLog, limits: Limits, *, end: str | None = None,
+                 impact_ratio: float | None = None) -> Evaluation:
+    """Measure a run against the plan's constraints (the whole log up to its end).
+
+    ``end``: how the run ended when the caller knows better than the log's events (the multi-step
+    runner's, e.g. ``landed_other_vertex``); ``impact_ratio``: the landing impact's
+    ``|Lambda_t| / Lambda_n`` (a step of a sequence: the sticking landing must hold within mu too),
+    which adds the margin ``impact_friction = (mu - ratio) / mu``.
+    """
     weight = model.mass * model.g
     arr = log.arrays()
     reaction = arr["reaction"]
@@ -168,8 +175,9 @@ def evaluate_log(model: CaseModel, log: SimLog, limits: Limits) -> Evaluation:
     max_cond = float(finite_cond.max()) if finite_cond.size else 0.0
     phi_g = arr["phi_g"] - model.slope
     max_phi_g = float(phi_g.max())
-    events = [e for _, e in log.events if e != "singular"]
-    end = events[0] if events else "duration"
+    if end is None:
+        events = [e for _, e in log.events if e != "singular"]
+        end = events[0] if events else "duration"
     landed = end == "landed"
     passed = max_phi_g > math.pi / 2
     peak = float(tau_cmd.max())
@@ -188,6 +196,8 @@ def evaluate_log(model: CaseModel, log: SimLog, limits: Limits) -> Evaluation:
         "friction": float(np.min(limits.mu * normal - np.abs(tangential))) / weight,
         "cond": (limits.cond_limit - max_cond) / limits.cond_limit,
     }
+    if impact_ratio is not None:
+        margins["impact_friction"] = max((limits.mu - impact_ratio) / limits.mu, -ABORT_VIOLATION)
     return Evaluation(end=end, t_end=float(log.t[-1]), passed=passed, landed=landed, max_phi_g=max_phi_g,
                       peak_torque=peak, min_normal=float(normal.min()), friction_used=float(used.max()),
                       max_cond=max_cond, energy=actuator_energy(model, log, limits.rate_hz),
@@ -252,11 +262,15 @@ def start_phi_g(model: CaseModel) -> float:
 
 
 def params_from_vector(model: CaseModel, x: Sequence[float] | np.ndarray, cog_joint: int,
-                       base: ControlParams | None = None) -> ControlParams:
-    """The parameter vector (:data:`PARAMETERS` order, degrees where named) -> :class:`ControlParams`."""
+                       base: ControlParams | None = None, phi_g0: float | None = None) -> ControlParams:
+    """The parameter vector (:data:`PARAMETERS` order, degrees where named) -> :class:`ControlParams`.
+
+    ``phi_g0`` (rad from the horizontal): the start's phi_G, the first knot of the kappa schedule
+    (default: the Sec. 4.1 start's in this case).
+    """
     v = dict(zip(PARAM_NAMES, (float(a) for a in x), strict=True))
     base = base or ControlParams()
-    phi0 = start_phi_g(model)
+    phi0 = start_phi_g(model) if phi_g0 is None else min(float(phi_g0), math.radians(89.0))
     knots = (phi0, 0.5 * (phi0 + math.pi / 2), math.pi / 2)
     a, b = (j - 1 for j in SHAPE_JOINTS[model.case.arrangement])
     ref = list(PAPER_SHAPE)

@@ -37,8 +37,8 @@ import numpy as np
 from scipy.optimize import brentq
 
 from fivebar_ros.model import kinematics as kin
-from fivebar_ros.control.law import ControlParams, SwitchingController, solve
-from fivebar_ros.model.dynamics import CaseModel, RobotModel
+from fivebar_ros.control.law import ControlParams, StepResult, SwitchingController, solve
+from fivebar_ros.model.dynamics import CaseModel, RobotModel, Terms
 from fivebar_ros.errors import ConfigError
 from fivebar_ros.model.impact import LANDING_VERTEX, ImpactResult, impact_map
 from fivebar_ros.sim.simulator import CSV_COLUMNS, TERMINAL_EVENTS, RollingSimulator, SimConfig, SimLog, write_csv
@@ -384,13 +384,48 @@ def step_report(step: int, case: str, model: CaseModel, log: SimLog, end: str, m
                       impact=impact)
 
 
+#: ``params_for_step(step, case, q, qd, resting)``: the law of one step (1-based step number, its case,
+#: the state it starts from in model coordinates, rad and rad/s, and whether it starts lying on the floor)
+StepLawFactory = Callable[[int, str, np.ndarray, np.ndarray, bool], ControlParams]
+#: builds the simulator of one step (the planner measures through slips with its own)
+SimulatorFactory = Callable[[CaseModel, SwitchingController, SimConfig], RollingSimulator]
+
+
+class StepLaw(SwitchingController):
+    """The law of one step. It is reset once, when the step starts, and not again when a rest phase
+    ends and the roll begins: the controller node runs one law per step and knows nothing of the
+    rest phase, so its switch latch, switch-delay timer and kappa ramp run on through the lift."""
+
+    def __init__(self, model: CaseModel, params: ControlParams | None = None) -> None:
+        self._started = False
+        #: s added to the caller's time: the roll's simulator counts from the lift, the law from the
+        #: step's start (so the latch and timers see one clock through the rest phase and the roll)
+        self.time_offset = 0.0
+        super().__init__(model, params)
+
+    def reset(self) -> None:
+        """The first call (at the step's start) resets; later calls keep the law's state."""
+        if not self._started:
+            super().reset()
+
+    def step(self, t: float, q: np.ndarray, qd: np.ndarray, terms: Terms | None = None) -> StepResult:
+        """:meth:`SwitchingController.step` at time ``t + time_offset`` (s from the step's start)."""
+        self._started = True
+        return super().step(t + self.time_offset, q, qd, terms)
+
+
 def roll(robot_model: RobotModel, case: str, q0: np.ndarray, qd0: np.ndarray, steps: int,
          config: SimConfig | None = None, params_for: Callable[[str], ControlParams] | None = None,
-         slope: float = 0.0) -> MultiStepResult:
+         slope: float = 0.0, *, start_resting: bool = False, params_for_step: StepLawFactory | None = None,
+         simulator: SimulatorFactory | None = None) -> MultiStepResult:
     """Roll up to ``steps`` steps from (q0, qd0) in ``case`` (model coordinates, rad, rad/s).
 
     ``config.duration`` is the whole run's (s); ``params_for(case_name)`` gives each step's law
-    (default: ``ControlParams()`` for every case). ``config.stop_on_event`` must be True.
+    (default: ``ControlParams()`` for every case); ``params_for_step`` (if given, instead) gives it per
+    step from the state the step starts in (stored per-step plans). ``start_resting``: the first
+    step starts lying on its floor link (the post-impact state of a ``rest`` landing: it begins with
+    the rest phase). ``simulator`` builds each step's simulator (default :class:`RollingSimulator`).
+    ``config.stop_on_event`` must be True.
     """
     if not isinstance(steps, int) or steps < 1:
         raise ConfigError(f"steps={steps!r} must be an integer >= 1")
@@ -398,21 +433,25 @@ def roll(robot_model: RobotModel, case: str, q0: np.ndarray, qd0: np.ndarray, st
     if not config.stop_on_event:
         raise ConfigError("stop_on_event=False: a multi-step run needs the simulator to stop at each landing")
     params_for = params_for or (lambda _name: ControlParams())
+    make_sim: SimulatorFactory = simulator or RollingSimulator
     robot = robot_model.robot
     actuated_idx = [list(robot.encoder_joints).index(j) for j in robot.actuated_joints]
     period = 1.0 / config.rate_hz
     result = MultiStepResult(mass=robot_model.case_model(case, slope).mass, gravity=robot_model.robot.gravity)
     q, qd = np.array(q0, dtype=float), np.array(qd0, dtype=float)
     t0, origin = 0.0, 0.0
-    resting = False  # the first step starts rolling (q0 is the caller's)
+    resting = bool(start_resting)  # the first step starts rolling unless the caller says it lies
+    if resting:
+        q[4], qd[4] = 0.0, 0.0
     for k in range(1, steps + 1):
         remaining = config.duration - t0
         if remaining < period:
             result.end = END_DURATION
             break
         model = robot_model.case_model(case, slope)
-        controller = SwitchingController(model, params_for(case))
-        sim = RollingSimulator(model, controller, replace(config, duration=remaining))
+        law = params_for_step(k, case, q, qd, resting) if params_for_step is not None else params_for(case)
+        controller = StepLaw(model, law)
+        sim = make_sim(model, controller, replace(config, duration=remaining))
         impact: ImpactResult | None = None
         rest_log: SimLog | None = None
         if resting:
@@ -423,8 +462,9 @@ def roll(robot_model: RobotModel, case: str, q0: np.ndarray, qd0: np.ndarray, st
                     end = END_LANDED_OTHER
             else:
                 q[4], qd[4] = LAUNCH_PHI, 0.0
+                controller.time_offset = t_lift - t0
                 remaining = config.duration - t_lift
-                sim = RollingSimulator(model, controller, replace(config, duration=max(remaining, period)))
+                sim = make_sim(model, controller, replace(config, duration=max(remaining, period)))
         if rest_log is None or rest_end == "lifted":
             t_roll = t_lift if rest_log is not None else t0
             log = sim.run(q, qd)

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from fivebar_ros.model import kinematics as kin
+from fivebar_ros.model.contact import landing_vertex
 from fivebar_ros.control.law import PAPER_SHAPE, StepResult, SwitchingController, solve
 from fivebar_ros.model.dynamics import CaseModel
 from fivebar_ros.errors import ConfigError, InputError
@@ -179,7 +180,7 @@ class RollingSimulator:
         verts = self.model.vertices(q)
         if q[4] <= 0.0:
             return "fell_back"
-        if np.any(verts[1:4, 1] <= 0.0):  # theta1 joint, coupling, theta4 joint
+        if landing_vertex(verts) is not None:  # fivebar_ros/model/contact.py
             return "landed"
         normal = float(reaction @ self._floor_normal)
         tangential = float(reaction @ self._floor_tangent)

@@ -23,10 +23,10 @@ from typing import Any, Literal
 
 import numpy as np
 import yaml
-from rosbags.highlevel import AnyReader
+from rosbags.highlevel import AnyReader, AnyReaderError
 from rosbags.interfaces import Qos, QosDurability, QosHistory, QosLiveliness, QosReliability, QosTime
-from rosbags.rosbag2 import StoragePlugin, Writer
-from rosbags.typesys import Stores, get_types_from_msg, get_typestore
+from rosbags.rosbag2 import ReaderError, StoragePlugin, Writer, WriterError
+from rosbags.typesys import Stores, TypesysError, get_types_from_msg, get_typestore
 from rosbags.typesys.store import Typestore
 
 from fivebar_ros.errors import ConfigError, InputError
@@ -74,8 +74,13 @@ def make_typestore(directory: str | Path | None = None) -> Typestore:
     d = Path(directory) if directory is not None else msg_dir()
     types: dict[str, Any] = {}
     for t in CUSTOM_TYPES:
-        name = t.rsplit("/", 1)[1]
-        types.update(get_types_from_msg((d / f"{name}.msg").read_text(encoding="utf-8"), t))
+        path = d / f"{t.rsplit('/', 1)[1]}.msg"
+        try:
+            types.update(get_types_from_msg(path.read_text(encoding="utf-8"), t))
+        except OSError as err:
+            raise ConfigError(f"message definition {path} of {t!r} cannot be read: {err}") from err
+        except TypesysError as err:  # rosbags' parser: the .msg text is malformed
+            raise ConfigError(f"message definition {path} of {t!r} is malformed: {err}") from err
     store.register(types)
     return store
 
@@ -100,7 +105,10 @@ class BagWriter:
                  custom_data: Mapping[str, str] | None = None) -> None:
         self.path = Path(path)
         self.typestore = typestore or make_typestore()
-        self._writer = Writer(self.path, version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
+        try:
+            self._writer = Writer(self.path, version=BAG_VERSION, storage_plugin=StoragePlugin.MCAP)
+        except WriterError as err:  # the path exists: rosbags never overwrites a bag
+            raise InputError(f"cannot write a bag at {self.path}: {err}") from err
         for k, v in (custom_data or {}).items():
             self._writer.set_custom_data(k, v)
         self._conns: dict[str, Any] = {}
@@ -154,6 +162,9 @@ def write_bag(path: str | Path, topics: Mapping[str, str],
     """
     qos = qos or {}
     rows = sorted(records, key=lambda r: r[1])
+    unknown = sorted({r[0] for r in rows} - set(topics))
+    if unknown:  # checked before the bag is created: bad input leaves nothing behind
+        raise InputError(f"records of topics {unknown} that are not in the bag's topics {sorted(topics)}")
     with BagWriter(path, custom_data=custom_data) as bag:
         for topic, msgtype in topics.items():
             bag.add_topic(topic, msgtype, qos.get(topic))
@@ -285,13 +296,24 @@ def read_bag(path: str | Path, topics: Iterable[str] | None = None, keep_message
         fallback = make_typestore()
     except ConfigError:
         fallback = get_typestore(_store_enum())
-    with AnyReader([path], default_typestore=fallback) as reader:
+    try:
+        reader = AnyReader([path], default_typestore=fallback)
+        reader.open()
+    except (AnyReaderError, ReaderError, FileNotFoundError) as err:  # no metadata.yaml, bad storage...
+        raise InputError(f"{path} is not a readable rosbag2 bag: {err}") from err
+    try:  # (opened above, to tell "not a bag" apart: not ``with reader``, which would open it again)
         conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
         per: dict[str, tuple[str, list[int], list[Any]]] = {c.topic: (c.msgtype, [], []) for c in conns}
         for conn, t_ns, raw in reader.messages(connections=conns):
             _, ts, ms = per[conn.topic]
             ts.append(t_ns)
-            ms.append(reader.deserialize(raw, conn.msgtype))
+            try:
+                ms.append(reader.deserialize(raw, conn.msgtype))
+            except Exception as err:  # noqa: BLE001 - rosbags raises several types for bad CDR
+                raise InputError(f"bag {path}: message of {conn.topic!r} ({conn.msgtype}) at bag time {t_ns} ns "
+                                 f"cannot be decoded ({len(raw)} bytes): {err}") from err
+    finally:
+        reader.close()
     custom = _custom_data(path)
     out: dict[str, TopicData] = {}
     for topic, (msgtype, ts, ms) in per.items():
