@@ -53,6 +53,7 @@ install(PROGRAMS
   scripts/nodes/estimator
   scripts/nodes/controller
   scripts/nodes/mock_driver
+  scripts/nodes/estimator_controller
   DESTINATION lib/${PROJECT_NAME}
 )
 

@@ -21,7 +21,7 @@ lint: setup
 	$(ENV)
 	ruff check fivebar_ros test scripts
 
-# mypy covers the ROS-free core: fivebar_ros/ minus nodes/ and msg/ (excluded in setup.cfg).
+# mypy covers all of fivebar_ros/ (the ROS side too; only the generated msg/ is excluded in setup.cfg).
 typecheck: setup
 	$(ENV)
 	mypy fivebar_ros

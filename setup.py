@@ -2,7 +2,7 @@
 
 The ROS nodes (fivebar_ros.nodes) need rclpy and the generated fivebar_ros.msg, and are left out;
 colcon (CMakeLists.txt) installs the full package. The data files in config/ are copied into the
-wheel as fivebar_ros/_config/ (and msg/*.msg as _config/msg/), where fivebar_ros.resources.config_dir() finds them.
+wheel as fivebar_ros/_config/ (config/parameters/*.yaml as _config/parameters/, msg/*.msg as _config/msg/), where fivebar_ros.resources.config_dir() finds them.
 """
 
 from __future__ import annotations
@@ -30,6 +30,10 @@ class BuildPyWithConfig(build_py):
         for pattern in CONFIG_PATTERNS:
             for path in sorted(src.glob(pattern)):
                 shutil.copy2(path, dst / path.name)
+        # the node parameter schemas (fivebar_ros.parameters reads config/parameters/<node>.yaml)
+        (dst / "parameters").mkdir()
+        for path in sorted((src / "parameters").glob("*.yaml")):
+            shutil.copy2(path, dst / "parameters" / path.name)
         # the .msg definitions, for the bag tools (fivebar-plot registers them with rosbags)
         (dst / "msg").mkdir()
         for path in sorted((HERE / "msg").glob("*.msg")):

@@ -1,104 +1,215 @@
 # Parameters of the fivebar_ros node suite, loaded with `--ros-args --params-file config/params.yaml`
 # (fivebar-trial, launch/bringup.launch.py, the integration tests). One section per node name.
-# Units: SI, angles in rad. Each node's parameters are described (descriptors) and validated on set.
+# GENERATED from config/parameters/<node>.yaml by `python -m fivebar_ros.parameters.docgen`: edit the schema
+# and regenerate (test/test_parameters.py fails when this file is stale). Every value is the node's
+# default; docs/parameters.md has the ranges and rules. Units: SI, angles in rad.
 
 mock_driver:
   ros__parameters:
-    # Sec. 4.1 initial state, case A model labels: theta (288, 108, 72, 72) deg, phi 20 deg,
-    # phi_dot 68 deg/s (applied at release, after the start freeze; see fivebar_ros/nodes/mock_driver.py)
+    # rad, initial model joint angles theta1..theta4 of contact_case (default Sec. 4.1: 288, 108,
+    # 72, 72 deg); must close the loop. At configure.
     initial_theta: [5.026548245743669, 1.8849555921538759, 1.2566370614359172, 1.2566370614359172]
+    # rad/s, initial theta1..theta4 rates, applied at release. At configure.
     initial_theta_dot: [0.0, 0.0, 0.0, 0.0]
+    # rad, initial angle of the floor link (default Sec. 4.1: 20 deg). At configure.
     initial_phi: 0.3490658503988659
+    # rad/s, initial phi rate applied at release, after the start freeze (default Sec. 4.1: 68
+    # deg/s). At configure.
     initial_phi_dot: 1.1868238913561442
+    # initial contact case (config/cases.yaml). At configure.
     contact_case: "A"
+    # rad, floor slope (positive: gravity pulls along +x of the floor frame). At configure.
     slope: 0.0
-    encoder_counts: 4096                # counts/rev (0: no quantisation)
-    gyro_noise_density: 2.4e-4          # rad/s/sqrt(Hz) (BMI088-class MEMS gyro, 0.014 deg/s/sqrt(Hz))
-    gyro_bias: 0.005                    # rad/s (0.29 deg/s), for the estimator to estimate at rest
-    gyro_range: 34.9                    # rad/s (2000 deg/s), as config/devices.yaml
-    sensor_latency: 0.0                 # s
+    # encoder counts per revolution for position quantisation (0: off).
+    encoder_counts: 4096
+    # rad/s/sqrt(Hz), gyro white-noise density (BMI088-class MEMS gyro: 0.014 deg/s/sqrt(Hz));
+    # per-sample standard deviation: fivebar_ros.model.sensors.white_noise_sigma at publish_rate_hz.
+    gyro_noise_density: 0.00024
+    # rad/s (0.29 deg/s), constant gyro bias added to the true rate, for the estimator to estimate
+    # at rest.
+    gyro_bias: 0.005
+    # rad/s (2000 deg/s, as config/devices.yaml), gyro full scale: readings are clipped to
+    # +-gyro_range.
+    gyro_range: 34.9
+    # s, age of the published sample relative to its stamp (resolution: one publish period).
+    sensor_latency: 0.0
+    # probability that a joint_states or imu message is dropped (each independently).
     dropout_probability: 0.0
+    # Hz, plant integration rate. At configure.
     physics_rate_hz: 1000.0
+    # Hz, joint_states / imu / ground_truth rate, at most physics_rate_hz. At configure.
     publish_rate_hz: 500.0
-    command_timeout: 0.020              # s, as the real driver (config/devices.yaml)
-    torque_limit: [6.0, 6.0]            # N m, as the actuators' limits in config/devices.yaml
+    # s, watchdog: an actuator without a fresh command this long gets zero torque (as the real
+    # driver, config/devices.yaml).
+    command_timeout: 0.02
+    # N m, per actuator (left_motor_joint, right_motor_joint): applied torques are clamped; the
+    # default is the actuators' effort limit in config/devices.yaml.
+    torque_limit: [6.0, 6.0]
+    # seed of the noise and dropout generator. At configure.
     seed: 0
-    autostart: false                    # fivebar-trial and the tests pass autostart:=true
-    start_delay: 1.5                    # s frozen after activation (the estimator needs 1 s at rest)
-    wait_for_release: false             # fivebar-trial: true, and it calls ~/release when all is ready
-    diagnostics_period: 1.0             # s
-    clock: "thread"                     # thread (dedicated loop, default) | timers (rclpy timers)
-    realtime_priority: 0                # SCHED_FIFO of the clock thread (0: off); fivebar-trial uses chrt -f
-    lockstep: false                     # simulated time: publish /clock, advance a tick only when its command
-                                        # has arrived (fivebar-trial --clock sim sets true; docs/architecture.md)
-    lockstep_timeout: 0.5               # s of wall time a lockstep tick waits for its command, then advances
-    allow_unstamped_commands: false     # accept effort_command with a zero stamp (as the driver)
-    plant: "pinocchio"                  # pinocchio: the pinned-pivot model | mujoco: floor contact (slip, impacts)
+    # configure and activate at start; the tests and fivebar-trial pass autostart:=true. Read once,
+    # at start.
+    autostart: false
+    # s the plant stays frozen at its initial pose (zero rates) after activation: the estimator
+    # needs bias_samples gyro samples at rest (1 s at 500 Hz). At activate.
+    start_delay: 1.5
+    # stay frozen until ~/release is called (and start_delay has passed); fivebar-trial sets it true
+    # and calls ~/release when all is ready. At activate.
+    wait_for_release: false
+    # s between /diagnostics messages. At configure.
+    diagnostics_period: 1.0
+    # what runs the physics and publish ticks: thread (a dedicated loop on absolute deadlines) or
+    # timers (two rclpy timers on the node's executor). At configure.
+    clock: "thread"
+    # SCHED_FIFO priority of the clock thread (clock thread; 0: normal scheduling; needs
+    # CAP_SYS_NICE, else a warning and normal scheduling; fivebar-trial uses chrt -f instead). At
+    # configure.
+    realtime_priority: 0
+    # simulated time in lockstep: publish /clock, and advance one publish period only when the
+    # effort_command stamped with the newest sensor sample's stamp has arrived (or after
+    # lockstep_timeout); fivebar-trial --clock sim sets it (docs/architecture.md). Needs clock
+    # thread. At configure.
+    lockstep: false
+    # s of wall time a lockstep tick waits for its command before it advances with what the watchdog
+    # allows (counted, WARN on /diagnostics); before the first command the tick's sample is re-sent
+    # at this interval instead.
+    lockstep_timeout: 0.5
+    # accept effort_command with a zero stamp (as the driver's parameter).
+    allow_unstamped_commands: false
+    # the simulated robot: pinocchio (the pinned-pivot model of the offline simulator) or mujoco
+    # (floor contact with friction: slip, lift-off and landing impacts;
+    # fivebar_ros.sim.mujoco_plant). At configure.
+    plant: "pinocchio"
 
 controller:
   ros__parameters:
-    # fivebar_ros/nodes/controller.py; live sets take effect at the next cycle boundary.
-    strategy: "switching"               # switching | cog | shape | idle | passive (idle, passive: zero torque)
-    kappa: 0.8                          # COG mode: desired phi_G_ddot = kappa * phi_grav (Eq. 17); Sec. 5 uses 0.8
-    kp: 100.0                           # 1/s^2, shape-mode PD of Eq. (21) (critically damped at 10 rad/s)
-    kd: 20.0                            # 1/s
-    theta_ref: [5.026548245743669, 1.8849555921538759, 1.2566370614359172, 1.2566370614359172]  # rad, (288, 108, 72, 72) deg
-    switch_phi_g: 1.5707963267948966    # rad (pi/2): COG mode while phi_G - slope <= this (Sec. 3.4; from the horizontal)
-    switch_delay: 0.0                   # s
-    cog_joint: 2                        # theta index whose acceleration COG mode fixes (theta2, the paper)
-    cog_kp: 0.0                         # 1/s^2 (0, 0: desired acceleration 0, the paper's simulation)
-    cog_kd: 0.0                         # 1/s
-    cog_ref: 1.8849555921538759         # rad (108 deg)
-    torque_limit: [6.0, 6.0]            # N m per actuator (left_motor_joint, right_motor_joint), = devices.yaml
-    cond_limit: 200.0                   # Sec. 4.3: above this M_G / M_S is singular (damped fallback)
-    input_timeout: 0.05                 # s, rolling_state older than this: zero torque, FAULT
-    contact_case: ""                    # "": from the estimator; otherwise a fixed case of cases.yaml
-    slope: 0.0                          # rad, floor slope of the model
-    rate_hz: 500.0                      # Hz (holds 1000)
-    steps: 1                            # rolling steps: 1 = HOLD after the first landing; N = carry on, N steps
-    plan_file: ""                       # "" or fivebar-plan's plans file: each planned case runs its plan
-    plan_mu: 0.6                        # the floor friction the plans must have been made for
-    trigger: "timer"                    # timer: a cycle per rate_hz period (the robot); input: a cycle per
-                                        # rolling_state (fivebar-trial --clock sim, lockstep)
-    autostart: false                    # configure + activate at start; the tests and trials pass autostart:=true
+    # switching: COG mode then shape mode (Sec. 3.4); cog / shape: one mode alone; auto: kappa from
+    # the energy margin; idle / passive: zero torque.
+    strategy: "switching"
+    # dimensionless, COG mode: desired phi_G_ddot = kappa * phi_grav (Eq. 17); Sec. 5 uses 0.8.
+    kappa: 0.8
+    # 1/s^2, shape-mode PD stiffness of Eq. (21) (critically damped at 10 rad/s with kd 20).
+    kp: 100.0
+    # 1/s, shape-mode PD damping of Eq. (21).
+    kd: 20.0
+    # rad, shape reference theta1..theta4 (model labels of the case), default Sec. 4.1's (288, 108,
+    # 72, 72) deg.
+    theta_ref: [5.026548245743669, 1.8849555921538759, 1.2566370614359172, 1.2566370614359172]
+    # rad (default pi/2), COG mode while phi_G - slope <= this (the COG angle from the horizontal,
+    # Sec. 3.4), shape mode after.
+    switch_phi_g: 1.5707963267948966
+    # s, COG mode kept this long after phi_G first exceeds switch_phi_g.
+    switch_delay: 0.0
+    # theta index (1..4) whose acceleration COG mode fixes (2, theta2, in the paper).
+    cog_joint: 2
+    # 1/s^2, PD stiffness of the COG-mode joint toward cog_ref (0 with cog_kd 0: desired
+    # acceleration 0, the paper's simulation).
+    cog_kp: 0.0
+    # 1/s, PD damping of the COG-mode joint.
+    cog_kd: 0.0
+    # rad, reference of the COG-mode joint (default 108 deg).
+    cog_ref: 1.8849555921538759
+    # N m, per-actuator saturation (left_motor_joint, right_motor_joint, effort_command order); the
+    # default is the actuators' effort limit in config/devices.yaml, so that the saturation the
+    # status reports is the one the driver would otherwise apply silently.
+    torque_limit: [6.0, 6.0]
+    # above this condition number of M_G / M_S a step is singular (Sec. 4.3: damped fallback,
+    # FAULT_SINGULAR).
+    cond_limit: 200.0
+    # s, a rolling_state older than this (header stamp), or stamped further than this in the future,
+    # is a fault: zero torque.
+    input_timeout: 0.05
+    # '': the contact case from the estimator; otherwise a fixed case of config/cases.yaml.
+    contact_case: ""
+    # rad, floor slope of the model (positive: rises in the rolling direction).
+    slope: 0.0
+    # Hz, control rate (one step per timer period; holds 1000).
+    rate_hz: 500.0
+    # rolling steps to roll: 1 holds (zero torque) after the first landing until ~/reset; N carries
+    # on in each new case's law after a landing, up to N steps.
+    steps: 1
+    # '' or a plans file of fivebar-plan (config/plans.yaml): each case with a feasible plan runs
+    # the plan's law settings instead of these parameters' (validated on set: made for torque_limit,
+    # cond_limit, rate_hz, plan_mu).
+    plan_file: ""
+    # dimensionless, the floor friction coefficient the plans must have been made for.
+    plan_mu: 0.6
+    # timer: a cycle per rate_hz period (the robot); input: a cycle per new rolling_state, stamped
+    # with its stamp (sim-time lockstep, fivebar-trial --clock sim). Read at start.
+    trigger: "timer"
+    # configure and activate at start (main); false on the robot, the tests and trials pass
+    # autostart:=true. Read once, at start.
+    autostart: false
 
 driver:
   ros__parameters:
-    # fivebar_ros/nodes/driver.py; every value is read at the next configure (a set while configured
-    # is validated and stored). Timing defaults as config/devices.yaml's driver section.
-    can_interface: "socketcan"          # python-can interface (tests and demos: virtual; never udp_multicast)
+    # python-can interface (socketcan on the robot; virtual in tests and demos; never
+    # udp_multicast). At configure.
+    can_interface: "socketcan"
+    # python-can channel, e.g. can0. At configure.
     can_channel: "can0"
-    bitrate: 1000000                    # bit/s, bus-budget basis (socketcan: set with ip link ... bitrate)
-    device_table: ""                    # "": the installed config/devices.yaml
-    command_timeout: 0.020              # s, watchdog: no fresh effort_command -> zero torque (>= 1 period)
-    device_timeout: 0.100               # s, a device silent this long while enabled: latched fault (>= 2 periods)
-    auto_recover: false                 # bus-off recovery with backoff without ~/recover
-    control_rate_hz: 500.0              # Hz, watchdog tick and bus budget
-    diagnostics_period: 1.0             # s (/diagnostics also on change, at most every 50 ms)
-    allow_unstamped_commands: false     # accept effort_command with a zero stamp
-    realtime_priority: 0                # SCHED_FIFO of the tick and reader threads (0: off)
-    autostart: false                    # configure + activate at start; the tests and trials pass autostart:=true
+    # bit/s, the bus budget's basis (socketcan: the interface's bitrate is set with ip link ...
+    # bitrate; this only feeds the budget). At configure.
+    bitrate: 1000000
+    # path of the device table YAML; empty: the installed config/devices.yaml. At configure.
+    device_table: ""
+    # s, watchdog: an actuator without a fresh effort_command this long gets zero torque (at least
+    # one control period; config/devices.yaml's driver section). At configure.
+    command_timeout: 0.02
+    # s, a device silent this long while enabled is a latched fault (at least two control periods).
+    # At configure.
+    device_timeout: 0.1
+    # recover from bus-off with exponential backoff, without a ~/recover call. At configure.
+    auto_recover: false
+    # Hz, watchdog tick rate and bus-budget basis. At configure.
+    control_rate_hz: 500.0
+    # s between periodic /diagnostics messages (also on change, at most every 50 ms). At configure.
+    diagnostics_period: 1.0
+    # accept effort_command messages with a zero stamp. At configure.
+    allow_unstamped_commands: false
+    # SCHED_FIFO priority of the tick and reader threads (0: normal scheduling; needs CAP_SYS_NICE
+    # or an rtprio limit). At configure.
+    realtime_priority: 0
+    # configure and activate at start (main); false on the robot, the tests and trials pass
+    # autostart:=true. Read once, at start.
+    autostart: false
 
 estimator:
   ros__parameters:
-    # fivebar_ros/nodes/estimator.py; contact_case, phi0, bias_samples and gyro_bias re-initialise it.
-    contact_case: "A"                   # contact case at start (config/cases.yaml)
-    phi0: 0.0                           # rad, phi of the resting robot at start (flat on its floor link);
-                                        # fivebar-trial and the launch file set it to the mock's initial_phi
-    closure_tolerance: 0.003            # m, measured loop-closure residual above this: invalid (slipped encoder)
-    max_sample_gap: 0.1                 # s, a larger gap between samples of one input is invalid, and a gyro
-                                        # gap loses phi until re-initialised. 0.1 rides out the scheduling
-                                        # stalls of a loaded non-real-time 2-core machine running the whole
-                                        # suite (gaps of 21-62 ms seen); the gyro is integrated across a gap
-                                        # by the trapezoid rule, error <= gap^3 |d3 phi/dt3|max / 12 (0.2 deg
-                                        # at 50 rad/s^3 over 0.1 s). With the robot's driver 0.01-0.02 is tighter.
-    gyro_saturation: 34.90658503988659  # rad/s (2000 deg/s), the gyro's full scale (config/devices.yaml)
-    bias_samples: 500                   # gyro samples averaged at rest for the bias (0: use gyro_bias)
-    gyro_bias: 0.0                      # rad/s, used when bias_samples is 0
-    accel_gain: 0.2                     # 1/s, complementary-filter crossover of the accelerometer tilt (0: gyro only)
-    accel_gate: 0.5                     # m/s^2, fuse the accelerometer only when | |f| - g | <= this
-    encoder_weights: [1.0, 1.0, 1.0, 1.0]  # inverse variances (left_base, left_motor, right_base, right_motor)
-    future_tolerance: 0.02              # s, stamps later than now + this are rejected
-    landing_tolerance: 0.001            # m, height of link 2's far end at which the landing is declared
-    velocity_window: 25                 # samples of the differentiator when joint_states has no velocities
-    pair_by_stamp: false                # process joint_states and imu of equal stamp together (sim-time lockstep)
+    # contact case at start (config/cases.yaml). Setting it re-initialises.
+    contact_case: "A"
+    # rad, phi of the resting robot at start (0: flat on its floor link); fivebar-trial and the
+    # launch file set it to the mock's initial_phi. Setting it re-initialises.
+    phi0: 0.0
+    # m, largest measured loop-closure residual of the encoder angles still valid (above: invalid,
+    # e.g. a slipped encoder).
+    closure_tolerance: 0.003
+    # s, largest gap between samples of one input, and the largest gyro extrapolation; a larger gyro
+    # gap loses phi until re-initialised. 0.1 rides out the scheduling stalls of a loaded
+    # non-real-time 2-core machine running the whole suite (gaps of 21-62 ms seen); the gyro is
+    # integrated across a gap by the trapezoid rule, error <= gap^3 |d3 phi/dt3|max / 12 (0.2 deg at
+    # 50 rad/s^3 over 0.1 s). With the robot's driver 0.01-0.02 is tighter (0.01 is the ROS-free
+    # Estimator's own default, for exact offline stamps).
+    max_sample_gap: 0.1
+    # rad/s, gyro full scale (2000 deg/s, config/devices.yaml); |rate| at or above it loses phi
+    # until re-initialised.
+    gyro_saturation: 34.90658503988659
+    # gyro samples averaged at rest for the bias (0: use gyro_bias). Setting it re-initialises.
+    bias_samples: 500
+    # rad/s, gyro bias used when bias_samples is 0. Setting it re-initialises.
+    gyro_bias: 0.0
+    # 1/s, complementary-filter crossover of the accelerometer tilt (0: gyro only).
+    accel_gain: 0.2
+    # m/s^2, fuse the accelerometer only when | |f| - g | is at most this.
+    accel_gate: 0.5
+    # inverse variances (left_base, left_motor, right_base, right_motor) of the closure projection.
+    encoder_weights: [1.0, 1.0, 1.0, 1.0]
+    # s, a stamp later than the node's clock plus this is rejected.
+    future_tolerance: 0.02
+    # m, height of the far end of model link 2 at which the landing is declared.
+    landing_tolerance: 0.001
+    # samples of the position differentiator used when joint_states has no velocities.
+    velocity_window: 25
+    # process joint_states and imu samples of equal stamp together (sim-time lockstep:
+    # deterministic; a repeated stamp re-publishes its estimate). Read at start.
+    pair_by_stamp: false

@@ -24,11 +24,10 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 
+from fivebar_ros.diagnostics import ERROR, OK, WARN  # noqa: F401 - diagnostic_msgs levels, re-exported
 from fivebar_ros.errors import ConfigError
 
 NS_PER_S = 1_000_000_000
-#: diagnostic_msgs/DiagnosticStatus levels
-OK, WARN, ERROR = 0, 1, 2
 
 #: the gate's counters (the vocabulary of both drivers' diagnostics)
 GATE_COUNTERS = ("commands_received", "commands_accepted", "rejected_inactive", "rejected_malformed",

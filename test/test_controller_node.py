@@ -613,6 +613,60 @@ def test_timeout_and_automatic_recovery(make_harness: Callable[..., Harness]) ->
     _assert_no_nan(h)
 
 
+def test_diagnostics_report_the_cycle_and_the_input_rate(make_harness: Callable[..., Harness]) -> None:
+    """/diagnostics: ``controller: control`` (mode and fault of the newest cycle) and
+    ``controller: rolling_state`` (rate and stamp age, diagnostic_updater style), the node as
+    hardware_id; on simulated time, so the rate figures are exact."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    h, clock = _sim_harness(make_harness)
+    got: list[Any] = []
+    h.probe.create_subscription(DiagnosticArray, "/diagnostics", got.append, QoSProfile(depth=100))
+
+    def statuses() -> dict[str, dict[str, Any]]:
+        return {d["name"]: d for d in h.node.diagnostics()}
+
+    first = clock.tick()  # no input yet
+    assert first.fault_code == CS.FAULT_INPUT_MISSING
+    by = statuses()
+    assert set(by) == {"controller: control", "controller: rolling_state"}
+    assert {d["hardware_id"] for d in by.values()} == {"/controller"}
+    control = by["controller: control"]
+    assert control["level"] == 1 and "INPUT_MISSING" in control["message"]  # waiting: WARN
+    clock.run(5, "valid")
+    control = statuses()["controller: control"]
+    assert control["level"] == 0 and control["message"] == "mode cog" and control["values"]["contact_case"] == "A"
+    # on change (fault -> cog) the node published them too
+    h.wait_for(lambda: any(st.name == "controller: control" and st.message == "mode cog"
+                           for m in list(got) for st in m.status), what="/diagnostics on change")
+    # one simulated second without input: the periodic report sees 5 inputs in ~1 s (too slow for a
+    # 50 ms input_timeout) and the control faulted on the timeout
+    clock.t += NANO
+    clock._clock()
+
+    def periodic() -> Any:
+        for m in list(got):
+            if stamp_ns(m.header.stamp) < clock.t:  # an earlier report (at the first /clock)
+                continue
+            for st in m.status:
+                if st.name == "controller: rolling_state" and any(kv.key == "rolling_state Events in window"
+                                                                  for kv in st.values):
+                    return m
+        return None
+
+    arr = h.wait_for(periodic, what="a periodic /diagnostics report")
+    by_msg = {st.name: st for st in arr.status}
+    rs = by_msg["controller: rolling_state"]
+    values = {kv.key: kv.value for kv in rs.values}
+    assert values["rolling_state Events in window"] == "5"
+    assert rs.level == b"\x01" and "rolling_state: Frequency too low." in rs.message
+    assert float(values["rolling_state Minimum acceptable frequency (Hz)"]) == pytest.approx(0.9 / TIMEOUT)
+    # stamps one period ahead of the node clock: within the future tolerance (input_timeout)
+    assert float(values["rolling_state Earliest timestamp delay (s)"]) == pytest.approx(-1.0 / RATE)
+    control = statuses()["controller: control"]
+    assert control["level"] == 2 and "INPUT_TIMEOUT" in control["message"]
+
+
 BAD_INPUTS = [
     ("invalid", "A", CS.FAULT_INPUT_INVALID, "valid is false"),
     ("nan", "A", CS.FAULT_INPUT_INVALID, "theta[1]=nan"),

@@ -49,7 +49,10 @@ from fivebar_ros.can.driver_core import (
     BusHealth,
     DriverCore,
 )
-from fivebar_ros.errors import DeviceConfigError
+from fivebar_ros.can.bus_io import close_bus, open_bus, send_frames, virtual_channel_buses
+from fivebar_ros.can.fault_monitor import FaultMonitor
+from fivebar_ros.can.protocol import DbcAdapter, FeedbackReading, MitAdapter, StatusReading, protocol_adapters
+from fivebar_ros.errors import CanFrameError, DeviceConfigError
 from fivebar_ros.model.robot import RobotParams
 
 REPO = Path(__file__).resolve().parents[1]
@@ -382,7 +385,7 @@ def test_malformed_unknown_and_own_frames_are_counted_and_dropped() -> None:
     assert core.counters["ignored_frames"] == 1
     assert "0x101" in core.last_malformed or "0x701" in core.last_malformed
     status = {d["name"]: d for d in core.diagnostics(T0)}
-    assert status["fivebar_driver: left_motor"]["values"]["malformed"] == "2"
+    assert status["driver: left_motor"]["values"]["malformed"] == "2"
     assert core.complete_sample() is None
 
 
@@ -393,8 +396,8 @@ def test_counter_gaps_count_dropped_frames() -> None:
         core.on_frame(feedback(0x103, counter=c), T0)
     assert core.counters["counter_gaps"] == 12
     status = {d["name"]: d for d in core.diagnostics(T0 + 10 * MS)}
-    assert status["fivebar_driver: left_base_encoder"]["level"] == WARN
-    assert "dropped" in status["fivebar_driver: left_base_encoder"]["message"]
+    assert status["driver: left_base_encoder"]["level"] == WARN
+    assert "dropped" in status["driver: left_base_encoder"]["message"]
 
 
 def test_device_timeout_fault_zeroes_every_actuator_until_cleared() -> None:
@@ -421,9 +424,9 @@ def test_device_timeout_fault_zeroes_every_actuator_until_cleared() -> None:
     assert all(c.torque == 0.0 and c.mode is TorqueMode.ZERO_TORQUE for c in torques.values())
     assert core.counters["suppressed_by_fault"] >= 1 and core.counters["device_timeouts"] == 1
     status = {d["name"]: d for d in core.diagnostics(t)}
-    assert status["fivebar_driver: right_base_encoder"]["level"] == ERROR
-    assert status["fivebar_driver: commands"]["level"] == ERROR
-    assert "right_base_encoder: timeout" in status["fivebar_driver: commands"]["message"]
+    assert status["driver: right_base_encoder"]["level"] == ERROR
+    assert status["driver: commands"]["level"] == ERROR
+    assert "right_base_encoder: timeout" in status["driver: commands"]["message"]
     # clear faults: CLEAR_FAULTS to every DBC device
     cleared = core.clear_faults(t)
     assert sorted(f.arbitration_id for f in cleared) == [0x011, 0x012, 0x013, 0x014, 0x015]
@@ -454,7 +457,7 @@ def test_device_timeout_is_not_latched_while_disabled() -> None:
     core.tick(T0 + 500 * MS)
     assert not core.faulted
     status = {d["name"]: d for d in core.diagnostics(T0 + 500 * MS)}
-    assert status["fivebar_driver: gyro"]["level"] == STALE
+    assert status["driver: gyro"]["level"] == STALE
 
 
 def test_heartbeat_faults_latch() -> None:
@@ -468,7 +471,7 @@ def test_heartbeat_faults_latch() -> None:
     assert "left_base_encoder: device state FAULT" in reasons and "left_base_encoder: device error encoder" in reasons
     core.on_frame(feedback(0x102, fault=True), T0)
     assert "right_motor: device reports fault (feedback)" in core.fault_reasons()
-    values = {d["name"]: d for d in core.diagnostics(T0)}["fivebar_driver: left_base_encoder"]["values"]
+    values = {d["name"]: d for d in core.diagnostics(T0)}["driver: left_base_encoder"]["values"]
     assert values["device_state"] == "FAULT" and values["temperature_degC"] == "41"
 
 
@@ -490,7 +493,7 @@ def test_error_frames_bus_off_and_manual_recover() -> None:
     assert {c.torque for c in decode_torques(core.tick(T0 + 2 * MS)).values()} == {0.0}
     assert core.counters["error_frames"] == 3
     assert core.counters["bus_off_events"] == 1 and core.counters["error_passive_events"] == 1
-    assert {d["name"]: d for d in core.diagnostics(T0 + 2 * MS)}["fivebar_driver: CAN bus"]["level"] == ERROR
+    assert {d["name"]: d for d in core.diagnostics(T0 + 2 * MS)}["driver: CAN bus"]["level"] == ERROR
     assert not core.recovery_due(T0 + 2 * MS)  # auto_recover is off by default
     decision = core.recover(T0 + 2 * MS)
     assert decision.reset_bus and "attempt 1" in decision.message
@@ -548,13 +551,13 @@ def test_diagnostics_are_plain_dicts() -> None:
     status = core.diagnostics(T0 + 100 * MS)
     names = [d["name"] for d in status]
     assert names == [
-        "fivebar_driver: left_motor",
-        "fivebar_driver: right_motor",
-        "fivebar_driver: left_base_encoder",
-        "fivebar_driver: right_base_encoder",
-        "fivebar_driver: gyro",
-        "fivebar_driver: CAN bus",
-        "fivebar_driver: commands",
+        "driver: left_motor",
+        "driver: right_motor",
+        "driver: left_base_encoder",
+        "driver: right_base_encoder",
+        "driver: gyro",
+        "driver: CAN bus",
+        "driver: commands",
     ]
     for d in status:
         assert set(d) == {"name", "hardware_id", "level", "message", "values"}
@@ -562,9 +565,9 @@ def test_diagnostics_are_plain_dicts() -> None:
         assert all(isinstance(k, str) and isinstance(v, str) for k, v in d["values"].items())
     by_name = {d["name"]: d for d in status}
     assert all(by_name[n]["level"] == OK for n in names), [(d["name"], d["message"]) for d in status]
-    assert float(by_name["fivebar_driver: left_motor"]["values"]["frame_rate_hz"]) == pytest.approx(500.0)
-    assert float(by_name["fivebar_driver: CAN bus"]["values"]["load_fraction"]) == pytest.approx(0.4066)
-    assert by_name["fivebar_driver: commands"]["values"]["commands_accepted"] == "1"
+    assert float(by_name["driver: left_motor"]["values"]["frame_rate_hz"]) == pytest.approx(500.0)
+    assert float(by_name["driver: CAN bus"]["values"]["load_fraction"]) == pytest.approx(0.4066)
+    assert by_name["driver: commands"]["values"]["commands_accepted"] == "1"
 
 
 # --- bus budget --------------------------------------------------------------------------------
@@ -609,7 +612,7 @@ def test_mit_actuators_enable_command_reply() -> None:
     assert all(c.kp == 0.0 and c.kd == 0.0 for c in out)
     reply = can.Message(arbitration_id=0, is_extended_id=False, data=mit.pack_reply(1, 0.5, -1.0, 2.0, model))
     assert core.on_frame(reply, T0) == "joint"
-    values = {d["name"]: d for d in core.diagnostics(T0)}["fivebar_driver: left_motor"]["values"]
+    values = {d["name"]: d for d in core.diagnostics(T0)}["driver: left_motor"]["values"]
     assert float(values["position"]) == pytest.approx(0.5, abs=1e-3)
     assert float(values["effort"]) == pytest.approx(2.0, abs=0.01)
     # unknown motor id in data[0]
@@ -673,3 +676,122 @@ def test_table_copy_is_independent() -> None:
     table = table_from(copy.deepcopy(data))
     data["devices"]["left_motor"]["can_ids"]["command"] = 0x7FF
     assert table.devices["left_motor"].can_ids["command"] == 0x021
+
+
+# --- the parts DriverCore composes: protocol adapters, fault monitor, bus I/O ----------------------
+
+
+def test_protocol_adapters_are_made_for_the_protocols_in_use() -> None:
+    assert set(protocol_adapters(table_from(default_data()), CODEC)) == {"fivebar_dbc"}
+    adapters = protocol_adapters(table_from(mit_data()), CODEC)
+    assert set(adapters) == {"fivebar_dbc", "mit"}  # MIT actuators, DBC sensors
+    assert isinstance(adapters["fivebar_dbc"], DbcAdapter) and adapters["fivebar_dbc"].codec is CODEC
+
+
+def test_dbc_adapter_counts_torque_commands_per_actuator_and_splits_heartbeat_faults() -> None:
+    table = table_from(default_data())
+    dbc = DbcAdapter("test.yaml", CODEC)
+    for device in table.devices.values():
+        dbc.register(device)
+    left, right = table.devices["left_motor"], table.devices["right_motor"]
+    counters = [CODEC.decode(dbc.torque(left, 0.5, zero=False)).counter for _ in range(257)]
+    assert counters[:3] == [0, 1, 2] and counters[255:] == [255, 0]  # mod 256
+    zero = CODEC.decode(dbc.torque(right, 3.0, zero=True))  # right's own counter starts at 0
+    assert isinstance(zero, TorqueCommand) and zero.counter == 0 and zero.mode is TorqueMode.ZERO_TORQUE
+    hb = CODEC.encode(0x701, Heartbeat(DeviceState.FAULT, frozenset({"command_timeout", "over_current"})))
+    assert dbc.route(hb) == "left_motor"
+    reading = dbc.decode(left, hb)
+    # the device-side watchdog doing its job is not a fault; the rest latch in a fixed order
+    assert isinstance(reading, StatusReading)
+    assert reading.faults == ("device state FAULT", "device error over_current")
+    fb = dbc.decode(left, feedback(0x101, 0.25, fault=True, counter=7))
+    assert isinstance(fb, FeedbackReading) and fb.position == pytest.approx(0.25, abs=1e-3)
+    assert fb.faults == ("device reports fault (feedback)",) and fb.counter is not None and fb.counter.value == 7
+    assert dbc.route(can.Message(arbitration_id=0x555, is_extended_id=False, data=bytes(8))) is None
+
+
+def test_mit_adapter_routes_by_motor_id_and_names_the_id_of_bad_replies() -> None:
+    table = table_from(mit_data("AK80-9"))
+    adapter = MitAdapter("test.yaml")
+    left = table.devices["left_motor"]
+    assert adapter.register(left) == ({1}, {0})
+    model = MODELS["AK80-9"]
+    reply = can.Message(arbitration_id=0, is_extended_id=False,
+                        data=mit.pack_reply(1, 0.5, 0.0, 1.0, model, temperature=40, error=2))
+    assert adapter.route(reply) == "left_motor"
+    reading = adapter.decode(left, reply)
+    assert isinstance(reading, FeedbackReading) and reading.error_code == 2 and reading.temperature == 40.0
+    assert reading.faults == ("MIT error code 2 (over current)",)
+    other_motor = can.Message(arbitration_id=0, is_extended_id=False, data=mit.pack_reply(9, 0, 0, 0, model))
+    assert adapter.route(other_motor) is None
+    with pytest.raises(CanFrameError, match="with no data"):
+        adapter.route(can.Message(arbitration_id=0, is_extended_id=False, data=b""))
+    with pytest.raises(CanFrameError, match="id=0x000"):
+        adapter.decode(left, can.Message(arbitration_id=0, is_extended_id=False, data=bytes([1, 2, 3])))
+    assert [bytes(f.data) for f in adapter.enable(left, 0.05) + adapter.disable(left)] == [
+        mit.ENTER_MOTOR_MODE, mit.EXIT_MOTOR_MODE]
+    assert adapter.clear_faults(left) is None  # MIT firmware has no clear over CAN
+
+
+def _monitor(**driver: float) -> tuple[FaultMonitor, dict[str, int]]:
+    data = default_data()
+    data["driver"].update(driver)
+    table = table_from(data)
+    counters = dict.fromkeys(("error_frames", "bus_off_events", "error_passive_events", "warning_events",
+                              "device_timeouts", "device_faults", "faults_cleared", "recover_attempts"), 0)
+    return FaultMonitor(table.devices, table.driver, 0.1, False, counters), counters
+
+
+def test_fault_monitor_timeout_counts_from_the_later_of_last_frame_and_restart() -> None:
+    monitor, counters = _monitor()
+    assert not monitor.timed_out(None, T0)  # not started, never heard: nothing to time from
+    monitor.restart(T0)
+    assert not monitor.timed_out(None, T0 + 100 * MS)  # exactly device_timeout: still fine
+    assert monitor.timed_out(None, T0 + 100 * MS + 1)
+    assert not monitor.timed_out(T0 + 50 * MS, T0 + 150 * MS)
+    assert monitor.timed_out(T0 + 50 * MS, T0 + 150 * MS + 1)
+    monitor.restart(T0 + 200 * MS)  # a restart is a fresh grace even for a long-silent device
+    assert not monitor.timed_out(T0, T0 + 250 * MS)
+    monitor.check_timeouts([("gyro", T0), ("left_motor", T0 + 240 * MS)], T0 + 301 * MS)
+    assert monitor.reasons() == ["gyro: timeout"] and counters["device_timeouts"] == 1
+    monitor.latch("gyro", "timeout", T0 + 400 * MS)  # latched once, counted once
+    monitor.latch("gyro", "device error over_current", T0 + 400 * MS)
+    assert (counters["device_timeouts"], counters["device_faults"]) == (1, 1)
+    assert monitor.latched["gyro"] == {"timeout": T0 + 301 * MS, "device error over_current": T0 + 400 * MS}
+    monitor.clear(None)
+    assert not monitor.faulted and monitor.start_ns is None and counters["faults_cleared"] == 1
+
+
+def test_fault_monitor_warning_does_not_hide_bus_off() -> None:
+    monitor, counters = _monitor()
+    busoff = can.Message(arbitration_id=CAN_ERR_BUSOFF, is_error_frame=True, is_extended_id=False, data=bytes(8))
+    warn = can.Message(arbitration_id=CAN_ERR_CRTL, is_error_frame=True, is_extended_id=False,
+                       data=bytes([0, CAN_ERR_CRTL_TX_WARNING, 0, 0, 0, 0, 0, 0]))
+    monitor.on_error_frame(busoff, T0)
+    monitor.on_error_frame(warn, T0 + MS)
+    assert monitor.health is BusHealth.BUS_OFF and monitor.faulted
+    monitor.on_error_frame(busoff, T0 + 2 * MS)  # still the same bus-off: one event
+    assert counters["bus_off_events"] == 1 and counters["warning_events"] == 0 and counters["error_frames"] == 3
+    monitor.on_data_frame(T0 + 3 * MS)
+    assert monitor.health is BusHealth.ACTIVE and not monitor.faulted
+
+
+def test_bus_io_sends_in_order_and_reports_each_failed_frame() -> None:
+    channel = f"fivebar-test-{uuid.uuid4().hex}"
+    host, device = open_bus("virtual", channel, 1_000_000), open_bus("virtual", channel)
+    try:
+        assert len(virtual_channel_buses(channel)) == 2
+        frames = [can.Message(arbitration_id=i, is_extended_id=False, data=bytes([i])) for i in (1, 2, 3)]
+        assert send_frames(host, frames, 0.01) == 3
+        got = [device.recv(timeout=1.0) for _ in frames]
+        assert [m.arbitration_id for m in got if m is not None] == [1, 2, 3]
+        close_bus(host)
+        close_bus(host)  # twice is harmless
+        failed: list[int] = []
+        assert send_frames(host, frames, 0.01, lambda m, exc: failed.append(m.arbitration_id)) == 0
+        assert failed == [1, 2, 3]  # each failure reported, the rest still tried
+        assert send_frames(None, frames, 0.01) == 0
+        assert len(virtual_channel_buses(channel)) == 1
+    finally:
+        close_bus(host)
+        close_bus(device)

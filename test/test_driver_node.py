@@ -258,10 +258,10 @@ class Rig:
         return str(future.result().current_state.label)
 
     def status(self, name: str) -> dict[str, Any] | None:
-        """The newest /diagnostics status ``fivebar_driver: <name>`` as level, message, values."""
+        """The newest /diagnostics status ``driver: <name>`` as level, message, values."""
         for arr in reversed(self.diags):
             for st in arr.status:
-                if st.name == f"fivebar_driver: {name}":
+                if st.name == f"driver: {name}":
                     return {"level": st.level[0], "message": st.message,
                             "values": {kv.key: kv.value for kv in st.values}}
         return None
@@ -658,7 +658,8 @@ def test_signal_leaves_the_motors_disabled(ros: Ros, tmp_path: Path, node_execut
 def _stderr(proc: subprocess.Popen[str]) -> str:
     if proc.poll() is None or proc.stderr is None:
         return "(running)"
-    return proc.stderr.read()[-4000:]
+    err = proc.stderr.read()
+    return err if len(err) <= 8000 else err[:4000] + "\n[...]\n" + err[-4000:]
 
 
 # --- faults ----------------------------------------------------------------------------------

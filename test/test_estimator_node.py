@@ -240,6 +240,57 @@ def test_bad_input_reported_in_state_and_diagnostics(context: Context) -> None:
         node.destroy_node()
 
 
+def test_diagnostics_names_hardware_id_rate_checks_and_floor_transform(context: Context) -> None:
+    """``estimator: <component>`` names, the node as hardware_id; a periodic report without input
+    says so on both inputs; a valid estimate gives floor -> base_link (REP 103, z up) as
+    fivebar_ros.model.frames computes it, and its TransformStamped."""
+    from fivebar_ros.model.frames import base_link_transform
+    from fivebar_ros.nodes.estimator import transform_stamped
+
+    node = make_node(context, bias_samples=5, phi0=PHI0)
+    try:
+        sent: list[DiagnosticArray] = []
+        node._diag_pub.publish = sent.append  # type: ignore[method-assign]
+        node._periodic_diagnostics()  # no sample at all yet
+        by_name = {s.name: s for s in sent[-1].status}
+        assert set(by_name) == {"estimator: joint_states", "estimator: imu", "estimator: estimate"}
+        assert {s.hardware_id for s in by_name.values()} == {"/estimator"}
+        for label in ("joint_states", "imu"):
+            st = by_name[f"estimator: {label}"]
+            values = {kv.key: kv.value for kv in st.values}
+            assert st.level == DiagnosticStatus.ERROR and f"{label}: No events recorded." in st.message
+            assert values[f"{label} Events in window"] == "0"
+            assert float(values[f"{label} Minimum acceptable frequency (Hz)"]) == pytest.approx(
+                0.9 / node.estimator.settings.max_sample_gap)
+        assert node.last_transform is None
+        t0 = node.get_clock().now().nanoseconds * 1e-9 - node._epoch
+        for k in range(8):
+            stamp = sec_to_stamp(t0 + k * 1e-3, node._epoch)
+            node._on_imu(imu_msg(stamp))
+            node._on_joint_state(joint_msg(node, stamp))
+        est = node.last_estimate
+        assert est is not None and est.valid
+        tf = node.last_transform
+        expected = base_link_transform(node.model.robot, node.model.case("A"), [*est.theta, est.phi], 0.0)
+        assert tf == expected and tf.parent == "floor" and tf.child == "base_link"
+        # case A rests on base_link at the pivot (left_base_joint): base_link turned by phi0 about the
+        # floor's -y, i.e. R_x(90 deg) R_z(phi0)
+        R = tf.matrix()[:3, :3]
+        assert np.allclose(tf.translation, 0.0, atol=1e-12)
+        assert np.allclose(R[:, 0], [math.cos(PHI0), 0.0, math.sin(PHI0)], atol=1e-9)
+        assert np.allclose(R[:, 2], [0.0, -1.0, 0.0], atol=1e-12)
+        msg = transform_stamped(tf, sec_to_stamp(t0, node._epoch))
+        assert (msg.header.frame_id, msg.child_frame_id) == ("floor", "base_link")
+        assert stamp_ns(msg.header.stamp) == stamp_ns(sec_to_stamp(t0, node._epoch))
+        q = msg.transform.rotation
+        assert np.allclose([q.x, q.y, q.z, q.w], tf.rotation) and abs(q.x**2 + q.y**2 + q.z**2 + q.w**2 - 1) < 1e-12
+        values = {kv.key: kv.value for kv in
+                  {s.name: s for s in node.diagnostics().status}["estimator: estimate"].values}
+        assert values["pivot_x_m"] == "0.0000" and values["tf"].startswith(("floor -> base_link", "off"))
+    finally:
+        node.destroy_node()
+
+
 # -- over DDS --------------------------------------------------------------------------------------
 
 def test_rolling_state_over_dds(context: Context) -> None:
@@ -290,5 +341,8 @@ def test_rolling_state_over_dds(context: Context) -> None:
 def test_main_is_the_jazzy_form() -> None:
     import inspect
 
-    src = inspect.getsource(main)
-    assert "rclpy.init(args=args)" in src and "ExternalShutdownException" in src and "try_shutdown" in src
+    from fivebar_ros.nodes import run
+
+    assert "run_node(EstimatorNode" in inspect.getsource(main)  # the one main of every node
+    src = inspect.getsource(run.run_node)
+    assert "rclpy.init(args=args" in src and "ExternalShutdownException" in src and "try_shutdown" in src

@@ -64,6 +64,7 @@ from fivebar_ros.topics import (  # noqa: E402
     JOINT_STATES,
     ROLLING_STATE,
     SUITE_TOPICS,
+    suite_topics,
 )
 
 PHI_G_TOL_DEG = 0.3  # deg, the REPRODUCED criterion of fivebar_ros.trial.report
@@ -464,7 +465,7 @@ def test_trial_bag_decodes_with_rosbags_alone(fig6_trials: dict[str, Path], tmp_
     out = json.loads(res.stdout)
     # every message the bag's index announces decodes (a topic recorded with none has no messages to read)
     assert out["counts"] == {t: n for t, n in out["expected"].items() if n}
-    assert set(out["counts"]) >= set(SUITE_TOPICS) - {"/parameter_events"}
+    assert set(out["counts"]) >= set(suite_topics(sim=True)) - {"/parameter_events"}
     assert out["types"][ROLLING_STATE] == "fivebar_ros/msg/RollingState"
     assert out["types"][CONTROLLER_STATUS] == "fivebar_ros/msg/ControllerStatus"
     assert out["max_phi_g"][GROUND_TRUTH] > math.pi / 2 and out["max_phi_g"][ROLLING_STATE] > math.pi / 2

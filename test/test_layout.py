@@ -18,16 +18,17 @@ REPO = Path(__file__).resolve().parents[1]
 PKG = REPO / "fivebar_ros"
 
 #: the layers of the package: each may import the ones listed (and itself); BASE is open to all.
-BASE = {"errors", "resources", "topics", "command_gate", "pkg"}
+BASE = {"errors", "resources", "topics", "command_gate", "diagnostics", "pkg"}
 ALLOWED: dict[str, set[str]] = {
     "model": set(),
     "control": {"model"},
     "estimation": {"model"},
     "can": set(),
+    "parameters": set(),  # the node parameter schemas: base only (errors, resources)
     "sim": {"model", "control", "estimation", "can"},
     "planning": {"model", "control", "sim"},
-    "trial": {"model", "control", "estimation", "sim", "msg"},
-    "nodes": {"model", "control", "estimation", "can", "sim", "msg"},
+    "trial": {"model", "control", "estimation", "sim", "msg", "nodes"},  # nodes.qos: the publishers' QoS
+    "nodes": {"model", "control", "estimation", "can", "sim", "msg", "parameters"},
     "cli": {"model", "control", "estimation", "can", "sim", "planning", "trial"},
     "bench": {"model", "control", "estimation", "can", "sim", "planning", "trial", "nodes", "msg", "cli"},
 }

@@ -24,7 +24,9 @@ from fivebar_ros.model.impact import LANDING_VERTEX
 from fivebar_ros.sim.multistep import (
     LAUNCH_PHI,
     MULTISTEP_COLUMNS,
+    REST_TIMEOUT,
     MultiStepResult,
+    StepLaw,
     rest_accelerations,
     roll,
     write_multistep_csv,
@@ -189,3 +191,84 @@ def test_cli_help_names_the_new_flags() -> None:
                          check=True)
     for flag in ("--steps", "--strip", "--energy-plot"):
         assert flag in res.stdout
+
+
+# -- per-step laws, a start lying on the floor link, and one law clock through the rest phase --------
+def test_step_law_resets_once_and_keeps_its_latch_and_clock_through_the_lift(model: RobotModel) -> None:
+    cm = model.case_model("A")
+    params = ControlParams(switch_phi_g=0.5, switch_delay=0.05)  # below the start's phi_G: crossed at once
+    law = StepLaw(cm, params)
+    law.reset()
+    law.step(0.0, PAPER_Q0, PAPER_QD0)
+    assert law._crossed_at == 0.0
+    law.reset()  # the roll's simulator resets its controller at the lift: the step's law keeps its state
+    assert law._crossed_at == 0.0
+    law.time_offset = 0.06  # the roll counts from the lift, the law from the step's start
+    assert law.step(0.0, PAPER_Q0, PAPER_QD0).mode == "shape"
+    plain = SwitchingController(cm, params)
+    plain.step(0.0, PAPER_Q0, PAPER_QD0)
+    plain.reset()
+    assert plain._crossed_at is None  # what the roll did before: the delay timer started again at the lift
+
+
+def test_a_step_started_lying_is_the_multistep_runs_step(model: RobotModel, chained: MultiStepResult) -> None:
+    """roll(start_resting=True) from the post-impact state of the chained run's first landing rolls
+    the chained run's second step: the same rest phase, the same landing."""
+    imp = chained.steps[0].impact
+    assert imp is not None and imp.mode == "rest"
+    q, qd = imp.q.copy(), imp.qd.copy()
+    calls: list[tuple[int, str, bool]] = []
+
+    def law(step: int, case: str, qa: np.ndarray, qda: np.ndarray, resting: bool) -> ControlParams:
+        calls.append((step, case, resting))
+        assert qa[4] == 0.0 and qda[4] == 0.0
+        return ControlParams(kappa=0.5)
+
+    t0 = chained.steps[1].t_start
+    alone = roll(model, imp.case, q, qd, 1, SimConfig(rate_hz=500.0, duration=3.0 - t0, mu=MU),
+                 start_resting=True, params_for_step=law)
+    assert calls == [(1, imp.case, True)]
+    ref, got = chained.segments[1].log, alone.segments[0].log
+    assert alone.steps[0].end == chained.steps[1].end
+    assert len(got.t) == len(ref.t)
+    np.testing.assert_allclose(np.asarray(got.t) + t0, ref.t, atol=1e-9)
+    np.testing.assert_allclose(np.asarray(got.q), np.asarray(ref.q), atol=1e-7)
+
+
+def test_params_for_step_is_asked_per_step_with_the_state_it_starts_from(model: RobotModel) -> None:
+    seen: list[tuple[int, str, bool, float]] = []
+
+    def law(step: int, case: str, q: np.ndarray, qd: np.ndarray, resting: bool) -> ControlParams:
+        seen.append((step, case, resting, float(q[4])))
+        return ControlParams(kappa=0.8 if case == "A" else 0.5)
+
+    res = roll(model, "A", PAPER_Q0, PAPER_QD0, 2, CONFIG, params_for=lambda _c: ControlParams(kappa=-5.0),
+               params_for_step=law)
+    assert [s[:2] for s in seen] == [(1, "A"), (2, "B")][:len(res.steps)]
+    assert seen[0][2] is False and seen[0][3] == pytest.approx(PAPER_Q0[4])
+    assert res.steps[0].impact is not None and seen[1][2] is (res.steps[0].impact.mode == "rest")
+
+
+def test_a_hop_after_a_release_landing_goes_on_lying_on_the_floor_link(model: RobotModel) -> None:
+    """A step that starts from a release landing (old pivot lifting slowly) and falls back before the
+    roll gets going lands its old pivot plastically and goes on in the rest phase; a step that
+    starts from the caller's state falls back as before."""
+    q0 = np.array([*PAPER_Q0[:4], LAUNCH_PHI])
+    qd0 = np.array([0.0, 0.0, 0.0, 0.0, 0.01])
+    passive = lambda _c: ControlParams(strategy="shape")  # noqa: E731  (holds the pentagon, lifts nothing)
+    plain = roll(model, "A", q0, qd0, 1, CONFIG, passive)
+    assert plain.end == "fell_back" and plain.steps[0].t_end < 0.02
+    hop = roll(model, "A", q0, qd0, 1, CONFIG, passive, start_released=True)
+    log = hop.segments[0].log
+    q, qd = np.asarray(log.q), np.asarray(log.qd)
+    lying = np.flatnonzero(q[:, 4] == 0.0)
+    assert lying.size and lying[0] > 0 and np.all(np.diff(lying) == 1) and lying[-1] == len(q) - 1
+    assert np.all(q[: lying[0], 4] > 0.0)  # the fell-back row (phi < 0) is not in the log
+    assert np.all(qd[lying, 4] == 0.0) and max(log.residual) < 1e-9
+    assert np.all(np.diff(log.t) > 0)
+    # it does not lift again: the law's shape mode (made for one contact) lets the shape sag while lying,
+    # until another vertex reaches the floor, or after REST_TIMEOUT it has fallen back
+    assert hop.end in ("landed_other_vertex", "fell_back")
+    assert 0.2 < log.t[-1] - log.t[lying[0]] <= REST_TIMEOUT + 1e-9
+    with pytest.raises(ConfigError, match="rest or a release"):
+        roll(model, "A", q0, qd0, 1, CONFIG, passive, start_resting=True, start_released=True)

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -24,9 +25,13 @@ from fivebar_ros.control.law import (AUTO_SAFETY_FACTOR, SHAPE_JOINTS, ControlPa
                                  condition_numbers)
 from fivebar_ros.model.dynamics import RobotModel
 from fivebar_ros.errors import ConfigError
-from fivebar_ros.planning.planner import (CREST_RATE_MIN, NORMAL_FORCE_MARGIN, PLANS_VERSION, Limits, default_plans_path, evaluate,
-                                 load_plan, params_for, params_from_vector, read_plans, simulate, warm_start)
-from fivebar_ros.sim.simulator import PAPER_Q0, PAPER_QD0
+from fivebar_ros.planning.planner import (CREST_RATE_MIN, NORMAL_FORCE_MARGIN, PLANS_VERSION, START_TOL, Limits,
+                                          StepPlan, default_plans_path, evaluate, evaluate_step, load_plan,
+                                          load_step_plans, next_start, params_for, params_from_vector, read_plans,
+                                          read_sequences, sec41_start, simulate, static_lift,
+                                          warm_start)
+from fivebar_ros.sim.multistep import MultiStepResult, roll
+from fivebar_ros.sim.simulator import PAPER_Q0, PAPER_QD0, SimConfig
 
 LIMITS = Limits()  # the issue's: mu 0.6, 6 N m, cond 200, 1000 Hz, 3 s
 #: N: the reaction from the COG velocity's change over a control period is the mean over the
@@ -282,3 +287,192 @@ def test_auto_lands_wherever_the_paper_law_does_with_no_more_energy(paper_vs_aut
     # and it lands some case the paper's law does not (C, over the top with the torque briefly above 6 N m)
     assert any(paper_vs_auto[(c, "auto")].landed and paper_vs_auto[(c, "auto")].passed
                and not paper_vs_auto[(c, "paper")].landed for c in ("A", "B", "C", "D", "E"))
+
+
+# -- multi-step: per-step plans of a sequence, checked by an independent evaluation ---------------------
+SEQ_CONFIG = SimConfig(rate_hz=LIMITS.rate_hz, physics_dt=1e-3, duration=10.0, mu=LIMITS.mu)
+
+
+def stored_sequence() -> list[StepPlan]:
+    if not default_plans_path().is_file():
+        return []
+    return load_step_plans(None, "A", LIMITS)
+
+
+@pytest.fixture(scope="module")
+def sequence_run(model: RobotModel) -> tuple[list[StepPlan], list[tuple[Any, ...]], MultiStepResult]:
+    """The stored sequence of case A rolled by the multi-step runner (as ``fivebar-sim --plan --steps``),
+    recording the state each step starts from."""
+    steps = stored_sequence()
+    starts: list[tuple[Any, ...]] = []
+
+    def law(step: int, case: str, q: np.ndarray, qd: np.ndarray, resting: bool) -> ControlParams:
+        starts.append((step, case, q.copy(), qd.copy(), resting))
+        assert steps[step - 1].case == case
+        return steps[step - 1].params
+
+    return steps, starts, roll(model, "A", PAPER_Q0, PAPER_QD0, len(steps), SEQ_CONFIG, params_for_step=law)
+
+
+def test_stored_sequence_holds_per_step_plans_with_the_starts_they_were_made_for() -> None:
+    steps = stored_sequence()
+    assert len(steps) >= 2  # step 1 from the Sec. 4.1 start, then at least one from a landing
+    first = sec41_start("A")
+    assert steps[0].start.distance(first.case, first.q, first.qd, first.resting) == 0.0
+    raw = read_sequences(default_plans_path())["A"]
+    assert raw["limits"]["mu"] == pytest.approx(0.6) and raw["limits"]["torque_limit"] == pytest.approx(6.0)
+    for k, entry in enumerate(raw["steps"], start=1):
+        assert entry["step"] == k and entry["case"] == entry["start"]["case"]
+        if k > 1:  # planned from a landing: each step's case is the case after the step before
+            assert entry["case"] == raw["steps"][k - 2]["landing"]["next_case"]
+            assert entry["search"]["evaluations"] > 0 and entry["search"]["region"]
+        if not entry["feasible"]:
+            assert entry["evidence"]["binding"] in entry["evidence"]["best_margins"]
+
+
+def test_stored_sequence_rolls_from_the_starts_its_steps_were_made_for(sequence_run: Any) -> None:
+    steps, starts, res = sequence_run
+    assert res.landings == len(steps) and [s.case for s in res.steps] == [sp.case for sp in steps]
+    for sp, (k, case, q, qd, resting) in zip(steps, starts, strict=True):
+        assert sp.step == k
+        assert sp.start.distance(case, q, qd, resting) <= START_TOL
+
+
+@pytest.mark.parametrize("k", range(len(stored_sequence())))
+def test_stored_sequence_step_meets_its_constraints_independently(model: RobotModel, sequence_run: Any,
+                                                                  k: int) -> None:
+    """Each step of the stored sequence as the runner rolls it (rest phase, roll, landing), with the
+    planner's constraints recomputed from the state trajectory: the floor's reaction by Newton's law
+    (in the rest phase the total of both contacts, which is what the friction cone of a rigid floor
+    link bounds), the cond of the active mode, the torque, the landing impulse's friction."""
+    steps, _starts, res = sequence_run
+    seg, rep = res.segments[k], res.steps[k]
+    cm, log, params = seg.model, seg.log, steps[k].params
+    q, t = np.asarray(log.q), np.asarray(log.t)
+    dt = np.diff(t)
+    assert np.all(dt > 0) and np.all(dt <= 1.0 / LIMITS.rate_hz + 1e-9)
+    com = np.array([cm.com(qk) for qk in q])
+    phi_g = np.arctan2(com[:, 1], com[:, 0])
+    assert phi_g.max() > math.pi / 2
+    crest = int(np.argmax(phi_g > math.pi / 2))
+    assert (phi_g[crest + 1] - phi_g[crest - 1]) / (t[crest + 1] - t[crest - 1]) >= CREST_RATE_MIN * (1 - 1e-3)
+    # it ends on the landing of model link 2's far end, and only there
+    assert rep.end == "landed" and rep.impact is not None
+    assert abs(cm.vertices(q[-1])[1, 1]) < 1e-9 and not np.any(cm.vertices(q[-2])[1:4, 1] <= 0.0)
+    assert np.all(np.asarray([cm.vertices(qk)[2:4, 1] for qk in q]) > 0.0)
+    tau_cmd, tau = np.asarray(log.torque_commanded), np.asarray(log.torque)
+    assert np.abs(tau_cmd).max() <= LIMITS.torque_limit and np.array_equal(tau, tau_cmd)
+    v_g = np.array([cm.com_jacobian(qk) @ vk for qk, vk in zip(q, log.qd, strict=True)])
+    a_g = np.diff(v_g, axis=0) / dt[:, None]
+    reaction = cm.mass * (a_g - cm.gravity_vector)
+    normal, tangential = reaction[:, 1], reaction[:, 0]
+    logged = np.asarray(log.reaction)[:-1]
+    # a hop's touchdown (the old pivot back on the floor, plastically) is inside its period: there the
+    # difference is the mean force with the impulse in it, which the log's instantaneous one is not
+    touchdown = (q[:-1, 4] > 0.0) & (q[1:, 4] == 0.0)
+    assert touchdown.sum() <= 1
+    assert np.abs(reaction - logged)[~touchdown].max() < FD_TOL
+    assert normal.min() >= NORMAL_FORCE_MARGIN - FD_TOL
+    assert np.all(np.abs(tangential) <= LIMITS.mu * normal + FD_TOL)  # the touchdown's impulse too
+    shape = tuple(j - 1 for j in SHAPE_JOINTS[cm.case.arrangement])
+    for i in range(0, len(q), 10):
+        cg, cs = condition_numbers(cm.terms(q[i], log.qd[i]), cm.torque_columns, params.cog_joint - 1, shape)
+        assert (cg if log.mode[i] == "cog" else cs) <= LIMITS.cond_limit
+    # the sticking landing needs no more friction than mu
+    assert rep.impact.impulse_ratio <= LIMITS.mu
+    stored = read_sequences(default_plans_path())["A"]["steps"][k]["result"]
+    act = [list(model.robot.encoder_joints).index(j) for j in model.robot.actuated_joints]
+    omega = np.array([cm.case.to_physical_rate(v)[act] for v in log.qd])
+    assert float(np.sum(np.abs(tau * omega)) / LIMITS.rate_hz) == pytest.approx(stored["energy"], abs=1e-3)
+
+
+def test_tiny_sequence_plan_round_trips_through_the_file_and_fivebar_sim(
+        model: RobotModel, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    out = tmp_path / "plans.yaml"
+    doc = yaml.safe_load(default_plans_path().read_text())
+    doc.pop("sequences", None)  # step 1 then comes from the per-case plan of A
+    out.write_text(yaml.safe_dump(doc))
+    code = plan_cli.main(["--case", "A", "--steps", "2", "--from-step", "2", "--budget", "30", "--maxiter", "1",
+                          "--out", str(out)])
+    text = capsys.readouterr().out
+    assert "step 1 (A): stored plan: landed" in text and "step 2 (B): stage 1" in text
+    seq = load_step_plans(out, "A", LIMITS, allow_infeasible=True)
+    assert [s.case for s in seq] == ["A", "B"] and code == (0 if seq[1].feasible else 1)
+    assert seq[0].params == load_plan(out, "A", LIMITS)
+    assert read_plans(out) == doc["plans"]  # the per-case plans are kept
+    # step 2's stored start is step 1's landing, as the planner's evaluation finds it
+    _ev, res1 = evaluate_step(model, seq[0].start, seq[0].params, LIMITS, strict=True)
+    assert res1 is not None
+    nxt = next_start(seq[0].start, res1)
+    assert nxt is not None and seq[1].start.distance(nxt.case, nxt.q, nxt.qd, nxt.resting) == 0.0
+    assert nxt.resting  # a landing of this chain stops link 2: the next step starts lying on it
+    assert sim_cli.main(["--plan", "--plans-file", str(out), "--steps", "2", "--mu", "0.6", "--torque-limit", "6",
+                         "--rate", "1000", "--duration", "4"]) == 0
+    text = capsys.readouterr().out
+    assert "the sequence's plan of step 2" in text and "off its design point" not in text
+    # --from-step needs --steps; --steps needs one case
+    assert plan_cli.main(["--case", "A", "--from-step", "2", "--out", str(out)]) == 2
+    assert plan_cli.main(["--case", "A", "B", "--steps", "2", "--out", str(out)]) == 2
+
+
+def test_load_step_plans_rejects_what_it_must(tmp_path: Path, plans_file: Path) -> None:
+    start = sec41_start("A").as_dict()
+    params = {"strategy": "switching", "kappa": 0.8, "cog_joint": 2}
+    seq = {"limits": LIMITS.as_dict(), "steps": [
+        {"step": 1, "case": "A", "start": start, "feasible": True, "params": params},
+        {"step": 2, "case": "B", "start": {**start, "case": "B", "resting": True}, "feasible": False,
+         "params": params}]}
+    doc = yaml.safe_load(plans_file.read_text())
+    path = tmp_path / "seq.yaml"
+    path.write_text(yaml.safe_dump({**doc, "sequences": {"A": seq}}))
+    assert [s.case for s in load_step_plans(path, "A", LIMITS)] == ["A"]  # up to the first infeasible step
+    got = load_step_plans(path, "A", LIMITS, allow_infeasible=True)
+    assert [s.step for s in got] == [1, 2] and got[1].start.resting and got[1].params.torque_limit == (6.0, 6.0)
+    assert load_step_plans(path, "B", LIMITS) == [] and load_step_plans(plans_file, "A", LIMITS) == []
+    assert read_plans(path) == doc["plans"]  # an older reader sees the same per-case plans
+    with pytest.raises(ConfigError, match="made for mu=0.6, asked for mu=1.0"):
+        load_step_plans(path, "A", Limits(mu=1.0))
+    for change, match in ((lambda s: s["steps"][1].update(step=3), "step=3, expected 2"),
+                          (lambda s: s["steps"][0]["start"].update(q=[1.0, 2.0]), "start.q"),
+                          (lambda s: s["steps"][0]["start"].update(resting="yes"), "start.resting"),
+                          (lambda s: s["steps"][0].update(case="C"), "differs from its start's case"),
+                          (lambda s: s["steps"][0]["params"].update(kappa="x"), "kappa='x'")):
+        bad = yaml.safe_load(yaml.safe_dump(seq))
+        change(bad)
+        path.write_text(yaml.safe_dump({**doc, "sequences": {"A": bad}}))
+        with pytest.raises(ConfigError, match=match):
+            load_step_plans(path, "A", LIMITS, allow_infeasible=True)
+
+
+def test_static_lift_bounds_what_a_slow_lift_from_lying_can_do(model: RobotModel) -> None:
+    """Lying on the floor link, the holding torques of a shape by static equilibrium; recomputed here
+    for the best shapes by the pinned model's own balance (the floor's moment on phi >= 0 while it
+    lies, < 0 once the COG is beyond the pivot)."""
+    b = static_lift(model, "B", 6.0, n=31)
+    e = static_lift(model, "E", 6.0, n=31)
+    assert b.shapes > 100 and e.shapes > 100
+    assert b.max_phi_g_deg > 90.0 and b.torque_to_tip <= 6.0  # B can tip over slowly
+    assert e.max_phi_g_deg < 90.0 and e.torque_to_tip > 6.0  # E cannot within 6 N m
+    assert static_lift(model, "E", e.torque_to_tip + 1e-9, n=31).max_phi_g_deg >= 90.0
+    # the balance it uses, checked through the rest phase's dynamics (multistep.rest_accelerations): the
+    # pentagon lying in E under its holding torques stays at rest, with the floor pushing at the old pivot
+    from fivebar_ros.model import kinematics as kin
+    from fivebar_ros.sim.multistep import rest_accelerations
+    from fivebar_ros.sim.simulator import RollingSimulator
+
+    cm = model.case_model("E")
+    q = np.array([*PAPER_Q0[:4], 0.0])
+    _m, grav = cm.mass_and_bias(q, np.zeros(5))
+    A = np.zeros((5, 5))
+    A[:, :2], A[:, 2:4], A[4, 4] = cm.torque_columns, kin.psi(q[:4], cm.lengths).T, 1.0
+    tau = np.linalg.solve(A, grav)[:2]
+    qdd, push = rest_accelerations(RollingSimulator(cm, None, SimConfig()), q, np.zeros(5), cm.torque_columns @ tau)
+    assert np.abs(qdd).max() < 1e-9 and push > 0.0
+
+
+def test_a_single_case_plan_keeps_the_stored_sequences(tmp_path: Path) -> None:
+    out = tmp_path / "plans.yaml"
+    out.write_text(default_plans_path().read_text())
+    before = read_sequences(out)
+    assert plan_cli.main(["--case", "A", "--budget", "29", "--maxiter", "1", "--out", str(out), "--quiet"]) == 0
+    assert read_sequences(out) == before

@@ -107,3 +107,26 @@ def test_bad_torque_is_rejected(model: RobotModel) -> None:
         with pytest.raises(InputError):
             plant.step(np.asarray(bad), PERIOD)
     assert plant.t == 0.0
+
+
+@pytest.mark.parametrize("torque", [(6.0, 6.0), (-6.0, -6.0), (6.0, -6.0), (-6.0, 6.0)])
+def test_no_vertex_passes_through_the_floor(model: RobotModel, torque: tuple[float, float]) -> None:
+    """Saturated torques from rest fold the chain onto the floor: where the plant has no contact model
+    (the coupling or theta4 joint while rolling, any vertex while lying on the floor link) it stops,
+    says which vertex, and holds; no vertex ever goes below the floor (before the fix: down to -0.45 m)."""
+    from fivebar_ros.sim.plant import UNMODELLED_CONTACT
+
+    q0 = PAPER_Q0.copy()
+    q0[4] = 0.0
+    plant = RollingPlant(model, "A", q0=q0, qd0=np.zeros(5))
+    seen: list[str] = []
+    lowest = np.inf
+    for _ in range(1500):
+        seen += plant.step(np.array(torque), 1e-3)
+        lowest = min(lowest, float(plant.case_model.vertices(plant.q)[1:4, 1].min()))
+    assert lowest >= 0.0
+    assert seen.count(UNMODELLED_CONTACT) == 1
+    assert "reached the floor" in plant.blocked and "plant stopped" in plant.blocked
+    held = plant.q.copy()
+    assert plant.step(np.array(torque), 0.01) == []
+    assert np.array_equal(plant.q, held) and not np.any(plant.qd)

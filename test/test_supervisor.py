@@ -410,3 +410,47 @@ def test_a_plans_file_sets_the_law_of_each_planned_case(model: RobotModel, tmp_p
     (tmp_path / "none.yaml").write_text("version: 1\nplans: {}\n")
     with pytest.raises(ConfigError, match="no feasible plan"):
         settings_from_values({**values, "plan_file": str(tmp_path / "none.yaml")}, model.cases)
+
+
+def test_per_step_plans_of_a_sequence_set_the_law_of_each_step(model: RobotModel, tmp_path: Any) -> None:
+    """A plans file with a multi-step sequence (``fivebar-plan --steps N``): step k of a rolling sequence
+    that started in the sequence's first case runs step k's plan when it is in step k's case; other
+    steps (or another first case) run the case's plan."""
+    import yaml
+
+    from fivebar_ros.control.law import ControlParams
+    from fivebar_ros.control.plans import PLANS_VERSION, Limits, params_to_dict
+    from fivebar_ros.planning.planner import sec41_start
+
+    limits = Limits(rate_hz=1000.0)
+
+    def entry(kappa: float) -> dict[str, Any]:
+        return {"feasible": True, "limits": limits.as_dict(), "params": params_to_dict(ControlParams(kappa=kappa))}
+
+    start = sec41_start("A").as_dict()
+    steps = [{"step": k, "case": c, "start": {**start, "case": c, "resting": k > 1}, **entry(kappa)}
+             for k, (c, kappa) in enumerate((("A", 0.7), ("B", 0.3), ("C", 0.2)), start=1)]
+    path = tmp_path / "plans.yaml"
+    path.write_text(yaml.safe_dump({"version": PLANS_VERSION, "plans": {"A": entry(0.7), "B": entry(0.6)},
+                                    "sequences": {"A": {"limits": limits.as_dict(), "steps": steps}}}))
+    values = {**settings_values(ControllerSettings()), "plan_file": str(path), "rate_hz": 1000.0, "steps": 3}
+    settings = settings_from_values(values, model.cases)
+    assert [c for c, _ in settings.sequences["A"]] == ["A", "B", "C"]
+    assert settings.control_for("B", 2, "A").kappa == 0.3
+    assert settings.control_for("B", 1, "B").kappa == 0.6  # no sequence from B: the case's plan
+    assert settings.control_for("B", 3, "A").kappa == 0.6  # step 3 of the sequence is in C
+    assert settings.control_for("C", 3, "A").kappa == 0.2
+    sup = Supervisor(model, settings, epoch_ns=T0)
+    t = T0
+    sup.cycle(t, inp(t, "A"))
+    assert sup.law is not None and sup.law.params.kappa == 0.7
+    for case, kappa in (("B", 0.3), ("C", 0.2)):
+        t += PERIOD_NS
+        sup.cycle(t, inp(t, case))  # landed in `case`
+        assert sup.law is not None and sup.law.model.case.name == case and sup.law.params.kappa == kappa
+    # a sequence made for other limits is refused on load, naming the mismatch
+    bad = yaml.safe_load(path.read_text())
+    bad["sequences"]["A"]["limits"]["mu"] = 1.0
+    path.write_text(yaml.safe_dump(bad))
+    with pytest.raises(ConfigError, match="sequence A: made for mu=1.0"):
+        settings_from_values(values, model.cases)

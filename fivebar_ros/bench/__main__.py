@@ -5,7 +5,7 @@ from __future__ import annotations
 import importlib
 import sys
 
-MODULES = ("core_bench", "estimator_bench", "controller_bench", "driver_bench", "mock_bench", "reaction_bench",
+MODULES = ("core_bench", "estimator_bench", "controller_bench", "executor_bench", "driver_bench", "mock_bench", "reaction_bench",
            "trial_bench", "mujoco_bench", "robustness_bench")
 
 

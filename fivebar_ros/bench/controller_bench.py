@@ -2,7 +2,7 @@
 
 For each rate (500 Hz and 1 kHz) in one process and one run:
 
-1. a bare rclpy timer at the rate (a node with one empty-bodied timer, SingleThreadedExecutor)
+1. a bare rclpy timer at the rate (a node with one empty-bodied timer, on the same executor kind)
    for ``--duration`` s: its period jitter is the reference;
 2. the :class:`~fivebar_ros.nodes.controller.ControllerNode` at the same rate, same executor type,
    active, strategy switching in COG mode on ``rolling_state`` inputs at ``--input-rate`` published
@@ -22,7 +22,9 @@ Figures (each as a fraction of the period, the first ``--warmup`` s of each run 
   (system clock), median and p99; split into the input's age at the cycle start (sampling: on
   average half an input period, plus transport and executor delay) and cycle start to publication.
 
-No assertions: it prints. Run: ``python -m fivebar_ros.bench.controller_bench [--duration S]``
+Each executor kind of ``--executors`` (fivebar_ros/nodes/run.py: events, single) is one run.
+
+No assertions: it prints. Run: ``python -m fivebar_ros.bench.controller_bench [--duration S] [--executors events single]``
 (with ``scripts/env.sh`` sourced, after ``make setup``).
 """
 
@@ -86,15 +88,17 @@ def _jitter(starts: np.ndarray, period: float) -> tuple[float, int]:
     return float(np.percentile(np.abs(iv - period), 99)), int(np.count_nonzero(iv > 1.5 * period))
 
 
-def bare_timer(context: Any, rate: float, duration: float, warmup: float) -> np.ndarray:
-    """Callback start times (perf_counter, s) of an empty rclpy timer at ``rate``."""
-    from rclpy.executors import SingleThreadedExecutor
+def bare_timer(context: Any, rate: float, duration: float, warmup: float, executor: str = "single") -> np.ndarray:
+    """Callback start times (perf_counter, s) of an empty rclpy timer at ``rate`` (``executor``: a kind of
+    fivebar_ros.nodes.run.EXECUTORS)."""
     from rclpy.node import Node
+
+    from fivebar_ros.nodes.run import make_executor
 
     node = Node("bench_bare_timer", context=context)
     starts: list[float] = []
     node.create_timer(1.0 / rate, lambda: starts.append(time.perf_counter()))
-    ex = SingleThreadedExecutor(context=context)
+    ex = make_executor(executor, context)
     ex.add_node(node)
     try:
         _spin_for(ex, warmup + duration)
@@ -105,20 +109,22 @@ def bare_timer(context: Any, rate: float, duration: float, warmup: float) -> np.
     return arr[arr >= arr[0] + warmup] if len(arr) else arr
 
 
-def controller_run(context: Any, rate: float, duration: float, warmup: float) -> dict[str, np.ndarray]:
+def controller_run(context: Any, rate: float, duration: float, warmup: float,
+                   executor: str = "single", trigger: str = "timer") -> dict[str, np.ndarray]:
     """Per-cycle records of the active controller at ``rate`` (arrays of CycleRecord fields)."""
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.parameter import Parameter
 
     from fivebar_ros.nodes.controller import ControllerNode, CycleRecord
+    from fivebar_ros.nodes.run import make_executor
 
-    node = ControllerNode(context=context, parameter_overrides=[Parameter("rate_hz", value=float(rate))])
+    node = ControllerNode(context=context, parameter_overrides=[Parameter("rate_hz", value=float(rate)),
+                                                                Parameter("trigger", value=trigger)])
     recs: list[CycleRecord] = []
     hook: Callable[[CycleRecord], None] = recs.append
     node.cycle_hook = hook
     node.trigger_configure()
     node.trigger_activate()
-    ex = SingleThreadedExecutor(context=context)
+    ex = make_executor(executor, context)
     ex.add_node(node)
     try:
         _spin_for(ex, warmup + duration)
@@ -197,6 +203,11 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--warmup", type=float, default=0.5, help="s dropped at the start of each run (default 0.5)")
     p.add_argument("--input-rate", type=float, default=499.0, help="Hz of rolling_state (default 499)")
     p.add_argument("--rates", type=float, nargs="+", default=[500.0, 1000.0], help="Hz (default 500 1000)")
+    p.add_argument("--trigger", default="timer", choices=("timer", "input"),
+                   help="the controller's trigger: timer (default, the robot) or input (a cycle per rolling_state: "
+                        "the input latency without the sampling delay)")
+    p.add_argument("--executors", nargs="+", default=["events", "single"], choices=("events", "single"),
+                   help="executor kinds, one run each (default: events single)")
     args = p.parse_args(argv)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
@@ -205,17 +216,19 @@ def main(argv: list[str] | None = None) -> None:
 
     load = os.getloadavg()
     print(f"controller node: {os.cpu_count()} CPUs, load average {load[0]:.2f}; rolling_state at "
-          f"{args.input_rate:g} Hz from another process; single-threaded executors")
+          f"{args.input_rate:g} Hz from another process; executors {', '.join(args.executors)}")
     pub = subprocess.Popen([sys.executable, "-c", PUBLISHER, str(args.input_rate)], stdin=subprocess.PIPE,
                            cwd="/")
     ctx = Context()
     rclpy.init(context=ctx)
     try:
         _wait_inputs(ctx)
-        for rate in args.rates:
-            bare = bare_timer(ctx, rate, args.duration, args.warmup)
-            rec = controller_run(ctx, rate, args.duration, args.warmup)
-            report(rate, bare, rec)
+        for kind in args.executors:
+            for rate in args.rates:
+                bare = bare_timer(ctx, rate, args.duration, args.warmup, kind)
+                rec = controller_run(ctx, rate, args.duration, args.warmup, kind, args.trigger)
+                print(f"[{kind}, trigger {args.trigger}]", end=" ")
+                report(rate, bare, rec)
     finally:
         ctx.try_shutdown()
         if pub.stdin is not None:

@@ -1,26 +1,49 @@
-"""Core benchmark: the control-law step and the simulator's real-time factor (issue 2).
+"""Core benchmark: the control-law step, the simulator, the mock's plant and ``fivebar-sim`` (issues 2, 10).
 
-Prints, from one run: the bare Pinocchio ``computeAllTerms`` time; the full control-law step (all
-terms, both mode matrices, their condition numbers, the solve, saturation, the forward-dynamics
-check) as a fraction of a 1 kHz period, median and p99; the simulator's real-time factor at a 1 kHz
-and a 500 Hz control rate. Run: ``python -m fivebar_ros.bench.core_bench`` (or ``make bench``).
+Prints, from one run, each figure beside its reference measured in the same run:
+
+- the control-law step (all terms, both mode matrices, their condition numbers, the solve,
+  saturation, the forward-dynamics check) per call, median and p99, as a fraction of a 1 kHz
+  period, beside the bare Pinocchio ``computeAllTerms`` call;
+- the offline simulator's real-time factor at 1 kHz and 500 Hz control (RK4 at 1 ms), median of
+  repeats, with its cost per control tick beside the step's;
+- the mock driver's plant (:class:`fivebar_ros.sim.plant.RollingPlant`) at 1 kHz physics with the
+  sensors read at 500 Hz, as the mock runs it, as a fraction of one core, beside the bare Pinocchio
+  constrained-dynamics solve (crba, nle, forwardDynamics with the loop's Jacobian) that each of its
+  four RK4 stages needs;
+- the ``fivebar-sim`` whole process (``--kappa 0.8 --rate 1000 --duration 1.1``) as a subprocess,
+  median of repeats, beside a bare ``python -c "import numpy, pinocchio"``.
+
+CPU figures are the thread's CPU time (``time.thread_time``), so that a busy machine inflates them
+less than the wall clock; per-call figures are wall-clock ``perf_counter`` samples. Run:
+``python -m fivebar_ros.bench.core_bench`` (or ``make bench``).
 """
 
 from __future__ import annotations
 
+import os
+import shutil
+import subprocess
+import sys
 import time
+from collections.abc import Callable
 
 import numpy as np
 import pinocchio as pin
 
 from fivebar_ros.control.law import ControlParams, SwitchingController
 from fivebar_ros.model.dynamics import RobotModel
+from fivebar_ros.sim.plant import RollingPlant
 from fivebar_ros.sim.simulator import PAPER_Q0, PAPER_QD0, RollingSimulator, SimConfig
 
 PERIOD_1KHZ = 1e-3
+#: repeats of the whole-run figures (the median is printed)
+REPEATS = 5
+#: the fivebar-sim run of issue 10
+SIM_ARGS = ("--kappa", "0.8", "--rate", "1000", "--duration", "1.1")
 
 
-def _samples(fn, n: int) -> np.ndarray:  # type: ignore[no-untyped-def]
+def _samples(fn: Callable[[], object], n: int) -> np.ndarray:
     out = np.empty(n)
     for i in range(n):
         t0 = time.perf_counter()
@@ -29,9 +52,12 @@ def _samples(fn, n: int) -> np.ndarray:  # type: ignore[no-untyped-def]
     return out
 
 
-def main() -> None:
-    """Print the figures."""
-    model = RobotModel.load()
+def _us(x: float) -> str:
+    return f"{x * 1e6:7.1f} us"
+
+
+def bench_step(model: RobotModel) -> tuple[float, float]:
+    """The step and its reference; returns (median, p99) of the step in s."""
     cm = model.case_model("A")
     q, qd = PAPER_Q0.copy(), PAPER_QD0.copy()
     qp, vp = cm.to_pin(q), cm.to_pin(qd)
@@ -44,6 +70,7 @@ def main() -> None:
     states = list(zip(log.t, log.q, log.qd, strict=True))
     n = 5000
     steps = np.empty(n)
+    c0 = time.thread_time()
     for i in range(n):
         t, qq, vv = states[i % len(states)]
         if i % len(states) == 0:
@@ -51,19 +78,126 @@ def main() -> None:
         t0 = time.perf_counter()
         ctrl.step(t, qq, vv)
         steps[i] = time.perf_counter() - t0
-    print("core benchmark (case A, Sec. 4.1 trajectory, kappa 0.8)")
-    print(f"  pinocchio computeAllTerms       median {np.median(bare) * 1e6:7.1f} us   p99 {np.percentile(bare, 99) * 1e6:7.1f} us")
-    print(f"  control-law step                median {np.median(steps) * 1e6:7.1f} us   p99 {np.percentile(steps, 99) * 1e6:7.1f} us")
-    print(f"    as a fraction of a 1 kHz period: median {np.median(steps) / PERIOD_1KHZ:6.1%}   p99 "
-          f"{np.percentile(steps, 99) / PERIOD_1KHZ:6.1%}   (target median <= 5%)")
+    cpu = (time.thread_time() - c0) / n
+    med, p99 = float(np.median(steps)), float(np.percentile(steps, 99))
+    bmed = float(np.median(bare))
+    print("control-law step (case A, Sec. 4.1 trajectory, kappa 0.8, terms included)")
+    print(f"  reference: pinocchio computeAllTerms  median {_us(bmed)}   p99 {_us(float(np.percentile(bare, 99)))}")
+    print(f"  control-law step                      median {_us(med)}   p99 {_us(p99)}   "
+          f"({med / bmed:.0f}x the bare call; CPU mean {_us(cpu)})")
+    print(f"    as a fraction of a 1 kHz period: median {med / PERIOD_1KHZ:6.1%}   p99 {p99 / PERIOD_1KHZ:6.1%}"
+          "   (target <= 5% / <= 15%)")
+    return med, p99
+
+
+def bench_simulator(model: RobotModel, step_median: float) -> None:
+    """The offline simulator's real-time factor (median of REPEATS runs) at 1 kHz and 500 Hz control."""
+    cm = model.case_model("A")
+    print(f"offline simulator (RollingSimulator, kappa 0.8, 1.1 s, RK4 1 ms), median of {REPEATS} runs")
     for rate in (1000.0, 500.0):
         sim = RollingSimulator(cm, SwitchingController(cm, ControlParams(kappa=0.8)),
                                SimConfig(duration=1.1, rate_hz=rate, physics_dt=1e-3))
-        t0 = time.perf_counter()
-        run = sim.run()
-        wall = time.perf_counter() - t0
-        print(f"  simulator at {rate:6.0f} Hz control, RK4 1 ms: {run.t[-1]:.2f} s simulated in {wall:.2f} s, "
-              f"real-time factor {run.t[-1] / wall:5.1f}x (target >= 5x at 1 kHz)")
+        walls, cpus = [], []
+        for _ in range(REPEATS):
+            t0, c0 = time.perf_counter(), time.thread_time()
+            run = sim.run()
+            walls.append(time.perf_counter() - t0)
+            cpus.append(time.thread_time() - c0)
+        wall, cpu = float(np.median(walls)), float(np.median(cpus))
+        ticks = len(run.t)
+        print(f"  {rate:6.0f} Hz control: {run.t[-1]:.2f} s simulated in {wall:.3f} s (CPU {cpu:.3f} s), "
+              f"real-time factor {run.t[-1] / wall:5.1f}x (CPU {run.t[-1] / cpu:5.1f}x)"
+              + ("   (target >= 10x at 1 kHz)" if rate == 1000.0 else ""))
+        print(f"    per control tick {_us(wall / ticks)} (of which the control step, median above: {_us(step_median)})")
+
+
+def bench_plant(model: RobotModel) -> None:
+    """The mock driver's plant: 1 kHz physics, sensors + ground truth at 500 Hz, kappa 0.8 torques.
+
+    The torques come from the control law on the plant's own state at 500 Hz (not timed): the
+    rolling step, the landing (contact location and impact map) and what follows in the next case.
+    """
+    cm = model.case_model("A")
+    # reference: one constrained-dynamics solve in Pinocchio (each RK4 stage needs one)
+    data = cm.model.createData()
+    qp, vp = cm.to_pin(PAPER_Q0), cm.to_pin(PAPER_QD0)
+    J, gamma, tau = np.ones((2, 5)), np.zeros(2), np.zeros(5)
+
+    def solve_once() -> None:
+        pin.crba(cm.model, data, qp)
+        pin.nonLinearEffects(cm.model, data, qp, vp)
+        pin.forwardDynamics(cm.model, data, tau, J, gamma, 0.0)
+
+    for _ in range(200):
+        solve_once()
+    bare = float(np.median(_samples(solve_once, 5000)))
+    fractions, medians = [], []
+    for _ in range(REPEATS):
+        plant = RollingPlant(model, "A")
+        ctrl = SwitchingController(plant.case_model, ControlParams(kappa=0.8))
+        torque = np.zeros(2)
+        n = 1500
+        ticks = np.empty(n)
+        busy = 0.0
+        for i in range(n):
+            if i % 2 == 0:
+                if plant.case.name == "A" and not plant.resting:
+                    torque = ctrl.step(plant.t, plant.q, plant.qd).torque
+                else:
+                    torque = np.zeros(2)
+            c0 = time.thread_time()
+            plant.step(torque, 1e-3)
+            if i % 2 == 0:  # the mock publishes joint_states, imu and ground_truth at 500 Hz
+                plant.sensors()
+                plant.ground_truth()
+            dt = time.thread_time() - c0
+            ticks[i] = dt
+            busy += dt
+        fractions.append(busy / (n * 1e-3))
+        medians.append(float(np.median(ticks)))
+    print(f"simulated robot (RollingPlant: 1 kHz physics + sensors and ground truth at 500 Hz, 1.5 s through "
+          f"the landing), median of {REPEATS} runs")
+    print(f"  reference: one Pinocchio constrained-dynamics solve (crba + nle + forwardDynamics) {_us(bare)}")
+    print(f"  plant: {float(np.median(fractions)):.3f} of a core (runs {min(fractions):.3f}-{max(fractions):.3f}); "
+          f"per 1 ms tick median CPU {_us(float(np.median(medians)))} = "
+          f"{float(np.median(medians)) / PERIOD_1KHZ:.1%} of the period   (target <= 0.3 of a core)")
+
+
+def _launcher() -> list[str]:
+    """How to start fivebar-sim: the launcher on PATH (the installed script), else ``python -m``."""
+    exe = shutil.which("fivebar-sim")
+    return [exe] if exe else [sys.executable, "-m", "fivebar_ros.cli.sim"]
+
+
+def _process_seconds(cmd: list[str]) -> tuple[float, str]:
+    t0 = time.perf_counter()
+    out = subprocess.run(cmd, check=True, capture_output=True, text=True, env=os.environ.copy())
+    return time.perf_counter() - t0, out.stdout.strip()
+
+
+def bench_process() -> None:
+    """``fivebar-sim`` as a whole process (median of REPEATS), beside a bare numpy + pinocchio import."""
+    cmd = [*_launcher(), *SIM_ARGS]
+    bare_cmd = [sys.executable, "-c", "import numpy, pinocchio"]
+    sims, bares, line = [], [], ""
+    for _ in range(REPEATS):
+        wall, line = _process_seconds(cmd)
+        sims.append(wall)
+        bares.append(_process_seconds(bare_cmd)[0])
+    print(f"fivebar-sim whole process ({' '.join(SIM_ARGS)}), median of {REPEATS}")
+    print(f"  reference: python -c 'import numpy, pinocchio'  {float(np.median(bares)):.3f} s")
+    print(f"  fivebar-sim                                     {float(np.median(sims)):.3f} s "
+          f"(runs {min(sims):.3f}-{max(sims):.3f})   (target <= 0.4 s)")
+    print(f"    it printed: {line}")
+
+
+def main() -> None:
+    """Print the figures."""
+    model = RobotModel.load()
+    med, _ = bench_step(model)
+    bench_simulator(model, med)
+    bench_plant(model)
+    bench_process()
 
 
 if __name__ == "__main__":

@@ -14,7 +14,8 @@ after the release (after a landing the plant keeps integrating at 1 kHz with the
 - CPU per process (fraction of one core) and the load average before the run: other jobs on this
   2-core machine show up there and in the figures.
 
-Run: ``python -m fivebar_ros.bench.mock_bench [--seconds 5] [--clock thread timers] [--json PATH]``
+Run: ``python -m fivebar_ros.bench.mock_bench [--seconds 5] [--clock thread timers] [--executor events single]
+[--json PATH]``
 (needs the colcon build: ``source scripts/env.sh``).
 """
 
@@ -50,16 +51,35 @@ def _mock_diagnostics(bag: Any) -> list[dict[str, str]]:
     return out
 
 
-def run_once(clock: str, seconds: float, out: Path, rt: int = 0) -> dict[str, Any]:
-    """One suite run with the mock's ``clock``; returns the figures."""
+#: real-time setups (docs/realtime.md): process name -> command prefix, and the mock clock thread's
+#: SCHED_FIFO priority. affinity: the simulated robot on CPU 1, estimator + controller on CPU 0;
+#: fifo: the controller process under ``chrt -f 20`` and the mock's clock thread at priority 10
+SETUPS: dict[str, tuple[dict[str, list[str]], int]] = {
+    "default": ({}, 0),
+    "affinity": ({"mock_driver": ["taskset", "-c", "1"], "estimator": ["taskset", "-c", "0"],
+                  "controller": ["taskset", "-c", "0"]}, 0),
+    "fifo": ({"controller": ["chrt", "-f", "20"]}, 10),
+    "affinity+fifo": ({"mock_driver": ["taskset", "-c", "1"], "estimator": ["taskset", "-c", "0"],
+                       "controller": ["chrt", "-f", "20", "taskset", "-c", "0"]}, 10),
+}
+
+
+def run_once(clock: str, seconds: float, out: Path, rt: int = 0, executor: str | None = None,
+             setup: str = "default") -> dict[str, Any]:
+    """One suite run with the mock's ``clock``, every node's ``executor`` (None: the nodes'
+    default) and a real-time ``setup`` (:data:`SETUPS`); returns the figures."""
     from fivebar_ros.trial.bag import read_bag
     from fivebar_ros.trial.runner import Trial
 
     load_before = os.getloadavg()
+    ex = {"executor": executor} if executor else {}
+    prefixes, setup_rt = SETUPS[setup]
+    rt = rt or setup_rt
     trial = Trial(out, overrides={"mock_driver": {"clock": clock, "physics_rate_hz": PHYSICS_HZ,
                                                   "publish_rate_hz": PUBLISH_HZ, "diagnostics_period": 1.0,
-                                                  "realtime_priority": rt}},
-                  quiet=True, realtime=False)
+                                                  "realtime_priority": rt, **ex},
+                                  "estimator": dict(ex), "controller": dict(ex)},
+                  quiet=True, realtime=False, prefixes=prefixes)
     cpu: dict[str, float] = {}
     try:
         trial.start()
@@ -71,13 +91,16 @@ def run_once(clock: str, seconds: float, out: Path, rt: int = 0) -> dict[str, An
         w0 = time.monotonic()
         t_release = time.time()
         trial.run_for(seconds, stop_on_end=False)
+        t_end = time.time()
         wall = time.monotonic() - w0
         cpu = {n: (_cpu_seconds(p) - c0[n]) / wall for n, p in pids.items()}
     finally:
         trial.stop()
         bag_path = trial.write()
         trial.close()
-    bag = read_bag(bag_path, topics=["/joint_states", "/diagnostics"])
+    bag = read_bag(bag_path, topics=["/joint_states", "/diagnostics", "/effort_command"])
+    cmd = bag["/effort_command"].stamp
+    cmd_gaps = np.diff(cmd[(cmd >= t_release) & (cmd <= t_end)]) if len(cmd) else np.array([])  # (not the stop)
     stamps = bag["/joint_states"].stamp
     sel = stamps >= t_release
     periods = np.diff(stamps[sel])
@@ -95,7 +118,10 @@ def run_once(clock: str, seconds: float, out: Path, rt: int = 0) -> dict[str, An
 
     expected = (stamps[sel][-1] - stamps[sel][0]) * PUBLISH_HZ if sel.sum() > 1 else math.nan
     return {
-        "clock": clock + (f"+SCHED_FIFO {rt}" if rt else ""),
+        "clock": clock + (f"+SCHED_FIFO {rt}" if rt else "") + (f", executor {executor}" if executor else "")
+        + (f", setup {setup}" if setup != "default" else ""),
+        "command_gap_p99_ms": float(np.percentile(cmd_gaps, 99) * 1e3) if len(cmd_gaps) else math.nan,
+        "command_gap_max_ms": float(np.max(cmd_gaps) * 1e3) if len(cmd_gaps) else math.nan,
         "seconds": seconds, "load_average_before": list(load_before),
         "rtf_total": f("rtf_total"), "rtf_worst_window": min(windows) if windows else math.nan,
         "physics_overruns": f("physics_overruns"),
@@ -116,6 +142,7 @@ def report(rows: list[dict[str, Any]]) -> str:
              f"({os.cpu_count()} cores)"]
     for r in rows:
         cpu = ", ".join(f"{k} {v:.2f}" for k, v in r["cpu_cores"].items())
+        nodes = sum(v for k, v in r["cpu_cores"].items() if not k.startswith("recorder"))
         lines += [
             f"- clock={r['clock']}: real-time factor {r['rtf_total']:.4f} (worst 1 s window "
             f"{r['rtf_worst_window']:.4f}, overruns {r['physics_overruns']:g}); physics step "
@@ -123,8 +150,9 @@ def report(rows: list[dict[str, Any]]) -> str:
             f"  joint_states period: median {r['publish_period_median_ms']:.3f} ms, |jitter| median "
             f"{r['publish_jitter_median_ms']:.3f} / p99 {r['publish_jitter_p99_ms']:.3f} / max "
             f"{r['publish_jitter_max_ms']:.2f} ms, gaps > 10 ms: {r['gaps_over_10ms']}, published "
-            f"{r['published']} of {r['expected']:.0f}",
-            f"  CPU (cores): {cpu}; load average before {r['load_average_before'][0]:.2f}"]
+            f"{r['published']} of {r['expected']:.0f}; effort_command gaps p99 {r['command_gap_p99_ms']:.2f} / "
+            f"max {r['command_gap_max_ms']:.2f} ms",
+            f"  CPU (cores): {cpu}; nodes total {nodes:.2f}; load average before {r['load_average_before'][0]:.2f}"]
     return "\n".join(lines)
 
 
@@ -137,16 +165,25 @@ def main(argv: list[str] | None = None) -> None:
                    help="also run clock=thread with this SCHED_FIFO priority, as fivebar-trial does where "
                         "permitted (default 10; 0: no)")
 
+    p.add_argument("--executor", nargs="+", default=["events", "single"], choices=("events", "single"),
+                   help="the nodes' executor parameter, one run each (default: events single)")
+    p.add_argument("--setups", nargs="+", default=["default"], choices=sorted(SETUPS),
+                   help="real-time setups (docs/realtime.md), one run each with the first executor and "
+                        "clock=thread (default: default)")
     p.add_argument("--json", default=None, help="also write the figures as JSON here")
     args = p.parse_args(argv)
     rows = []
     with tempfile.TemporaryDirectory(prefix="fivebar-mock-bench-") as tmp:
-        for clock in args.clock:
-            rows.append(run_once(clock, args.seconds, Path(tmp) / clock))
+        for executor in args.executor:
+            for clock in args.clock:
+                rows.append(run_once(clock, args.seconds, Path(tmp) / f"{clock}_{executor}", executor=executor))
+        for setup in args.setups:
+            if setup != "default":
+                rows.append(run_once("thread", args.seconds, Path(tmp) / setup, executor=args.executor[0], setup=setup))
         from fivebar_ros.trial.runner import realtime_available
 
         if args.rt and realtime_available():
-            rows.append(run_once("thread", args.seconds, Path(tmp) / "rt", rt=args.rt))
+            rows.append(run_once("thread", args.seconds, Path(tmp) / "rt", rt=args.rt, executor=args.executor[0]))
 
     print(report(rows), flush=True)
     if args.json:

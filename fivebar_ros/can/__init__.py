@@ -5,7 +5,20 @@
 - :mod:`.devices`: the device table, config/devices.yaml (ids, protocol, joint, sign, offset,
   gear ratio, limits) and :func:`~.devices.clamp_command`.
 - :mod:`.bus_budget`: worst-case bus load of the frames of one control cycle.
+- :mod:`.error_frames`: the SocketCAN error-frame constants (host and emulator side).
 - :mod:`.docgen`: ``python -m fivebar_ros.can.docgen > docs/can_protocol.md``.
+
+The driver's logic, :class:`~.driver_core.DriverCore`, composes one part per job:
+
+- :mod:`.protocol`: the protocol adapters (DBC, MIT): id checks, routing, encoding, decoding into
+  protocol-neutral readings, each device's bus budget;
+- :mod:`.device_state`: each device's newest readings (joint side) and frame counts;
+- :mod:`.fault_monitor`: bus health from error frames, device fault latches and timeouts, recovery;
+- :mod:`.driver_diagnostics`: the diagnostic statuses (every status name and hardware id);
+- the command gate and watchdog, :mod:`fivebar_ros.command_gate` (shared with the mock driver).
+
+:mod:`.bus_io` is the python-can bus itself (open, send, close, restart), for the driver node and
+the robot emulator.
 
 Frames are python-can :class:`can.Message` objects throughout. Nothing here imports rclpy.
 """

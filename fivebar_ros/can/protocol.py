@@ -46,7 +46,12 @@ DEFAULT_HEARTBEAT_MS = 100
 """Heartbeat period when the DBC gives no cycle time, ms."""
 
 
-@dataclass(frozen=True)
+# The readings are made for every received frame: plain slotted dataclasses, because a frozen
+# dataclass costs about four times as much to construct (object.__setattr__ per field). Treat
+# them as immutable.
+
+
+@dataclass(slots=True)
 class FrameCounter:
     """A frame's rolling counter: ``value`` of ``modulus``, per ``frame_id`` (gaps are lost frames)."""
 
@@ -55,7 +60,7 @@ class FrameCounter:
     modulus: int
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class FeedbackReading:
     """Joint feedback at the device: rad, rad/s, N.m (``torque`` None: no torque sensor).
 
@@ -74,7 +79,7 @@ class FeedbackReading:
     counter: FrameCounter | None = None
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class RateReading:
     """A gyro rate at the device, rad/s; ``saturated`` as flagged by the device."""
 
@@ -84,13 +89,13 @@ class RateReading:
     counter: FrameCounter | None = None
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class StatusReading:
     """A heartbeat: device state, error flags, temperature degC, and the latch reasons they imply."""
 
     state: DeviceState
     errors: frozenset[str]
-    temperature: float | None
+    temperature: float
     faults: tuple[str, ...] = ()
 
 
@@ -152,6 +157,7 @@ class DbcAdapter(ProtocolAdapter):
         super().__init__(source)
         self.codec = codec
         self._rx: dict[int, str] = {}
+        self._modulus: dict[int, int | None] = {}  # receive id -> its counter's modulus (None: no counter)
         self._tx_counter: dict[str, int] = {}
 
     def register(self, device: Device) -> tuple[set[int], set[int]]:
@@ -168,6 +174,7 @@ class DbcAdapter(ProtocolAdapter):
                     f"{where} is {self.codec.message(frame_id).name} ({got}), expected a {want} frame")
             if key in self.RX_KEYS:
                 self._rx[frame_id] = device.name
+                self._modulus[frame_id] = self.codec.counter_modulus(frame_id)
                 rx.add(frame_id)
             else:
                 tx.add(frame_id)
@@ -185,7 +192,7 @@ class DbcAdapter(ProtocolAdapter):
         return self._rx.get(msg.arbitration_id)
 
     def _counter(self, msg: can.Message, value: int) -> FrameCounter | None:
-        modulus = self.codec.counter_modulus(msg.arbitration_id)
+        modulus = self._modulus[msg.arbitration_id]
         return None if modulus is None else FrameCounter(msg.arbitration_id, value, modulus)
 
     def decode(self, device: Device, msg: can.Message) -> Reading | None:
@@ -266,7 +273,7 @@ class MitAdapter(ProtocolAdapter):
             reply = mit.unpack_reply(bytes(msg.data), device.mit_model)
         except CanFrameError as exc:
             raise CanFrameError(f"id=0x{msg.arbitration_id:03X}: {exc}") from None
-        faults = ()
+        faults: tuple[str, ...] = ()
         if reply.error:
             faults = (f"MIT error code {reply.error} ({mit.ERROR_CODES.get(reply.error, 'unknown')})",)
         return FeedbackReading(

@@ -29,8 +29,8 @@ KAPPAS = (1.0, 0.8, 0.1)
 TRIAL_KAPPAS = (1.0, 0.8)
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point."""
+def build_parser() -> argparse.ArgumentParser:
+    """The CLI's flags."""
     p = argparse.ArgumentParser(prog="fivebar-demo", description="The paper's Figs. 6-8 offline, then the "
                                 "kappa 1.0 / 0.8 trials through the node suite, checked against the offline runs.")
     p.add_argument("--out", default="out", help="output directory (default %(default)s)")
@@ -42,8 +42,14 @@ def main(argv: list[str] | None = None) -> int:
                    help="the trials' clock (default %(default)s: simulated time in lockstep)")
     p.add_argument("--params-file", default=None, help="the trials' params file (default config/params.yaml)")
     p.add_argument("--kappas", type=lambda s: tuple(float(v) for v in s.split(",")), default=TRIAL_KAPPAS,
-                   help="the trials' kappas, comma-separated (default 1.0,0.8)")
-    args = p.parse_args(argv)
+                   help="the trials' kappas, comma-separated (default "
+                        + ",".join(str(k) for k in TRIAL_KAPPAS) + ")")
+    return p
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point."""
+    args = build_parser().parse_args(argv)
 
     def run() -> int:
         out = Path(args.out)

@@ -5,6 +5,11 @@ From the Sec. 4.1 start (pentagon, phi 20 deg, phi_dot 68 deg/s) it searches the
 pass phi_G = 90 deg and land with the commanded torque, the normal force, the friction and the mode
 matrix's condition number within their limits all the way, using the least actuator energy. The
 result, feasible or the evidence that it is not, goes into the plans file (one entry per case).
+
+With ``--steps N`` it plans multi-step rolling instead: step 1 from the Sec. 4.1 start in ``--case``,
+then each step k from the state step k-1's plan delivers (post-impact, lying on the new floor link after
+a ``rest`` landing), stored per step under ``sequences`` with the start each was made for;
+``--from-step K`` keeps the stored steps before K (step 1 defaults to the case's plan).
 """
 
 from __future__ import annotations
@@ -12,13 +17,16 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from typing import Any
 
 from fivebar_ros.cli.common import load_model, positive_float, run_cli
 from fivebar_ros.control.law import DEFAULT_COND_LIMIT
 from fivebar_ros.errors import ConfigError
 from fivebar_ros.planning.planner import (DEFAULT_BUDGET, DEFAULT_DURATION, DEFAULT_MAXITER, DEFAULT_MU, DEFAULT_RATE_HZ,
-                                 DEFAULT_TORQUE_LIMIT, NORMAL_FORCE_MARGIN, Limits, plan_case, warm_start,
-                                 write_plan)
+                                 DEFAULT_TORQUE_LIMIT, LANDING_COND_FRACTION, LANDING_SHAPE_TOL_DEG,
+                                 NORMAL_FORCE_MARGIN, Limits,
+                                 plan_case, plan_sequence,
+                                 warm_start, write_plan)
 
 
 def _positive_int(text: str) -> int:
@@ -33,7 +41,12 @@ def _positive_int(text: str) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     """The CLI's flags."""
-    p = argparse.ArgumentParser(prog="fivebar-plan", description=__doc__,
+    p = argparse.ArgumentParser(prog="fivebar-plan",
+                                description="Plan one roll-over of each --case within the robot's limits (with --steps N,\n"
+                                            "a multi-step sequence): the law's settings that pass phi_G = 90 deg and land\n"
+                                            "with the torque, normal force, friction and condition number within their\n"
+                                            "limits at the least actuator energy, or the evidence that none does, written\n"
+                                            "to the plans file (one entry per case).",
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--case", required=True, nargs="+",
                    help="contact case(s) of config/cases.yaml to plan, e.g. A or A B C")
@@ -57,6 +70,21 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--warm", action="store_true",
                    help="also start from the plan already in --out for the same limits (default %(default)s)")
     p.add_argument("--quiet", action="store_true", help="only the final line per case (default %(default)s)")
+    p.add_argument("--steps", type=_positive_int, default=None,
+                   help="plan a multi-step sequence of N steps from the Sec. 4.1 start in --case (one case), "
+                        "each step from the previous step's landing (default: single roll-overs per case)")
+    p.add_argument("--landing-shape-tol-deg", type=positive_float, default=LANDING_SHAPE_TOL_DEG,
+                   help="with --steps: every step but the last lands with each joint within this of the "
+                        "pentagon, deg (default %(default)s)")
+    p.add_argument("--landing-cond-fraction", type=float, default=LANDING_COND_FRACTION,
+                   help="with --steps: every step but the last lands where the next case's best COG joint has "
+                        "cond below this fraction of --cond-limit; 0: off (default %(default)s)")
+    p.add_argument("--landing-energy-min", type=float, default=0.0,
+                   help="with --steps: every step but the last leaves at least this kinetic energy after its "
+                        "landing impact, J; 0: off (default %(default)s)")
+    p.add_argument("--from-step", type=_positive_int, default=1,
+                   help="with --steps: keep the stored steps before this one (step 1: the case's plan if no "
+                        "sequence is stored) and plan from here (default %(default)s)")
     return p
 
 
@@ -72,6 +100,10 @@ def main(argv: list[str] | None = None) -> int:
                         rate_hz=args.rate, duration=args.duration).validate()
         for case in args.case:
             model.case(case)  # unknown case: ModelError before any work
+        if args.steps is not None:
+            return _run_steps(args, model, limits)
+        if args.from_step != 1:
+            raise ConfigError(f"--from-step {args.from_step} needs --steps")
         print(f"fivebar-plan: limits mu {limits.mu:g}, |tau| <= {limits.torque_limit:g} N m, N >= "
               f"{NORMAL_FORCE_MARGIN:g} N, cond <= {limits.cond_limit:g}; {limits.rate_hz:g} Hz, "
               f"{limits.duration:g} s; budget {args.budget} simulations / {args.maxiter} generations per case",
@@ -95,6 +127,40 @@ def main(argv: list[str] | None = None) -> int:
         return status
 
     return run_cli(run)
+
+
+def _run_steps(args: argparse.Namespace, model: Any, limits: Limits) -> int:
+    """``--steps N``: the sequence planner; exit 0 when every step has a feasible plan, 1 otherwise."""
+    if len(args.case) != 1:
+        raise ConfigError(f"--steps plans one sequence: give one --case, got {args.case}")
+    if args.from_step > args.steps:
+        raise ConfigError(f"--from-step {args.from_step} is beyond --steps {args.steps}")
+    case = args.case[0]
+    print(f"fivebar-plan: sequence of {args.steps} steps from the Sec. 4.1 start in case {case}, planning from "
+          f"step {args.from_step}", flush=True)
+    out = plan_sequence(model, case, args.steps, limits, args.out, from_step=args.from_step, budget=args.budget,
+                        maxiter=args.maxiter, warm=args.warm, landing_shape_tol_deg=args.landing_shape_tol_deg,
+                        landing_cond_fraction=args.landing_cond_fraction if args.landing_cond_fraction > 0 else None,
+                        landing_energy_min=args.landing_energy_min if args.landing_energy_min > 0 else None,
+                        progress=None if args.quiet else (lambda msg: print(msg, flush=True)))
+    status = 0
+    for row in out:
+        r, land = row["result"], row["landing"]
+        verdict = "plan found" if row["feasible"] else "NO feasible plan found"
+        print(f"step {row['step']} ({row['case']}): {verdict}: {r['end']} at {r['t_end']:.3f} s, max phi_G "
+              f"{r['max_phi_g_deg']:.2f} deg, peak |tau| {r['peak_torque_commanded']:.2f} N m, min N "
+              f"{r['min_normal_force']:.2f} N, friction used {r['friction_used']:.3f}, energy {r['energy']:.3f} J"
+              + (f", landing {land.get('impact_mode')} (KE {land.get('kinetic_before')} -> "
+                 f"{land.get('kinetic_after')} J)" if "impact_mode" in land else "")
+              + ("" if row["feasible"] else f"; binding {r['binding']}, margins "
+                 + ", ".join(f"{k} {v:+.3f}" for k, v in r["margins"].items()))
+              + f" -> {args.out}", flush=True)
+        if not row["feasible"]:
+            status = 1
+    planned = [row["step"] for row in out]
+    if not out or planned[-1] < args.steps:
+        status = 1
+    return status
 
 
 if __name__ == "__main__":

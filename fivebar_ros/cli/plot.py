@@ -16,7 +16,11 @@ from fivebar_ros.errors import FivebarError
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(prog="fivebar-plot", description=__doc__,
+    p = argparse.ArgumentParser(prog="fivebar-plot",
+                                description="The plots and summary of fivebar-trial for any bag of the suite's topics:\n"
+                                            "one fivebar-trial wrote, or one recorded with ros2 bag record on the robot\n"
+                                            "(MCAP or sqlite3; no ROS needed). Writes phi_g.png, torques.png, shapes.png,\n"
+                                            "summary.json and summary.txt into --out and prints the summary.",
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("bag", help="rosbag2 directory (with metadata.yaml)")
     p.add_argument("--out", default=None, help="output directory (default: BAG's parent directory)")

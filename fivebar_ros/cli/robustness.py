@@ -61,7 +61,11 @@ PLAN_DURATION = 3.0
 
 def build_parser() -> argparse.ArgumentParser:
     """The CLI's flags."""
-    p = argparse.ArgumentParser(prog="fivebar-robustness", description=__doc__,
+    p = argparse.ArgumentParser(prog="fivebar-robustness",
+                                description="Success maps of the Sec. 4.1 roll (passes phi_G = 90 deg and lands within the\n"
+                                            "limits, no saturation, slip or lift-off, cond <= 200): kappa x initial rate,\n"
+                                            "plant mass x length scale, latency x sensor noise, friction x kappa, and a\n"
+                                            "seeded +-10 % mismatch sample; PNG and CSV per map. Angles in deg (_deg).",
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--maps", type=_maps, default=",".join((*MAP_BUILDERS, "sample")),
                    help="comma-separated maps to run (default %(default)s)")

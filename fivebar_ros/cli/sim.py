@@ -30,35 +30,35 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--strategy", default="switching", choices=("switching", "cog", "shape", "passive", "auto"),
                    help="switching: COG then shape mode (Sec. 3.4); cog / shape: one mode; passive: no torque; "
                         "auto: kappa from the energy margin (default %(default)s)")
-    p.add_argument("--kappa", type=finite_float, default=0.8, help="Eq. (17) gain (default 0.8)")
-    p.add_argument("--rate", type=positive_float, default=500.0, help="control rate, Hz (default 500)")
-    p.add_argument("--duration", type=positive_float, default=1.5, help="s (default 1.5)")
-    p.add_argument("--slope-deg", type=finite_float, default=0.0, help="floor slope, deg, + uphill")
+    p.add_argument("--kappa", type=finite_float, default=0.8, help="Eq. (17) gain (default %(default)s)")
+    p.add_argument("--rate", type=positive_float, default=500.0, help="control rate, Hz (default %(default)s)")
+    p.add_argument("--duration", type=positive_float, default=1.5, help="simulated time, s (default %(default)s)")
+    p.add_argument("--slope-deg", type=finite_float, default=0.0, help="floor slope, deg, + uphill (default %(default)s)")
     p.add_argument("--init-deg", type=lambda s: floats_deg(s, 5), default=None,
                    help="initial th1,th2,th3,th4,phi in deg (default 288,108,72,72,20)")
     p.add_argument("--phi-dot0-deg", type=finite_float, default=math.degrees(PAPER_QD0[4]),
                    help="initial phi_dot (= phi_G_dot with the shape at rest), deg/s (default 68)")
-    p.add_argument("--kp", type=finite_float, default=ControlParams.kp, help="shape PD Kp, 1/s^2")
-    p.add_argument("--kd", type=finite_float, default=ControlParams.kd, help="shape PD Kd, 1/s")
-    p.add_argument("--switch-delay", type=finite_float, default=0.0, help="s after phi_G > 90 deg")
+    p.add_argument("--kp", type=finite_float, default=ControlParams.kp, help="shape-mode PD gain Kp, 1/s^2 (default %(default)s)")
+    p.add_argument("--kd", type=finite_float, default=ControlParams.kd, help="shape-mode PD gain Kd, 1/s (default %(default)s)")
+    p.add_argument("--switch-delay", type=finite_float, default=0.0, help="s of COG mode after phi_G first exceeds 90 deg (default %(default)s)")
     p.add_argument("--torque-limit", type=positive_float, default=ControlParams.torque_limit[0],
-                   help="per actuator, N m")
-    p.add_argument("--physics-dt", type=positive_float, default=1e-3, help="integrator step, s")
-    p.add_argument("--mu", type=positive_float, default=1.0, help="pivot friction coefficient")
+                   help="per actuator, N m (default %(default)s)")
+    p.add_argument("--physics-dt", type=positive_float, default=1e-3, help="integrator step, s (default %(default)s)")
+    p.add_argument("--mu", type=positive_float, default=1.0, help="pivot friction coefficient (default %(default)s)")
     p.add_argument("--plant", default="pinocchio", choices=("pinocchio", "mujoco"),
                    help="pinocchio: the pinned-pivot model (--physics-dt applies); mujoco: floor contact "
                         "with friction --mu, MuJoCo's own step (default %(default)s)")
-    p.add_argument("--config", default=None, help="config directory (or its robot.yaml)")
-    p.add_argument("--csv", default=None, help="write the run as CSV here")
-    p.add_argument("--plot", default=None, help="write a phi_G plot (PNG) here")
+    p.add_argument("--config", default=None, help="config directory (or its robot.yaml) (default: the package's)")
+    p.add_argument("--csv", default=None, help="write the run as CSV here (default: no CSV)")
+    p.add_argument("--plot", default=None, help="write a phi_G plot (PNG) here (default: no plot)")
     p.add_argument("--plan", action="store_true",
                    help="run the stored plan of --case (fivebar-plan), made for --mu/--torque-limit/--rate")
     p.add_argument("--plans-file", default=None, help="with --plan: the plans file (default: config/plans.yaml)")
     p.add_argument("--steps", type=int, default=None,
                    help="roll up to N steps through the cases' next, with the landing impact map "
-                        "(default %(default)s: one step, today's run)")
-    p.add_argument("--strip", default=None, help="with --steps: PNG of the configurations along the floor")
-    p.add_argument("--energy-plot", default=None, help="with --steps: PNG of the energy per step")
+                        "(default: one step, today's run)")
+    p.add_argument("--strip", default=None, help="with --steps: PNG of the configurations along the floor (default: none)")
+    p.add_argument("--energy-plot", default=None, help="with --steps: PNG of the energy per step (default: none)")
     return p
 
 

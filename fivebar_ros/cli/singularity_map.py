@@ -31,7 +31,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-trajectory", action="store_true", help="the map alone, no run drawn on it")
     p.add_argument("--config", default=None, help="config directory or its robot.yaml (default: the package's)")
     p.add_argument("--out", default="fig8_singularity.png", help="PNG path (default %(default)s)")
-    p.add_argument("--npz", default=None, help="also save the grid (rad) and condition numbers here")
+    p.add_argument("--npz", default=None, help="also save the grid (rad) and condition numbers here (default: not saved)")
     return p
 
 

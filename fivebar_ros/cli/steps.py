@@ -12,29 +12,44 @@ import numpy as np
 
 from fivebar_ros.control.law import ControlParams
 from fivebar_ros.model.dynamics import RobotModel
-from fivebar_ros.sim.multistep import roll, write_multistep_csv
+from fivebar_ros.sim.multistep import StepLawFactory, roll, write_multistep_csv
 from fivebar_ros.sim.simulator import SimConfig
 
 
-def _stored_plans(args: argparse.Namespace, params: ControlParams) -> Callable[[str], ControlParams]:
-    """``--plan --steps``: each case's stored plan (fivebar_ros.planning.planner, made for the run's mu,
-    torque limit and rate); a case the plans file lacks runs the command line's law, said once."""
+def _stored_plans(args: argparse.Namespace, params: ControlParams) -> StepLawFactory:
+    """``--plan --steps``: per step, the stored per-step plan of the sequence that starts in ``--case``
+    (``fivebar-plan --steps N``, made from the state the step before delivers), if the file has one for
+    this step and case; else the case's stored plan (made from the Sec. 4.1 start: off its design
+    point after a landing); a case the plans file lacks runs the command line's law. Plans must have
+    been made for the run's mu, torque limit and rate. Each choice is said once per step."""
     from fivebar_ros.control import plans as planner
 
     path = Path(args.plans_file) if getattr(args, "plans_file", None) else planner.default_plans_path()
     limits = planner.Limits(mu=float(args.mu), torque_limit=float(args.torque_limit), rate_hz=float(args.rate))
     stored = planner.read_plans(path)
+    sequence: list[planner.StepPlan] = []
+    if not getattr(args, "init_deg", None) and abs(float(args.phi_dot0_deg) - 68.0) < 1e-12 and not args.slope_deg:
+        # the stored sequence starts from the Sec. 4.1 start on a flat floor, so only such a run can follow it
+        sequence = planner.load_step_plans(path, args.case, limits, allow_infeasible=True)
+        for sp in sequence:
+            if not sp.feasible:
+                print(f"note: {path}: step {sp.step} ({sp.case}) of the sequence has no feasible plan; it runs the "
+                      "planner's best candidate")
     noted: set[str] = set()
 
-    def params_for(case: str) -> ControlParams:
+    def fallback(case: str) -> ControlParams:
         if case in stored:
+            if sequence:
+                print(f"{case}: no stored step plan for this step; the case's plan, made from the Sec. 4.1 start")
             return planner.load_plan(path, case, limits, allow_infeasible=True)
         if case not in noted:
             noted.add(case)
             print(f"note: {path} has no plan for case {case}: it runs the command line's law")
         return params
 
-    return params_for
+    if sequence:
+        print(f"{path}: a sequence of {len(sequence)} per-step plan(s) from case {args.case}")
+    return planner.sequence_law(sequence, fallback, say=print)
 
 
 def run_steps_cli(args: argparse.Namespace, model: RobotModel, params: ControlParams, q0: np.ndarray,
@@ -45,10 +60,9 @@ def run_steps_cli(args: argparse.Namespace, model: RobotModel, params: ControlPa
     is given (e.g. stored per-case plans).
     """
     config = SimConfig(rate_hz=args.rate, physics_dt=args.physics_dt, duration=args.duration, mu=args.mu)
-    if params_for is None and getattr(args, "plan", False):
-        params_for = _stored_plans(args, params)
+    per_step = _stored_plans(args, params) if params_for is None and getattr(args, "plan", False) else None
     result = roll(model, args.case, q0, qd0, args.steps, config, params_for or (lambda _name: params),
-                  math.radians(args.slope_deg))
+                  math.radians(args.slope_deg), params_for_step=per_step)
     if args.csv:
         write_multistep_csv(result, args.csv)
     if args.plot:

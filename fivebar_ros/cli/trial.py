@@ -63,7 +63,7 @@ def build_parser() -> argparse.ArgumentParser:
         epilog="--clock sim (default) runs on simulated time in lockstep: deterministic on any machine. "
                "DDS stays on this machine (ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST).")
     p.add_argument("--kappa", type=float, default=None, help="controller kappa (default: the params file's)")
-    p.add_argument("--strategy", choices=STRATEGIES, default=None, help="controller strategy")
+    p.add_argument("--strategy", choices=STRATEGIES, default=None, help="controller strategy (default: the params file's)")
     p.add_argument("--plan", action="store_true",
                    help="run the stored plans (fivebar-plan): each planned case's law settings, at 1 kHz")
     p.add_argument("--plans-file", default=None, help="with --plan: the plans file (default: config/plans.yaml)")
@@ -74,7 +74,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="output directory (default out/trial_<time>)")
     p.add_argument("--robot", action="store_true", help="the real driver, no simulator")
     p.add_argument("--case", default=None, help="initial contact case (default: the params file's, A)")
-    p.add_argument("--slope-deg", type=float, default=None, help="floor slope in deg (mock only)")
+    p.add_argument("--slope-deg", type=float, default=None, help="floor slope in deg, mock only (default: the params file's)")
     p.add_argument("--params-file", default=None, help="params file (default config/params.yaml)")
     p.add_argument("--param", action="append", metavar="NODE:NAME:=VALUE", help="extra -p override (repeat)")
     p.add_argument("--clock", choices=CLOCKS, default="sim",

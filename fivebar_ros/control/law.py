@@ -21,10 +21,15 @@ separate, visible step after the solve.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-from scipy.linalg import lapack
+
+try:  # numpy's LAPACK gufuncs without np.linalg's per-call wrapper (4x its cost at 8x8); see _gufunc
+    from numpy.linalg import _umath_linalg as _UMATH_LINALG
+except ImportError:  # pragma: no cover - a numpy without the private module: the public API below
+    _UMATH_LINALG = None  # type: ignore[assignment]
 
 from fivebar_ros.model.dynamics import CaseModel, Terms
 from fivebar_ros.model.kinematics import wrap
@@ -218,19 +223,59 @@ class ModeMatrices:
         return W[:, cols], rhs, cols
 
 
+def _gufunc(*names: str) -> Callable[..., np.ndarray] | None:
+    """numpy's own LAPACK gufunc of the first of ``names`` it has (the names changed across numpy
+    releases), or None. These are what ``np.linalg.solve``/``svd`` call after their Python-level
+    checks; called directly they return NaN instead of raising, which :func:`solve` and
+    :func:`singular_values` turn into :class:`SingularError`. (scipy.linalg.lapack was used before:
+    its import alone took 0.2-0.35 s of every process that imports the law.)"""
+    for name in names:
+        fn = getattr(_UMATH_LINALG, name, None)
+        if fn is not None:
+            return fn
+    return None
+
+
+_SOLVE1 = _gufunc("solve1")  # (m,m),(m)->(m)
+_SOLVE = _gufunc("solve")  # (m,m),(m,n)->(m,n)
+_SVD_VALUES = _gufunc("svd", "svd_n")
+
+
 def solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Dense solve through LAPACK's dgesv (numpy's wrapper costs 4x more per call at this size)."""
-    _lu, _piv, x, info = lapack.dgesv(A, b)
-    if info != 0:
-        raise SingularError(f"exactly singular {A.shape[0]}x{A.shape[1]} system (LAPACK info {info})")
+    """Dense solve of ``A x = b`` (b a vector or a matrix) through LAPACK's dgesv, numpy's gufunc
+    without its wrapper. Raises :class:`SingularError` when LAPACK finds A exactly singular (the
+    result is then not finite)."""
+    fn = _SOLVE1 if b.ndim == 1 else _SOLVE
+    with np.errstate(invalid="ignore", divide="ignore", over="ignore"):
+        x = fn(A, b, signature="dd->d") if fn is not None else _public_solve(A, b)
+    if not math.isfinite(float(x.sum())):
+        raise SingularError(f"exactly singular {A.shape[0]}x{A.shape[1]} system (or non-finite input): "
+                            f"solution {x.tolist()}")
     return x
 
 
+def _public_solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    try:
+        return np.linalg.solve(A, b)
+    except np.linalg.LinAlgError:
+        return np.full(np.shape(b), np.nan)
+
+
+def _solve_regular(A: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """:func:`solve` for a matrix already known to be regular (its condition number was computed):
+    without the error-state guard, which costs as much as the 8x8 solve itself."""
+    return _SOLVE1(A, b, signature="dd->d") if _SOLVE1 is not None else np.linalg.solve(A, b)
+
+
 def singular_values(A: np.ndarray) -> np.ndarray:
-    """Singular values of A, largest first (LAPACK dgesdd)."""
-    s, info = lapack.dgesdd(A, compute_uv=0)[1::2]
-    if info != 0:
-        raise SingularError(f"SVD did not converge (LAPACK info {info})")
+    """Singular values of A (or of each matrix of a stack), largest first (LAPACK dgesdd).
+
+    A finite matrix practically always converges; if LAPACK does not, numpy warns (RuntimeWarning)
+    and this raises :class:`SingularError` (no error-state guard on the hot path: it costs 1-2 us).
+    """
+    s = _SVD_VALUES(A, signature="d->d") if _SVD_VALUES is not None else np.linalg.svd(A, compute_uv=False)
+    if not math.isfinite(float(s.sum())):
+        raise SingularError(f"SVD did not converge (singular values {s.tolist()})")
     return s
 
 
@@ -271,9 +316,14 @@ class SwitchingController:
         arrangement = model.case.arrangement
         self.shape_joints = tuple(j - 1 for j in SHAPE_JOINTS[arrangement])
         self._col_cache: dict[tuple[int, int], np.ndarray] = {}
+        self._take_cache: dict[tuple[tuple[int, int], tuple[int, int]], np.ndarray] = {}
         self._w_buffer: np.ndarray | None = None
-        self._limit = np.asarray(self.params.torque_limit, dtype=float)
+        self._set_limit()
         self.reset()
+
+    def _set_limit(self) -> None:
+        self._limit = np.asarray(self.params.torque_limit, dtype=float)
+        self._limit_f = (float(self._limit[0]), float(self._limit[1]))
 
     def reset(self) -> None:
         """Forget the switch: the next step starts in the strategy's first mode."""
@@ -284,7 +334,7 @@ class SwitchingController:
     def set_params(self, params: ControlParams) -> None:
         """Replace the parameters (validated); takes effect at the next :meth:`step`."""
         self.params = params.validate()
-        self._limit = np.asarray(self.params.torque_limit, dtype=float)
+        self._set_limit()
 
     def choose_mode(self, t: float, phi_g: float) -> str:
         """Sec. 3.4: COG mode while phi_G <= switch_phi_g, shape mode after (+ switch_delay).
@@ -345,19 +395,31 @@ class SwitchingController:
         """One control step at time ``t`` (s) from the state (q rad, qd rad/s), paper labels."""
         q = np.asarray(q, dtype=float)
         qd = np.asarray(qd, dtype=float)
+        ql, qdl = q.tolist(), qd.tolist()  # float arithmetic below (numpy scalars cost 5x more)
         # a NaN or inf anywhere makes the sum non-finite (one check instead of ten)
-        if q.shape != (5,) or qd.shape != (5,) or not math.isfinite(q.sum() + qd.sum()):
+        if q.shape != (5,) or qd.shape != (5,) or not math.isfinite(sum(ql) + sum(qdl)):
             raise InputError(f"state must be finite 5-vectors, got q={q.tolist()} qd={qd.tolist()}")
         p = self.params
         terms = terms if terms is not None else self.model.terms(q, qd)
         mode = self.choose_mode(t, terms.phi_g)
-        # the matrix buffer is reused: the step runs in one thread, and StepResult keeps no view of it
-        mats = ModeMatrices(terms, self.model.torque_columns, self._w_buffer)
-        self._w_buffer = mats.W
+        # Eq. (14)'s [W Z] and h0 (ModeMatrices' layout); the matrix buffer is reused: the step runs
+        # in one thread, and StepResult keeps no view of it
+        W = self._w_buffer
+        if W is None:
+            W = self._w_buffer = ModeMatrices(terms, self.model.torque_columns).W
+        else:
+            W[:5, :5] = terms.M
+            W[:5, 6:8] = terms.psi.T
+            W[5, :5] = terms.L
+            W[6:8, :5] = terms.psi
+        h0 = np.empty(8)
+        h0[:5] = -(terms.C + terms.G)
+        h0[5] = -terms.K
+        h0[6:8] = -terms.psi_dot_qdot
         j = p.cog_joint - 1
         a, b = self.shape_joints
         ref = p.theta_ref
-        cog_acc = p.cog_kp * wrap(p.cog_ref - q[j]) - p.cog_kd * qd[j]
+        cog_acc = p.cog_kp * wrap(p.cog_ref - ql[j]) - p.cog_kd * qdl[j]
         if p.strategy == "auto":
             kappa = self.auto_kappa(terms)
         elif p.kappa_phi_g:
@@ -371,44 +433,69 @@ class SwitchingController:
             if blend < 1.0:
                 kappa = 1.0 + (kappa - 1.0) * max(blend, 0.0)
         phi_g_des = kappa * terms.phi_grav
-        acc_a = p.kp * wrap(ref[a] - q[a]) - p.kd * qd[a]  # Eq. (21)
-        acc_b = p.kp * wrap(ref[b] - q[b]) - p.kd * qd[b]
+        acc_a = p.kp * wrap(ref[a] - ql[a]) - p.kd * qdl[a]  # Eq. (21)
+        acc_b = p.kp * wrap(ref[b] - ql[b]) - p.kd * qdl[b]
         fixed_g = (j, ModeMatrices.PHI_G_COL)
-        MG, rG, colsG = mats.mode_system(fixed_g, (cog_acc, phi_g_des), self._cols(fixed_g))
-        MS, rS, colsS = mats.mode_system((a, b), (acc_a, acc_b), self._cols((a, b)))
-        # both condition numbers every step (Sec. 4.3 reports them along the trajectory)
-        sg, ss = singular_values(MG), singular_values(MS)
-        cond_g, cond_s = float(sg[0] / sg[-1]), float(ss[0] / ss[-1])
+        fixed_s = (a, b)
+        # M_G and M_S (the columns of [W Z] without their fixed ones) gathered in one call, and both
+        # condition numbers every step from one batched SVD (Sec. 4.3 reports them along the trajectory)
+        take = self._take_index(fixed_g, fixed_s)
+        both = W.take(take)
+        sg, ss = (_SVD_VALUES(both, signature="d->d") if _SVD_VALUES is not None
+                  else np.linalg.svd(both, compute_uv=False)).tolist()
+        if not (sg[7] >= 0.0 and ss[7] >= 0.0):  # NaN: LAPACK did not converge (singular_values())
+            raise SingularError(f"SVD of the mode matrices did not converge (singular values {sg}, {ss})")
+        # (an exactly singular matrix has cond = inf, as numpy's division gave: flagged singular)
+        cond_g = sg[0] / sg[7] if sg[7] > 0.0 else math.inf
+        cond_s = ss[0] / ss[7] if ss[7] > 0.0 else math.inf
         singular = False
         sol: np.ndarray | None = None
         if mode in ("cog", "shape"):
             cog = mode == "cog"
-            A, rhs, cols = (MG, rG, colsG) if cog else (MS, rS, colsS)
+            fixed, values = (fixed_g, (cog_acc, phi_g_des)) if cog else (fixed_s, (acc_a, acc_b))
+            A = both[0 if cog else 1]
+            # the fixed columns moved to the right-hand side (ModeMatrices.mode_system)
+            rhs = h0 - W[:, fixed[0]] * values[0] - W[:, fixed[1]] * values[1]
             cond = cond_g if cog else cond_s
             singular = cond > p.cond_limit
-            x = _clamped_solve(A, rhs, p.cond_limit) if singular else solve(A, rhs)
+            # (a finite condition number within the limit: the matrix is regular)
+            x = _clamped_solve(A, rhs, p.cond_limit) if singular else _solve_regular(A, rhs)
             tau_cmd = x[6:8].copy()  # the torque columns are the last two unknowns
             desired = phi_g_des if cog else float("nan")
             if not singular:
                 sol = np.empty(10)
-                sol[cols] = x
-                sol[list(fixed_g if cog else (a, b))] = (cog_acc, phi_g_des) if cog else (acc_a, acc_b)
+                sol[self._cols(fixed)] = x
+                sol[fixed[0]], sol[fixed[1]] = values
         else:  # passive, idle: no torque
             tau_cmd, cond, desired = np.zeros(2), float("nan"), float("nan")
-        # saturation: a separate step on the law's output
-        tau, saturated = saturate(tau_cmd, self._limit)
+        # saturation: a separate step on the law's output (saturate(), on two floats)
+        t0, t1 = tau_cmd.tolist()
+        lim0, lim1 = self._limit_f
+        s0, s1 = min(max(t0, -lim0), lim0), min(max(t1, -lim1), lim1)
+        saturated = s0 != t0 or s1 != t1  # (a NaN compares unequal: flagged, as array_equal does)
+        tau = np.array([s0, s1]) if saturated else tau_cmd.copy()
         if sol is None or saturated:
             # forward dynamics under the torque actually sent: Eq. (14) with tau known (an exact
             # mode solve already is that, unless saturation or damping changed the torque); a
             # loop that has lost rank (Psi singular) has no prediction, the torque stays defined
             try:
-                sol = solve(mats.W[:, :8], mats.h0 - mats.W[:, 8:10] @ tau)
+                sol = solve(W[:, :8], h0 - W[:, 8:10] @ tau)
             except SingularError:
                 sol = np.full(10, np.nan)
         return StepResult(mode=mode, torque=tau, torque_commanded=tau_cmd, saturated=saturated,
                           singular=singular, cond=cond, cond_g=cond_g, cond_s=cond_s, phi_g=terms.phi_g,
                           phi_g_dot=terms.phi_g_dot, phi_grav=terms.phi_grav, phi_g_ddot_desired=desired,
                           phi_g_ddot_achieved=float(sol[5]), qdd=sol[:5], force=-sol[6:8])
+
+    def _take_index(self, fixed_g: tuple[int, int], fixed_s: tuple[int, int]) -> np.ndarray:
+        """Flat indices into the 8x10 ``[W Z]`` that gather (M_G, M_S) as a 2x8x8 stack (cached)."""
+        key = (fixed_g, fixed_s)
+        idx = self._take_cache.get(key)
+        if idx is None:
+            rows = np.arange(8)[:, None] * 10
+            idx = self._take_cache[key] = np.stack([rows + self._cols(fixed_g)[None, :],
+                                                    rows + self._cols(fixed_s)[None, :]])
+        return idx
 
     def _cols(self, fixed: tuple[int, int]) -> np.ndarray:
         cols = self._col_cache.get(fixed)

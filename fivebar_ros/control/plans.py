@@ -9,6 +9,7 @@ supervisor) can load a plan without importing the planner and its simulator.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -23,7 +24,8 @@ from fivebar_ros.resources import config_dir
 DEFAULT_RATE_HZ = 1000.0
 DEFAULT_DURATION = 3.0
 DEFAULT_MU = 0.6
-DEFAULT_TORQUE_LIMIT = 6.0
+#: N m per actuator: the law's default (= config/devices.yaml's effort limit; test/test_parameters.py)
+DEFAULT_TORQUE_LIMIT = ControlParams().torque_limit[0]
 #: the plans file, relative to the config directory
 PLANS_FILE = "plans.yaml"
 #: the plan file format version
@@ -199,18 +201,20 @@ SEQUENCES_KEY = "sequences"
 class StepStart:
     """The state a step of a multi-step sequence starts from: its contact case, the state in that
     case's model coordinates (q rad, qd rad/s), whether it starts lying on its floor link (after a
-    ``rest`` landing: the step begins with the rest phase), and the global time (s) of the sequence."""
+    ``rest`` landing: the step begins with the rest phase) or from a ``release`` landing (it may hop,
+    fivebar_ros.sim.multistep), and the global time (s) of the sequence."""
 
     case: str
     q: tuple[float, ...]
     qd: tuple[float, ...]
     resting: bool = False
     t: float = 0.0
+    released: bool = False
 
     def as_dict(self) -> dict[str, Any]:
         """Plain YAML types (SI)."""
         return {"case": self.case, "q": [float(v) for v in self.q], "qd": [float(v) for v in self.qd],
-                "resting": bool(self.resting), "t": float(self.t)}
+                "resting": bool(self.resting), "released": bool(self.released), "t": float(self.t)}
 
     @classmethod
     def from_dict(cls, d: Any, where: str = "start") -> StepStart:
@@ -218,6 +222,9 @@ class StepStart:
         if not isinstance(d, dict):
             raise ConfigError(f"{where}: start={d!r:.80} must be a mapping")
         case, resting, t = d.get("case"), d.get("resting", False), d.get("t", 0.0)
+        released = d.get("released", False)
+        if not isinstance(released, bool) or (released and resting):
+            raise ConfigError(f"{where}: start.released={released!r} must be true or false, and not with resting")
         if not isinstance(case, str) or not case:
             raise ConfigError(f"{where}: start.case={case!r} must be a case name")
         if not isinstance(resting, bool):
@@ -228,7 +235,7 @@ class StepStart:
         qd = _float_tuple(f"{where}: start.qd", d.get("qd"), 5)
         if not all(math.isfinite(v) for v in q + qd):
             raise ConfigError(f"{where}: start q={list(q)!r} qd={list(qd)!r} must be finite")
-        return cls(case=case, q=q, qd=qd, resting=resting, t=float(t))
+        return cls(case=case, q=q, qd=qd, resting=resting, t=float(t), released=released)
 
     def distance(self, case: str, q: Any, qd: Any, resting: bool) -> float:
         """Largest |difference| (rad, rad/s) between this start and an actual one; inf if the case or
@@ -314,6 +321,30 @@ def load_step_plans(path: str | Path | None, first_case: str, limits: Limits | N
         if not feasible:
             break
     return out
+
+
+def load_all_step_plans(path: str | Path, limits: Limits | None = None) -> dict[str, list[StepPlan]]:
+    """Every stored sequence's feasible per-step plans (:func:`load_step_plans`), by first case."""
+    return {first: load_step_plans(path, first, limits) for first in read_sequences(path)}
+
+
+def sequence_law(sequence: list[StepPlan], fallback: Callable[[str], ControlParams],
+                 say: Callable[[str], None] | None = None) -> Callable[[int, str, Any, Any, bool], ControlParams]:
+    """``params_for_step(step, case, q, qd, resting)`` for the multi-step runner: step k's stored plan of
+    ``sequence`` when its case is the step's (said, with how far the actual start is from the plan's
+    when beyond :data:`START_TOL`), else ``fallback(case)``."""
+    def params_for_step(step: int, case: str, q: Any, qd: Any, resting: bool) -> ControlParams:
+        if step <= len(sequence) and sequence[step - 1].case == case:
+            sp = sequence[step - 1]
+            off = sp.start.distance(case, q, qd, resting)
+            if say is not None:
+                say(f"step {step} ({case}): the sequence's plan of step {step}"
+                    + (f" (its start differs by {off:.3g} rad or rad/s: off its design point)"
+                       if off > START_TOL else ""))
+            return sp.params
+        return fallback(case)
+
+    return params_for_step
 
 
 def params_for(case: str, limits: Limits | None = None, path: str | Path | None = None, *,

@@ -61,8 +61,10 @@ MAX_STEPS = 1000
 #: (fivebar_ros.control.plans default)
 DEFAULT_PLAN_MU = 0.6
 #: default torque limit per actuator (N m): the joints' effort limit in config/devices.yaml, so
-#: that the saturation the status reports is the one the driver would otherwise apply silently
-DEFAULT_TORQUE_LIMIT = (6.0, 6.0)
+#: that the saturation the status reports is the one the driver would otherwise apply silently; the
+#: law's default, the one definition in the core (test/test_parameters.py checks it against
+#: config/devices.yaml and the node schemas)
+DEFAULT_TORQUE_LIMIT = ControlParams().torque_limit
 #: default input_timeout (s)
 DEFAULT_INPUT_TIMEOUT = 0.05
 #: default control rate (Hz)
@@ -126,9 +128,17 @@ class ControllerSettings:
     plan_mu: float = DEFAULT_PLAN_MU
     #: case -> the plan's law settings (loaded from plan_file; cases without a feasible plan run ``control``)
     plans: Mapping[str, ControlParams] = field(default_factory=dict, compare=False)
+    #: first case -> (case, law settings) of each step of plan_file's multi-step sequence from that case
+    #: (``fivebar-plan --steps N``: step k planned from the state step k-1 delivers)
+    sequences: Mapping[str, tuple[tuple[str, ControlParams], ...]] = field(default_factory=dict, compare=False)
 
-    def control_for(self, case: str) -> ControlParams:
-        """The law's settings in ``case``: its stored plan, else the parameters' ``control``."""
+    def control_for(self, case: str, step: int = 1, first_case: str | None = None) -> ControlParams:
+        """The law's settings in ``case`` at rolling step ``step`` (1-based) of a sequence that started in
+        ``first_case``: the sequence's plan of that step if it is in this case, else the case's stored
+        plan, else the parameters' ``control``."""
+        seq = self.sequences.get(first_case or "", ())
+        if 1 <= step <= len(seq) and seq[step - 1][0] == case:
+            return seq[step - 1][1]
         return self.plans.get(case, self.control)
 
     @property
@@ -182,7 +192,9 @@ def settings_from_values(values: Mapping[str, Any], cases: Mapping[str, Any] | l
     plan_mu = _finite_in("plan_mu", values.get("plan_mu", DEFAULT_PLAN_MU), 0.0, 10.0, open_lo=True)
     rate_hz = _finite_in("rate_hz", values["rate_hz"], 0.0, MAX_RATE_HZ, open_lo=True)
     plans = load_plans(plan_file, cases, control, plan_mu, rate_hz) if plan_file else {}
+    sequences = load_sequences(plan_file, cases, control, plan_mu, rate_hz) if plan_file else {}
     return ControllerSettings(
+        sequences=sequences,
         trigger=trigger,
         steps=steps,
         plan_file=plan_file,
@@ -227,6 +239,25 @@ def load_plans(path: str, cases: Mapping[str, Any] | list[str], control: Control
             out[case] = load_plan(path, case, limits)
     if not out:
         raise ConfigError(f"plan_file={path!r} holds no feasible plan for any contact case")
+    return out
+
+
+def load_sequences(path: str, cases: Mapping[str, Any] | list[str], control: ControlParams, mu: float,
+                   rate_hz: float) -> dict[str, tuple[tuple[str, ControlParams], ...]]:
+    """The feasible per-step plans of every multi-step sequence in the plans file ``path`` (by first
+    case), validated like :func:`load_plans` (same limits); a sequence made for other limits, or with a
+    case this model lacks, raises :class:`ConfigError`. A file without sequences gives {}."""
+    from fivebar_ros.control.plans import Limits, load_all_step_plans
+
+    lim = control.torque_limit
+    limits = Limits(mu=mu, torque_limit=float(lim[0]), cond_limit=float(control.cond_limit), rate_hz=rate_hz)
+    out: dict[str, tuple[tuple[str, ControlParams], ...]] = {}
+    for first, steps in load_all_step_plans(path, limits).items():
+        for sp in steps:
+            if sp.case not in cases:
+                raise ConfigError(f"plan_file={path!r}: sequence {first} step {sp.step} is in case {sp.case!r}, "
+                                  f"not one of {sorted(cases)}")
+        out[first] = tuple((sp.case, sp.params) for sp in steps)
     return out
 
 
@@ -328,6 +359,7 @@ class Supervisor:
         self._law_case: str | None = None
         self._landed = False
         self._steps_done = 0  # landings of this rolling sequence (steps > 1 carries on after them)
+        self._first_case: str | None = None  # the case the rolling sequence started in (per-step plans)
         self._reset_requested = False
         self._epoch_ns = int(epoch_ns)
 
@@ -432,6 +464,7 @@ class Supervisor:
     def _new_step(self) -> None:
         self._step_case, self._law, self._law_case, self._landed = None, None, None, False
         self._steps_done = 0
+        self._first_case = None
 
     @property
     def steps_done(self) -> int:
@@ -484,6 +517,8 @@ class Supervisor:
             nxt = self.model.cases[step_case].next_case
             return _fault(Fault.INPUT_INVALID, f"rolling_state.contact_case={case_in!r} is neither the "
                           f"rolling step's case {step_case!r} nor its landing case {nxt!r}", **kw)
+        if self._first_case is None and self._steps_done == 0:
+            self._first_case = step_case
         kw["contact_case"] = step_case
         return self._control(now_ns, step_case, inp, kw)
 
@@ -514,7 +549,8 @@ class Supervisor:
         """The law of ``step_case``, then saturation and the final guard."""
         s = self._settings
         if self._law is None or self._law_case != step_case:
-            self._law = self._law_factory(self._models[step_case], s.control_for(step_case))
+            self._law = self._law_factory(self._models[step_case],
+                                          s.control_for(step_case, self._steps_done + 1, self._first_case))
             self._law_case = step_case
         try:
             res = self._law.step((now_ns - self._epoch_ns) * 1e-9, inp.q, inp.qd)
@@ -550,6 +586,37 @@ def _fault(code: Fault, text: str, **kw: Any) -> CycleOutput:
     return CycleOutput(mode="fault", torque=_zeros(), fault_code=code, fault_text=text, **kw)
 
 
+#: /diagnostics level (0 OK, 1 WARN, 2 ERROR) of a cycle's fault: waiting for the first input and a
+#: singular step (the clamped fallback still bounds the torque) warn; the others zero the torque
+FAULT_LEVELS: dict[Fault, int] = {Fault.NONE: 0, Fault.INPUT_MISSING: 1, Fault.SINGULAR: 1,
+                                  Fault.INPUT_TIMEOUT: 2, Fault.INPUT_INVALID: 2, Fault.MODEL: 2}
+
+
+def cycle_status(out: CycleOutput | None, active: bool) -> tuple[int, str, dict[str, str]]:
+    """The controller's diagnostic summary of its newest cycle ``out``: (level, message, values).
+
+    Inactive: OK (it commands nothing); active: the level of the cycle's fault
+    (:data:`FAULT_LEVELS`), the message names the mode and the fault or the hold; torques N m,
+    input age s."""
+    if not active or out is None:
+        message = "inactive: commanding nothing" if not active else "active: no cycle yet"
+        return 0, message, {"active": str(active).lower()}
+    code = Fault(int(out.fault_code))
+    if code != Fault.NONE:
+        message = f"{out.mode}: {code.name}: {out.fault_text}"
+    elif out.mode == "hold":
+        message = "hold after landing: zero torque until ~/reset"
+    else:
+        message = f"mode {out.mode}" + (" (torque saturated)" if out.saturated else "")
+    values = {"active": "true", "mode": out.mode, "fault_code": code.name, "fault_text": out.fault_text,
+              "contact_case": out.contact_case, "saturated": str(bool(out.saturated)).lower(),
+              "torque_N_m": " ".join(f"{float(v):.6g}" for v in out.torque),
+              "torque_commanded_N_m": " ".join(f"{float(v):.6g}" for v in out.torque_commanded),
+              "input_age_s": f"{out.input_age:.6f}", "phi_g_rad": f"{out.phi_g:.6f}"}
+    return FAULT_LEVELS[code], message, values
+
+
 __all__ = ["ControllerInput", "ControllerSettings", "CycleOutput", "DEFAULT_INPUT_TIMEOUT", "DEFAULT_RATE_HZ",
            "DEFAULT_TORQUE_LIMIT", "Fault", "LAW_ERRORS", "MAX_INPUT_TIMEOUT", "MAX_RATE_HZ", "MAX_SLOPE",
-           "MODE_CODES", "Mode", "Supervisor", "TRIGGERS", "settings_from_values", "settings_values"]
+           "MODE_CODES", "Mode", "Supervisor", "TRIGGERS", "settings_from_values", "settings_values",
+           "FAULT_LEVELS", "cycle_status"]

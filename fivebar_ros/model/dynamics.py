@@ -35,6 +35,8 @@ PIN_FROM_PAPER = np.array([4, 1, 0, 2, 3])
 PAPER_FROM_PIN = np.argsort(PIN_FROM_PAPER)
 # flat indices that read the paper-ordered, symmetric M out of Pinocchio's upper-triangular one
 _M_TAKE = np.array([[min(i, j) * 5 + max(i, j) for j in PAPER_FROM_PIN] for i in PAPER_FROM_PIN])
+# flat indices that read the paper-ordered 2x5 x-y rows out of Pinocchio's 3x5 centre-of-mass Jacobian
+_JCOM_TAKE = np.array([[r * 5 + j for j in PAPER_FROM_PIN] for r in range(2)])
 
 #: names of the loop vertices in the world-position output of :meth:`CaseModel.vertices`
 VERTEX_NAMES = ("pivot", "theta1", "coupling", "theta4", "theta3")
@@ -121,6 +123,12 @@ class CaseModel:
         self.data = self.model.createData()
         self.mass = float(sum(link.mass for link in case.links))
         self._zero = np.zeros(5)
+        self._lengths_f = tuple(float(v) for v in self.lengths)  # plain floats for the hot paths
+        # numpy views of Pinocchio's Data members (eigenpy maps them without a copy; Data never
+        # reallocates them): terms() reads them without a Python attribute lookup per call
+        d = self.data
+        self._v_M, self._v_g, self._v_nle, self._v_jcom = d.M, d.g, d.nle, d.Jcom
+        self._v_com, self._v_vcom, self._v_acom = d.com[0], d.vcom[0], d.acom[0]
 
     def _build(self) -> pin.Model:
         model = pin.Model()
@@ -168,34 +176,42 @@ class CaseModel:
         """All terms of Eqs. (8), (12)-(14) and (18) at (q, q_dot)."""
         q = np.asarray(q, dtype=float)
         qd = np.asarray(qd, dtype=float)
-        if q.shape != (5,) or qd.shape != (5,) or not (math.isfinite(q.sum()) and math.isfinite(qd.sum())):
+        if q.shape != (5,) or qd.shape != (5,):
             self.check_state(q, qd)
-        qp, vp = q[PIN_FROM_PAPER], qd[PIN_FROM_PAPER]
+        ql, qdl = q.tolist(), qd.tolist()
+        if not math.isfinite(sum(ql) + sum(qdl)):  # a NaN or inf anywhere (one check, then the detail)
+            self.check_state(q, qd)
+        # Pinocchio's order (PIN_FROM_PAPER = 4, 1, 0, 2, 3) from the floats
+        qp = np.array((ql[4], ql[1], ql[0], ql[2], ql[3]))
+        vp = np.array((qdl[4], qdl[1], qdl[0], qdl[2], qdl[3]))
         model, data = self.model, self.data
         # computeAllTerms: M (upper triangle), nle, g, Jcom and the centroidal inertia in one pass;
         # centerOfMass with zero acceleration then gives COG, its rate and its drift acceleration
         pin.computeAllTerms(model, data, qp, vp)
-        M = data.M.take(_M_TAKE)
-        G = data.g[PAPER_FROM_PIN]
-        C = data.nle[PAPER_FROM_PIN] - G
-        jcom = data.Jcom[:2, PAPER_FROM_PIN]
+        M = self._v_M.take(_M_TAKE)
+        G = self._v_g.take(PAPER_FROM_PIN)
+        C = self._v_nle.take(PAPER_FROM_PIN) - G
+        jcom = self._v_jcom.take(_JCOM_TAKE)
         inertia_g = float(data.Ig.inertia[2, 2])
         pin.centerOfMass(model, data, qp, vp, self._zero)
-        x, y, _ = data.com[0].tolist()
-        xd, yd, _ = data.vcom[0].tolist()
-        ax, ay, _ = data.acom[0].tolist()
+        x, y, _ = self._v_com.tolist()
+        xd, yd, _ = self._v_vcom.tolist()
+        ax, ay, _ = self._v_acom.tolist()
         r2 = x * x + y * y
         if r2 < 1e-12:
             raise ModelError(f"centre of gravity on the pivot (q={q.tolist()}): phi_G undefined")
         cross = x * yd - y * xd
         # Eq. (12): d2/dt2 atan2(y, x) = (x yddot - y xddot)/r^2 - 2 (r . rdot)(r x rdot)/r^4
-        L = (x * jcom[1] - y * jcom[0]) / r2
+        (a0, a1, a2, a3, a4), (b0, b1, b2, b3, b4) = jcom.tolist()
+        L = ((x * b0 - y * a0) / r2, (x * b1 - y * a1) / r2, (x * b2 - y * a2) / r2, (x * b3 - y * a3) / r2,
+             (x * b4 - y * a4) / r2)
         K = (x * ay - y * ax) / r2 - 2.0 * (x * xd + y * yd) * cross / (r2 * r2)
         gx, gy = self._g_xy
         phi_grav = self.mass * (x * gy - y * gx) / (inertia_g + self.mass * r2)  # Eq. (18)
-        res, P, pdq = kin.closure_terms(q[:4], qd[:4], self.lengths)
-        return Terms(M=M, C=C, G=G, psi=P, psi_dot_qdot=pdq, closure=res, L=L, K=K, com=np.array([x, y]),
-                     com_dot=np.array([xd, yd]), jcom=jcom, com_drift=np.array([ax, ay]),
+        # the closure terms, L and the COG vectors in one array (views of it), built from floats
+        flat = np.array((*kin.closure_floats(ql, qdl, self._lengths_f), x, y, xd, yd, ax, ay, *L))
+        return Terms(M=M, C=C, G=G, psi=flat[2:12].reshape(2, 5), psi_dot_qdot=flat[12:14], closure=flat[0:2],
+                     L=flat[20:25], K=K, com=flat[14:16], com_dot=flat[16:18], jcom=jcom, com_drift=flat[18:20],
                      phi_g=math.atan2(y, x), phi_g_dot=cross / r2, phi_grav=phi_grav, inertia_g=inertia_g,
                      mass=self.mass)
 
@@ -237,11 +253,29 @@ class CaseModel:
 
     def vertices(self, q: np.ndarray) -> np.ndarray:
         """World (floor-frame) positions of the loop vertices, rows in :data:`VERTEX_NAMES` order (m)."""
-        pts = kin.chain_points(np.asarray(q[:4], dtype=float), self.lengths)
-        c, s = math.cos(q[4]), math.sin(q[4])
+        # kinematics.chain_points' arithmetic on plain floats (the simulator asks every control tick)
+        t1, t2, t3, _t4, phi = np.asarray(q, dtype=float).tolist()
+        l1, l2, l3, l4, _l5 = self._lengths_f
+        v1x, v1y = l2 * math.cos(t2), l2 * math.sin(t2)
+        local = np.array(((0.0, 0.0), (v1x, v1y), (v1x + l1 * math.cos(t1 + t2), v1y + l1 * math.sin(t1 + t2)),
+                          (l3 + l4 * math.cos(t3), 0.0 + l4 * math.sin(t3)), (l3, 0.0)))
+        c, s = math.cos(phi), math.sin(phi)
         R = np.array([[c, -s], [s, c]])
-        local = np.array([pts["pivot"], pts["theta1"], pts["tip_a"], pts["theta4"], pts["theta3"]])
         return local @ R.T
+
+    def vertex_heights(self, q: np.ndarray) -> tuple[float, float, float, float, float]:
+        """Heights above the floor (floor-frame y, m) of the loop vertices in :data:`VERTEX_NAMES` order.
+
+        Plain-float arithmetic: equal to ``vertices(q)[:, 1]`` to round-off (the matrix product there
+        may fuse multiply-adds), for a cheap test of how far each vertex is from the floor.
+        """
+        t1, t2, t3, _t4, phi = np.asarray(q, dtype=float).tolist()
+        l1, l2, l3, l4, _l5 = self._lengths_f
+        c, s = math.cos(phi), math.sin(phi)
+        v1x, v1y = l2 * math.cos(t2), l2 * math.sin(t2)
+        tx, ty = v1x + l1 * math.cos(t1 + t2), v1y + l1 * math.sin(t1 + t2)
+        v4x, v4y = l3 + l4 * math.cos(t3), l4 * math.sin(t3)
+        return (0.0, s * v1x + c * v1y, s * tx + c * ty, s * v4x + c * v4y, s * l3)
 
     @cached_property
     def torque_columns(self) -> np.ndarray:

@@ -11,6 +11,7 @@ Eq. (5) is read without its l3 term (paper-conventions.md, erratum).
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -83,12 +84,15 @@ def psi_dot_qdot(theta: np.ndarray, theta_dot: np.ndarray, lengths: np.ndarray) 
     ])
 
 
-def closure_terms(theta: np.ndarray, theta_dot: np.ndarray, lengths: np.ndarray
-                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(residual, Psi, Psi_dot q_dot) in one pass: the same values as :func:`closure_residual`,
-    :func:`psi` and :func:`psi_dot_qdot`, with the trigonometry computed once (hot path)."""
-    t1, t2, t3, t4 = theta
-    d1, d2, d3, d4 = theta_dot
+def closure_floats(theta: Sequence[float], theta_dot: Sequence[float], lengths: Sequence[float]
+                   ) -> tuple[float, ...]:
+    """:func:`closure_terms` as 14 plain floats, for the hot paths that assemble their own arrays:
+    ``(c_x, c_y, Psi row 0 (5), Psi row 1 (5), (Psi_dot q_dot)_x, (Psi_dot q_dot)_y)``.
+
+    Takes Python floats (``ndarray.tolist()``): the same IEEE operations on numpy scalars cost ~5x more.
+    """
+    t1, t2, t3, t4 = theta[0], theta[1], theta[2], theta[3]
+    d1, d2, d3, d4 = theta_dot[0], theta_dot[1], theta_dot[2], theta_dot[3]
     l1, l2, l3, l4, l5 = lengths
     s12, c12 = math.sin(t1 + t2), math.cos(t1 + t2)
     s34, c34 = math.sin(t3 + t4), math.cos(t3 + t4)
@@ -96,11 +100,21 @@ def closure_terms(theta: np.ndarray, theta_dot: np.ndarray, lengths: np.ndarray
     w12, w34 = (d1 + d2) ** 2, (d3 + d4) ** 2
     a1s, a1c, a2s, a2c = l1 * s12, l1 * c12, l2 * s2, l2 * c2
     b5s, b5c, b4s, b4c = l5 * s34, l5 * c34, l4 * s3, l4 * c3
-    residual = np.array([a1c + a2c - l3 - b5c - b4c, a1s + a2s - b5s - b4s])
-    P = np.array([[-a1s, -a1s - a2s, b5s + b4s, b5s, 0.0], [a1c, a1c + a2c, -b5c - b4c, -b5c, 0.0]])
     d22, d33 = d2 * d2, d3 * d3
-    pdq = np.array([-a1c * w12 - a2c * d22 + b5c * w34 + b4c * d33, -a1s * w12 - a2s * d22 + b5s * w34 + b4s * d33])
-    return residual, P, pdq
+    return (a1c + a2c - l3 - b5c - b4c, a1s + a2s - b5s - b4s,
+            -a1s, -a1s - a2s, b5s + b4s, b5s, 0.0, a1c, a1c + a2c, -b5c - b4c, -b5c, 0.0,
+            -a1c * w12 - a2c * d22 + b5c * w34 + b4c * d33, -a1s * w12 - a2s * d22 + b5s * w34 + b4s * d33)
+
+
+def closure_terms(theta: np.ndarray, theta_dot: np.ndarray, lengths: np.ndarray
+                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(residual, Psi, Psi_dot q_dot) in one pass: the same values as :func:`closure_residual`,
+    :func:`psi` and :func:`psi_dot_qdot`, with the trigonometry computed once (hot path)."""
+    th = theta.tolist() if isinstance(theta, np.ndarray) else [float(v) for v in theta]
+    thd = theta_dot.tolist() if isinstance(theta_dot, np.ndarray) else [float(v) for v in theta_dot]
+    lf = tuple(lengths.tolist()) if isinstance(lengths, np.ndarray) else tuple(float(v) for v in lengths)
+    flat = np.array(closure_floats(th, thd, lf))
+    return flat[0:2], flat[2:12].reshape(2, 5), flat[12:14]
 
 
 def _edges(theta: np.ndarray, lengths: np.ndarray) -> list[complex]:

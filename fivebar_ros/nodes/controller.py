@@ -17,6 +17,11 @@ Topics (relative names, so namespaces and remapping work):
 - publishes ``~/status`` (fivebar_ros/ControllerStatus) every cycle, the same stamp. Scalars that
   were not computed in a cycle (e.g. phi_G in a FAULT cycle, phi_g_ddot_desired in shape mode) are
   NaN; the torque arrays never are.
+- publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray) every second (also while inactive)
+  and on each mode or fault change while active: ``controller: control`` (the newest cycle's mode and
+  fault, :func:`fivebar_ros.control.supervisor.cycle_status`, and the cycle rate) and
+  ``controller: rolling_state`` (the input's rate and stamp age); hardware_id the node's fully
+  qualified name.
 - service ``~/reset`` (std_srvs/Trigger): ends the HOLD after a landing and restarts the rolling step
   (switch latch cleared, contact case taken again from the next input); applied at the next cycle.
 
@@ -26,10 +31,11 @@ reliable writer matches both reliable and best-effort readers (the driver and th
 best-effort estimators alike and never queues an old state behind the newest. ``~/status`` reliable,
 keep-last 10.
 
-Parameters (:data:`PARAMETERS`; each has a descriptor with description and range, every set is
-validated by :meth:`ControlParams.validate` and the node's own checks, and a rejected set changes
-nothing and says why). Accepted sets are staged and swapped in at the start of the next cycle, never
-half-way through a step. ``autostart`` (read-only, default false, the convention on the robot) makes
+Parameters: config/parameters/controller.yaml is their one source (types, defaults, ranges,
+descriptions; docs/parameters.md lists them); each is declared with a descriptor from it, every set
+is checked against it (fivebar_ros/nodes/params.py), then by :meth:`ControlParams.validate` and the
+supervisor, and a rejected set changes nothing and says why. Accepted sets are staged and swapped
+in at the start of the next cycle, never half-way through a step. ``autostart`` (read-only, default false, the convention on the robot) makes
 :func:`main` configure and activate the node at start (launch files of tests and trials set it true).
 
 Safety, checked every cycle in this order (the first that applies decides the cycle). These decisions,
@@ -70,9 +76,10 @@ one or its ``next`` is FAULT_INPUT_INVALID. A non-empty ``contact_case`` fixes i
 another case than it or its ``next`` is FAULT_INPUT_INVALID; an empty one is accepted).
 
 Execution: every callback (timer, subscription, parameter and lifecycle services) is short and
-non-blocking; a single-threaded executor is enough. The timer callback measures its own compute
+non-blocking; one executor thread is enough (``executor`` parameter: single, the default, or events;
+fivebar_ros/nodes/run.py). The timer callback measures its own compute
 time (``compute_time``: cycle start to just before publishing). Shutdown order in :func:`main`:
-SIGINT/SIGTERM wake the executor through a guard condition; the node takes the lifecycle shutdown
+SIGINT/SIGTERM hand a task to the executor (``create_task``: EventsExecutor has no guard conditions); the node takes the lifecycle shutdown
 transition (timer cancelled, one zero-torque command published, publishers disabled), spin returns,
 then ``destroy_node`` and ``rclpy.try_shutdown``. A second signal exits at once. (rclpy's own signal
 handler would shut the context down before a last command could go out, so it is not installed.)
@@ -84,7 +91,6 @@ import math
 import os
 import signal
 import socket
-import sys
 import threading
 import time
 from collections.abc import Callable
@@ -92,39 +98,25 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
-import rclpy
 from rclpy.duration import Duration
-from rcl_interfaces.msg import (
-    FloatingPointRange,
-    IntegerRange,
-    ParameterDescriptor,
-    ParameterType,
-    SetParametersResult,
-)
-from rclpy.exceptions import InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException
 from rclpy.lifecycle import LifecycleNode, LifecyclePublisher, LifecycleState, TransitionCallbackReturn
-from rclpy.parameter import Parameter
 from rclpy.publisher import Publisher
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.signals import SignalHandlerOptions
+from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
 
-from fivebar_ros.control.law import PAPER_SHAPE, STRATEGIES, ControlParams
 from fivebar_ros.model.dynamics import RobotModel
-from fivebar_ros.errors import ConfigError, FivebarError
+from fivebar_ros.diagnostics import FrequencyStatus, TopicStatus, informational, make_status, merge_checks
 from fivebar_ros.msg import ControllerStatus, RollingState
 from fivebar_ros.nodes.convert import rolling_state_to_input
+from fivebar_ros.nodes import qos as roles
+from fivebar_ros.nodes.run import run_node
+from fivebar_ros.nodes.driver_interface import diagnostic_array
+from fivebar_ros.nodes.params import add_on_set_check, declare
+from fivebar_ros import parameters
+from fivebar_ros.parameters import ParamSpec
 from fivebar_ros.control.supervisor import (
-    DEFAULT_INPUT_TIMEOUT,
-    DEFAULT_PLAN_MU,
-    DEFAULT_RATE_HZ,
-    DEFAULT_TORQUE_LIMIT,
-    MAX_INPUT_TIMEOUT,
-    MAX_RATE_HZ,
-    MAX_SLOPE,
-    MAX_STEPS,
     MODE_CODES,
     NANO,
     TRIGGERS,
@@ -132,108 +124,36 @@ from fivebar_ros.control.supervisor import (
     ControllerSettings,
     CycleOutput,
     Supervisor,
+    cycle_status,
     settings_from_values,
 )
 
+# QoS by role (fivebar_ros/nodes/qos.py); the old names stay as aliases
 #: effort_command: reliable keep-last 1 (newest command only; matches reliable and best-effort readers)
-COMMAND_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=1,
-                         durability=DurabilityPolicy.VOLATILE)
+COMMAND_QOS = roles.COMMAND_PUBLISHER
 #: rolling_state: best-effort keep-last 1 (matches any writer; never an old state behind the newest)
-STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=1,
-                       durability=DurabilityPolicy.VOLATILE)
+STATE_QOS = roles.STATE_SUBSCRIBER
 #: ~/status: reliable keep-last 10
-STATUS_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10,
-                        durability=DurabilityPolicy.VOLATILE)
+STATUS_QOS = roles.STATUS_PUBLISHER
 
 CS = ControllerStatus
+#: s between periodic /diagnostics reports (and on every mode or fault change while active)
+DIAGNOSTICS_PERIOD = 1.0
 
-_D = ControlParams()
 #: rolling_state with trigger ``input``: reliable keep-last 10 (lockstep: one state in flight, none lost)
-INPUT_STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10,
-                             durability=DurabilityPolicy.VOLATILE)
+INPUT_STATE_QOS = roles.LOCKSTEP_SUBSCRIBER
 
 
 #: s, bounded wait at shutdown for the last zero command to be acknowledged by reliable readers
 SHUTDOWN_ACK_TIMEOUT = 0.2
 
 
-def _frange(lo: float, hi: float) -> dict[str, Any]:
-    return {"floating_point_range": [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]}
-
-
-def _irange(lo: int, hi: int) -> dict[str, Any]:
-    return {"integer_range": [IntegerRange(from_value=lo, to_value=hi, step=1)]}
-
-
-_DOUBLE = ParameterType.PARAMETER_DOUBLE
-#: name -> (default, descriptor fields). SI units, angles in rad.
-PARAMETERS: dict[str, tuple[Any, dict[str, Any]]] = {
-    "strategy": (_D.strategy, dict(
-        type=ParameterType.PARAMETER_STRING, additional_constraints=f"one of {list(STRATEGIES)}",
-        description="switching: COG mode then shape mode (Sec. 3.4); cog / shape: one mode alone; "
-                    "idle / passive: zero torque")),
-    "kappa": (_D.kappa, dict(type=_DOUBLE, **_frange(-5.0, 5.0),
-                             description="dimensionless, COG mode: desired phi_G_ddot = kappa * phi_grav (Eq. 17)")),
-    "kp": (_D.kp, dict(type=_DOUBLE, **_frange(0.0, 1.0e4),
-                       description="1/s^2, shape-mode PD stiffness of Eq. (21)")),
-    "kd": (_D.kd, dict(type=_DOUBLE, **_frange(0.0, 1.0e3),
-                       description="1/s, shape-mode PD damping of Eq. (21)")),
-    "theta_ref": (list(PAPER_SHAPE), dict(
-        type=ParameterType.PARAMETER_DOUBLE_ARRAY, additional_constraints="4 finite angles (rad)",
-        description="rad, shape reference theta1..theta4 (model labels of the case), default Sec. 4.1's "
-                    "(288, 108, 72, 72) deg")),
-    "switch_phi_g": (_D.switch_phi_g, dict(type=_DOUBLE, **_frange(0.0, math.pi),
-                                           additional_constraints="open interval (0, pi)",
-                                           description="rad, COG mode while phi_G - slope <= this (the COG angle "
-                                                       "from the horizontal), shape mode after")),
-    "switch_delay": (_D.switch_delay, dict(type=_DOUBLE, **_frange(0.0, 10.0),
-                                           description="s, COG mode kept this long after phi_G first "
-                                                       "exceeds switch_phi_g")),
-    "cog_joint": (_D.cog_joint, dict(type=ParameterType.PARAMETER_INTEGER, **_irange(1, 4),
-                                     description="theta index (1..4) whose acceleration COG mode fixes "
-                                                 "(2 in the paper)")),
-    "cog_kp": (_D.cog_kp, dict(type=_DOUBLE, **_frange(0.0, 1.0e4),
-                               description="1/s^2, PD stiffness of the COG-mode joint toward cog_ref "
-                                           "(0: desired acceleration 0, the paper)")),
-    "cog_kd": (_D.cog_kd, dict(type=_DOUBLE, **_frange(0.0, 1.0e3),
-                               description="1/s, PD damping of the COG-mode joint")),
-    "cog_ref": (_D.cog_ref, dict(type=_DOUBLE, **_frange(-2.0 * math.pi, 2.0 * math.pi),
-                                 description="rad, reference of the COG-mode joint")),
-    "torque_limit": (list(DEFAULT_TORQUE_LIMIT), dict(
-        type=ParameterType.PARAMETER_DOUBLE_ARRAY,
-        additional_constraints="2 positive torques (N m), per actuated joint in effort_command order",
-        description="N m, per-actuator saturation (left_motor_joint, right_motor_joint)")),
-    "cond_limit": (_D.cond_limit, dict(type=_DOUBLE, **_frange(1.0, 1.0e9), additional_constraints="> 1",
-                                       description="above this condition number of M_G / M_S a step is "
-                                                   "singular (damped fallback, FAULT_SINGULAR)")),
-    "input_timeout": (DEFAULT_INPUT_TIMEOUT, dict(
-        type=_DOUBLE, **_frange(1.0e-3, MAX_INPUT_TIMEOUT),
-        description="s, a rolling_state older than this (header stamp) is a fault: zero torque")),
-    "contact_case": ("", dict(type=ParameterType.PARAMETER_STRING,
-                              description="'' : contact case from the estimator; otherwise a fixed case "
-                                          "of config/cases.yaml")),
-    "slope": (0.0, dict(type=_DOUBLE, **_frange(-MAX_SLOPE, MAX_SLOPE),
-                        description="rad, floor slope of the model (positive: rises in the rolling "
-                                    "direction)")),
-    "rate_hz": (DEFAULT_RATE_HZ, dict(type=_DOUBLE, **_frange(1.0, MAX_RATE_HZ),
-                                      description="Hz, control rate (one step per timer period)")),
-    "plan_file": ("", dict(type=ParameterType.PARAMETER_STRING,
-                           description="'' or a plans file of fivebar-plan (config/plans.yaml): each case with a "
-                                       "feasible plan runs the plan's law settings instead of these parameters' "
-                                       "(validated on set: made for torque_limit, cond_limit, rate_hz, plan_mu)")),
-    "plan_mu": (DEFAULT_PLAN_MU, dict(type=_DOUBLE, **_frange(1e-3, 10.0),
-                                      description="dimensionless, the floor friction coefficient the plans must "
-                                                  "have been made for")),
-    "steps": (1, dict(type=ParameterType.PARAMETER_INTEGER, **_irange(1, MAX_STEPS),
-                      description="rolling steps to roll: 1 holds (zero torque) after the first landing until "
-                                  "~/reset; N carries on in each new case's law after a landing, up to N steps")),
-    "trigger": ("timer", dict(type=ParameterType.PARAMETER_STRING, read_only=True,
-                              additional_constraints=f"one of {list(TRIGGERS)}",
-                              description="timer: a cycle per rate_hz period (the robot); input: a cycle per "
-                                          "new rolling_state, stamped with its stamp (sim-time lockstep)")),
-    "autostart": (False, dict(type=ParameterType.PARAMETER_BOOL, read_only=True,
-                              description="configure and activate at start (main); false on the robot")),
-}
+#: the node's parameters, one source for their types, defaults, ranges, descriptions and checks:
+#: config/parameters/controller.yaml (docs/parameters.md; fivebar_ros.parameters)
+SCHEMA = parameters.load("controller")
+#: name -> (default, schema entry) of every parameter
+PARAMETERS: dict[str, tuple[Any, ParamSpec]] = {name: (default, SCHEMA.params[name])
+                                                for name, default in SCHEMA.defaults().items()}
 #: the parameters that make up :class:`ControlParams`
 CONTROL_FIELDS = ("strategy", "kappa", "kp", "kd", "theta_ref", "switch_phi_g", "switch_delay", "cog_joint",
                   "cog_kp", "cog_kd", "cog_ref", "torque_limit", "cond_limit")
@@ -273,20 +193,17 @@ class ControllerNode(LifecycleNode):
         try:
             self.model = model if model is not None else RobotModel.load()
             self.joint_names = list(self.model.robot.actuated_joints)
-            for name, (default, fields) in PARAMETERS.items():
-                fields = dict(fields)
-                if name == "contact_case":
-                    fields["additional_constraints"] = f"'' or one of {sorted(self.model.cases)}"
-                self.declare_parameter(name, default, ParameterDescriptor(name=name, **fields))
+            context = {"cases": self.model.cases}
+            values = declare(self, SCHEMA, context)  # descriptors from the schema; the values checked by it
             # every decision of a cycle (checks, landing, law, staged swaps): the ROS-free supervisor;
             # the law's time origin is the node clock now, and again at each activation
-            self.supervisor = Supervisor(self.model, settings_from_values(self._values(), self.model.cases),
+            self.supervisor = Supervisor(self.model, settings_from_values(values, self.model.cases),
                                          epoch_ns=self.get_clock().now().nanoseconds,
                                          log=self.get_logger().info)
         except BaseException:
             self.destroy_node()  # a bad parameter or config: leave no half-built node behind
             raise
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        add_on_set_check(self, SCHEMA, self._stage_parameters, context)
         self.cycle_hook: Callable[[CycleRecord], None] | None = None
         self._effort_pub: LifecyclePublisher | None = None
         self._status_pub: LifecyclePublisher | None = None
@@ -302,28 +219,25 @@ class ControllerNode(LifecycleNode):
         self._status_msg = CS()
         self._status_msg.joint_names = self.joint_names
         self._last_report: tuple[int, str] = (-1, "")
+        # /diagnostics from construction on (inactive too): ``controller: control`` (the newest cycle's
+        # mode and fault, the cycle rate) and ``controller: rolling_state`` (the input's rate and age)
+        self._last_out: CycleOutput | None = None
+        self._input_topic = TopicStatus.within(self.settings.input_timeout, "rolling_state ")
+        self._cycle_rate = FrequencyStatus(self.settings.rate_hz, self.settings.rate_hz)
+        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", roles.DIAGNOSTICS)
+        self._diag_timer = self.create_timer(DIAGNOSTICS_PERIOD, self._periodic_diagnostics)
+        self._cycle_check: tuple[int, str, dict[str, str]] = (0, "", {})
 
     # -- parameters --------------------------------------------------------------------------------
-    def _values(self, changes: dict[str, Any] | None = None) -> dict[str, Any]:
-        values = {name: self.get_parameter(name).value for name in PARAMETERS}
-        values.update(changes or {})
-        return values
-
     @property
     def settings(self) -> NodeSettings:
         """The settings in force (the supervisor's; accepted parameter sets apply at a cycle boundary)."""
         return self.supervisor.settings
 
-    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        """Validate the whole new set; stage it for the next cycle boundary only if all is acceptable."""
-        changes = {p.name: p.value for p in params if p.name in PARAMETERS}
-        if not changes:
-            return SetParametersResult(successful=True)
-        try:
-            self.supervisor.stage_values(self._values(changes))
-        except (FivebarError, TypeError, ValueError) as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        return SetParametersResult(successful=True)
+    def _stage_parameters(self, values: dict[str, Any], changes: dict[str, Any]) -> None:
+        """An accepted set (the schema passed): validated by the supervisor (the law's invariants, the
+        contact case, plan_file; raises to refuse it) and staged for the next cycle boundary."""
+        self.supervisor.stage_values(values)
 
     def _swap_staged(self) -> None:
         """Cycle boundary: apply the staged parameters (called at the start of a cycle) and the rate."""
@@ -355,6 +269,8 @@ class ControllerNode(LifecycleNode):
         self._timer = self.create_timer(self.settings.period, on_tick)
         self._last_input_ns = None
         self._active = True
+        self._cycle_rate.clear(self.get_clock().now().nanoseconds)  # the cycle-rate window starts now
+        self._cycle_check = (0, "", {})  # (the inactive period's report does not apply)
         s = self.settings
         self.get_logger().info(f"active: {s.rate_hz:g} Hz, strategy {s.control.strategy}, contact case "
                                f"{s.contact_case or 'from rolling_state'}")
@@ -427,6 +343,7 @@ class ControllerNode(LifecycleNode):
     # -- inputs ------------------------------------------------------------------------------------
     def _on_rolling_state(self, msg: RollingState) -> None:
         latest = rolling_state_to_input(msg)
+        self._input_topic.tick(latest.stamp_ns, self.get_clock().now().nanoseconds)
         if self.settings.trigger != "input":
             self._latest = latest
             return
@@ -471,6 +388,8 @@ class ControllerNode(LifecycleNode):
             now_ns = self.get_clock().now().nanoseconds
         self._swap_staged()
         out = self.decide(now_ns)
+        self._last_out = out
+        self._cycle_rate.tick()
         compute = time.perf_counter() - t_start
         publish_ns = self._publish(now_ns, out, compute)
         if self.cycle_hook is not None:
@@ -548,6 +467,46 @@ class ControllerNode(LifecycleNode):
             self.get_logger().info(f"mode {out.mode}")
         else:
             self.get_logger().warn(f"mode {out.mode}: {out.fault_text}")
+        if self._active:  # on change (not from publish_zero at deactivate/shutdown: the timer reports those)
+            self.publish_diagnostics()
+
+    # -- diagnostics -------------------------------------------------------------------------------
+    def diagnostics(self) -> list[dict[str, Any]]:
+        """``<node>: control`` and ``<node>: rolling_state`` as plain-dict statuses (hardware_id: the
+        node); the rate checks are the newest periodic report's, and count only while active."""
+        node, hwid, active = self.get_name(), self.get_fully_qualified_name(), self._active
+
+        def applies(check: Any) -> Any:
+            return check if active else informational(check)
+
+        s = self.settings
+        control = merge_checks(cycle_status(self._last_out, active), applies(self._cycle_check),
+                               (0, "", {"trigger": s.trigger, "rate_hz": f"{s.rate_hz:g}",
+                                        "strategy": s.control.strategy, "steps_done": str(self.supervisor.steps_done)}))
+        latest = self._latest
+        inputs = merge_checks((0, "", {"last_input_stamp_ns": str(latest.stamp_ns) if latest is not None else "none",
+                                       "input_timeout_s": f"{s.input_timeout:g}"}), applies(self._input_topic.last))
+        level, message, values = inputs
+        return [make_status(node, "control", hwid, *control),
+                make_status(node, "rolling_state", hwid, level, message or ("ok" if active else "inactive"), values)]
+
+    def publish_diagnostics(self) -> None:
+        """Publish :meth:`diagnostics` on ``/diagnostics``."""
+        self._diag_pub.publish(diagnostic_array(self.diagnostics(), self.get_clock().now().nanoseconds))
+
+    def _periodic_diagnostics(self) -> None:
+        """The timer's report: advance the rate windows (bounds from the settings in force), publish."""
+        now_ns = self.get_clock().now().nanoseconds
+        s = self.settings
+        self._input_topic.set_max_gap(s.input_timeout)
+        self._input_topic.update(now_ns)
+        if s.trigger == "timer":
+            self._cycle_rate.set_bounds(s.rate_hz, s.rate_hz)
+        else:  # a cycle per input: at least one per input_timeout
+            self._cycle_rate.set_bounds(1.0 / s.input_timeout)
+        check = self._cycle_rate.run(now_ns)
+        self._cycle_check = (check[0], f"cycle: {check[1]}", {f"cycle {k}": v for k, v in check[2].items()})
+        self.publish_diagnostics()
 
     def publish_zero(self, reason: str, force: bool = False) -> None:
         """Publish one zero-torque command and an idle status now (``force``: even when not active)."""
@@ -556,10 +515,12 @@ class ControllerNode(LifecycleNode):
         self._publish(self.get_clock().now().nanoseconds, out, 0.0, force=force)
 
     # -- signals -----------------------------------------------------------------------------------
-    def shutdown_on_signal(self) -> Callable[[], None]:
-        """A guard-condition trigger that takes the lifecycle shutdown (zero torque) and stops spinning.
+    def shutdown_on_signal(self, post: Callable[[Callable[[], None]], Any] | None = None) -> Callable[[], None]:
+        """A thread-safe trigger that takes the lifecycle shutdown (zero torque) and stops spinning.
 
-        Returns the thread-safe trigger; :func:`main` has it called on SIGINT/SIGTERM.
+        ``post``: hands a callable to the executor thread (``executor.create_task``, what :func:`main`
+        passes: EventsExecutor has no guard conditions); None: a guard condition of this node.
+        Returns the trigger; :func:`main` has it called on SIGINT/SIGTERM.
         """
 
         def on_signal() -> None:
@@ -571,6 +532,8 @@ class ControllerNode(LifecycleNode):
                     self.get_logger().warn(f"lifecycle shutdown failed: {exc}")
             raise KeyboardInterrupt
 
+        if post is not None:
+            return lambda: post(on_signal)
         self._signal_gc = self.create_guard_condition(on_signal)
         return self._signal_gc.trigger
 
@@ -609,31 +572,14 @@ def main(args: list[str] | None = None) -> None:
     """Entry point of ``lib/fivebar_ros/controller`` (``ros2 run fivebar_ros controller``).
 
     ``autostart`` true configures and activates the node at once; otherwise it waits, unconfigured,
-    for the lifecycle services. Exit status 1 on bad parameters or configuration.
+    for the lifecycle services. Exit status 1 on bad parameters or configuration (also a failed
+    autostart). :func:`fivebar_ros.nodes.run.run_node`, without rclpy's signal handlers (see the
+    module docstring for the shutdown order).
     """
-    waker = _SignalWaker()  # before rclpy.init: see the module docstring for the shutdown order
-    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
-    node = None
-    failed = False
-    try:
-        node = ControllerNode()
-        waker.start(node.shutdown_on_signal())
-        if node.get_parameter("autostart").value:
-            if (node.trigger_configure() != TransitionCallbackReturn.SUCCESS
-                    or node.trigger_activate() != TransitionCallbackReturn.SUCCESS):
-                raise ConfigError("autostart: configure/activate failed")
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (FivebarError, InvalidParameterValueException) as exc:  # bad parameters or config: no traceback
-        print(f"controller: {exc}", file=sys.stderr)
-        failed = True
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    if failed:
-        sys.exit(1)
+    waker = _SignalWaker()  # before rclpy.init
+    run_node(ControllerNode, "controller", args, signal_handler_options=SignalHandlerOptions.NO,
+             on_spin=lambda node, ex: waker.start(node.shutdown_on_signal(ex.create_task)),  # type: ignore[attr-defined]
+             autostart_required=True)
 
 
 __all__ = ["ControllerNode", "CycleOutput", "CycleRecord", "NodeSettings", "PARAMETERS", "TRIGGERS", "main",

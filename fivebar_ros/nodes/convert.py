@@ -71,9 +71,13 @@ def imu_to_sample(msg: Imu) -> tuple[float, np.ndarray | None]:
 
 # -- rolling state ---------------------------------------------------------------------------------
 
-def estimate_to_rolling_state(est: Estimate, stamp: Time, frame_id: str = "floor") -> RollingState:
-    """Core :class:`~fivebar_ros.estimation.estimator.Estimate` -> ``fivebar_ros/RollingState`` stamped ``stamp``."""
-    msg = RollingState()
+def estimate_to_rolling_state(est: Estimate, stamp: Time, frame_id: str = "floor",
+                              into: RollingState | None = None) -> RollingState:
+    """Core :class:`~fivebar_ros.estimation.estimator.Estimate` -> ``fivebar_ros/RollingState`` stamped ``stamp``.
+
+    ``into``: a message to refill instead of a new one (a node's one preallocated message: publish
+    serialises at once; about 4 us less per estimate here)."""
+    msg = RollingState() if into is None else into
     msg.header.stamp = stamp
     msg.header.frame_id = frame_id
     msg.valid = bool(est.valid)

@@ -30,7 +30,7 @@ Topics and services (relative names)
   linear_acceleration_covariance[0] = -1 (not measured), one message per gyro frame, stamped with
   its receive time.
 - ``/diagnostics`` (diagnostic_msgs/DiagnosticArray): DriverCore's per-device, bus and command
-  statuses plus a ``fivebar_driver: node`` status (lifecycle state, publication counts, frame ->
+  statuses plus a ``driver: node`` status (lifecycle state, publication counts, frame ->
   joint_states latency, thread health), every ``diagnostics_period`` s and on change (enabled,
   bus state, fault set, watchdog; at most every 50 ms). Published from configure to cleanup.
 - subscribes ``effort_command`` (sensor_msgs/JointState: actuated joints' names and efforts, N.m,
@@ -76,15 +76,12 @@ the tick and reader threads (the reader's ``recv`` times out within 50 ms); clos
 the ROS entities. It is idempotent and needs no ROS context (the frames go out even after a signal
 has shut rclpy down).
 
-Parameters (descriptors with ranges; every set is validated and a rejected set changes nothing;
-the values are read at the next configure): ``can_interface`` (a python-can interface, default
-socketcan; on socketcan the bitrate is the interface's, set with ``ip link``, and the parameter only
-feeds the budget), ``can_channel`` (can0), ``bitrate`` (1000000), ``device_table`` (empty: the
-installed config/devices.yaml), ``command_timeout`` (0.020 s, >= one control period),
-``device_timeout`` (0.100 s, >= two control periods), ``auto_recover`` (false),
-``control_rate_hz`` (500: tick rate and bus budget), ``diagnostics_period`` (1 s),
-``allow_unstamped_commands`` (false), ``realtime_priority`` (0: off; else SCHED_FIFO for the tick
-and reader threads, where permitted), ``autostart`` (configure and activate at start, read once).
+Parameters: config/parameters/driver.yaml is their one source (types, defaults, ranges,
+descriptions; docs/parameters.md lists them); each is declared with a descriptor from it and every
+set is checked against it (fivebar_ros/nodes/params.py) and by :meth:`DriverParams.validate`; a
+rejected set changes nothing. The values are read at the next configure (``autostart``, read-only,
+once at start). On socketcan the bitrate is the interface's, set with ``ip link``, and the
+``bitrate`` parameter only feeds the budget.
 The node clock must be the system clock (no ``use_sim_time``): frame receive times, command stamps
 and every timeout use it.
 """
@@ -92,10 +89,8 @@ and every timeout use it.
 from __future__ import annotations
 
 import atexit
-import math
 import os
 import signal
-import subprocess
 import sys
 import threading
 import time
@@ -106,23 +101,26 @@ from typing import Any
 
 import can
 import numpy as np
-import rclpy
 from diagnostic_msgs.msg import DiagnosticArray
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
 from rclpy.callback_groups import MutuallyExclusiveCallbackGroup
-from rclpy.executors import ExternalShutdownException
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
+from fivebar_ros.can import bus_io
 from fivebar_ros.can.devices import BusConfig, DeviceTable, load_device_table
 from fivebar_ros.can.driver_core import DriverCore
+from fivebar_ros.diagnostics import can_bus_hardware_id, for_node, status_name
+from fivebar_ros import parameters
 from fivebar_ros.errors import ConfigError, FivebarError
+from fivebar_ros.nodes.params import add_on_set_check, declare
+from fivebar_ros.nodes.run import run_node
 from fivebar_ros.nodes.driver_interface import (  # noqa: F401 - SENSOR_QOS, COMMAND_QOS: part of this module's API
     COMMAND_QOS,
     DIAGNOSTICS_QOS,
     SENSOR_QOS,
     diagnostic_array,
+    SensorMessages,
     imu_msg,
     joint_state_msg,
     stamp_msg,
@@ -140,74 +138,40 @@ BUS_STATE_POLL_NS = 100_000_000
 LATENCY_WINDOW = 4096
 
 
+#: the node's parameters, one source for their types, defaults, ranges, descriptions and checks:
+#: config/parameters/driver.yaml (docs/parameters.md; fivebar_ros.parameters)
+SCHEMA = parameters.load("driver")
+_DEFAULT = SCHEMA.defaults()
+
+
 @dataclass(frozen=True)
 class DriverParams:
-    """The driver's parameters (see the module docstring)."""
+    """The driver's parameters (config/parameters/driver.yaml: defaults, ranges, meaning)."""
 
-    can_interface: str = "socketcan"
-    can_channel: str = "can0"
-    bitrate: int = 1_000_000
-    device_table: str = ""
-    command_timeout: float = 0.020
-    device_timeout: float = 0.100
-    auto_recover: bool = False
-    control_rate_hz: float = 500.0
-    diagnostics_period: float = 1.0
-    allow_unstamped_commands: bool = False
-    realtime_priority: int = 0
-    autostart: bool = False
+    can_interface: str = _DEFAULT["can_interface"]
+    can_channel: str = _DEFAULT["can_channel"]
+    bitrate: int = _DEFAULT["bitrate"]
+    device_table: str = _DEFAULT["device_table"]
+    command_timeout: float = _DEFAULT["command_timeout"]
+    device_timeout: float = _DEFAULT["device_timeout"]
+    auto_recover: bool = _DEFAULT["auto_recover"]
+    control_rate_hz: float = _DEFAULT["control_rate_hz"]
+    diagnostics_period: float = _DEFAULT["diagnostics_period"]
+    allow_unstamped_commands: bool = _DEFAULT["allow_unstamped_commands"]
+    realtime_priority: int = _DEFAULT["realtime_priority"]
+    autostart: bool = _DEFAULT["autostart"]
 
     def validate(self) -> DriverParams:
-        """Return self or raise :class:`ConfigError` naming the bad value."""
+        """Return self or raise :class:`ConfigError` naming the bad value: the schema's checks (ranges,
+        the timeouts against the control period), then what needs the environment (python-can's
+        interfaces, the device table file)."""
+        SCHEMA.check({f.name: getattr(self, f.name) for f in fields(self)})
         if self.can_interface not in can.VALID_INTERFACES:
             raise ConfigError(f"can_interface={self.can_interface!r} is not a python-can interface "
                               f"({', '.join(sorted(can.VALID_INTERFACES))})")
-        if not self.can_channel.strip():
-            raise ConfigError("can_channel must not be empty")
-        for name, lo, hi in (("command_timeout", 0.001, 1.0), ("device_timeout", 0.005, 10.0),
-                             ("control_rate_hz", 1.0, 2000.0), ("diagnostics_period", 0.05, 60.0)):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and lo <= value <= hi):
-                raise ConfigError(f"{name}={value!r} must be in [{lo}, {hi}]")
-        if isinstance(self.realtime_priority, bool) or not 0 <= self.realtime_priority <= 99:
-            raise ConfigError(f"realtime_priority={self.realtime_priority!r} must be an integer in [0, 99] (0: off)")
-        if not 10_000 <= self.bitrate <= 1_000_000:
-            raise ConfigError(f"bitrate={self.bitrate!r} must be in [10000, 1000000] bit/s")
-        period = 1.0 / self.control_rate_hz
-        if self.command_timeout < period:
-            raise ConfigError(f"command_timeout={self.command_timeout!r} s is shorter than one control period "
-                              f"({period:.4g} s at control_rate_hz={self.control_rate_hz!r})")
-        if self.device_timeout < 2.0 * period:
-            raise ConfigError(f"device_timeout={self.device_timeout!r} s is shorter than two control periods "
-                              f"({2 * period:.4g} s)")
         if self.device_table:
             load_device_table(self.device_table)  # raises DeviceConfigError naming the problem
         return self
-
-
-def _fp(lo: float, hi: float) -> list[FloatingPointRange]:
-    return [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
-
-
-_DESCRIPTIONS: dict[str, tuple[str, Any]] = {
-    "can_interface": ("python-can interface (socketcan on the robot; virtual in tests). At configure.", None),
-    "can_channel": ("python-can channel, e.g. can0. At configure.", None),
-    "bitrate": ("bit/s; the bus budget basis (socketcan: set the real bitrate with ip link). At configure.",
-                [IntegerRange(from_value=10_000, to_value=1_000_000, step=1)]),
-    "device_table": ("path of the device table YAML; empty: config/devices.yaml. At configure.", None),
-    "command_timeout": ("s, watchdog: an actuator without a fresh effort_command gets zero torque. At configure.",
-                        _fp(0.001, 1.0)),
-    "device_timeout": ("s, a device silent this long while enabled is a latched fault. At configure.",
-                       _fp(0.005, 10.0)),
-    "auto_recover": ("recover from bus-off with exponential backoff without ~/recover. At configure.", None),
-    "control_rate_hz": ("Hz, watchdog tick rate and bus-budget basis. At configure.", _fp(1.0, 2000.0)),
-    "diagnostics_period": ("s between periodic /diagnostics messages. At configure.", _fp(0.05, 60.0)),
-    "allow_unstamped_commands": ("accept effort_command messages with a zero stamp. At configure.", None),
-    "realtime_priority": ("SCHED_FIFO priority of the tick and reader threads (0: normal scheduling; needs "
-                          "CAP_SYS_NICE or an rtprio limit). At configure.",
-                          [IntegerRange(from_value=0, to_value=99, step=1)]),
-    "autostart": ("configure and activate at start. Read once, at start.", None),
-}
 
 
 class DriverStats:
@@ -260,21 +224,11 @@ class DriverNode(LifecycleNode):
 
     def __init__(self, node_name: str = "driver", **kwargs: Any) -> None:
         super().__init__(node_name, **kwargs)
-        defaults = DriverParams()
-        for f in fields(DriverParams):
-            desc, rng = _DESCRIPTIONS[f.name]
-            d = ParameterDescriptor(name=f.name, description=desc)
-            if rng is not None:
-                if isinstance(rng[0], FloatingPointRange):
-                    d.floating_point_range = rng
-                else:
-                    d.integer_range = rng
-            self.declare_parameter(f.name, getattr(defaults, f.name), d)
         try:
-            self.params = self._params_from({}).validate()
+            self.params = DriverParams(**declare(self, SCHEMA)).validate()
         except (FivebarError, TypeError, ValueError) as err:
             raise ConfigError(f"{node_name}: invalid parameter: {err}") from None
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        add_on_set_check(self, SCHEMA, self._apply_parameters)
 
         self.group = MutuallyExclusiveCallbackGroup()
         self.stats = DriverStats()
@@ -293,6 +247,8 @@ class DriverNode(LifecycleNode):
         self._trigger_services: list[Any] = []
         self._timer_diag: Any = None
         self._diag_gc: Any = None
+        self._post: Any = None  # run_node under EventsExecutor (no guard conditions): executor.create_task
+        self._sensor_msgs = SensorMessages()  # preallocated, refilled by the reader thread
         self._diag_signature: tuple[Any, ...] | None = None
         self._diag_pending = False
         self._diag_last_change_ns = 0
@@ -303,24 +259,12 @@ class DriverNode(LifecycleNode):
 
     # --- parameters ----------------------------------------------------------------------------
 
-    def _params_from(self, changes: dict[str, Any]) -> DriverParams:
-        values: dict[str, Any] = {}
-        for f in fields(DriverParams):
-            values[f.name] = changes[f.name] if f.name in changes else self.get_parameter(f.name).value
-        return DriverParams(**values)
-
-    def _on_set_parameters(self, params: list[Any]) -> SetParametersResult:
-        changes = {p.name: p.value for p in params if p.name in _DESCRIPTIONS}
-        if not changes:
-            return SetParametersResult(successful=True)
-        try:
-            candidate = self._params_from(changes).validate()
-        except (FivebarError, TypeError, ValueError) as err:
-            return SetParametersResult(successful=False, reason=str(err))
-        self.params = candidate
+    def _apply_parameters(self, values: dict[str, Any], changes: dict[str, Any]) -> None:
+        """An accepted set (the schema passed; :meth:`DriverParams.validate` may still refuse it):
+        stored, read at the next configure."""
+        self.params = DriverParams(**values).validate()
         if self._state_label in ("inactive", "active"):
             self.get_logger().info(f"parameters {sorted(changes)} take effect at the next configure")
-        return SetParametersResult(successful=True)
 
     # --- lifecycle -----------------------------------------------------------------------------
 
@@ -377,7 +321,8 @@ class DriverNode(LifecycleNode):
             self.create_service(Trigger, "~/recover", self._on_recover, callback_group=g),
         ]
         self._timer_diag = self.create_timer(p.diagnostics_period, self.publish_diagnostics, callback_group=g)
-        self._diag_gc = self.create_guard_condition(self.publish_diagnostics, callback_group=g)
+        if self._post is None:
+            self._diag_gc = self.create_guard_condition(self.publish_diagnostics, callback_group=g)
 
         self._stop.clear()
         self._threads = [
@@ -474,11 +419,7 @@ class DriverNode(LifecycleNode):
         self._threads = []
         with self._tx_lock:
             bus, self._bus = self._bus, None
-            if bus is not None:
-                try:
-                    bus.shutdown()
-                except Exception:  # noqa: BLE001
-                    pass
+            bus_io.close_bus(bus)
         for timer in (self._timer_diag,):
             if timer is not None:
                 self.destroy_timer(timer)
@@ -502,29 +443,18 @@ class DriverNode(LifecycleNode):
 
     @staticmethod
     def _open_bus(p: DriverParams) -> can.BusABC:
-        kwargs: dict[str, Any] = {"receive_own_messages": False}
-        if p.can_interface == "socketcan":
-            kwargs["ignore_rx_error_frames"] = False  # error frames give the bus state
-        else:
-            kwargs["bitrate"] = p.bitrate
-        return can.Bus(interface=p.can_interface, channel=p.can_channel, **kwargs)
+        # error frames give the bus state (socketcan)
+        return bus_io.open_bus(p.can_interface, p.can_channel, p.bitrate, error_frames=True)
 
     def _send(self, frames: list[can.Message], now_ns: int) -> int:
         """Send ``frames`` in order (caller holds ``_tx_lock``); failures are counted. Returns the number sent."""
-        bus = self._bus
-        if bus is None or not frames:
-            return 0
-        sent = 0
-        for msg in frames:
-            try:
-                bus.send(msg, timeout=TX_TIMEOUT)
-                sent += 1
-            except (can.CanError, OSError, ValueError) as exc:
-                self.stats.add("tx_errors")
-                if self.core is not None:
-                    self.core.on_send_error(exc, now_ns)
-                self._warn(f"CAN send failed (id 0x{msg.arbitration_id:03X}): {exc}")
-        return sent
+        def failed(msg: can.Message, exc: BaseException) -> None:
+            self.stats.add("tx_errors")
+            if self.core is not None:
+                self.core.on_send_error(exc, now_ns)
+            self._warn(f"CAN send failed (id 0x{msg.arbitration_id:03X}): {exc}")
+
+        return bus_io.send_frames(self._bus, frames, TX_TIMEOUT, failed) if frames else 0
 
     def _reset_bus(self) -> tuple[bool, str]:
         """Restart (socketcan: netlink via ip, where permitted) and reopen the bus."""
@@ -534,13 +464,9 @@ class DriverNode(LifecycleNode):
         notes = []
         with self._tx_lock:
             old, self._bus = self._bus, None
-            if old is not None:
-                try:
-                    old.shutdown()
-                except Exception:  # noqa: BLE001
-                    pass
+            bus_io.close_bus(old)
             if p.can_interface == "socketcan":
-                notes.append(_socketcan_restart(p.can_channel))
+                notes.append(bus_io.socketcan_restart(p.can_channel))
             try:
                 self._bus = self._open_bus(p)
             except Exception as err:  # noqa: BLE001
@@ -607,11 +533,11 @@ class DriverNode(LifecycleNode):
         if kind == "joint":
             sample = core.complete_sample()
             if sample is not None and self._publishing:
-                self._publish(self._pub_joints, joint_state_msg(sample), "joint_states_published", sample.stamp_ns, msg)
+                self._publish(self._pub_joints, self._sensor_msgs.joint_state(sample), "joint_states_published", sample.stamp_ns, msg)
         elif kind == "gyro":
             gyro = core.gyro_sample()
             if gyro is not None and self._publishing:
-                self._publish(self._pub_imu, imu_msg(gyro), "imu_published", None, msg)
+                self._publish(self._pub_imu, self._sensor_msgs.imu(gyro), "imu_published", None, msg)
 
     def _publish(self, pub: Any, ros_msg: Any, counter: str, stamp_ns: int | None, frame: can.Message) -> None:
         if pub is None:
@@ -685,7 +611,19 @@ class DriverNode(LifecycleNode):
             self._diag_last_change_ns = now
             self._request_diagnostics()
 
+    def attach_executor(self, executor: Any, kind: str) -> None:
+        """:func:`fivebar_ros.nodes.run.run_node`: under EventsExecutor (``kind`` events), which has no
+        guard conditions, the tick thread hands diagnostics to the executor by ``create_task``."""
+        self._post = executor.create_task if kind == "events" else None
+
     def _request_diagnostics(self) -> None:
+        post = self._post
+        if post is not None and self._pub_diag is not None:
+            try:
+                post(self.publish_diagnostics)
+            except Exception:  # noqa: BLE001 - executor shut down or context gone
+                pass
+            return
         gc = self._diag_gc
         if gc is not None:
             try:
@@ -717,7 +655,7 @@ class DriverNode(LifecycleNode):
             "threads_alive": str(threads_ok).lower(),
             "last_recovery": self.last_recovery or "none",
         }
-        return {"name": "fivebar_driver: node", "hardware_id": f"{bus.interface}:{bus.channel}", "level": level,
+        return {"name": status_name(self.get_name(), "node"), "hardware_id": can_bus_hardware_id(bus.interface, bus.channel), "level": level,
                 "message": message, "values": values}
 
     def publish_diagnostics(self) -> None:
@@ -727,7 +665,7 @@ class DriverNode(LifecycleNode):
             return
         now = self.now_ns()
         statuses = core.diagnostics(now) + [self.node_status(now)]
-        pub.publish(diagnostic_array(statuses, now))
+        pub.publish(diagnostic_array(for_node(statuses, self.get_name()), now))  # <node>: <component>
         self.stats.add("diagnostics_published")
 
     # --- callbacks -----------------------------------------------------------------------------
@@ -788,18 +726,6 @@ class DriverNode(LifecycleNode):
             pass
 
 
-def _socketcan_restart(channel: str) -> str:
-    """``ip link set <channel> type can restart`` (needs CAP_NET_ADMIN); returns what happened."""
-    try:
-        done = subprocess.run(["ip", "link", "set", channel, "type", "can", "restart"], capture_output=True,
-                              text=True, timeout=2.0, check=False)
-    except (OSError, subprocess.TimeoutExpired) as err:
-        return f"ip link restart not run ({err}); relying on restart-ms"
-    if done.returncode != 0:
-        return f"ip link restart failed ({done.stderr.strip() or done.returncode}); relying on restart-ms"
-    return "ip link restart done"
-
-
 def _install_sigterm_fallback() -> None:
     """rclpy's default handlers turn SIGTERM into an external shutdown; if they were not installed
     for SIGTERM, raise KeyboardInterrupt in the main thread instead (the same way out of spin)."""
@@ -815,34 +741,18 @@ def _install_sigterm_fallback() -> None:
 
 
 def main(args: list[str] | None = None) -> None:
-    """``ros2 run fivebar_ros driver``: spin the node; every way out leaves the motors disabled."""
+    """``ros2 run fivebar_ros driver``: :func:`fivebar_ros.nodes.run.run_node`; every way out leaves the
+    motors disabled (``destroy_node``: zero torque + disable, threads, bus, then the ROS entities; and
+    an atexit hook for an exit that skips it). A failed autostart is logged; the node stays up."""
     # The reader thread shares the GIL with the executor: a short switch interval bounds how long a
     # received frame waits for it (the default 5 ms would be 2.5 control periods).
     sys.setswitchinterval(0.0005)
-    rclpy.init(args=args)
-    _install_sigterm_fallback()
-    node: DriverNode | None = None
-    try:
-        node = DriverNode()
+
+    def on_spin(node: Any, executor: Any) -> None:
         atexit.register(node.safe_stop, "exit")
-        if node.params.autostart:
-            if node.trigger_configure() != TransitionCallbackReturn.SUCCESS:
-                node.get_logger().error("autostart: configure failed; staying unconfigured")
-            elif node.trigger_activate() != TransitionCallbackReturn.SUCCESS:
-                node.get_logger().error("autostart: activate failed")
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except Exception:
-        if rclpy.ok():
-            raise
-        # A signal shut the context down while the executor was rebuilding its wait set
-        # (rclpy raises RCLError "context is not valid" then): the same orderly way out.
-    finally:
-        if node is not None:
-            node.destroy_node()  # zero torque + disable, threads, bus, then the ROS entities
-            atexit.unregister(node.safe_stop)
-        rclpy.try_shutdown()
+
+    run_node(DriverNode, "driver", args, after_init=_install_sigterm_fallback, on_spin=on_spin,
+             cleanup=lambda node: atexit.unregister(node.safe_stop))  # type: ignore[attr-defined]
 
 
 if __name__ == "__main__":

@@ -13,7 +13,11 @@ Topics (relative names, so namespaces and remapping work):
   JointState's stamp copied unchanged (the measurement time), ``frame_id`` ``floor``;
 - publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray) every second and whenever the
   estimate's state changes (valid, failing input, phase or contact case): one status per input
-  (``estimator: joint_states``, ``estimator: imu``) and one for the estimate.
+  (``estimator: joint_states``, ``estimator: imu``, each with its rate and stamp-age checks,
+  fivebar_ros.diagnostics) and one for the estimate; hardware_id the node's fully qualified name;
+- publishes ``/tf`` (tf2_msgs/TFMessage, where tf2_msgs is importable): ``floor -> base_link`` of
+  every valid estimate, stamped as its joint sample (REP 103, z up: fivebar_ros/model/frames.py,
+  docs/visualisation.md); robot_state_publisher adds the links from ``joint_states``.
 
 QoS: the sensor subscriptions are best-effort, keep-last 10, volatile: a best-effort reader matches
 both reliable and best-effort writers, and a late sample is worth less than the next one. With
@@ -32,34 +36,38 @@ has a value (simulated time, no /clock received yet) the future-stamp check is s
 ``rolling_state`` is reliable, keep-last 10, volatile, the profile every publisher of the suite
 uses, so that the controller's reliable subscription matches. ``/diagnostics``: reliable, depth 10.
 
-Parameters (each with a descriptor and range; every set is validated and a rejected set changes
-nothing): ``contact_case``, ``phi0``, ``bias_samples`` and ``gyro_bias`` re-initialise the estimator
-when set (the robot must then rest at ``phi0`` for ``bias_samples`` gyro samples); the others
-apply from the next sample.
+Parameters: config/parameters/estimator.yaml is their one source (types, defaults, ranges,
+descriptions; docs/parameters.md lists them); each is declared with a descriptor from it and every
+set is checked against it (fivebar_ros/nodes/params.py) and by :meth:`EstimatorSettings.validate`; a
+rejected set changes nothing. ``contact_case``, ``phi0``, ``bias_samples`` and ``gyro_bias``
+re-initialise the estimator when set (the robot must then rest at ``phi0`` for ``bias_samples`` gyro
+samples); the others apply from the next sample.
 """
 
 from __future__ import annotations
 
-import math
-import sys
 from typing import Any
 
-import rclpy
-from rclpy._rclpy_pybind11 import RCLError
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType, SetParametersResult
-from rclpy.exceptions import InvalidParameterValueException
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from rclpy.parameter import Parameter
-from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import Imu, JointState
 
-from fivebar_ros.nodes.shutdown import is_shutdown_race
+from fivebar_ros.nodes import qos as roles
+from fivebar_ros.nodes.run import run_node
+from fivebar_ros.diagnostics import TopicStatus, merge_checks, status_name
+from fivebar_ros.model.frames import PivotTracker, Transform
+
+from geometry_msgs.msg import TransformStamped
+
+try:  # /tf where tf2_msgs is installed (a full Jazzy install); the PyPI wheels here have none
+    from tf2_msgs.msg import TFMessage
+except ImportError:  # pragma: no cover - depends on the install
+    TFMessage = None
 from fivebar_ros.model.dynamics import RobotModel
-from fivebar_ros.errors import FivebarError
+from fivebar_ros import parameters
 from fivebar_ros.estimation.estimator import BiasSettings, Estimate, Estimator, EstimatorSettings
 from fivebar_ros.msg import RollingState
+from fivebar_ros.nodes.params import add_on_set_check, declare
 from fivebar_ros.nodes.convert import (
     estimate_to_rolling_state,
     imu_to_sample,
@@ -70,71 +78,20 @@ from fivebar_ros.nodes.convert import (
 )
 
 #: reliable keep-last 10: the profile of every publisher of the suite
-STATE_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10,
-                       durability=DurabilityPolicy.VOLATILE)
+STATE_QOS = roles.STATE_PUBLISHER  # (QoS by role: fivebar_ros/nodes/qos.py; these names are aliases)
 #: sensor inputs: best-effort keep-last 10 (matches reliable and best-effort writers)
-SENSOR_QOS = QoSProfile(reliability=ReliabilityPolicy.BEST_EFFORT, history=HistoryPolicy.KEEP_LAST, depth=10,
-                        durability=DurabilityPolicy.VOLATILE)
+SENSOR_QOS = roles.SENSOR_SUBSCRIBER
 #: sensor inputs with pair_by_stamp: reliable keep-last 10 (lockstep: one sample in flight, none lost)
-PAIRED_SENSOR_QOS = QoSProfile(reliability=ReliabilityPolicy.RELIABLE, history=HistoryPolicy.KEEP_LAST, depth=10,
-                               durability=DurabilityPolicy.VOLATILE)
+PAIRED_SENSOR_QOS = roles.LOCKSTEP_SUBSCRIBER
 DIAGNOSTICS_PERIOD = 1.0  # s
+#: /tf: reliable keep-last 100, volatile (tf2_ros' TransformBroadcaster profile)
+TF_QOS = roles.TF_PUBLISHER
 #: parameters whose change re-initialises the estimator (bias window at rest)
 REINIT_PARAMETERS = ("contact_case", "phi0", "bias_samples", "gyro_bias")
 
-_D = EstimatorSettings()
-
-
-def _float_range(lo: float, hi: float) -> list[FloatingPointRange]:
-    return [FloatingPointRange(from_value=lo, to_value=hi, step=0.0)]
-
-
-#: name -> (default, descriptor fields); ranges in SI units
-PARAMETERS: dict[str, tuple[Any, dict[str, Any]]] = {
-    "contact_case": ("A", dict(type=ParameterType.PARAMETER_STRING,
-                               description="contact case at start (config/cases.yaml), e.g. A; setting it re-initialises")),
-    "phi0": (_D.phi0, dict(type=ParameterType.PARAMETER_DOUBLE, floating_point_range=_float_range(-math.pi, math.pi),
-                           description="rad, phi of the resting robot at start (0: flat on its floor link); "
-                                       "setting it re-initialises")),
-    "closure_tolerance": (_D.closure_tolerance, dict(
-        type=ParameterType.PARAMETER_DOUBLE, floating_point_range=_float_range(1e-6, 0.1),
-        description="m, largest measured loop-closure residual of the encoder angles still valid")),
-    "max_sample_gap": (_D.max_sample_gap, dict(
-        type=ParameterType.PARAMETER_DOUBLE, floating_point_range=_float_range(1e-4, 1.0),
-        description="s, largest gap between samples of one input, and the largest gyro extrapolation")),
-    "gyro_saturation": (_D.gyro_saturation, dict(
-        type=ParameterType.PARAMETER_DOUBLE, floating_point_range=_float_range(0.01, 200.0),
-        description="rad/s, gyro full scale; |rate| at or above it loses phi until re-initialised")),
-    "bias_samples": (_D.bias.samples, dict(
-        type=ParameterType.PARAMETER_INTEGER, integer_range=[IntegerRange(from_value=0, to_value=1_000_000, step=1)],
-        description="gyro samples averaged at rest for the bias (0: use gyro_bias); setting it re-initialises")),
-    "gyro_bias": (_D.bias.fixed, dict(
-        type=ParameterType.PARAMETER_DOUBLE, floating_point_range=_float_range(-1.0, 1.0),
-        description="rad/s, gyro bias used when bias_samples is 0; setting it re-initialises")),
-    "accel_gain": (_D.accel_gain, dict(
-        type=ParameterType.PARAMETER_DOUBLE, floating_point_range=_float_range(0.0, 100.0),
-        description="1/s, complementary-filter crossover of the accelerometer tilt (0: gyro only)")),
-    "accel_gate": (_D.accel_gate, dict(
-        type=ParameterType.PARAMETER_DOUBLE, floating_point_range=_float_range(1e-3, 10.0),
-        description="m/s^2, fuse the accelerometer only when | |f| - g | is at most this")),
-    "encoder_weights": (list(_D.encoder_weights), dict(
-        type=ParameterType.PARAMETER_DOUBLE_ARRAY,
-        description="4 positive inverse variances (left_base, left_motor, right_base, right_motor) "
-                    "of the closure projection")),
-    "future_tolerance": (_D.future_tolerance, dict(
-        type=ParameterType.PARAMETER_DOUBLE, floating_point_range=_float_range(0.0, 10.0),
-        description="s, a stamp later than the node's clock plus this is rejected")),
-    "landing_tolerance": (_D.landing_tolerance, dict(
-        type=ParameterType.PARAMETER_DOUBLE, floating_point_range=_float_range(0.0, 0.05),
-        description="m, height of the far end of model link 2 at which the landing is declared")),
-    "velocity_window": (_D.velocity_window, dict(
-        type=ParameterType.PARAMETER_INTEGER, integer_range=[IntegerRange(from_value=3, to_value=1000, step=1)],
-        description="samples of the position differentiator used when joint_states has no velocities")),
-    "pair_by_stamp": (False, dict(
-        type=ParameterType.PARAMETER_BOOL, read_only=True,
-        description="process joint_states and imu samples of equal stamp together (sim-time lockstep: "
-                    "deterministic; a repeated stamp re-publishes its estimate). Read at start.")),
-}
+#: the node's parameters, one source for their types, defaults, ranges, descriptions and checks:
+#: config/parameters/estimator.yaml (docs/parameters.md; fivebar_ros.parameters)
+SCHEMA = parameters.load("estimator")
 #: parameters of the node itself, not of the estimator's maths
 NODE_PARAMETERS = ("pair_by_stamp",)
 #: unmatched samples kept per input while waiting for the other input of the same stamp
@@ -154,36 +111,52 @@ def settings_from_values(values: dict[str, Any], model: RobotModel) -> Estimator
     ).validate(model)
 
 
+def transform_stamped(tf: Transform, stamp: Any) -> TransformStamped:
+    """geometry_msgs/TransformStamped of a :class:`~fivebar_ros.model.frames.Transform` at ``stamp``."""
+    msg = TransformStamped()
+    msg.header.stamp = stamp
+    msg.header.frame_id, msg.child_frame_id = tf.parent, tf.child
+    t, r = msg.transform.translation, msg.transform.rotation
+    t.x, t.y, t.z = tf.translation
+    r.x, r.y, r.z, r.w = tf.rotation
+    return msg
+
+
 class EstimatorNode(Node):
     """The estimator as a ROS 2 node (module docstring). ``kwargs`` go to :class:`rclpy.node.Node`."""
 
     def __init__(self, model: RobotModel | None = None, **kwargs: Any) -> None:
         super().__init__("estimator", **kwargs)
         self.model = model if model is not None else RobotModel.load()
-        for name, (default, fields) in PARAMETERS.items():
-            extra = ""
-            if name == "contact_case":
-                extra = f"one of {sorted(self.model.cases)}"
-            self.declare_parameter(name, default, ParameterDescriptor(name=name, additional_constraints=extra,
-                                                                      **fields))
-        self.estimator = Estimator(self.model, settings_from_values(self._values(), self.model))
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        context = {"cases": self.model.cases}
+        values = declare(self, SCHEMA, context)  # descriptors from the schema; the values checked by it
+        self.estimator = Estimator(self.model, settings_from_values(values, self.model))
+        add_on_set_check(self, SCHEMA, self._apply_parameters, context)
         self._epoch = self.get_clock().now().nanoseconds // 1_000_000_000
-        self.pair_by_stamp = bool(self.get_parameter("pair_by_stamp").value)
+        self.pair_by_stamp = bool(values["pair_by_stamp"])
         self._pending: dict[str, dict[int, Any]] = {"joint_states": {}, "imu": {}}
         self._last_pair_ns: int | None = None
         self._last_msg: RollingState | None = None
+        self._state_msg = RollingState()
         self.pair_counts = {"pairs": 0, "repeated": 0, "unmatched_dropped": 0}
         qos = PAIRED_SENSOR_QOS if self.pair_by_stamp else SENSOR_QOS
         self._pub = self.create_publisher(RollingState, "rolling_state", STATE_QOS)
-        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", roles.DIAGNOSTICS)
+        # inputs' rate and stamp age (diagnostic_updater style): a sample at least every max_sample_gap
+        self._inputs = {label: TopicStatus.within(self.estimator.settings.max_sample_gap, f"{label} ",
+                                                  future=self.estimator.settings.future_tolerance)
+                        for label in ("joint_states", "imu")}
+        # floor -> base_link (REP 103, fivebar_ros.model.frames) per valid estimate, on /tf if available
+        self.frames = PivotTracker(self.model.robot, self.model.cases)
+        self.last_transform: Transform | None = None
+        self._tf_pub = self.create_publisher(TFMessage, "/tf", TF_QOS) if TFMessage is not None else None
         if self.pair_by_stamp:
             self.create_subscription(JointState, "joint_states", lambda m: self._on_paired("joint_states", m), qos)
             self.create_subscription(Imu, "imu/data_raw", lambda m: self._on_paired("imu", m), qos)
         else:
             self.create_subscription(JointState, "joint_states", self._on_joint_state, qos)
             self.create_subscription(Imu, "imu/data_raw", self._on_imu, qos)
-        self.create_timer(DIAGNOSTICS_PERIOD, self.publish_diagnostics)
+        self.create_timer(DIAGNOSTICS_PERIOD, self._periodic_diagnostics)
         self.last_estimate: Estimate | None = None
         self._diag_key: tuple[Any, ...] | None = None
         self._reported = {"joint_rejected": 0, "imu_rejected": 0}
@@ -192,26 +165,20 @@ class EstimatorNode(Node):
                                f"{self.estimator.settings.bias.samples} gyro samples")
 
     # -- parameters --------------------------------------------------------------------------------
-    def _values(self, changes: dict[str, Any] | None = None) -> dict[str, Any]:
-        values = {name: self.get_parameter(name).value for name in PARAMETERS if name not in NODE_PARAMETERS}
-        values.update(changes or {})
-        return values
-
-    def _on_set_parameters(self, params: list[Parameter]) -> SetParametersResult:
-        """Validate the whole new parameter set; apply it only if every value is acceptable."""
-        changes = {p.name: p.value for p in params if p.name in PARAMETERS and p.name not in NODE_PARAMETERS}
-        if not changes:
-            return SetParametersResult(successful=True)
-        try:
-            settings = settings_from_values(self._values(changes), self.model)
-        except (FivebarError, TypeError, ValueError) as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
+    def _apply_parameters(self, values: dict[str, Any], changes: dict[str, Any]) -> None:
+        """An accepted set (the schema passed; :func:`settings_from_values` may still refuse it by
+        raising): the new settings apply from the next sample, re-initialising if needed."""
+        if all(name in NODE_PARAMETERS for name in changes):
+            return
+        settings = settings_from_values(values, self.model)
         self.estimator.update_settings(settings)
+        for topic in self._inputs.values():
+            topic.set_max_gap(settings.max_sample_gap, future=settings.future_tolerance)
         if any(name in changes for name in REINIT_PARAMETERS):
             self.estimator.reset(settings.initial_case, settings.phi0)
+            self.frames.reset()  # the robot may have been moved: the floor's origin at the new pivot
             self.get_logger().info(f"re-initialising in case {settings.initial_case} at phi0 {settings.phi0:.4g} rad "
                                    f"(robot must rest for {settings.bias.samples} gyro samples)")
-        return SetParametersResult(successful=True)
 
     # -- inputs ------------------------------------------------------------------------------------
     def _now(self) -> float | None:
@@ -247,6 +214,7 @@ class EstimatorNode(Node):
         self._on_joint_state(js)
 
     def _on_imu(self, msg: Imu) -> None:
+        self._inputs["imu"].tick(stamp_ns(msg.header.stamp), self.get_clock().now().nanoseconds)
         rate, acc = imu_to_sample(msg)
         self.estimator.on_gyro(stamp_to_sec(msg.header.stamp, self._epoch), rate, acc, now=self._now())
 
@@ -254,8 +222,12 @@ class EstimatorNode(Node):
         names, pos, vel, _eff = joint_state_to_arrays(msg)
         est = self.estimator.on_joints(stamp_to_sec(msg.header.stamp, self._epoch), names, pos, vel, now=self._now())
         self.last_estimate = est
-        self._last_msg = estimate_to_rolling_state(est, msg.header.stamp)
+        # one preallocated RollingState, refilled per estimate (it is also the re-sent answer)
+        self._last_msg = estimate_to_rolling_state(est, msg.header.stamp, into=self._state_msg)
         self._pub.publish(self._last_msg)
+        self._inputs["joint_states"].tick(stamp_ns(msg.header.stamp), self.get_clock().now().nanoseconds)
+        if est.valid:
+            self._publish_tf(est, msg.header.stamp)
         key = (est.valid, est.failed_input, self.estimator.status().phase, est.contact_case)
         if key != self._diag_key:
             if est.valid and self._diag_key is not None and not self._diag_key[0]:
@@ -273,10 +245,15 @@ class EstimatorNode(Node):
         failed = "" if est is None or est.valid else est.failed_input
         arr = DiagnosticArray()
         arr.header.stamp = self.get_clock().now().to_msg()
-        name = self.get_fully_qualified_name()
+        node, hardware_id = self.get_name(), self.get_fully_qualified_name()  # software only: the node
 
         def status(label: str, level: bytes, message: str, values: dict[str, Any]) -> DiagnosticStatus:
-            return DiagnosticStatus(level=level, name=f"{name}: {label}", message=message, hardware_id="fivebar",
+            if label in self._inputs:  # the input's rate and stamp-age checks (newest periodic report)
+                lvl, message, values = merge_checks((level[0], message, {k: str(v) for k, v in values.items()}),
+                                                    self._inputs[label].last)
+                level = bytes([lvl])
+            return DiagnosticStatus(level=level, name=status_name(node, label), message=message,
+                                    hardware_id=hardware_id,
                                     values=[KeyValue(key=k, value=str(v)) for k, v in values.items()])
 
         for label, count_key in (("joint_states", "joint_rejected"), ("imu", "imu_rejected")):
@@ -306,8 +283,26 @@ class EstimatorNode(Node):
             "bias_window": st.bias_window, "failed_input": failed, "landings": st.counts["landings"],
             "invalid_estimates": st.counts["estimates_invalid"],
             **({f"pair_{k}": v for k, v in self.pair_counts.items()} if self.pair_by_stamp else {}),
-            "closure_residual_m": "nan" if est is None else f"{est.closure_residual:.3g}"}))
+            "closure_residual_m": "nan" if est is None else f"{est.closure_residual:.3g}",
+            "pivot_x_m": f"{self.frames.pivot_x:.4f}", "contact_case_changes": self.frames.case_changes,
+            "tf": "floor -> base_link on /tf" if self._tf_pub is not None else "off (tf2_msgs not importable)"}))
         return arr
+
+    def _periodic_diagnostics(self) -> None:
+        """The timer's report: advance the inputs' rate windows, then publish (on-change reports
+        between two of these reuse the newest rate checks)."""
+        now_ns = self.get_clock().now().nanoseconds
+        for topic in self._inputs.values():
+            topic.update(now_ns)
+        self.publish_diagnostics()
+
+    def _publish_tf(self, est: Estimate, stamp: Any) -> None:
+        """floor -> base_link of a valid estimate (fivebar_ros.model.frames), stamped as its joint sample."""
+        tf = self.frames.update(est.contact_case, [*est.theta, est.phi])
+        self.last_transform = tf
+        if tf is None or self._tf_pub is None:
+            return
+        self._tf_pub.publish(TFMessage(transforms=[transform_stamped(tf, stamp)]))
 
     def publish_diagnostics(self) -> None:
         """Publish :meth:`diagnostics` on ``/diagnostics``."""
@@ -315,24 +310,6 @@ class EstimatorNode(Node):
 
 
 def main(args: list[str] | None = None) -> None:
-    """Entry point of ``lib/fivebar_ros/estimator`` (``ros2 run fivebar_ros estimator``)."""
-    rclpy.init(args=args)
-    node = None
-    failed = False
-    try:
-        node = EstimatorNode()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (RCLError, RuntimeError):
-        if not is_shutdown_race():  # fivebar_ros/nodes/shutdown.py: a signal's shutdown in progress
-            raise
-    except (FivebarError, InvalidParameterValueException) as exc:  # bad parameters or config: no traceback
-        print(f"estimator: {exc}", file=sys.stderr)
-        failed = True
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
-    if failed:
-        sys.exit(1)
+    """Entry point of ``lib/fivebar_ros/estimator`` (``ros2 run fivebar_ros estimator``):
+    :func:`fivebar_ros.nodes.run.run_node` (exit status 1 on bad parameters)."""
+    run_node(EstimatorNode, "estimator", args)

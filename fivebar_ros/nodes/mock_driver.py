@@ -61,13 +61,14 @@ subscription, service and diagnostics; activate: starts the clock (thread or tim
 freeze; deactivate: zero torque (commands forgotten), publishing stops, the physics keeps running
 with zero torque (the robot does not stop because its driver did); cleanup: everything destroyed.
 
-Parameters (each with a descriptor and validated on every set; a rejected set changes nothing):
-structural ones (``initial_*``, ``contact_case``, ``slope``, ``physics_rate_hz``,
-``publish_rate_hz``, ``seed``, ``clock``, ``realtime_priority``, ``diagnostics_period``) take
-effect at the next configure; ``start_delay`` and
-``wait_for_release`` at the next activate; the sensor and command ones (``encoder_counts``,
-``gyro_*``, ``sensor_latency``, ``dropout_probability``, ``command_timeout``, ``torque_limit``) at
-the next timer tick.
+Parameters: config/parameters/mock_driver.yaml is their one source (types, defaults, ranges,
+descriptions; docs/parameters.md lists them); each is declared with a descriptor from it and every
+set is checked against it (fivebar_ros/nodes/params.py) and by :meth:`MockConfig.validate`; a
+rejected set changes nothing. Structural ones (``initial_*``, ``contact_case``, ``slope``,
+``physics_rate_hz``, ``publish_rate_hz``, ``seed``, ``clock``, ``realtime_priority``,
+``diagnostics_period``, ``lockstep``, ``plant``) take effect at the next configure; ``start_delay``
+and ``wait_for_release`` at the next activate; the sensor and command ones (:data:`LIVE_FIELDS`) at
+the next timer tick; ``autostart`` (read-only) once, at start.
 """
 
 from __future__ import annotations
@@ -84,32 +85,32 @@ from dataclasses import dataclass, fields, replace
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
-from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, SetParametersResult
-from rclpy._rclpy_pybind11 import RCLError
-from rclpy.executors import ExternalShutdownException
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
+from rclpy.publisher import Publisher
+from rclpy.subscription import Subscription
 from builtin_interfaces.msg import Time
-from rclpy.qos import HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 from sensor_msgs.msg import Imu, JointState
 from std_srvs.srv import Trigger
 
 from fivebar_ros.command_gate import GATE_COUNTERS, CommandGate
+from fivebar_ros.diagnostics import SIMULATED_HARDWARE_ID, TopicStatus, informational, merge_checks, status_name
 from fivebar_ros.can.driver_core import GyroSample, JointSample
 from fivebar_ros.nodes.driver_interface import (
     COMMAND_QOS,
     LOCKSTEP_COMMAND_QOS,
     SENSOR_QOS,
     diagnostic_status,
-    imu_msg,
-    joint_state_msg,
+    SensorMessages,
 )
-from fivebar_ros.nodes.shutdown import is_shutdown_race
+from fivebar_ros.nodes import qos as roles
+from fivebar_ros.nodes.run import run_node
 from fivebar_ros.model import kinematics as kin
 from fivebar_ros.model.sensors import white_noise_sigma, white_noise_variance
-from fivebar_ros.control.law import PAPER_SHAPE
 from fivebar_ros.model.dynamics import RobotModel
+from fivebar_ros import parameters
 from fivebar_ros.errors import ConfigError, FivebarError
+from fivebar_ros.nodes.params import add_on_set_check, declare
 from fivebar_ros.msg import RollingState
 from fivebar_ros.sim.plant import RollingPlant
 
@@ -131,90 +132,63 @@ NANO = 1_000_000_000
 LOCKSTEP_POLL = 0.05
 
 #: /clock: reliable keep-last 10 (matches rclpy's best-effort time-source subscription and recorders)
-CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=10, reliability=ReliabilityPolicy.RELIABLE)
+CLOCK_QOS = roles.CLOCK_PUBLISHER  # (fivebar_ros/nodes/qos.py)
+
+
+#: the node's parameters, one source for their types, defaults, ranges, descriptions and checks:
+#: config/parameters/mock_driver.yaml (docs/parameters.md; fivebar_ros.parameters)
+SCHEMA = parameters.load("mock_driver")
+_DEFAULT = SCHEMA.defaults()
 
 
 @dataclass(frozen=True)
 class MockConfig:
-    """The mock driver's parameters (SI, rad). Defaults: Sec. 4.1 and a MEMS gyro (BMI088-class:
-    noise density 0.014 deg/s/sqrt(Hz) = 2.4e-4 rad/s/sqrt(Hz)); bias 0 (set one to test the
-    estimator's bias estimation: config/params.yaml uses 0.005 rad/s)."""
+    """The mock driver's parameters (SI, rad; config/parameters/mock_driver.yaml: defaults, ranges,
+    meaning). Defaults: Sec. 4.1's initial state and a MEMS gyro (BMI088-class noise density, a
+    0.005 rad/s bias for the estimator to estimate at rest)."""
 
-    initial_theta: tuple[float, ...] = PAPER_SHAPE
-    initial_theta_dot: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
-    initial_phi: float = math.radians(20.0)
-    initial_phi_dot: float = math.radians(68.0)
-    contact_case: str = "A"
-    slope: float = 0.0
-    encoder_counts: int = 4096
-    gyro_noise_density: float = 2.4e-4
-    gyro_bias: float = 0.0
-    gyro_range: float = 34.9
-    sensor_latency: float = 0.0
-    dropout_probability: float = 0.0
-    physics_rate_hz: float = 1000.0
-    publish_rate_hz: float = 500.0
-    command_timeout: float = 0.020
-    torque_limit: tuple[float, ...] = (6.0, 6.0)
-    seed: int = 0
-    autostart: bool = False
-    start_delay: float = 0.0
-    wait_for_release: bool = False
-    diagnostics_period: float = 1.0
-    clock: str = "thread"
-    realtime_priority: int = 0
-    lockstep: bool = False
-    lockstep_timeout: float = 0.5
-    allow_unstamped_commands: bool = False
-    plant: str = "pinocchio"
+    initial_theta: tuple[float, ...] = tuple(_DEFAULT["initial_theta"])
+    initial_theta_dot: tuple[float, ...] = tuple(_DEFAULT["initial_theta_dot"])
+    initial_phi: float = _DEFAULT["initial_phi"]
+    initial_phi_dot: float = _DEFAULT["initial_phi_dot"]
+    contact_case: str = _DEFAULT["contact_case"]
+    slope: float = _DEFAULT["slope"]
+    encoder_counts: int = _DEFAULT["encoder_counts"]
+    gyro_noise_density: float = _DEFAULT["gyro_noise_density"]
+    gyro_bias: float = _DEFAULT["gyro_bias"]
+    gyro_range: float = _DEFAULT["gyro_range"]
+    sensor_latency: float = _DEFAULT["sensor_latency"]
+    dropout_probability: float = _DEFAULT["dropout_probability"]
+    physics_rate_hz: float = _DEFAULT["physics_rate_hz"]
+    publish_rate_hz: float = _DEFAULT["publish_rate_hz"]
+    command_timeout: float = _DEFAULT["command_timeout"]
+    torque_limit: tuple[float, ...] = tuple(_DEFAULT["torque_limit"])
+    seed: int = _DEFAULT["seed"]
+    autostart: bool = _DEFAULT["autostart"]
+    start_delay: float = _DEFAULT["start_delay"]
+    wait_for_release: bool = _DEFAULT["wait_for_release"]
+    diagnostics_period: float = _DEFAULT["diagnostics_period"]
+    clock: str = _DEFAULT["clock"]
+    realtime_priority: int = _DEFAULT["realtime_priority"]
+    lockstep: bool = _DEFAULT["lockstep"]
+    lockstep_timeout: float = _DEFAULT["lockstep_timeout"]
+    allow_unstamped_commands: bool = _DEFAULT["allow_unstamped_commands"]
+    plant: str = _DEFAULT["plant"]
+
+    @classmethod
+    def from_values(cls, values: dict[str, object]) -> MockConfig:
+        """Checked parameter values (name -> value, arrays as lists) -> a config (arrays as tuples)."""
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in values.items()})  # type: ignore[arg-type]
+
+    def values(self) -> dict[str, object]:
+        """name -> value (arrays as lists), the parameters' form."""
+        return {f.name: list(v) if isinstance(v := getattr(self, f.name), tuple) else v for f in fields(self)}
 
     def validate(self, model: RobotModel) -> MockConfig:
-        """Return self or raise :class:`ConfigError` naming the first bad value."""
-        def finite(name: str, lo: float, hi: float) -> None:
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and lo <= v <= hi):
-                raise ConfigError(f"{name}={v!r} must be a finite number in [{lo}, {hi}]")
-
-        for name, lo, hi in (("initial_phi", -math.pi, math.pi), ("initial_phi_dot", -20.0, 20.0),
-                             ("slope", -0.5, 0.5), ("gyro_noise_density", 0.0, 0.1),
-                             ("gyro_bias", -1.0, 1.0), ("gyro_range", 0.1, 200.0),
-                             ("sensor_latency", 0.0, 0.1), ("dropout_probability", 0.0, 0.5),
-                             ("physics_rate_hz", 100.0, 10000.0), ("publish_rate_hz", 1.0, 2000.0),
-                             ("command_timeout", 0.001, 1.0), ("start_delay", 0.0, 600.0),
-                             ("diagnostics_period", 0.05, 60.0), ("lockstep_timeout", 0.001, 60.0)):
-            finite(name, lo, hi)
-        if self.publish_rate_hz > self.physics_rate_hz:
-            raise ConfigError(f"publish_rate_hz={self.publish_rate_hz!r} must not exceed "
-                              f"physics_rate_hz={self.physics_rate_hz!r}")
-        if not (isinstance(self.encoder_counts, int) and 0 <= self.encoder_counts <= 1 << 24):
-            raise ConfigError(f"encoder_counts={self.encoder_counts!r} must be an integer in [0, 2^24] (0: off)")
-        if not (isinstance(self.seed, int) and 0 <= self.seed < 1 << 31):
-            raise ConfigError(f"seed={self.seed!r} must be an integer in [0, 2^31)")
-        for name, n in (("initial_theta", 4), ("initial_theta_dot", 4), ("torque_limit", 2)):
-            v = tuple(getattr(self, name))
-            if len(v) != n or not all(isinstance(x, (int, float)) and math.isfinite(x) for x in v):
-                raise ConfigError(f"{name}={list(v)!r} must be {n} finite numbers")
-        if not all(0.0 < x <= 100.0 for x in self.torque_limit):
-            raise ConfigError(f"torque_limit={list(self.torque_limit)!r} must be in (0, 100] N m")
-        if any(abs(x) > 50.0 for x in self.initial_theta_dot):
-            raise ConfigError(f"initial_theta_dot={list(self.initial_theta_dot)!r} must be within +-50 rad/s")
-        if not (isinstance(self.realtime_priority, int) and 0 <= self.realtime_priority <= 99):
-            raise ConfigError(f"realtime_priority={self.realtime_priority!r} must be an integer in [0, 99] (0: off)")
-        if self.clock not in CLOCKS:
-            raise ConfigError(f"clock={self.clock!r} is not one of {CLOCKS}")
-        if self.plant not in PLANTS:
-            raise ConfigError(f"plant={self.plant!r} is not one of {PLANTS}")
-        if not isinstance(self.lockstep, bool):
-            raise ConfigError(f"lockstep={self.lockstep!r} must be a bool")
-        if self.lockstep:
-            if self.clock != "thread":
-                raise ConfigError(f"lockstep needs clock='thread' (got clock={self.clock!r})")
-            ratio = self.physics_rate_hz / self.publish_rate_hz
-            if abs(ratio - round(ratio)) > 1e-9:
-                raise ConfigError(f"lockstep needs physics_rate_hz={self.physics_rate_hz!r} to be a whole multiple "
-                                  f"of publish_rate_hz={self.publish_rate_hz!r} (one tick = whole physics steps)")
-        if self.contact_case not in model.cases:
-            raise ConfigError(f"contact_case={self.contact_case!r} is not one of {sorted(model.cases)}")
+        """Return self or raise :class:`ConfigError` naming the first bad value: the schema's checks
+        (types, finite, ranges, contact case, cross-field rules), then that ``initial_theta`` closes
+        the loop of ``contact_case``."""
+        SCHEMA.check(self.values(), {"cases": model.cases})
         lengths = model.case(self.contact_case).lengths
         res = float(np.hypot(*kin.closure_residual(np.asarray(self.initial_theta, dtype=float), lengths)))
         if res > 1e-4:
@@ -231,57 +205,7 @@ class MockConfig:
         return np.array([*self.initial_theta_dot, self.initial_phi_dot], dtype=float)
 
 
-def _fp(lo: float, hi: float) -> list[FloatingPointRange]:
-    return [FloatingPointRange(from_value=float(lo), to_value=float(hi), step=0.0)]
-
-
-#: name -> (description, floating-point range or integer range or None)
-_DESCRIPTIONS: dict[str, tuple[str, object]] = {
-    "initial_theta": ("rad, initial model joint angles theta1..theta4 of contact_case (default Sec. 4.1: "
-                      "288, 108, 72, 72 deg); must close the loop. At configure.", None),
-    "initial_theta_dot": ("rad/s, initial theta1..theta4 rates, applied at release. At configure.", None),
-    "initial_phi": ("rad, initial angle of the floor link (default 20 deg). At configure.", _fp(-math.pi, math.pi)),
-    "initial_phi_dot": ("rad/s, initial phi rate applied at release (default 68 deg/s). At configure.", _fp(-20, 20)),
-    "contact_case": ("initial contact case id (config/cases.yaml). At configure.", None),
-    "slope": ("rad, floor slope (positive: gravity pulls along +x of the floor frame). At configure.", _fp(-0.5, 0.5)),
-    "encoder_counts": ("encoder counts per revolution for position quantisation (0: off).",
-                       [IntegerRange(from_value=0, to_value=1 << 24, step=1)]),
-    "gyro_noise_density": ("rad/s/sqrt(Hz), gyro white-noise density.", _fp(0, 0.1)),
-    "gyro_bias": ("rad/s, constant gyro bias added to the true rate.", _fp(-1, 1)),
-    "gyro_range": ("rad/s, gyro full scale: readings are clipped to +-gyro_range.", _fp(0.1, 200)),
-    "sensor_latency": ("s, age of the published sample relative to its stamp (resolution: one publish period).",
-                       _fp(0, 0.1)),
-    "dropout_probability": ("probability that a joint_states or imu message is dropped (independently).",
-                            _fp(0, 0.5)),
-    "physics_rate_hz": ("Hz, plant integration rate (physics timer). At configure.", _fp(100, 10000)),
-    "publish_rate_hz": ("Hz, joint_states/imu/ground_truth rate, <= physics_rate_hz. At configure.", _fp(1, 2000)),
-    "command_timeout": ("s, watchdog: an actuator without a fresh command for this long gets zero torque.",
-                        _fp(0.001, 1.0)),
-    "torque_limit": ("N m, per actuator (left_motor_joint, right_motor_joint): applied torques are clamped.", None),
-    "seed": ("seed of the noise and dropout generator. At configure.",
-             [IntegerRange(from_value=0, to_value=(1 << 31) - 1, step=1)]),
-    "autostart": ("configure and activate at start (tests, trials). Read at start.", None),
-    "start_delay": ("s the plant stays frozen at its initial pose (zero rates) after activation. At activate.",
-                    _fp(0, 600)),
-    "wait_for_release": ("stay frozen until ~/release is called (and start_delay has passed). At activate.", None),
-    "diagnostics_period": ("s between /diagnostics messages. At configure.", _fp(0.05, 60)),
-    "clock": ("what runs the physics and publish ticks: 'thread' (a dedicated loop on absolute deadlines, "
-              "default) or 'timers' (two rclpy timers on the node's executor). At configure.", None),
-    "realtime_priority": ("SCHED_FIFO priority of the clock thread (clock = thread; 0: normal scheduling). "
-                          "Needs CAP_SYS_NICE; without it a warning and normal scheduling. At configure.",
-                          [IntegerRange(from_value=0, to_value=99, step=1)]),
-    "allow_unstamped_commands": ("accept effort_command with a zero stamp (as the driver's parameter).", None),
-    "plant": ("the simulated robot: 'pinocchio' (the pinned-pivot model of the offline simulator) or 'mujoco' "
-              "(floor contact with friction: slip, lift-off and landing impacts happen; fivebar_ros.sim.mujoco_plant). "
-              "At configure.", None),
-    "lockstep": ("simulated time in lockstep: publish /clock, and advance one publish period only when the "
-                 "effort_command stamped with the newest sensor sample's stamp has arrived (or after "
-                 "lockstep_timeout). Needs clock 'thread'. At configure.", None),
-    "lockstep_timeout": ("s of wall time a lockstep tick waits for its command before it advances with what the "
-                         "watchdog allows (counted, WARN on /diagnostics); before the first command the "
-                         "tick's sample is re-sent at this interval instead.", _fp(0.001, 60)),
-}
-
+#: parameters applied at the next tick (the others at the next configure, or activate)
 LIVE_FIELDS = ("encoder_counts", "gyro_noise_density", "gyro_bias", "gyro_range", "sensor_latency", "lockstep_timeout",
                "dropout_probability", "command_timeout", "torque_limit", "allow_unstamped_commands")
 
@@ -299,50 +223,29 @@ class MockDriverNode(LifecycleNode):
         self.actuated = tuple(self.model.robot.actuated_joints)
         self.encoders = tuple(self.model.robot.encoder_joints)
         self._effort_index = [self.actuated.index(j) if j in self.actuated else -1 for j in self.encoders]
-        defaults = MockConfig()
-        for f in fields(MockConfig):
-            desc, rng = _DESCRIPTIONS[f.name]
-            d = ParameterDescriptor(name=f.name, description=desc)
-            if rng is not None:
-                if isinstance(rng[0], FloatingPointRange):  # type: ignore[index]
-                    d.floating_point_range = rng
-                else:
-                    d.integer_range = rng
-            value = getattr(defaults, f.name)
-            self.declare_parameter(f.name, list(value) if isinstance(value, tuple) else value, d)
-        self.cfg = self._config_from({})
-        try:
-            self.cfg.validate(self.model)
+        context = {"cases": self.model.cases}
+        try:  # descriptors from the schema; the values checked by it
+            self.cfg = MockConfig.from_values(declare(self, SCHEMA, context)).validate(self.model)
         except ConfigError as err:
             raise ConfigError(f"mock_driver: invalid parameter: {err}") from None
-        self.add_on_set_parameters_callback(self._on_set_parameters)
+        add_on_set_check(self, SCHEMA, self._apply_parameters, context)
         self._lock = threading.Lock()  # plant swaps (release) vs. the clock's ticks
         self._cmd_lock = threading.Lock()  # the command gate: the executor's command callback vs the clock thread
         self._answered = threading.Condition(self._cmd_lock)  # lockstep: the tick's command has arrived
-        self.pub_clock = None
-        self.sub_cmd = None
+        self.pub_clock: Publisher | None = None
+        self.sub_cmd: Subscription | None = None
+        self.gate: CommandGate  # made by _reset_state (below)
+        self._pending: MockConfig | None = None  # a parameter set for the next configure / activate
+        # one message per sensor topic, refilled each tick by the clock thread (publish serialises at once)
+        self._sensor_msgs = SensorMessages()
+        self._truth = RollingState()
         self._reset_state()
 
     # -- parameters ---------------------------------------------------------------------------
-    def _config_from(self, changes: dict[str, object]) -> MockConfig:
-        values: dict[str, object] = {}
-        for f in fields(MockConfig):
-            v = changes[f.name] if f.name in changes else self.get_parameter(f.name).value
-            if f.name in ("initial_theta", "initial_theta_dot", "torque_limit"):
-                v = tuple(float(x) for x in v) if v is not None else ()  # type: ignore[union-attr]
-            elif f.name in ("encoder_counts", "seed", "realtime_priority") and isinstance(v, bool):
-                v = -1  # a bool is not a count
-            elif isinstance(v, int) and not isinstance(v, bool) and f.type in ("float", float):
-                v = float(v)
-            values[f.name] = v
-        return MockConfig(**values)  # type: ignore[arg-type]
-
-    def _on_set_parameters(self, params: list) -> SetParametersResult:
-        try:
-            changes = {p.name: p.value for p in params if p.name in _DESCRIPTIONS}
-            cfg = self._config_from(changes).validate(self.model)
-        except (ConfigError, TypeError, ValueError) as err:
-            return SetParametersResult(successful=False, reason=str(err))
+    def _apply_parameters(self, values: dict[str, object], changes: dict[str, object]) -> None:
+        """An accepted set (the schema passed; the loop-closure check may still refuse it): the live
+        parameters apply at the next tick, the rest at the next configure / activate."""
+        cfg = MockConfig.from_values(values).validate(self.model)
         live = {name: getattr(cfg, name) for name in LIVE_FIELDS}
         self.cfg = replace(self.cfg, **live)
         with self._cmd_lock:  # the gate's settings apply from the next command (limits) and tick (timeout)
@@ -350,11 +253,10 @@ class MockDriverNode(LifecycleNode):
             self.gate.set_timeout(cfg.command_timeout)
             self.gate.allow_zero_stamp = cfg.allow_unstamped_commands
         self._pending = cfg  # the rest at the next configure / activate
-        return SetParametersResult(successful=True, reason="")
 
     # -- state --------------------------------------------------------------------------------
     def _reset_state(self) -> None:
-        self._pending: MockConfig | None = None
+        self._pending = None
         self.plant: RollingPlant | None = None
         self.plant_cfg = self.cfg
         self.frozen = True
@@ -371,7 +273,7 @@ class MockDriverNode(LifecycleNode):
         self.applied = np.zeros(2)
         self.counters = {k: 0 for k in (*GATE_COUNTERS, "joint_states_published",
                                         "imu_published", "joint_states_dropped", "imu_dropped",
-                                        "physics_steps", "physics_overruns", "landings", "fell_back",
+                                        "physics_steps", "physics_overruns", "landings", "fell_back", "unmodelled_contacts",
                                         "lift_from_rest", "lockstep_timeouts", "lockstep_resends")}
         # lockstep (simulated time): the tick's time, when the chain first answered, the newest
         # command's stamp, a pending ~/release, the tick's sensor messages (re-sent until answered)
@@ -384,6 +286,8 @@ class MockDriverNode(LifecycleNode):
         # the command gate and watchdog: the same implementation as the CAN driver's (one vocabulary)
         self.gate = CommandGate(self.actuated, self.cfg.command_timeout, limits=self.cfg.torque_limit,
                                 allow_zero_stamp=self.cfg.allow_unstamped_commands, counters=self.counters)
+        # effort_command's rate and stamp age (diagnostic_updater style): at least one per command_timeout
+        self._cmd_topic = TopicStatus.within(self.cfg.command_timeout, prefix="effort_command ")
         self._samples: deque = deque()
         self._release_wall: float | None = None
         self._release_stamp_ns = 0
@@ -410,13 +314,13 @@ class MockDriverNode(LifecycleNode):
         self.pub_joints = self.create_lifecycle_publisher(JointState, "joint_states", SENSOR_QOS)
         self.pub_imu = self.create_lifecycle_publisher(Imu, "imu/data_raw", SENSOR_QOS)
         self.pub_truth = self.create_lifecycle_publisher(RollingState, "~/ground_truth", SENSOR_QOS)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", 10)
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", roles.DIAGNOSTICS)
         self.pub_clock = self.create_publisher(Clock, "/clock", CLOCK_QOS) if cfg.lockstep else None
         # on this node (ros2 node info lists it); in lockstep every command counts: reliable
         self.sub_cmd = self.create_subscription(JointState, "effort_command", self._on_command,
                                                 LOCKSTEP_COMMAND_QOS if cfg.lockstep else COMMAND_QOS)
         self.srv_release = self.create_service(Trigger, "~/release", self._on_release)
-        self._timers.append(self.create_timer(cfg.diagnostics_period, self._publish_diagnostics))
+        self._timers.append(self.create_timer(cfg.diagnostics_period, lambda: self._publish_diagnostics(periodic=True)))
         gc.collect()
         gc.freeze()  # the model and plant are long-lived: keep them out of later GC passes (shorter pauses)
         self.get_logger().info(
@@ -626,7 +530,7 @@ class MockDriverNode(LifecycleNode):
     def _count_events(self, events: list[str]) -> None:
         assert self.plant is not None
         for ev in events:
-            key = {"landed": "landings"}.get(ev, ev)
+            key = {"landed": "landings", "unmodelled_contact": "unmodelled_contacts"}.get(ev, ev)
             if key in self.counters:
                 self.counters[key] += 1
             self.get_logger().info(f"plant event {ev} at t={self.plant.t:.4f} s (case {self.plant.case.name})")
@@ -755,7 +659,9 @@ class MockDriverNode(LifecycleNode):
         """effort_command: through the command gate (checks, clamp, counters: the CAN driver's)."""
         stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
         with self._answered:
-            accepted = self.gate.offer(msg.name, msg.effort, stamp_ns, self._now_ns(), enabled=self.active)
+            now_ns = self._now_ns()
+            self._cmd_topic.tick(stamp_ns, now_ns)
+            accepted = self.gate.offer(msg.name, msg.effort, stamp_ns, now_ns, enabled=self.active)
             if self.active:
                 self._answered_ns = stamp_ns  # lockstep: this tick has its answer (accepted or not)
                 self._answered.notify_all()
@@ -783,7 +689,7 @@ class MockDriverNode(LifecycleNode):
         if c.encoder_counts > 0:
             res = 2.0 * math.pi / c.encoder_counts
             pos = np.round(pos / res) * res
-        pos = kin.wrap_angle(pos)
+        pos = np.asarray(kin.wrap_angle(pos))
         sigma = white_noise_sigma(c.gyro_noise_density, self.plant_cfg.publish_rate_hz)
         gyro = gyro + c.gyro_bias + (sigma * float(self.rng.standard_normal()) if sigma > 0 else 0.0)
         gyro = min(max(gyro, -c.gyro_range), c.gyro_range)
@@ -810,8 +716,8 @@ class MockDriverNode(LifecycleNode):
         if p_drop > 0 and self.rng.random() < p_drop:
             self.counters["joint_states_dropped"] += 1
         else:
-            js = joint_state_msg(JointSample(self.encoders, tuple(pos.tolist()), tuple(vel.tolist()),
-                                             tuple(effort.tolist()), stamp_ns))
+            js = self._sensor_msgs.joint_state(JointSample(self.encoders, tuple(pos.tolist()), tuple(vel.tolist()),
+                                                           tuple(effort.tolist()), stamp_ns))
             self.pub_joints.publish(js)
             self._tick_msgs = (js, self._tick_msgs[1])
             self.counters["joint_states_published"] += 1
@@ -819,8 +725,8 @@ class MockDriverNode(LifecycleNode):
             self.counters["imu_dropped"] += 1
         else:
             var = white_noise_variance(self.cfg.gyro_noise_density, self.plant_cfg.publish_rate_hz)
-            imu = imu_msg(GyroSample("base_link", float(gyro), abs(gyro) >= self.cfg.gyro_range, stamp_ns,
-                                     (1e3, 0.0, 0.0, 0.0, 1e3, 0.0, 0.0, 0.0, var)))
+            imu = self._sensor_msgs.imu(GyroSample("base_link", float(gyro), abs(gyro) >= self.cfg.gyro_range,
+                                                   stamp_ns, (1e3, 0.0, 0.0, 0.0, 1e3, 0.0, 0.0, 0.0, var)))
             self.pub_imu.publish(imu)
             self._tick_msgs = (self._tick_msgs[0], imu)
             self.counters["imu_published"] += 1
@@ -830,7 +736,7 @@ class MockDriverNode(LifecycleNode):
         assert self.plant is not None
         case = self.plant.case
         q, qd = truth["q"], truth["qd"]
-        m = RollingState()
+        m = self._truth  # preallocated: refilled every tick
         m.header.stamp = stamp
         m.header.frame_id = "floor"
         m.valid = True
@@ -872,16 +778,20 @@ class MockDriverNode(LifecycleNode):
         self._step_times = []
         return out
 
-    def _publish_diagnostics(self) -> None:
+    def _publish_diagnostics(self, periodic: bool = False) -> None:
+        """``<node>: plant`` and ``<node>: commands``; ``periodic`` (the timer's) also advances the
+        effort_command rate window (on-change reports would shorten it)."""
         if self.pub_diag is None:
             return
         stats = self.timing_stats()
         st = DiagnosticStatus()
-        st.name = f"{self.get_name()}: plant"
-        st.hardware_id = "mock_driver (fivebar_ros.sim.plant.RollingPlant)"
+        st.name = status_name(self.get_name(), "plant")
+        st.hardware_id = SIMULATED_HARDWARE_ID
         state = "fault" if self.fault else ("frozen" if self.frozen else "running")
         if self.fault:
             st.level, st.message = DiagnosticStatus.ERROR, self.fault
+        elif self.plant is not None and str(getattr(self.plant, "blocked", "")):
+            st.level, st.message = DiagnosticStatus.ERROR, self.plant.blocked  # RollingPlant.blocked
         elif self.active and self._watchdog_active and self._ever_commanded:
             st.level, st.message = DiagnosticStatus.WARN, "command watchdog: zero torque"
         elif self.plant_cfg.lockstep and self._connected_ns is None and self.active:
@@ -906,9 +816,15 @@ class MockDriverNode(LifecycleNode):
         st.values = [KeyValue(key=k, value=v) for k, v in values.items()]
         now_ns = self._now_ns()
         with self._cmd_lock:  # the command path: the same status as the CAN driver's
-            level, message, gate_values = self.gate.status(now_ns, self.active, self.fault)
-        commands = diagnostic_status({"name": f"{self.get_name()}: commands", "level": level, "message": message,
-                                      "hardware_id": "mock_driver (simulated actuators)", "values": gate_values})
+            gate = self.gate.status(now_ns, self.active, self.fault)
+            if periodic:
+                self._cmd_topic.set_max_gap(self.gate.command_timeout)
+                self._cmd_topic.update(now_ns)
+        # the command rate counts only while the plant runs and the controller has commanded
+        rate = self._cmd_topic.last if self.active and self._ever_commanded else informational(self._cmd_topic.last)
+        level, message, values = merge_checks((gate[0], gate[1], {k: str(v) for k, v in gate[2].items()}), rate)
+        commands = diagnostic_status({"name": status_name(self.get_name(), "commands"), "level": level,
+                                      "message": message, "hardware_id": SIMULATED_HARDWARE_ID, "values": values})
         arr = DiagnosticArray()
         arr.header.stamp = self._stamp()
         arr.status = [st, commands]
@@ -916,23 +832,16 @@ class MockDriverNode(LifecycleNode):
 
 
 def main(args: list[str] | None = None) -> None:
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = MockDriverNode()
-        if node.get_parameter("autostart").value:
-            node.trigger_configure()
-            node.trigger_activate()
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except (RCLError, RuntimeError):
-        if not is_shutdown_race():  # fivebar_ros/nodes/shutdown.py: a signal's shutdown in progress
-            raise
-    finally:
-        if node is not None:
-            node.destroy_node()
-        rclpy.try_shutdown()
+    """Entry point of ``lib/fivebar_ros/mock_driver`` (``ros2 run fivebar_ros mock_driver``):
+    :func:`fivebar_ros.nodes.run.run_node`; ``autostart`` configures and activates it (a failed
+    transition is logged, the node stays up for the lifecycle services).
+
+    Shutdown order: the spin loop ends (signal or external shutdown); ``destroy_node`` stops the
+    clock thread (thread or lockstep loop: a stop flag, then a join of at most 2 s; a lockstep wait
+    polls the flag every ``LOCKSTEP_POLL`` s) *before* the ROS entities are destroyed, so that no
+    tick publishes on a destroyed publisher; then ``rclpy.try_shutdown``. The clock thread's loop
+    treats an exception after the context went down as the end, not a fault."""
+    run_node(MockDriverNode, "mock_driver", args)
 
 
 if __name__ == "__main__":

@@ -4,6 +4,7 @@ On SIGINT/SIGTERM rclpy's signal handler wakes the executor and shuts the contex
 thread. A wait set being built, or a message being taken, in that window raises ``RCLError``
 ("context is not valid") or pybind11's ``RuntimeError`` ("Unable to convert call argument") instead
 of ``ExternalShutdownException``; the context may still report ok for a moment after the exception.
+:func:`fivebar_ros.nodes.run.run_node` (every node's ``main``) uses :func:`is_shutdown_race` for that.
 """
 
 from __future__ import annotations

@@ -20,6 +20,16 @@ argues why energy, not peak torque). The search (:func:`plan_case`) is scipy's
 :class:`Evaluation`), so any feasible plan beats any infeasible one and among infeasible ones the
 search follows the violation down. Where nothing feasible is found, the best candidate and its
 margins are the evidence, stored with the region searched.
+
+Multi-step rolling (:func:`plan_sequence`, ``fivebar-plan --steps N``): step 1 is planned from the
+Sec. 4.1 start, step k from the state step k-1's plan delivers, exactly as the multi-step runner
+(:func:`fivebar_ros.sim.multistep.roll`) starts it: every landing of this chain is a ``rest`` impact
+(the motors give no impulsive torque, so link 2 stops and the roll's momentum goes into the shape),
+so step k starts lying on its floor link with the shape moving, and its evaluation
+(:func:`evaluate_step`) runs the rest phase, the roll and the landing impact (whose sticking impulse
+must stay within mu). Stage 1b of the search covers shape mode from the start, which a robot lying in
+case B needs (its COG-mode matrix is above the cond limit there). Each step is stored under
+``sequences`` in the plans file with the start it was made for (:class:`StepStart`).
 """
 
 from __future__ import annotations
@@ -35,13 +45,14 @@ import numpy as np
 import yaml
 
 from fivebar_ros.control.law import PAPER_SHAPE, SHAPE_JOINTS, ControlParams, SwitchingController
-from fivebar_ros.model.dynamics import CaseModel
+from fivebar_ros.model.dynamics import CaseModel, RobotModel
 from fivebar_ros.errors import ConfigError, FivebarError
 from fivebar_ros.control.plans import (  # noqa: F401  (the plan format, re-exported)
     DEFAULT_DURATION, DEFAULT_MU, DEFAULT_RATE_HZ, DEFAULT_TORQUE_LIMIT, LIMIT_RTOL, PLANS_FILE,
-    PLANS_VERSION, Limits, check_limits, default_plans_path, load_plan, params_for,
-    params_from_dict, params_to_dict, read_plans,
+    PLANS_VERSION, SEQUENCES_KEY, START_TOL, Limits, StepPlan, StepStart, check_limits, default_plans_path,
+    load_plan, load_step_plans, params_for, params_from_dict, params_to_dict, read_plans, read_sequences,
 )
+from fivebar_ros.sim.multistep import END_IMPACT_SLIP, LAUNCH_PHI, MultiStepResult, roll
 from fivebar_ros.sim.simulator import PAPER_Q0, PAPER_QD0, RollingSimulator, SimConfig, SimLog
 
 #: N, the smallest normal force at the pivot a plan may have (about 3.6 % of the 55.5 N weight): a
@@ -67,21 +78,33 @@ GOAL_SCALE = math.radians(10.0)
 CREST_RATE_MIN = 0.3
 #: violation of a run that passed 90 deg but did not land within the duration
 NOT_LANDED_VIOLATION = 0.5
+#: deg: a step of a sequence that has a step after it must land with every joint of the post-impact
+#: shape (the next case's labels) within this of the pentagon's. Without it each step's least-energy
+#: plan lands in whatever shape it ends in, and the next start drifts: planned greedily, the starts of
+#: steps 2-4 were 12.5, 34.7 and 46 deg off the pentagon, and from the last (flattened, COG-mode cond
+#: >= 377 for every joint, phi_G 27 deg) no plan was found. ``--landing-shape-tol-deg`` sets it
+LANDING_SHAPE_TOL_DEG = 25.0
+#: a step of a sequence that has a step after it must also land where the next case's COG-mode matrix
+#: (its best COG joint) is below this fraction of the cond limit: otherwise the next step can only run
+#: shape mode from its start (the law latches shape mode) with fixed references, which is how the
+#: search found no plan for step 4 (D) after a landing where every COG joint had cond 205-2400
+LANDING_COND_FRACTION = 0.8
 
 #: the parameter vector: name, lower bound, upper bound, unit (the region searched)
 PARAMETERS: tuple[tuple[str, float, float, str], ...] = (
     ("kappa_0", -1.5, 1.5, "1, kappa at the start's phi_G"),
     ("kappa_1", -1.5, 1.5, "1, kappa halfway to 90 deg"),
     ("kappa_2", -1.5, 1.5, "1, kappa at 90 deg"),
-    ("switch_phi_g_deg", 60.0, 120.0, "deg"),
+    ("switch_phi_g_deg", 30.0, 120.0, "deg, below the start's phi_G: shape mode from the start"),
     ("switch_delay", 0.0, 0.3, "s"),
     ("ref_a_deg", -60.0, 60.0, "deg, shape-mode reference of the first shape joint minus the pentagon's"),
     ("ref_b_deg", -60.0, 60.0, "deg, the same for the second shape joint"),
-    ("shape_kp", 5.0, 200.0, "1/s^2, shape-mode PD stiffness (kd = 2 sqrt(kp): critically damped)"),
+    ("shape_kp", 5.0, 200.0, "1/s^2, shape-mode PD stiffness"),
     ("cog_kp", 0.0, 200.0, "1/s^2, COG-mode joint PD stiffness"),
     ("cog_kd", 0.0, 30.0, "1/s, COG-mode joint PD damping"),
     ("cog_ref_deg", -40.0, 40.0, "deg, COG-mode joint reference minus the pentagon's"),
     ("kappa_ramp", 0.0, 0.2, "s, kappa blended in from 1 over this time after the start"),
+    ("shape_damping", 0.0, 3.0, "1, shape-mode kd / (2 sqrt(kp)): 1 critically damped (older plans lack it: 1)"),
 )
 PARAM_NAMES = tuple(p[0] for p in PARAMETERS)
 #: COG-mode joints tried (theta indices): the paper's theta2 and the other three
@@ -248,12 +271,111 @@ def evaluate(model: CaseModel, params: ControlParams, limits: Limits, strict: bo
     try:
         log = simulate(model, params, limits, strict=strict)
     except (FivebarError, np.linalg.LinAlgError, FloatingPointError) as exc:
-        margins = {"goal": -1.0, "crest_rate": -1.0, "torque": -ABORT_VIOLATION, "normal_force": -ABORT_VIOLATION,
-                   "friction": -ABORT_VIOLATION, "cond": -1.0}
-        return Evaluation(end=f"error: {exc}", t_end=0.0, passed=False, landed=False, max_phi_g=0.0,
-                          peak_torque=math.inf, min_normal=-math.inf, friction_used=math.inf, max_cond=math.inf,
-                          energy=math.inf, saturated_steps=0, singular_steps=0, margins=margins)
+        return _failed(exc)
     return evaluate_log(model, log, limits)
+
+
+def _failed(exc: Exception) -> Evaluation:
+    """The evaluation of a run the numerics could not finish (infeasible, well past every limit)."""
+    margins = {"goal": -1.0, "crest_rate": -1.0, "torque": -ABORT_VIOLATION, "normal_force": -ABORT_VIOLATION,
+               "friction": -ABORT_VIOLATION, "cond": -1.0}
+    return Evaluation(end=f"error: {exc}", t_end=0.0, passed=False, landed=False, max_phi_g=0.0,
+                      peak_torque=math.inf, min_normal=-math.inf, friction_used=math.inf, max_cond=math.inf,
+                      energy=math.inf, saturated_steps=0, singular_steps=0, margins=margins)
+
+
+def _step_config(limits: Limits) -> SimConfig:
+    return SimConfig(rate_hz=limits.rate_hz, physics_dt=min(1e-3, 1.0 / limits.rate_hz), duration=limits.duration,
+                     mu=limits.mu)
+
+
+def simulate_step(robot_model: RobotModel, start: StepStart, params: ControlParams, limits: Limits, *,
+                  strict: bool = True) -> MultiStepResult:
+    """One step of a sequence from ``start`` (its rest phase first if it starts lying), exactly as the
+    multi-step runner (:func:`fivebar_ros.sim.multistep.roll`) runs it, up to and through its landing
+    impact. ``strict``: as ``fivebar-sim --steps`` runs it; otherwise slips and lift-offs of the roll
+    are measured through (the search's variant)."""
+    params = params.with_(torque_limit=(limits.torque_limit, limits.torque_limit), cond_limit=limits.cond_limit)
+    factory = None if strict else (lambda m, c, conf: _PlanningSimulator(m, c, conf, limits))
+    return roll(robot_model, start.case, np.array(start.q, dtype=float), np.array(start.qd, dtype=float), 1,
+                _step_config(limits), start_resting=start.resting, start_released=start.released,
+                params_for_step=lambda *_a: params, simulator=factory)
+
+
+def evaluate_step(robot_model: RobotModel, start: StepStart, params: ControlParams, limits: Limits, *,
+                  strict: bool = False, landing_shape_tol: float | None = None,
+                  landing_cond_limit: float | None = None, landing_energy_min: float | None = None
+                  ) -> tuple[Evaluation, MultiStepResult | None]:
+    """Simulate one step from ``start`` and measure it (rest phase, roll and the landing impact's
+    friction); a run that breaks the numerics scores as an infeasible failure (result None).
+
+    ``landing_shape_tol`` (rad, for a step with a step after it): adds the margin ``landing_shape =
+    (tol - max_i |theta_i+ - pentagon_i|) / tol`` on the post-impact shape (-1 without a landing);
+    ``landing_cond_limit``: adds ``landing_cond = (limit - c) / limit`` with c the smallest COG-mode
+    condition number over the COG joints of the next case at the post-impact state;
+    ``landing_energy_min`` (J): adds ``landing_energy = (KE+ - min) / min``, KE+ the post-impact kinetic
+    energy (what the next step starts with)."""
+    try:
+        res = simulate_step(robot_model, start, params, limits, strict=strict)
+    except (FivebarError, np.linalg.LinAlgError, FloatingPointError, ValueError) as exc:
+        return _failed(exc), None
+    seg, rep = res.segments[0], res.steps[0]
+    end = "landed" if rep.end == END_IMPACT_SLIP else rep.end
+    ratio = rep.impact.impulse_ratio if rep.impact is not None else None
+    ev = evaluate_log(seg.model, seg.log, limits, end=end, impact_ratio=ratio)
+    if landing_shape_tol is not None:
+        ev.margins["landing_shape"] = -1.0
+        if rep.impact is not None:
+            dev = landing_shape_deviation(rep.impact.q)
+            ev.margins["landing_shape"] = max((landing_shape_tol - dev) / landing_shape_tol, -ABORT_VIOLATION)
+    if landing_cond_limit is not None:
+        ev.margins["landing_cond"] = -1.0
+        nxt = next_start(start, res)
+        if nxt is not None:
+            c = next_cog_cond(robot_model, nxt)
+            ev.margins["landing_cond"] = max((landing_cond_limit - c) / landing_cond_limit, -1.0)
+    if landing_energy_min is not None and landing_energy_min > 0:
+        ke = rep.impact.kinetic_after if rep.impact is not None else 0.0
+        ev.margins["landing_energy"] = min((ke - landing_energy_min) / landing_energy_min, 1.0)
+    return ev, res
+
+
+def next_cog_cond(robot_model: RobotModel, start: StepStart) -> float:
+    """The smallest COG-mode condition number over the COG joints (:data:`COG_JOINTS`) of ``start``'s
+    case at ``start``'s state: how well-posed COG mode is where that step begins."""
+    from fivebar_ros.control.law import condition_numbers
+
+    cm = robot_model.case_model(start.case)
+    terms = cm.terms(np.array(start.q, dtype=float), np.array(start.qd, dtype=float))
+    a, b = SHAPE_JOINTS[cm.case.arrangement]
+    return float(min(condition_numbers(terms, cm.torque_columns, j - 1, (a - 1, b - 1))[0] for j in COG_JOINTS))
+
+
+def landing_shape_deviation(q: Sequence[float] | np.ndarray) -> float:
+    """Largest |theta_i - pentagon_i| (rad, wrapped) of a shape (model labels)."""
+    return float(max(abs(math.remainder(float(q[i]) - PAPER_SHAPE[i], 2 * math.pi)) for i in range(4)))
+
+
+def next_start(start: StepStart, result: MultiStepResult) -> StepStart | None:
+    """The start of the step after ``result``'s landing, exactly as the multi-step runner starts it
+    (post-impact state, phi set to 0 after a rest landing, else to the runner's launch angle); None
+    if the step did not land."""
+    rep = result.steps[0]
+    imp = rep.impact
+    if imp is None or rep.end != "landed":
+        return None
+    q, qd = imp.q.copy(), imp.qd.copy()
+    resting = imp.mode == "rest"
+    q[4] = 0.0 if resting else LAUNCH_PHI
+    if resting:
+        qd[4] = 0.0
+    return StepStart(case=imp.case, q=tuple(float(v) for v in q), qd=tuple(float(v) for v in qd),
+                     resting=resting, released=not resting, t=start.t + float(result.segments[0].log.t[-1]))
+
+
+def start_phi_g_of(model: CaseModel, start: StepStart) -> float:
+    """phi_G (rad from the horizontal) of a step's start."""
+    return model.terms(np.array(start.q, dtype=float), np.array(start.qd, dtype=float)).phi_g - model.slope
 
 
 def start_phi_g(model: CaseModel) -> float:
@@ -279,17 +401,25 @@ def params_from_vector(model: CaseModel, x: Sequence[float] | np.ndarray, cog_jo
     return base.with_(strategy="switching", kappa=v["kappa_2"], kappa_phi_g=knots,
                       kappa_values=(v["kappa_0"], v["kappa_1"], v["kappa_2"]),
                       switch_phi_g=math.radians(v["switch_phi_g_deg"]), switch_delay=v["switch_delay"],
-                      theta_ref=tuple(ref), kp=v["shape_kp"], kd=2.0 * math.sqrt(v["shape_kp"]), cog_joint=cog_joint, cog_kp=v["cog_kp"], cog_kd=v["cog_kd"],
+                      theta_ref=tuple(ref), kp=v["shape_kp"],
+                      kd=2.0 * v["shape_damping"] * math.sqrt(v["shape_kp"]), cog_joint=cog_joint, cog_kp=v["cog_kp"], cog_kd=v["cog_kd"],
                       cog_ref=PAPER_SHAPE[cog_joint - 1] + math.radians(v["cog_ref_deg"]),
                       kappa_ramp=v["kappa_ramp"])
 
 
+#: shape mode from the start (the switch angle below any start's phi_G), the pentagon's references
+SHAPE_ONLY_VECTOR = (1.0, 1.0, 1.0, 30.0, 0.0, 0.0, 0.0, 100.0, 0.0, 0.0, 0.0, 0.0, 1.0)
+#: the parameters that matter when shape mode runs from the start (stage 1b searches only these)
+SHAPE_ONLY_PARAMETERS = ("ref_a_deg", "ref_b_deg", "shape_kp", "shape_damping")
+#: the share of the budget for stage 1b (shape mode from the start, :data:`SHAPE_ONLY_PARAMETERS`)
+SHAPE_ONLY_FRACTION = 0.25
 #: the paper's law as a parameter vector (kappa 0.8 everywhere, switch at 90 deg, pentagon references)
-PAPER_VECTOR = (0.8, 0.8, 0.8, 90.0, 0.0, 0.0, 0.0, 100.0, 0.0, 0.0, 0.0, 0.0)
+PAPER_VECTOR = (0.8, 0.8, 0.8, 90.0, 0.0, 0.0, 0.0, 100.0, 0.0, 0.0, 0.0, 0.0, 1.0)
 #: extra starting points of the search: constant kappas that bracket the paper's, and shape mode alone
-SEED_VECTORS = (*((k, k, k, 90.0, 0.0, 0.0, 0.0, 100.0, 0.0, 0.0, 0.0, 0.0) for k in (1.0, 0.6, 0.4, 0.2, 0.0)),
-                # shape mode from the start (every case starts above 60 deg): the pentagon held rigid
-                (1.0, 1.0, 1.0, 60.0, 0.0, 0.0, 0.0, 100.0, 0.0, 0.0, 0.0, 0.0))
+SEED_VECTORS = (*((k, k, k, 90.0, 0.0, 0.0, 0.0, 100.0, 0.0, 0.0, 0.0, 0.0, 1.0) for k in (1.0, 0.6, 0.4, 0.2, 0.0)),
+                # shape mode from the start (every Sec. 4.1 start is above 70 deg, a robot lying on a
+                # link after a rest landing above 50 deg): the pentagon held rigid
+                SHAPE_ONLY_VECTOR)
 
 
 @dataclass
@@ -308,6 +438,8 @@ class PlanResult:
     seconds: float
     history: list[float] = field(default_factory=list)
     warm_started: bool = False
+    start: StepStart | None = None
+    step: int | None = None
 
     def entry(self) -> dict[str, Any]:
         """The plans.yaml entry."""
@@ -327,6 +459,8 @@ class PlanResult:
                        "cog_joints": list(COG_JOINTS),
                        "region": {n: [lo, hi] for n, lo, hi, _ in PARAMETERS}},
         }
+        if self.start is not None:
+            out = {"step": self.step, "case": self.case, "start": self.start.as_dict(), **out}
         if not self.feasible:
             ev = self.evaluation
             out["evidence"] = {"goal_reached": bool(ev.passed and ev.landed),
@@ -341,9 +475,63 @@ class _Budget(Exception):
     """Raised inside the objective once the simulation budget is spent (ends the search)."""
 
 
+def _shape_only_stage(score: Callable[[np.ndarray, int], float], joint: int, lower: np.ndarray, upper: np.ndarray,
+                      budget: int, count: int, label: str, say: Callable[[str], None],
+                      seeds: Sequence[np.ndarray] = ()) -> np.ndarray | None:
+    """Stage 1b: differential evolution over :data:`SHAPE_ONLY_PARAMETERS` alone, shape mode from the
+    start (the rest of the vector :data:`SHAPE_ONLY_VECTOR`'s). A robot lying on its floor link after a
+    ``rest`` landing may have no well-conditioned COG mode there (case B: cond >= 217 for every COG
+    joint at the lying pentagon), so its plan must start, and stay, in shape mode: four parameters,
+    which the 13-dimensional search of stage 2 finds only by chance. Runs for
+    :data:`SHAPE_ONLY_FRACTION` of ``budget``; ``seeds`` (full vectors, e.g. warm starts in shape mode
+    from the start) join the initial population. Returns the best full vector it scored (None if none)."""
+    from scipy.optimize import differential_evolution
+
+    n = int(SHAPE_ONLY_FRACTION * budget)
+    if n < 8:
+        return None
+    idx = [PARAM_NAMES.index(name) for name in SHAPE_ONLY_PARAMETERS]
+    base = np.array(SHAPE_ONLY_VECTOR, dtype=float)
+    found: dict[str, Any] = {"f": math.inf, "x": None}
+
+    def full(y: np.ndarray) -> np.ndarray:
+        x = base.copy()
+        x[idx] = y
+        return x
+
+    def sub_score(y: np.ndarray) -> float:
+        if sub_count["n"] >= n:
+            raise _Budget
+        sub_count["n"] += 1
+        x = full(y)
+        f = score(x, joint)
+        if f < found["f"]:
+            found.update(f=f, x=x)
+        return f
+
+    sub_count = {"n": 0}
+    say(f"{label}: stage 1b, shape mode from the start: differential evolution over {SHAPE_ONLY_PARAMETERS}, "
+        f"{n} simulations")
+    bounds = [(float(lower[i]), float(upper[i])) for i in idx]
+    rng = np.random.default_rng(SEED + 1)
+    pop = 16
+    init = np.column_stack([lo + rng.random(pop) * (hi - lo) for lo, hi in bounds])
+    for i, vec in enumerate([base, *seeds][:pop]):
+        init[i] = np.clip(np.asarray(vec)[idx], [b[0] for b in bounds], [b[1] for b in bounds])
+    try:
+        differential_evolution(sub_score, bounds, init=init, maxiter=1000, seed=SEED + 1, tol=0.0, polish=False,
+                               updating="immediate", mutation=(0.5, 1.0), recombination=0.7)
+    except _Budget:
+        pass
+    return None if found["x"] is None else np.asarray(found["x"])
+
+
 def plan_case(model: CaseModel, limits: Limits, *, budget: int = DEFAULT_BUDGET, maxiter: int = DEFAULT_MAXITER,
               progress: Callable[[str], None] | None = None,
-              warm: tuple[Sequence[float], int] | None = None) -> PlanResult:
+              warm: tuple[Sequence[float], int] | Sequence[tuple[Sequence[float], int]] | None = None,
+              start: StepStart | None = None, robot_model: RobotModel | None = None,
+              step: int | None = None, landing_shape_tol: float | None = None,
+              landing_cond_limit: float | None = None, landing_energy_min: float | None = None) -> PlanResult:
     """Search the parameters of :data:`PARAMETERS` (and the COG joint) for the case of ``model``.
 
     Stage 1 scores the paper's law, a few constant kappas and shape mode alone for every COG joint
@@ -351,10 +539,37 @@ def plan_case(model: CaseModel, limits: Limits, *, budget: int = DEFAULT_BUDGET,
     runs differential evolution (seed :data:`SEED`) from a population that contains the stage-1
     vectors, until ``maxiter`` generations or ``1 - POLISH_FRACTION`` of ``budget`` simulations in
     all. Stage 3 polishes the best with Nelder-Mead for the rest of the budget.
+
+    ``start`` (with ``robot_model``): plan step ``step`` of a sequence from that state instead of the
+    Sec. 4.1 start (:func:`evaluate_step`: its rest phase, its roll and its landing impact; the kappa
+    schedule's first knot at the start's phi_G); ``landing_shape_tol`` (rad): the post-impact shape
+    constraint of a step with a step after it (:func:`evaluate_step`). ``warm``: one (vector, COG
+    joint) or a list of them.
     """
     from scipy.optimize import differential_evolution, minimize
 
     limits = limits.validate()
+    if start is not None and robot_model is None:
+        raise ConfigError("plan_case(start=...) needs the robot_model to roll the step")
+    if start is not None and start.case != model.case.name:
+        raise ConfigError(f"plan_case: start.case={start.case!r} is not the model's case {model.case.name!r}")
+    phi0 = None if start is None else start_phi_g_of(model, start)
+    label = model.case.name if step is None else f"step {step} ({model.case.name})"
+
+    def judge(params: ControlParams, strict: bool) -> Evaluation:
+        if start is None:
+            return evaluate(model, params, limits, strict=strict)
+        assert robot_model is not None
+        return evaluate_step(robot_model, start, params, limits, strict=strict,
+                             landing_shape_tol=landing_shape_tol, landing_cond_limit=landing_cond_limit,
+                             landing_energy_min=landing_energy_min)[0]
+
+    warms: list[tuple[Sequence[float], int]] = []
+    if warm is not None:
+        if len(warm) == 2 and isinstance(warm[1], (int, np.integer)):
+            warms = [warm]  # type: ignore[list-item]
+        else:
+            warms = list(warm)  # type: ignore[arg-type]
     say = progress or (lambda _msg: None)
     t0 = time.monotonic()
     count = 0
@@ -367,7 +582,7 @@ def plan_case(model: CaseModel, limits: Limits, *, budget: int = DEFAULT_BUDGET,
         if count >= stop["at"]:
             raise _Budget
         count += 1
-        ev = evaluate(model, params_from_vector(model, x, joint), limits)
+        ev = judge(params_from_vector(model, x, joint, phi_g0=phi0), False)
         f = ev.objective()
         if f < best["f"]:
             best.update(f=f, x=np.array(x, dtype=float), joint=joint, ev=ev)
@@ -376,24 +591,33 @@ def plan_case(model: CaseModel, limits: Limits, *, budget: int = DEFAULT_BUDGET,
                 f" (cog joint theta{joint}, {ev.end} at {ev.t_end:.3f} s, binding {ev.binding})")
         return f
 
-    say(f"case {model.case.name}: stage 1, the paper's law and constant kappas for COG joints {COG_JOINTS}")
+    say(f"{label}: stage 1, the paper's law and constant kappas for COG joints {COG_JOINTS}"
+        + (f", from t {start.t:.3f} s, phi_G {math.degrees(phi0 or 0.0):.2f} deg"
+           f"{' lying on the floor link' if start.resting else ' after a release landing' if start.released else ''}"
+           if start is not None else ""))
     bounds = [(lo, hi) for _, lo, hi, _ in PARAMETERS]
     lower, upper = np.array([b[0] for b in bounds]), np.array([b[1] for b in bounds])
     try:
-        if warm is not None:
-            score(np.clip(np.asarray(warm[0], dtype=float), lower, upper), int(warm[1]))
+        for vec, jnt in warms:
+            score(np.clip(np.asarray(vec, dtype=float), lower, upper), int(jnt))
         for joint in COG_JOINTS:
             for vec in (PAPER_VECTOR, *SEED_VECTORS):
                 score(np.array(vec), joint)
         joint = int(best["joint"])
-        say(f"case {model.case.name}: stage 2, differential evolution over {len(PARAMETERS)} parameters, "
+        start_deg = math.degrees(phi0 if phi0 is not None else start_phi_g(model))
+        shape_seeds = [np.asarray(v, dtype=float) for v, _j in warms
+                       if float(v[PARAM_NAMES.index("switch_phi_g_deg")]) < start_deg]
+        shape_best = _shape_only_stage(score, joint, lower, upper, budget, count, label, say, shape_seeds)
+        joint = int(best["joint"])
+        say(f"{label}: stage 2, differential evolution over {len(PARAMETERS)} parameters, "
             f"COG joint theta{joint}, up to {maxiter} generations / {budget} simulations in all")
         dim = len(bounds)
         rng = np.random.default_rng(SEED)
         popsize = max(2 * dim, 10)
         init = np.column_stack([lo + rng.random(popsize) * (hi - lo) for lo, hi in bounds])
         # the population starts from every stage-1 vector (the best joint's) plus random members
-        seeds = [best["x"], *(np.array(v) for v in (PAPER_VECTOR, *SEED_VECTORS))]
+        seeds = [best["x"], *([shape_best] if shape_best is not None else []),
+                 *(np.array(v) for v in (PAPER_VECTOR, *SEED_VECTORS))]
         for i, vec in enumerate(seeds[:popsize]):
             init[i] = np.clip(vec, lower, upper)
 
@@ -410,23 +634,36 @@ def plan_case(model: CaseModel, limits: Limits, *, budget: int = DEFAULT_BUDGET,
         except _Budget:
             pass
         stop["at"] = budget
-        say(f"case {model.case.name}: stage 3, Nelder-Mead from the best, up to {budget - count} simulations")
+        x0 = np.array(best["x"])
+        # a best plan in shape mode from the start depends on the shape parameters alone: polish those
+        # (in all 13 the simplex would spend its moves on parameters that change nothing)
+        start_deg = math.degrees(phi0 if phi0 is not None else start_phi_g(model))
+        sub = ([PARAM_NAMES.index(n) for n in SHAPE_ONLY_PARAMETERS]
+               if x0[PARAM_NAMES.index("switch_phi_g_deg")] < start_deg else list(range(len(x0))))
+        say(f"{label}: stage 3, Nelder-Mead from the best over {len(sub)} parameters, up to {budget - count} "
+            "simulations")
+        lo_s, hi_s, y0 = lower[sub], upper[sub], x0[sub]
         # the simplex spans a tenth of each range around the best point
-        start = np.array(best["x"])
-        simplex = np.vstack([start, start + np.diag(0.1 * (upper - lower) * np.where(start > 0.5 * (lower + upper),
-                                                                                       -1.0, 1.0))])
-        minimize(score, start, args=(int(best["joint"]),), method="Nelder-Mead", bounds=bounds,
-                 options={"initial_simplex": np.clip(simplex, lower, upper), "maxfev": budget, "xatol": 1e-4,
+        simplex = np.vstack([y0, y0 + np.diag(0.1 * (hi_s - lo_s) * np.where(y0 > 0.5 * (lo_s + hi_s), -1.0, 1.0))])
+
+        def polish(y: np.ndarray, joint: int) -> float:
+            x = x0.copy()
+            x[sub] = y
+            return score(x, joint)
+
+        minimize(polish, y0, args=(int(best["joint"]),), method="Nelder-Mead",
+                 bounds=[bounds[i] for i in sub],
+                 options={"initial_simplex": np.clip(simplex, lo_s, hi_s), "maxfev": budget, "xatol": 1e-4,
                           "fatol": 1e-6})
     except _Budget:
         pass
-    say(f"case {model.case.name}: {count} of {budget} simulations used")
+    say(f"{label}: {count} of {budget} simulations used")
     ev: Evaluation = best["ev"]
-    params = params_from_vector(model, best["x"], int(best["joint"]))
-    strict = evaluate(model, params, limits, strict=True)
+    params = params_from_vector(model, best["x"], int(best["joint"]), phi_g0=phi0)
+    strict = judge(params, True)
     feasible = ev.feasible and strict.feasible
     seconds = time.monotonic() - t0
-    say(f"case {model.case.name}: {'FEASIBLE' if feasible else 'NO PLAN FOUND'} after {count} simulations, "
+    say(f"{label}: {'FEASIBLE' if feasible else 'NO PLAN FOUND'} after {count} simulations, "
         f"{seconds:.0f} s: {strict.end} at {strict.t_end:.3f} s, max phi_G {math.degrees(strict.max_phi_g):.2f} deg, "
         f"peak |tau_cmd| {strict.peak_torque:.2f} N m, min N {strict.min_normal:.2f} N, "
         f"friction used {strict.friction_used:.3f}, max cond {strict.max_cond:.1f}, energy {strict.energy:.3f} J"
@@ -435,20 +672,19 @@ def plan_case(model: CaseModel, limits: Limits, *, budget: int = DEFAULT_BUDGET,
     return PlanResult(case=model.case.name, limits=limits, feasible=feasible, params=params,
                       vector=tuple(float(v) for v in best["x"]), cog_joint=int(best["joint"]), evaluation=ev,
                       strict_evaluation=strict, evaluations=count, seconds=seconds, history=history,
-                      warm_started=warm is not None)
+                      warm_started=bool(warms), start=start, step=step)
 
 
 # -- the plans file --------------------------------------------------------------------------------
 def write_plan(path: str | Path, result: PlanResult) -> None:
-    """Put ``result``'s entry into the plans file (other cases' entries are kept)."""
+    """Put ``result``'s entry into the plans file (other cases' entries and the sequences are kept)."""
     path = Path(path)
     plans = read_plans(path) if path.is_file() else {}
+    seqs = read_sequences(path) if path.is_file() else {}
     plans[result.case] = result.entry()
-    doc = {"version": PLANS_VERSION,
-           "about": "fivebar-plan output (issue 12): per contact case, the controller settings (SI, rad) "
-                    "for one roll-over from the Sec. 4.1 start, the limits they were made for, the result "
-                    "of re-simulating them, and where infeasible the evidence. See docs/planner.md.",
-           "plans": {k: plans[k] for k in sorted(plans)}}
+    doc: dict[str, Any] = {"version": PLANS_VERSION, "about": _ABOUT, "plans": {k: plans[k] for k in sorted(plans)}}
+    if seqs:
+        doc[SEQUENCES_KEY] = seqs
     path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(yaml.safe_dump(doc, sort_keys=False, width=110), encoding="utf-8")
 
@@ -495,3 +731,264 @@ def warm_start(path: str | Path, case: str, limits: Limits) -> tuple[tuple[float
     except (TypeError, ValueError):
         return None
     return vec, int(joint)
+
+
+# -- multi-step: a sequence of per-step plans -------------------------------------------------------
+def sec41_start(case: str) -> StepStart:
+    """The Sec. 4.1 start (pentagon, phi 20 deg, phi_dot 68 deg/s) in ``case``: step 1 of a sequence."""
+    return StepStart(case=case, q=tuple(float(v) for v in PAPER_Q0), qd=tuple(float(v) for v in PAPER_QD0))
+
+
+def landing_summary(result: MultiStepResult) -> dict[str, Any]:
+    """The landing of a step's strict run, for the plans file: impact mode, kinetic energy before and
+    after (J), the sticking impulse's friction ratio, the phi rate after (rad/s)."""
+    rep = result.steps[0]
+    imp = rep.impact
+    if imp is None:
+        return {"end": rep.end}
+    return {"end": rep.end, "impact_mode": imp.mode, "kinetic_before": round(imp.kinetic_before, 5),
+            "kinetic_after": round(imp.kinetic_after, 5), "impulse_ratio": round(imp.impulse_ratio, 5),
+            "phi_dot_after": round(float(imp.qd[4]), 5), "distance": round(rep.distance, 6),
+            "next_case": imp.case}
+
+
+def write_sequence_step(path: str | Path, first_case: str, limits: Limits, result: PlanResult,
+                        landing: dict[str, Any] | None = None, evidence: dict[str, Any] | None = None) -> None:
+    """Put step ``result.step`` of the sequence starting in ``first_case`` into the plans file; steps after
+    it are dropped (they were made from the old step's landing), the per-case plans are kept. A stored
+    sequence made for other limits is replaced."""
+    if result.start is None or result.step is None:
+        raise ConfigError("write_sequence_step: the result is not a step of a sequence (no start/step)")
+    path = Path(path)
+    raw: dict[str, Any] = {}
+    if path.is_file():
+        read_plans(path)  # version and format checked
+        raw = yaml.safe_load(path.read_text(encoding="utf-8"))
+    plans = raw.get("plans", {}) if raw else {}
+    seqs = dict(raw.get(SEQUENCES_KEY) or {}) if raw else {}
+    seq = seqs.get(first_case)
+    steps: list[Any] = []
+    if isinstance(seq, dict):
+        try:
+            check_limits(seq.get("limits"), limits, f"{path}: sequence {first_case}")
+            steps = list(seq.get("steps") or [])
+        except ConfigError:
+            steps = []
+    entry = result.entry()
+    if landing is not None:
+        entry["landing"] = landing
+    if evidence and "evidence" in entry:
+        entry["evidence"].update(evidence)
+    steps = steps[:result.step - 1]
+    if len(steps) != result.step - 1:
+        raise ConfigError(f"write_sequence_step: step {result.step} needs steps 1..{result.step - 1} stored in "
+                          f"{path} (it has {len(steps)})")
+    steps.append(entry)
+    seqs[first_case] = {
+        "about": f"per-step plans of multi-step rolling from the Sec. 4.1 start in case {first_case}: step k is "
+                 "planned from the state step k-1's plan delivers (post-impact, rest phase included)",
+        "limits": limits.as_dict(), "normal_force_margin": NORMAL_FORCE_MARGIN, "crest_rate_min": CREST_RATE_MIN,
+        "steps": steps}
+    doc = {"version": PLANS_VERSION, "about": _ABOUT, "plans": plans, SEQUENCES_KEY: {k: seqs[k] for k in sorted(seqs)}}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(yaml.safe_dump(doc, sort_keys=False, width=110), encoding="utf-8")
+
+
+_ABOUT = ("fivebar-plan output (issue 12): per contact case, the controller settings (SI, rad) for one roll-over "
+          "from the Sec. 4.1 start, the limits they were made for, the result of re-simulating them, and where "
+          "infeasible the evidence; under sequences, per-step plans of multi-step rolling. See docs/planner.md.")
+
+
+def stored_vector(entry: Any) -> tuple[tuple[float, ...], int] | None:
+    """(vector, COG joint) of a stored plan or step entry, or None (parameters it lacks: the paper's)."""
+    if not isinstance(entry, dict):
+        return None
+    stored = entry.get("vector")
+    joint = entry.get("params", {}).get("cog_joint") if isinstance(entry.get("params"), dict) else None
+    if not isinstance(stored, dict) or joint not in COG_JOINTS:
+        return None
+    try:
+        return tuple(float(stored.get(n, d)) for n, d in zip(PARAM_NAMES, PAPER_VECTOR, strict=True)), int(joint)
+    except (TypeError, ValueError):
+        return None
+
+
+def plan_sequence(robot_model: RobotModel, first_case: str, steps: int, limits: Limits, path: str | Path, *,
+                  from_step: int = 1, budget: int = DEFAULT_BUDGET, maxiter: int = DEFAULT_MAXITER,
+                  warm: bool = False, progress: Callable[[str], None] | None = None,
+                  landing_shape_tol_deg: float | None = LANDING_SHAPE_TOL_DEG,
+                  landing_cond_fraction: float | None = LANDING_COND_FRACTION,
+                  landing_energy_min: float | None = None) -> list[dict[str, Any]]:
+    """Plan steps ``from_step..steps`` of multi-step rolling from the Sec. 4.1 start in ``first_case``,
+    each from the state the step before delivers, and store each in ``path`` as it is made.
+
+    Steps before ``from_step`` are the stored sequence's (step 1 without a stored sequence: the
+    per-case plan of ``first_case``), re-simulated to find the start of ``from_step``. Each step is
+    searched by :func:`plan_case` from its start (warm-started from the per-case plan of its case,
+    and with ``warm`` from the step stored before). Every step but the last must land within
+    ``landing_shape_tol_deg`` of the pentagon, and where the next case's COG mode has a joint with cond
+    below ``landing_cond_fraction`` of the cond limit, with at least ``landing_energy_min`` J of kinetic
+    energy after the impact (None: no such constraint). Stops at the first step
+    without a feasible plan (stored with its evidence). Returns one summary per step handled (step,
+    case, feasible, result).
+    """
+    limits = limits.validate()
+    if not isinstance(steps, int) or steps < 1 or not isinstance(from_step, int) or not 1 <= from_step <= steps:
+        raise ConfigError(f"steps={steps!r}, from_step={from_step!r}: need 1 <= from_step <= steps")
+    say = progress or (lambda _msg: None)
+    path = Path(path)
+    plans = read_plans(path) if path.is_file() else {}
+    seq = read_sequences(path).get(first_case) if path.is_file() else None
+    stored_steps: list[Any] = []
+    if isinstance(seq, dict):
+        try:
+            check_limits(seq.get("limits"), limits, f"{path}: sequence {first_case}")
+            stored_steps = list(seq.get("steps") or [])
+        except ConfigError:
+            stored_steps = []
+    start: StepStart | None = sec41_start(first_case)
+    out: list[dict[str, Any]] = []
+    for k in range(1, steps + 1):
+        assert start is not None
+        model = robot_model.case_model(start.case)
+        if k < from_step:
+            if k <= len(stored_steps):
+                entry = stored_steps[k - 1]
+                where = f"{path}: sequence {first_case} step {k}"
+            elif k == 1 and start.case in plans:
+                entry = plans[start.case]
+                where = f"{path}: case {start.case}"
+            else:
+                raise ConfigError(f"{path}: no stored step {k} of sequence {first_case} to start step {from_step} from")
+            if not isinstance(entry, dict) or not entry.get("feasible"):
+                raise ConfigError(f"{where}: not a feasible plan; plan from step {k}")
+            params = params_from_dict(entry.get("params"), where)
+            ev, res = evaluate_step(robot_model, start, params, limits, strict=True)
+            say(f"step {k} ({start.case}): stored plan: {ev.end} at {ev.t_end:.3f} s, feasible {ev.feasible}")
+            if res is None or not ev.feasible:
+                raise ConfigError(f"{where}: re-simulated from its start it is not feasible ({ev.end}, binding "
+                                  f"{ev.binding}); plan from step {k}")
+            if k == 1 and k > len(stored_steps):  # the per-case plan becomes step 1 of the sequence
+                vec = stored_vector(entry)
+                r1 = PlanResult(case=start.case, limits=limits, feasible=True, params=params,
+                                vector=vec[0] if vec else tuple(PAPER_VECTOR), cog_joint=params.cog_joint,
+                                evaluation=ev, strict_evaluation=ev, evaluations=0, seconds=0.0, start=start, step=1)
+                write_sequence_step(path, first_case, limits, r1, landing_summary(res))
+                stored_steps = list(read_sequences(path)[first_case]["steps"])
+            start = next_start(start, res)
+            if start is None:
+                raise ConfigError(f"{where}: the stored step does not land")
+            continue
+        warms: list[tuple[Sequence[float], int]] = []
+        own = stored_vector(plans.get(start.case))
+        if own is not None:
+            warms.append(own)
+        if warm and k <= len(stored_steps):
+            prev = stored_vector(stored_steps[k - 1])
+            if prev is not None:
+                warms.append(prev)
+        tol = math.radians(landing_shape_tol_deg) if landing_shape_tol_deg is not None and k < steps else None
+        cond = (landing_cond_fraction * limits.cond_limit if landing_cond_fraction is not None and k < steps
+                else None)
+        energy = landing_energy_min if k < steps else None
+        result = plan_case(model, limits, budget=budget, maxiter=maxiter, progress=progress, warm=warms or None,
+                           start=start, robot_model=robot_model, step=k, landing_shape_tol=tol,
+                           landing_cond_limit=cond, landing_energy_min=energy)
+        ev, res = evaluate_step(robot_model, start, result.params, limits, strict=True, landing_shape_tol=tol,
+                                landing_cond_limit=cond, landing_energy_min=energy)
+        landing = landing_summary(res) if res is not None else {"end": ev.end}
+        extra = None
+        if not result.feasible:  # is a slow lift from lying possible at all within the torque limit?
+            lift = static_lift(robot_model, start.case, limits.torque_limit)
+            say(f"step {k} ({start.case}): statically, lying on its floor link, the COG gets to phi_G "
+                f"{lift.max_phi_g_deg:.1f} deg within {limits.torque_limit:g} N m; over the pivot takes "
+                f"{lift.torque_to_tip:.2f} N m")
+            extra = {"static_lift": lift.as_dict()}
+        write_sequence_step(path, first_case, limits, result, landing, extra)
+        stored_steps = list(read_sequences(path)[first_case]["steps"])
+        out.append({"step": k, "case": start.case, "feasible": result.feasible, "result": ev.as_dict(),
+                    "landing": landing})
+        if not result.feasible or res is None:
+            say(f"step {k} ({start.case}): no feasible plan; the sequence stops here")
+            break
+        start = next_start(start, res)
+        if start is None:
+            break
+    return out
+
+
+# -- evidence: can the robot lying on a link put its COG over the pivot at all, statically? ---------------
+@dataclass(frozen=True)
+class StaticLift:
+    """Statically, lying on the case's floor link (phi 0): over the shapes of a grid of the two shape
+    joints (each within ``span_deg`` of the pentagon, the loop closed, no other vertex within 5 mm of
+    the floor), the highest COG angle phi_G (deg) whose holding torques are within the torque limit,
+    and the smallest holding torque (N m, largest of the two actuators) of a shape with phi_G >= 90
+    deg (the COG over the pivot: the robot tips over of itself); inf if none in the grid."""
+
+    case: str
+    torque_limit: float
+    max_phi_g_deg: float
+    torque_to_tip: float
+    shapes: int
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain YAML types."""
+        return {"case": self.case, "torque_limit": self.torque_limit, "max_phi_g_deg": round(self.max_phi_g_deg, 2),
+                "torque_to_tip": round(self.torque_to_tip, 3), "shapes": self.shapes}
+
+
+def static_lift(robot_model: RobotModel, case: str, torque_limit: float, *, span_deg: float = 120.0,
+                n: int = 121) -> StaticLift:
+    """:class:`StaticLift` of ``case``: a bound on what a slow (quasi-static) lift from lying can do.
+
+    The holding torques solve the static equilibrium lying on the floor link, ``G(q) = Z tau + Psi^T f
+    + e_phi lambda`` (gravity, the two actuators, the loop's internal force, the floor's moment on
+    phi); a shape with phi_G >= 90 deg has lambda <= 0, i.e. it lifts. A plan needs kinetic energy
+    (a dynamic lift) where no such shape is within the torque limit.
+    """
+    from fivebar_ros.model import kinematics as kin
+    from scipy.optimize import fsolve
+
+    cm = robot_model.case_model(case)
+    a, b = (j - 1 for j in SHAPE_JOINTS[cm.case.arrangement])
+    free = [i for i in range(4) if i not in (a, b)]
+    best_phi, best_tip, shapes = -math.inf, math.inf, 0
+    for da in np.linspace(-span_deg, span_deg, n):
+        for db in np.linspace(-span_deg, span_deg, n):
+            th = np.array(PAPER_SHAPE, dtype=float)
+            th[a] += math.radians(da)
+            th[b] += math.radians(db)
+
+            def residual(x: np.ndarray, th: np.ndarray = th) -> np.ndarray:
+                t = th.copy()
+                t[free] = x
+                return kin.closure_residual(t, cm.lengths)
+
+            x, _info, ier, _msg = fsolve(residual, th[free], full_output=True)
+            t = th.copy()
+            t[free] = x
+            if ier != 1 or float(np.hypot(*kin.closure_residual(t, cm.lengths))) > 1e-9:
+                continue
+            q = np.array([*t, 0.0])
+            if np.any(cm.vertices(q)[1:4, 1] <= 0.005):
+                continue
+            _m, gravity = cm.mass_and_bias(q, np.zeros(5))
+            A = np.zeros((5, 5))
+            A[:, :2] = cm.torque_columns
+            A[:, 2:4] = kin.psi(t, cm.lengths).T
+            A[4, 4] = 1.0
+            try:
+                tau = np.linalg.solve(A, gravity)[:2]
+            except np.linalg.LinAlgError:
+                continue
+            shapes += 1
+            com = cm.com(q)
+            phi_g = math.degrees(math.atan2(float(com[1]), float(com[0])))
+            peak = float(np.max(np.abs(tau)))
+            if peak <= torque_limit:
+                best_phi = max(best_phi, phi_g)
+            if phi_g >= 90.0:
+                best_tip = min(best_tip, peak)
+    return StaticLift(case=case, torque_limit=float(torque_limit), max_phi_g_deg=best_phi, torque_to_tip=best_tip,
+                      shapes=shapes)

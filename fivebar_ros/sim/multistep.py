@@ -10,7 +10,11 @@ starts there at that time. After a ``rest`` impact (both ends of link 2 stop) th
 new floor link with both contacts on the floor; the rolling model (one pivot) cannot hold that state,
 so the step starts with a **rest phase** (phi held at 0 by the floor, the controller running, the
 plant's lift test of :class:`fivebar_ros.sim.plant.RollingPlant`: it rolls on once the phi acceleration
-with phi free turns positive; still lying after :data:`REST_TIMEOUT` it is ``fell_back``). The run ends at the first other terminal event (``fell_back``,
+with phi free turns positive; still lying after :data:`REST_TIMEOUT` it is ``fell_back``). After a
+``release`` impact (the old pivot lifts off) the step starts rolling; if the old pivot comes back down
+before the roll gets going (a **hop**: the first fall-back of a step that started from a release
+landing, before any rest phase), the floor takes it plastically (phi_dot to 0 by the mass-weighted
+projection of the rest phase) and the step goes on lying on its floor link, in the same law. The run ends at the first other terminal event (``fell_back``,
 ``lift_off``, ``slip``), a landing on another vertex (no next case models it), a sticking impact
 that would need more friction than ``mu``, ``steps`` landings, or the duration.
 
@@ -416,15 +420,17 @@ class StepLaw(SwitchingController):
 
 def roll(robot_model: RobotModel, case: str, q0: np.ndarray, qd0: np.ndarray, steps: int,
          config: SimConfig | None = None, params_for: Callable[[str], ControlParams] | None = None,
-         slope: float = 0.0, *, start_resting: bool = False, params_for_step: StepLawFactory | None = None,
-         simulator: SimulatorFactory | None = None) -> MultiStepResult:
+         slope: float = 0.0, *, start_resting: bool = False, start_released: bool = False,
+         params_for_step: StepLawFactory | None = None, simulator: SimulatorFactory | None = None) -> MultiStepResult:
     """Roll up to ``steps`` steps from (q0, qd0) in ``case`` (model coordinates, rad, rad/s).
 
     ``config.duration`` is the whole run's (s); ``params_for(case_name)`` gives each step's law
     (default: ``ControlParams()`` for every case); ``params_for_step`` (if given, instead) gives it per
     step from the state the step starts in (stored per-step plans). ``start_resting``: the first
     step starts lying on its floor link (the post-impact state of a ``rest`` landing: it begins with
-    the rest phase). ``simulator`` builds each step's simulator (default :class:`RollingSimulator`).
+    the rest phase); ``start_released``: it starts from the post-impact state of a ``release`` landing
+    (it may hop, see the module docstring). ``simulator`` builds each step's simulator (default
+    :class:`RollingSimulator`).
     ``config.stop_on_event`` must be True.
     """
     if not isinstance(steps, int) or steps < 1:
@@ -441,6 +447,9 @@ def roll(robot_model: RobotModel, case: str, q0: np.ndarray, qd0: np.ndarray, st
     q, qd = np.array(q0, dtype=float), np.array(qd0, dtype=float)
     t0, origin = 0.0, 0.0
     resting = bool(start_resting)  # the first step starts rolling unless the caller says it lies
+    released = bool(start_released)  # ... or that it starts from a release landing (it may hop)
+    if resting and released:
+        raise ConfigError("start_resting and start_released: a landing is either a rest or a release")
     if resting:
         q[4], qd[4] = 0.0, 0.0
     for k in range(1, steps + 1):
@@ -451,25 +460,37 @@ def roll(robot_model: RobotModel, case: str, q0: np.ndarray, qd0: np.ndarray, st
         model = robot_model.case_model(case, slope)
         law = params_for_step(k, case, q, qd, resting) if params_for_step is not None else params_for(case)
         controller = StepLaw(model, law)
-        sim = make_sim(model, controller, replace(config, duration=remaining))
         impact: ImpactResult | None = None
-        rest_log: SimLog | None = None
-        if resting:
-            rest_log, rest_end, t_lift, q, qd = rest_phase(sim, controller, q, qd, t0, config.duration)
-            if rest_end != "lifted":
-                log, end = rest_log, rest_end
-                if end == "landed":
-                    end = END_LANDED_OTHER
-            else:
+        parts: list[SimLog] = []
+        lying, t_phase, hopped = resting, t0, False
+        while True:  # the step's phases: lying (rest phase), rolling; a hop after a release goes back to lying
+            controller.time_offset = t_phase - t0  # one law clock from the step's start
+            sim = make_sim(model, controller, replace(config, duration=max(config.duration - t_phase, period)))
+            if lying:
+                rest_log, rest_end, t_lift, q, qd = rest_phase(sim, controller, q, qd, t_phase, config.duration)
+                parts.append(rest_log)
+                if rest_end != "lifted":
+                    end = END_LANDED_OTHER if rest_end == "landed" else rest_end
+                    break
                 q[4], qd[4] = LAUNCH_PHI, 0.0
-                controller.time_offset = t_lift - t0
-                remaining = config.duration - t_lift
-                sim = make_sim(model, controller, replace(config, duration=max(remaining, period)))
-        if rest_log is None or rest_end == "lifted":
-            t_roll = t_lift if rest_log is not None else t0
+                t_phase = t_lift
+                controller.time_offset = t_phase - t0
+                sim = make_sim(model, controller, replace(config, duration=max(config.duration - t_phase, period)))
             log = sim.run(q, qd)
             ends = [e for e in log.event if e in TERMINAL_EVENTS]
             end = ends[0] if ends else END_DURATION
+            if end == "fell_back" and released and not lying and not hopped and len(log.t) >= 2:
+                # a hop: after a release landing the old pivot came back down before the roll got going.
+                # The floor takes it plastically (the rest phase's projection) and the step goes on
+                # lying on its floor link, in the same law, from the fell-back state at that time
+                hopped, lying = True, True
+                q, qd = log.q[-1].copy(), log.qd[-1].copy()
+                t_next = t_phase + log.t[-1]
+                log = _slice_log(log, len(log.t) - 1)
+                _shift_time(log, t_phase)
+                parts.append(log)
+                t_phase = t_next
+                continue
             if end == "landed":
                 if model.vertices(log.q[-1])[LANDING_VERTEX, 1] > 0.0:
                     end = END_LANDED_OTHER
@@ -483,9 +504,12 @@ def roll(robot_model: RobotModel, case: str, q0: np.ndarray, qd0: np.ndarray, st
                     else:
                         qc, qdc = log.q[-1], log.qd[-1]
                     impact = impact_map(robot_model, case, qc, qdc, slope)
-            _shift_time(log, t_roll)
-            if rest_log is not None:
-                log = _concat(rest_log, log)
+            _shift_time(log, t_phase)
+            parts.append(log)
+            break
+        log = parts[0]
+        for part in parts[1:]:
+            log = _concat(log, part)
         if impact is not None and impact.impulse_ratio > config.mu:
             end = END_IMPACT_SLIP
         report = step_report(k, case, model, log, end, config.mu, actuated_idx, impact)
@@ -500,6 +524,7 @@ def roll(robot_model: RobotModel, case: str, q0: np.ndarray, qd0: np.ndarray, st
         case = impact.case
         q, qd = impact.q.copy(), impact.qd.copy()
         resting = impact.mode == "rest"
+        released = not resting
         q[4] = 0.0 if resting else LAUNCH_PHI
     return result
 

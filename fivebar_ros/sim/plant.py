@@ -21,18 +21,21 @@ physical names, front view). Contacts:
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
+from functools import lru_cache
 
 import numpy as np
 
 from fivebar_ros.model import kinematics as kin
-from fivebar_ros.model.dynamics import CaseModel, RobotModel
+from fivebar_ros.model.contact import LANDING_CANDIDATES, NEXT_PIVOT_VERTEX, landing_vertex
+from fivebar_ros.model.dynamics import VERTEX_NAMES, CaseModel, RobotModel
 from fivebar_ros.errors import InputError, ModelError
 # (imported here, not at the first landing: the mock driver's real-time clock thread steps the plant,
 # and importing scipy.optimize there stalled it for ~0.24 s)
 from fivebar_ros.model.impact import impact_map
 from fivebar_ros.sim.multistep import locate_contact
-from fivebar_ros.sim.simulator import PAPER_Q0, PAPER_QD0, RollingSimulator, SimConfig
+from fivebar_ros.sim.simulator import NEAR_FLOOR, PAPER_Q0, PAPER_QD0, RollingSimulator, SimConfig
 
 
 @dataclass
@@ -52,13 +55,25 @@ def sensor_view(robot_model: RobotModel, x: np.ndarray, xd: np.ndarray, torque: 
     rad, rad/s, front view) under the actuators' ``torque`` (N m): the four encoders, their rates and
     measured efforts (the actuators' torques on their joints, 0 on the passive ones), the gyro rate."""
     robot = robot_model.robot
-    actuated = list(robot.actuated_joints)
-    effort = np.array([torque[actuated.index(j)] if j in actuated else 0.0 for j in robot.encoder_joints])
-    return Sensors(tuple(robot.encoder_joints), x[:4].copy(), xd[:4].copy(), effort, float(xd[4]), float(x[4]))
+    names, index = _effort_map(tuple(robot.encoder_joints), tuple(robot.actuated_joints))
+    tq = torque.tolist()
+    effort = np.array([tq[i] if i >= 0 else 0.0 for i in index])
+    return Sensors(names, x[:4].copy(), xd[:4].copy(), effort, float(xd[4]), float(x[4]))
+
+
+@lru_cache(maxsize=16)
+def _effort_map(encoder_joints: tuple[str, ...], actuated_joints: tuple[str, ...]
+                ) -> tuple[tuple[str, ...], tuple[int, ...]]:
+    """Per encoder joint the index of its actuator in the torque vector (-1: passive), computed once."""
+    return encoder_joints, tuple(actuated_joints.index(j) if j in actuated_joints else -1 for j in encoder_joints)
 
 
 #: s, a remainder of a physics step after a landing shorter than this is not integrated (round-off)
 MIN_REMAINDER = 1e-9
+#: the event of a floor contact the plant has no model for (see :meth:`RollingPlant.blocked`)
+UNMODELLED_CONTACT = "unmodelled_contact"
+#: while rolling, the vertices besides the next pivot (whose landing is the impact map's)
+OTHER_VERTICES = tuple(v for v in LANDING_CANDIDATES if v != NEXT_PIVOT_VERTEX)
 
 
 class RollingPlant:
@@ -77,10 +92,19 @@ class RollingPlant:
         self.q, self.qd = self._sim.project(q, qd)
         self.resting = bool(self.q[4] <= 0.0 and self.qd[4] <= 0.0)
         self.torque = np.zeros(2)
+        #: why the plant stopped (empty: it runs): a vertex reached the floor where the plant has no
+        #: contact model for it (the coupling or the theta4 joint while rolling; any vertex but the
+        #: floor link's while lying on it). The plant then holds its last state above the floor at rest
+        #: rather than letting the chain pass through the floor.
+        self.blocked = ""
 
     def _set_case(self, name: str) -> None:
         self.case_model: CaseModel = self.robot_model.case_model(name, self.slope)
         self.case = self.case_model.case
+        # the case's physical <- model map x = A^-1 (q - b), inverted once (A is an integer matrix with
+        # an integer inverse, so this equals case.to_physical to round-off; a solve per read cost 4 us)
+        self._a_inv = np.linalg.inv(self.case.A)
+        self._b = np.asarray(self.case.b, dtype=float)
         self._sim = RollingSimulator(self.case_model, None, SimConfig(physics_dt=self.physics_dt, rate_hz=1.0 / self.physics_dt))
 
     def _rest_accelerations(self, q: np.ndarray, qd: np.ndarray, tau_model: np.ndarray) -> np.ndarray:
@@ -98,12 +122,12 @@ class RollingPlant:
 
     def step(self, torque: np.ndarray, dt: float) -> list[str]:
         """Advance ``dt`` s under ``torque`` (2,, N m, held); returns the contact events that happened."""
-        torque = np.asarray(torque, dtype=float)
-        if torque.shape != (2,) or not np.all(np.isfinite(torque)):
+        torque = np.array(torque, dtype=float)  # a copy: the caller may reuse its array
+        if torque.shape != (2,) or not math.isfinite(sum(torque.tolist())):
             raise InputError(f"plant torque must be 2 finite numbers (N m), got {torque.tolist()}")
-        self.torque = torque.copy()
+        self.torque = torque
         events: list[str] = []
-        n = max(1, int(np.ceil(dt / self.physics_dt - 1e-9)))
+        n = max(1, math.ceil(dt / self.physics_dt - 1e-9))
         h = dt / n
         for _ in range(n):
             self._advance(torque, h, events)
@@ -112,6 +136,8 @@ class RollingPlant:
 
     def _advance(self, torque: np.ndarray, h: float, events: list[str]) -> None:
         """One physics step of ``h`` s (a landing inside it: the impact, then the rest of it in the new case)."""
+        if self.blocked:
+            return
         tau_model = self.case_model.torque_columns @ torque
         if self.resting:
             free, _ = self._sim.accelerations(self.q, self.qd, tau_model)
@@ -124,24 +150,42 @@ class RollingPlant:
             qd[4] = 0.0
             q = self.q + h * qd
             q[4] = 0.0
+            q_prev = self.q
             self.q, self.qd = self._sim.project(q, qd)
             self.qd[4] = 0.0  # exactly: the floor holds the floor link (the loop does not involve phi)
+            self._check_unmodelled(q_prev, LANDING_CANDIDATES, events)
             return
         q_prev, qd_prev = self.q, self.qd
-        q, qd = self._sim.rk4(self.q, self.qd, tau_model, h)
-        self.q, self.qd = self._sim.project(q, qd)
+        self.q, self.qd = self._sim.advance(self.q, self.qd, tau_model, h)  # rk4, then project
         if self.q[4] <= 0.0 and self.qd[4] <= 0.0:
             self.q[4], self.qd[4] = 0.0, 0.0
             self.q, self.qd = self._sim.project(self.q, self.qd)
             self.qd[4] = 0.0
             self.resting = True
             events.append("fell_back")
-        elif self.case_model.vertices(self.q)[1, 1] <= 0.0:
+        elif self.case_model.vertex_heights(self.q)[1] <= NEAR_FLOOR and self.case_model.vertices(self.q)[1, 1] <= 0.0:
+            # (the exact vertex decides; the float height only spares computing it far from the floor)
             t_contact = self._land(q_prev, qd_prev, tau_model, h)
             events.append("landed")
             rest = h - t_contact
             if rest > MIN_REMAINDER:
                 self._advance(torque, rest, events)
+        else:
+            self._check_unmodelled(q_prev, OTHER_VERTICES, events)
+
+    def _check_unmodelled(self, q_prev: np.ndarray, vertices: tuple[int, ...], events: list[str]) -> None:
+        """Block the plant (:attr:`blocked`) if one of ``vertices`` is at or below the floor now: the
+        state goes back to ``q_prev`` (above the floor) at rest, and the event is reported once."""
+        heights = self.case_model.vertex_heights(self.q)
+        if min(heights[v] for v in vertices) > NEAR_FLOOR:
+            return
+        v = landing_vertex(self.case_model.vertices(self.q))
+        if v is None or v not in vertices:
+            return
+        self.blocked = (f"the {VERTEX_NAMES[v]} vertex reached the floor at t={self.t:.4f} s in case "
+                        f"{self.case.name} (no contact model for it): plant stopped")
+        self.q, self.qd = q_prev.copy(), np.zeros(5)
+        events.append(UNMODELLED_CONTACT)
 
     def _land(self, q: np.ndarray, qd: np.ndarray, tau_model: np.ndarray, h: float) -> float:
         """The landing inside the step of ``h`` s from (q, qd): the impact map at the contact instant;
@@ -174,7 +218,7 @@ class RollingPlant:
 
     def physical(self) -> tuple[np.ndarray, np.ndarray]:
         """Physical coordinates and rates: (encoder joints..., base_link angle), front view, rad."""
-        return self.case.to_physical(self.q), self.case.to_physical_rate(self.qd)
+        return self._a_inv @ (self.q - self._b), self._a_inv @ self.qd
 
     def sensors(self) -> Sensors:
         """The four encoders and the gyro as the robot measures them (noise-free; add noise outside)."""

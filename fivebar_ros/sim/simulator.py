@@ -6,6 +6,8 @@ constrained forward dynamics ``[M Psi'; Psi 0] (q_ddot, -f) = (tau - C - G, -Psi
 with Baumgarte stabilisation ``b = 2 zeta w Psi q_dot + w^2 c(q)``; after every step the state is
 projected back onto the constraint manifold (positions by least squares, velocities by the
 mass-weighted projection, which leaves the kinetic energy of the admissible motion untouched).
+Both run in Pinocchio's C++ (``forwardDynamics`` and ``impulseDynamics`` with the loop's Jacobian,
+issue 10); :meth:`RollingSimulator.accelerations_kkt` keeps the dense KKT solve as the reference.
 
 The controller runs at ``rate_hz`` with a zero-order hold on its torques. Events checked every
 control period: ``landed`` (a vertex other than link 3's reaches the floor), ``fell_back`` (phi <= 0:
@@ -20,16 +22,21 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+import pinocchio as pin
 
 from fivebar_ros.model import kinematics as kin
-from fivebar_ros.model.contact import landing_vertex
+from fivebar_ros.model.contact import LANDING_CANDIDATES, landing_vertex
 from fivebar_ros.control.law import PAPER_SHAPE, StepResult, SwitchingController, solve
-from fivebar_ros.model.dynamics import CaseModel
-from fivebar_ros.errors import ConfigError, InputError
+from fivebar_ros.model.dynamics import PAPER_FROM_PIN, PIN_FROM_PAPER, CaseModel
+from fivebar_ros.errors import ClosureError, ConfigError, InputError
 
 #: Sec. 4.1 initial state: shape (288, 108, 72, 72) deg, phi 20 deg, phi_dot = phi_G_dot = 68 deg/s
 PAPER_Q0 = np.array([*PAPER_SHAPE, math.radians(20.0)])
 PAPER_QD0 = np.array([0.0, 0.0, 0.0, 0.0, math.radians(68.0)])
+
+#: m: a landing candidate vertex closer to the floor than this (by the float heights) is tested with
+#: the shared criterion on the exact vertices (far above round-off, far below a physics step's travel)
+NEAR_FLOOR = 1e-9
 
 #: events that end a run (``singular`` only flags)
 TERMINAL_EVENTS = ("landed", "fell_back", "lift_off", "slip")
@@ -37,6 +44,57 @@ TERMINAL_EVENTS = ("landed", "fell_back", "lift_off", "slip")
 CSV_COLUMNS = ("t", "mode", "phi", "phi_dot", "phi_g", "phi_g_dot", "theta1", "theta2", "theta3", "theta4",
                "theta1_dot", "theta2_dot", "theta3_dot", "theta4_dot", "tau1", "tau2", "tau3", "tau4",
                "cond", "event")
+
+
+
+def _project_closure(theta: list[float], lengths: tuple[float, ...], tol: float = 1e-11, max_iter: int = 20
+                     ) -> tuple[list[float], tuple[float, ...]]:
+    """:func:`fivebar_ros.model.kinematics.project_to_closure` with unit weights on plain floats.
+
+    The same Gauss-Newton iteration and stopping rules, the 2x2 normal equations solved in closed
+    form (the simulator projects after every physics step; numpy's per-call costs dominated).
+    Returns (theta, :func:`~fivebar_ros.model.kinematics.closure_floats` at theta with zero rates),
+    so that the caller has Psi at the projected shape without computing it again.
+    """
+    zero = (0.0, 0.0, 0.0, 0.0)
+    f = kin.closure_floats(theta, zero, lengths)
+    if math.hypot(f[0], f[1]) < tol:
+        return theta, f  # already closed: it is its own projection
+    g0, g1, g2, g3 = theta
+    t = list(theta)
+    for _ in range(max_iter):
+        c0, c1 = f[0], f[1]
+        a0, a1, a2, a3 = f[2:6]
+        b0, b1, b2, b3 = f[7:11]
+        e0, e1, e2, e3 = g0 - t[0], g1 - t[1], g2 - t[2], g3 - t[3]
+        r0 = c0 + (a0 * e0 + a1 * e1 + a2 * e2 + a3 * e3)
+        r1 = c1 + (b0 * e0 + b1 * e1 + b2 * e2 + b3 * e3)
+        s00 = a0 * a0 + a1 * a1 + a2 * a2 + a3 * a3
+        s01 = a0 * b0 + a1 * b1 + a2 * b2 + a3 * b3
+        s11 = b0 * b0 + b1 * b1 + b2 * b2 + b3 * b3
+        det = s00 * s11 - s01 * s01
+        if not det > 0.0:
+            raise ClosureError(f"theta={list(theta)} reaches a singular loop (Psi Psi' determinant {det:.3g})")
+        l0 = (s11 * r0 - s01 * r1) / det
+        l1 = (s00 * r1 - s01 * r0) / det
+        t_new = [g0 - (a0 * l0 + b0 * l1), g1 - (a1 * l0 + b1 * l1), g2 - (a2 * l0 + b2 * l1),
+                 g3 - (a3 * l0 + b3 * l1)]
+        step = max(abs(t_new[0] - t[0]), abs(t_new[1] - t[1]), abs(t_new[2] - t[2]), abs(t_new[3] - t[3]))
+        t = t_new
+        f = kin.closure_floats(t, zero, lengths)
+        # stop when the loop closes and the iterate has settled (as project_to_closure does)
+        if step < 1e-12 and math.hypot(f[0], f[1]) < tol:
+            return t, f
+    if math.hypot(f[0], f[1]) < max(tol, 1e-9):
+        return t, f
+    raise ClosureError(f"theta={list(theta)} does not project onto the closed loop "
+                       f"(residual {math.hypot(f[0], f[1]):.3g} m after {max_iter} iterations)")
+
+
+def _to_pin(q: np.ndarray, qd: np.ndarray) -> list[float]:
+    """(q, q_dot) in the paper's order -> the stacked state in Pinocchio's order, as 10 floats."""
+    ql, vl = np.asarray(q, dtype=float).tolist(), np.asarray(qd, dtype=float).tolist()
+    return [ql[4], ql[1], ql[0], ql[2], ql[3], vl[4], vl[1], vl[0], vl[2], vl[3]]
 
 
 @dataclass(frozen=True)
@@ -126,11 +184,34 @@ class RollingSimulator:
         self.torque_columns = model.torque_columns
         self._kkt = np.zeros((7, 7))
         self._rhs = np.zeros(7)
+        # the fast path: Pinocchio's own data (terms() may run between two stages on the model's),
+        # the link lengths as floats, and the Baumgarte gains
+        self._pin_model = model.model
+        self._pin_data = model.model.createData()
+        self._lf = tuple(float(v) for v in self.lengths)
+        w = self.config.baumgarte_omega
+        self._b1, self._b2 = 2.0 * w, w * w
+        #: kept for callers of ``project(q, qd, sim._last_M)``: None, so that they get the exact metric
         self._last_M: np.ndarray | None = None
 
     # -- plant -------------------------------------------------------------------------------
     def accelerations(self, q: np.ndarray, qd: np.ndarray, tau_model: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """Constrained forward dynamics: (q_ddot rad/s^2, constraint force f N), Baumgarte-stabilised."""
+        """Constrained forward dynamics: (q_ddot rad/s^2, constraint force f N), Baumgarte-stabilised.
+
+        Solved by Pinocchio (``forwardDynamics`` with the loop-closure Jacobian, the Cholesky factor
+        of M and the 2x2 Schur complement in C++); :meth:`accelerations_kkt` is the same system as
+        one dense 7x7 solve (the reference the tests compare against).
+        """
+        ql = np.asarray(q, dtype=float).tolist()
+        vl = np.asarray(qd, dtype=float).tolist()
+        x = [ql[4], ql[1], ql[0], ql[2], ql[3], vl[4], vl[1], vl[0], vl[2], vl[3]]  # Pinocchio's order
+        acc = self._acc_pin(x, np.asarray(tau_model, dtype=float).take(PIN_FROM_PAPER))
+        return np.array(acc).take(PAPER_FROM_PIN), self._pin_data.lambda_c.copy()
+
+    def accelerations_kkt(self, q: np.ndarray, qd: np.ndarray, tau_model: np.ndarray
+                          ) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`accelerations` as the dense KKT solve ``[M Psi'; Psi 0] (q_ddot, -f) = (tau - C - G,
+        -Psi_dot q_dot - b)`` in the paper's order (the reference implementation; slower)."""
         M, bias = self.model.mass_and_bias(q, qd)
         c, P, pdq = kin.closure_terms(q[:4], qd[:4], self.lengths)
         w = self.config.baumgarte_omega
@@ -141,49 +222,102 @@ class RollingSimulator:
         rhs[:5] = tau_model - bias
         rhs[5:] = -pdq - 2.0 * w * (P @ qd) - w * w * c
         sol = solve(kkt, rhs)
-        self._last_M = M
         return sol[:5], -sol[5:]
 
+    def _acc_pin(self, x: list[float], tau_pin: np.ndarray) -> list[float]:
+        """q_ddot in Pinocchio's order from ``x = (q, q_dot)`` in Pinocchio's order (10 floats).
+
+        ``forwardDynamics`` solves ``M q_ddot + nle = tau + J' lambda``, ``J q_ddot = -gamma`` with
+        ``J = Psi`` (columns in Pinocchio's order) and ``gamma = Psi_dot q_dot + b`` (Baumgarte).
+        """
+        _phi, t2, t1, t3, t4, _dphi, d2, d1, d3, d4 = x
+        (c0, c1, p00, p01, p02, p03, _z0, p10, p11, p12, p13, _z1, h0, h1) = kin.closure_floats(
+            (t1, t2, t3, t4), (d1, d2, d3, d4), self._lf)
+        b1, b2 = self._b1, self._b2
+        gamma = np.array((h0 + b1 * (p00 * d1 + p01 * d2 + p02 * d3 + p03 * d4) + b2 * c0,
+                          h1 + b1 * (p10 * d1 + p11 * d2 + p12 * d3 + p13 * d4) + b2 * c1))
+        J = np.array(((0.0, p01, p00, p02, p03), (0.0, p11, p10, p12, p13)))
+        model, data = self._pin_model, self._pin_data
+        qp, vp = np.array(x[:5]), np.array(x[5:])
+        pin.crba(model, data, qp)
+        pin.nonLinearEffects(model, data, qp, vp)
+        acc: list[float] = pin.forwardDynamics(model, data, tau_pin, J, gamma, 0.0).tolist()
+        return acc
+
     def rk4(self, q: np.ndarray, qd: np.ndarray, tau_model: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        """One RK4 step of (q, q_dot) with the torque held."""
-        a1, _ = self.accelerations(q, qd, tau_model)
-        q2, v2 = q + 0.5 * dt * qd, qd + 0.5 * dt * a1
-        a2, _ = self.accelerations(q2, v2, tau_model)
-        q3, v3 = q + 0.5 * dt * v2, qd + 0.5 * dt * a2
-        a3, _ = self.accelerations(q3, v3, tau_model)
-        q4, v4 = q + dt * v3, qd + dt * a3
-        a4, _ = self.accelerations(q4, v4, tau_model)
-        qn = q + dt / 6.0 * (qd + 2.0 * v2 + 2.0 * v3 + v4)
-        vn = qd + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
-        return qn, vn
+        """One RK4 step of (q, q_dot) with the torque held.
+
+        The stages run on the stacked state ``x = (q, q_dot)`` in Pinocchio's coordinate order, as
+        plain floats: the same IEEE operations, in the same order, as the element-wise numpy RK4 on
+        (q, q_dot) (``x + (0.5 dt) k``, ``x + (dt/6) (((k1 + 2 k2) + 2 k3) + k4)``), at a fraction of
+        the per-call cost.
+        """
+        xn = self._rk4_pin(_to_pin(q, qd), np.asarray(tau_model, dtype=float).take(PIN_FROM_PAPER), dt)
+        self._last_M = None
+        # back to the paper's order: paper coordinate i is Pinocchio's PAPER_FROM_PIN[i] = (2, 1, 3, 4, 0)
+        return (np.array((xn[2], xn[1], xn[3], xn[4], xn[0])), np.array((xn[7], xn[6], xn[8], xn[9], xn[5])))
+
+    def _rk4_pin(self, x: list[float], tau: np.ndarray, dt: float) -> list[float]:
+        """:meth:`rk4` on ``x = (q, q_dot)`` in Pinocchio's order (floats in, floats out)."""
+        half = 0.5 * dt
+        k1 = x[5:] + self._acc_pin(x, tau)
+        x2 = [a + half * b for a, b in zip(x, k1, strict=True)]
+        k2 = x2[5:] + self._acc_pin(x2, tau)
+        x3 = [a + half * b for a, b in zip(x, k2, strict=True)]
+        k3 = x3[5:] + self._acc_pin(x3, tau)
+        x4 = [a + dt * b for a, b in zip(x, k3, strict=True)]
+        k4 = x4[5:] + self._acc_pin(x4, tau)
+        sixth = dt / 6.0
+        return [a + sixth * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4, strict=True)]
+
+    def advance(self, q: np.ndarray, qd: np.ndarray, tau_model: np.ndarray, dt: float
+                ) -> tuple[np.ndarray, np.ndarray]:
+        """One physics step: :meth:`rk4` then :meth:`project` (the same numbers), without converting
+        the state between them (the simulator's and the plant's physics tick)."""
+        xn = self._rk4_pin(_to_pin(q, qd), np.asarray(tau_model, dtype=float).take(PIN_FROM_PAPER), dt)
+        self._last_M = None
+        theta, f = _project_closure([xn[2], xn[1], xn[3], xn[4]], self._lf)
+        t1, t2, t3, t4 = theta
+        J = np.array(((0.0, f[3], f[2], f[4], f[5]), (0.0, f[8], f[7], f[9], f[10])))
+        vn = pin.impulseDynamics(self._pin_model, self._pin_data, np.array((xn[0], t2, t1, t3, t4)),
+                                 np.array(xn[5:]), J, 0.0, 0.0)
+        return np.array((t1, t2, t3, t4, xn[0])), vn.take(PAPER_FROM_PIN)
 
     def project(self, q: np.ndarray, qd: np.ndarray, M: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Back onto the manifold: theta by least squares, q_dot by the mass-weighted projection.
 
-        ``M`` is the metric of the velocity projection; the inertia of the last RK4 stage (a step
-        away) serves as well as the exact one, since any positive metric projects onto the same
-        tangent space and the correction itself is at round-off level.
+        The velocity projection is the perfectly inelastic impulse onto ``Psi q_dot = 0`` (it leaves
+        the kinetic energy of the admissible motion untouched): Pinocchio's ``impulseDynamics`` with
+        the inertia at the projected q. ``M`` (5x5, paper order), when given, is used as the metric
+        instead (any positive metric projects onto the same tangent space).
         """
-        q = q.copy()
-        q[:4] = kin.project_to_closure(q[:4], self.lengths, tol=1e-11)
-        if M is None:
-            M, _ = self.model.mass_and_bias(q, qd)
-        P = kin.psi(q[:4], self.lengths)
-        MiPt = solve(M, P.T)
-        S = P @ MiPt
-        qd = qd - MiPt @ solve(S, P @ qd)
-        return q, qd
+        ql = np.asarray(q, dtype=float).tolist()
+        theta, f = _project_closure(ql[:4], self._lf)
+        q = np.array((*theta, ql[4]))
+        if M is not None:
+            P = kin.psi(q[:4], self.lengths)
+            MiPt = solve(M, P.T)
+            S = P @ MiPt
+            return q, qd - MiPt @ solve(S, P @ qd)
+        J = np.array(((0.0, f[3], f[2], f[4], f[5]), (0.0, f[8], f[7], f[9], f[10])))
+        vn = pin.impulseDynamics(self._pin_model, self._pin_data, q.take(PIN_FROM_PAPER),
+                                 np.asarray(qd, dtype=float).take(PIN_FROM_PAPER), J, 0.0, 0.0)
+        return q, vn.take(PAPER_FROM_PIN)
 
     # -- run ---------------------------------------------------------------------------------
     def check_events(self, q: np.ndarray, step: StepResult | None, reaction: np.ndarray) -> str:
         """The first event at this state (empty string if none)."""
-        verts = self.model.vertices(q)
         if q[4] <= 0.0:
             return "fell_back"
-        if landing_vertex(verts) is not None:  # fivebar_ros/model/contact.py
+        # the shared landing criterion (fivebar_ros/model/contact.py) on the exact vertices, asked only
+        # when a candidate vertex is within NEAR_FLOOR of the floor by the cheap float heights
+        # (they agree with the vertices to ~1e-16 m, so no decision changes)
+        heights = self.model.vertex_heights(q)
+        if min(heights[i] for i in LANDING_CANDIDATES) <= NEAR_FLOOR \
+                and landing_vertex(self.model.vertices(q)) is not None:
             return "landed"
-        normal = float(reaction @ self._floor_normal)
-        tangential = float(reaction @ self._floor_tangent)
+        # the components along the floor normal (y) and tangent (x) of the floor frame
+        tangential, normal = reaction.tolist()
         if normal <= 0.0:
             return "lift_off"
         if abs(tangential) > self.config.mu * normal:
@@ -191,14 +325,6 @@ class RollingSimulator:
         if step is not None and step.singular:
             return "singular"
         return ""
-
-    @property
-    def _floor_normal(self) -> np.ndarray:
-        return np.array([0.0, 1.0])
-
-    @property
-    def _floor_tangent(self) -> np.ndarray:
-        return np.array([1.0, 0.0])
 
     def run(self, q0: np.ndarray = PAPER_Q0, qd0: np.ndarray = PAPER_QD0) -> SimLog:
         """Simulate from (q0, qd0) for ``config.duration`` s or until a terminal event."""
@@ -239,8 +365,9 @@ class RollingSimulator:
             potential = -mass * float(g @ terms.com)
             log.t.append(t)
             log.mode.append(mode)
-            log.q.append(q.copy())
-            log.qd.append(qd.copy())
+            # (no copies: q and qd are fresh arrays every tick, rk4/project never write into them)
+            log.q.append(q)
+            log.qd.append(qd)
             log.phi_g.append(terms.phi_g)
             log.phi_g_dot.append(terms.phi_g_dot)
             log.tau_model.append(tau_model)
@@ -250,14 +377,13 @@ class RollingSimulator:
             log.cond_g.append(step.cond_g if step else float("nan"))
             log.cond_s.append(step.cond_s if step else float("nan"))
             log.reaction.append(reaction)
-            log.residual.append(math.hypot(*terms.closure))
+            log.residual.append(math.hypot(*terms.closure.tolist()))
             log.energy.append(kinetic + potential)
             log.event.append(event)
             if (event in TERMINAL_EVENTS and cfg.stop_on_event) or k == n_steps:
                 break
             for _ in range(n_sub):
-                q, qd = self.rk4(q, qd, tau_model, dt)
-                q, qd = self.project(q, qd, self._last_M)
+                q, qd = self.advance(q, qd, tau_model, dt)  # rk4, then project
         return log
 
 

@@ -304,7 +304,8 @@ def read_bag(path: str | Path, topics: Iterable[str] | None = None, keep_message
     try:  # (opened above, to tell "not a bag" apart: not ``with reader``, which would open it again)
         conns = [c for c in reader.connections if wanted is None or c.topic in wanted]
         per: dict[str, tuple[str, list[int], list[Any]]] = {c.topic: (c.msgtype, [], []) for c in conns}
-        for conn, t_ns, raw in reader.messages(connections=conns):
+        # (rosbags reads every connection when given none: a filter that matches nothing reads nothing)
+        for conn, t_ns, raw in (reader.messages(connections=conns) if conns else ()):
             _, ts, ms = per[conn.topic]
             ts.append(t_ns)
             try:

@@ -319,6 +319,10 @@ class SimConfigArgs(TypedDict):
 
 #: a reproduced trial's phi_G stays within this of the offline run up to its end event (deg, issue 9)
 REPRODUCED_PHI_G_TOL_DEG = 0.3
+#: a reproduced trial's end event (landing or fall-back) is within this many control periods of the
+#: offline one: the estimator declares a landing within its landing_tolerance (1 mm) of the floor,
+#: up to a period before the plant's contact, and each side samples on its own period grid
+REPRODUCED_END_TIME_PERIODS = 2.0
 
 
 def trial_end(summary: dict[str, Any]) -> str:
@@ -333,7 +337,8 @@ def reproduction(summary: dict[str, Any], period: float) -> tuple[bool, str]:
     """Whether the trial reproduces the offline run of its settings, and why not.
 
     Reproduced: the same pass of phi_G = 90 deg, the same end event, the switch to shape mode within
-    one control ``period`` (s) of the offline one (or neither switches), and phi_G within
+    one control ``period`` (s) of the offline one (or neither switches), the end event within
+    :data:`REPRODUCED_END_TIME_PERIODS` periods of the offline one, and phi_G within
     :data:`REPRODUCED_PHI_G_TOL_DEG` of it up to the end (the window of :func:`compare_offline`).
     """
     o = summary.get("offline") or {}
@@ -346,6 +351,12 @@ def reproduction(summary: dict[str, Any], period: float) -> tuple[bool, str]:
     end = trial_end(summary)
     if end != o["offline_end"]:
         why.append(f"end: trial {end}, offline {o['offline_end']}")
+    elif end != "duration" and o.get("offline_end_time") is not None:
+        t_end = summary.get("landing_time") if end == "landed" else summary.get("fell_back_time")
+        tol = REPRODUCED_END_TIME_PERIODS * period
+        if t_end is not None and abs(float(t_end) - float(o["offline_end_time"])) > tol + 1e-6:
+            why.append(f"{end} at {float(t_end):.4f} s, offline {float(o['offline_end_time']):.4f} s "
+                       f"(more than {REPRODUCED_END_TIME_PERIODS:g} periods apart)")
     ts, to = summary.get("switch_time"), o.get("offline_switch_time")
     if (ts is None) != (to is None):
         why.append(f"switch: trial {ts}, offline {to}")

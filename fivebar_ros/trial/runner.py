@@ -81,6 +81,8 @@ TRIAL_MAX_SAMPLE_GAP = 0.1
 #: Only that thread (~0.4 core): the whole suite under SCHED_FIFO is ~1.7 cores of real-time load on
 #: 2 cores, and the kernel's RT throttling (95 % per second) then stalls it for 50 ms at a time.
 MOCK_RT_PRIORITY = 10
+#: the executable of the estimator and controller composed in one process (Trial ``composed``)
+COMPOSED_EXECUTABLE = "estimator_controller"
 #: values of ``--clock``
 CLOCKS = ("sim", "wall")
 #: wall clock: the release waits until effort_command has arrived without a gap above
@@ -190,11 +192,13 @@ class NodeProcess:
     """One node executable in its own process (stdout and stderr into ``logs/<name>.log``)."""
 
     def __init__(self, name: str, executable: str, params_file: Path | None, overrides: dict[str, Any],
-                 env: dict[str, str], log_dir: Path, node_name: str | None = None) -> None:
+                 env: dict[str, str], log_dir: Path, node_name: str | None = None,
+                 prefix: list[str] | None = None) -> None:
         self.name = name
         self.node_name = node_name or name
         exe = Path(executable) if os.sep in executable else node_executable(executable)
-        self.cmd = [str(exe), "--ros-args"]
+        # prefix: e.g. ["taskset", "-c", "1"] or ["chrt", "-f", "20"] (docs/realtime.md)
+        self.cmd = [*(prefix or []), str(exe), "--ros-args"]
         if node_name and node_name != executable:
             self.cmd += ["-r", f"__node:={node_name}"]
         if params_file is not None:
@@ -261,33 +265,31 @@ def _import_type(msgtype: str) -> Any:
     return getattr(importlib.import_module(f"{pkg}.msg"), name)
 
 
-class Recorder:
-    """Records the suite's topics (raw CDR + receive time) and drives the suite (lifecycle
-    transitions, parameters, the mock's release).
+class TopicRecorder:
+    """Records topics: raw (serialized CDR) subscriptions, drained in batches, kept with their receive
+    times. Only recording: no services, no executor.
 
-    Two rclpy nodes: ``fivebar_trial`` (service clients, graph discovery) spins in a background
-    executor thread; ``fivebar_trial_recorder`` holds the raw subscriptions and is never spun: a drain
+    One rclpy node (``<name>_recorder``, no parameter services) on ``context``, never spun: a drain
     thread takes every queued message of every subscription each ``DRAIN_PERIOD`` s (rclpy's
-    executor costs ~0.1 ms of Python per message; draining the DDS queues costs a tenth of it, which
-    matters on 2 cores). The bag time of a message is its DDS receive time.
+    executor costs ~0.1 ms of Python per message; taking from the DDS queues costs a tenth of it,
+    which matters on 2 cores) and, every ``DISCOVER_PERIOD`` s until all are subscribed, subscribes
+    each topic once a publisher exists, with a QoS that matches all of them
+    (:func:`fivebar_ros.nodes.qos.recorder_profile`). The bag time of a message is its DDS receive
+    time. Messages are kept as (topic, receive ns, CDR bytes).
     """
 
-    DRAIN_PERIOD = 0.005
+    #: s between drains: at 500 Hz a topic queues 5 messages per drain (depth 500: none lost); the
+    #: trial's orchestration reads the newest message at most this late
+    DRAIN_PERIOD = 0.01
+    #: s between discovery passes while a topic has no subscription yet
+    DISCOVER_PERIOD = 0.1
 
-    def __init__(self, topics: dict[str, str], domain_id: int, name: str = "fivebar_trial") -> None:
+    def __init__(self, topics: dict[str, str], context: Any, name: str = "fivebar_trial_recorder",
+                 exclude_nodes: frozenset[str] = frozenset()) -> None:
         import rclpy
-        from rclpy.executors import SingleThreadedExecutor
 
-        # a context of its own, on the suite's domain: the host process may use rclpy otherwise
-        # (tests); discovery stays on this machine
-        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=domain_id)
-        self.rclpy = rclpy
-        # no parameter services: fewer entities in every executor wait (these nodes have no parameters)
-        self.node = rclpy.create_node(name, context=self.context, start_parameter_services=False)
-        self.rec_node = rclpy.create_node(f"{name}_recorder", context=self.context,
-                                          start_parameter_services=False)
+        self.context = context
+        self.node = rclpy.create_node(name, context=context, start_parameter_services=False)
         self.topics = dict(topics)
         self.records: list[tuple[str, int, bytes]] = []
         self.latest: dict[str, tuple[int, bytes]] = {}
@@ -300,31 +302,16 @@ class Recorder:
         self._lock = threading.Lock()
         self._stop = threading.Event()
         self._types = {t: _import_type(m) for t, m in topics.items()}
-        self._clients: dict[tuple[Any, str], Any] = {}
-        self._own = {self.node.get_name(), self.rec_node.get_name()}
-        self.node.create_timer(0.1, self._discover)
-        self.executor = SingleThreadedExecutor(context=self.context)
-        self.executor.add_node(self.node)
-        self._thread = threading.Thread(target=self._spin, daemon=True)
-        self._thread.start()
-        self._drainer = threading.Thread(target=self._drain_loop, daemon=True)
+        self._own = {self.node.get_name(), *exclude_nodes}
+        self._drained_ns = time.time_ns()
+        self._drainer = threading.Thread(target=self._drain_loop, name="trial-recorder", daemon=True)
         self._drainer.start()
 
-    def _spin(self) -> None:
-        from rclpy.executors import ExternalShutdownException
-
-        try:
-            self.executor.spin()
-        except (ExternalShutdownException, KeyboardInterrupt):
-            pass
-        except Exception:  # noqa: BLE001 - shutting down the context while spinning
-            if self.context.ok():
-                raise
-
-    def _discover(self) -> None:
+    def discover(self) -> None:
         """Subscribe each topic once a publisher exists, with a QoS compatible with all of them."""
-        from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+        from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
 
+        from fivebar_ros.nodes.qos import recorder_profile
         from fivebar_ros.trial.bag import qos_profile
 
         for topic in self.topics:
@@ -335,27 +322,45 @@ class Recorder:
                 continue
             reliable = all(i.qos_profile.reliability == ReliabilityPolicy.RELIABLE for i in infos)
             latched = all(i.qos_profile.durability == DurabilityPolicy.TRANSIENT_LOCAL for i in infos)
-            qos = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=500,
-                             reliability=ReliabilityPolicy.RELIABLE if reliable else ReliabilityPolicy.BEST_EFFORT,
-                             durability=DurabilityPolicy.TRANSIENT_LOCAL if latched else DurabilityPolicy.VOLATILE)
             self.qos[topic] = [qos_profile(reliable, 10, latched)]
-            self.subs[topic] = self.rec_node.create_subscription(
-                self._types[topic], topic, lambda data: None, qos, raw=True)
+            self.subs[topic] = self.node.create_subscription(
+                self._types[topic], topic, lambda data: None, recorder_profile(reliable, latched), raw=True)
+
+    def drain(self) -> int:
+        """Take every queued message of every subscription now; returns how many."""
+        clock = self.node.get_clock()
+        drained_ns = time.time_ns()  # everything received before this is in the records after this drain
+        batch: list[tuple[str, int, bytes]] = []
+        for topic, sub in list(self.subs.items()):
+            handle, msg_type = sub.handle, sub.msg_type
+            while True:
+                with handle:
+                    taken = handle.take_message(msg_type, True)
+                if taken is None:
+                    break
+                data, info = taken
+                t_ns = int(info.get("received_timestamp") or 0) or clock.now().nanoseconds
+                batch.append((topic, t_ns, data))
+        if batch:
+            with self._lock:  # one lock per drain, not per message
+                latest, counts = self.latest, self.counts
+                for topic, t_ns, data in batch:
+                    latest[topic] = (t_ns, data)
+                    counts[topic] += 1
+                if self.recording:
+                    self.records.extend(batch)
+        self._drained_ns = drained_ns
+        return len(batch)
 
     def _drain_loop(self) -> None:
-        clock = self.rec_node.get_clock()
+        next_discover = time.monotonic()
         while not self._stop.is_set():
             t_next = time.monotonic() + self.DRAIN_PERIOD
             try:
-                for topic, sub in list(self.subs.items()):
-                    while True:
-                        with sub.handle:
-                            taken = sub.handle.take_message(sub.msg_type, True)
-                        if taken is None:
-                            break
-                        data, info = taken
-                        t_ns = int(info.get("received_timestamp") or 0) or clock.now().nanoseconds
-                        self._on_raw(topic, data, t_ns)
+                if len(self.subs) < len(self.topics) and time.monotonic() >= next_discover:
+                    self.discover()
+                    next_discover = time.monotonic() + self.DISCOVER_PERIOD
+                self.drain()
             except Exception:  # noqa: BLE001 - the context goes away at shutdown
                 if self._stop.is_set() or not self.context.ok():
                     return
@@ -363,6 +368,7 @@ class Recorder:
             time.sleep(max(0.0, t_next - time.monotonic()))
 
     def _on_raw(self, topic: str, data: bytes, t_ns: int) -> None:
+        """One message (tests, tools): what :meth:`drain` does per message."""
         with self._lock:
             self.latest[topic] = (t_ns, data)
             self.counts[topic] += 1
@@ -379,9 +385,10 @@ class Recorder:
 
     def recent_gap_ns(self, topic: str, window_ns: int) -> int | None:
         """The largest gap (ns, receive times) between messages of ``topic`` in the last ``window_ns``,
-        counting the gap from the newest one to now; None if fewer than two arrived in the window."""
-        now = time.time_ns()
+        counting the gap from the newest one to the last drain (what is received after it is not
+        taken yet: up to ``DRAIN_PERIOD`` later); None if fewer than two arrived in the window."""
         with self._lock:
+            now = self._drained_ns
             times = []
             for t, t_ns, _ in reversed(self.records):
                 if t_ns < now - window_ns:
@@ -419,7 +426,47 @@ class Recorder:
     def subscribed(self, topics: list[str]) -> bool:
         return all(t in self.subs for t in topics)
 
-    # -- calls (from the main thread; the executor thread completes the futures)
+    def stop_recording(self) -> list[tuple[str, int, bytes]]:
+        time.sleep(2 * self.DRAIN_PERIOD)  # what is queued now
+        with self._lock:
+            self.recording = False
+            return list(self.records)
+
+    def close(self) -> None:
+        self._stop.set()
+        self._drainer.join(timeout=2.0)
+        self.node.destroy_node()
+
+
+class SuiteClient:
+    """The suite's remote control: service calls (lifecycle transitions, parameters, the mock's
+    release) and graph queries, from one rclpy node (``name``, no parameter services) that a
+    background executor thread spins on ``context``; callers block on the futures from their own
+    thread."""
+
+    def __init__(self, context: Any, name: str = "fivebar_trial") -> None:
+        import rclpy
+        from rclpy.executors import SingleThreadedExecutor
+
+        self.context = context
+        self.node = rclpy.create_node(name, context=context, start_parameter_services=False)
+        self._clients: dict[tuple[Any, str], Any] = {}
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(self.node)
+        self._thread = threading.Thread(target=self._spin, name="trial-client", daemon=True)
+        self._thread.start()
+
+    def _spin(self) -> None:
+        from rclpy.executors import ExternalShutdownException
+
+        try:
+            self.executor.spin()
+        except (ExternalShutdownException, KeyboardInterrupt):
+            pass
+        except Exception:  # noqa: BLE001 - shutting down the context while spinning
+            if self.context.ok():
+                raise
+
     def _wait(self, future: Any, timeout: float) -> Any:
         end = time.monotonic() + timeout
         while not future.done():
@@ -488,20 +535,90 @@ class Recorder:
             return [(False, "no response")] * len(values)
         return [(r.successful, r.reason) for r in res.results]
 
+    def close(self) -> None:
+        self.executor.shutdown(timeout_sec=1.0)
+        self.node.destroy_node()
+        self._thread.join(timeout=2.0)
+
+
+class Recorder:
+    """A :class:`TopicRecorder` and a :class:`SuiteClient` on one rclpy context of their own, on the
+    suite's domain: records the suite's topics and drives the suite (lifecycle transitions,
+    parameters, the mock's release). The API the trial and the tests use; ``recorder`` and
+    ``client`` are the two parts. ``node`` is the client's (spun) node, ``rec_node`` the recorder's.
+    """
+
+    DRAIN_PERIOD = TopicRecorder.DRAIN_PERIOD
+
+    def __init__(self, topics: dict[str, str], domain_id: int, name: str = "fivebar_trial") -> None:
+        import rclpy
+
+        # a context of its own, on the suite's domain: the host process may use rclpy otherwise
+        # (tests); discovery stays on this machine
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain_id)
+        self.rclpy = rclpy
+        self.client = SuiteClient(self.context, name)
+        self.recorder = TopicRecorder(topics, self.context, f"{name}_recorder",
+                                      exclude_nodes=frozenset({self.client.node.get_name()}))
+        self.node = self.client.node
+        self.rec_node = self.recorder.node
+        self.executor = self.client.executor
+        self.topics = self.recorder.topics
+        self.counts = self.recorder.counts
+        self.qos = self.recorder.qos
+        self.subs = self.recorder.subs
+
+    # recording
+    @property
+    def records(self) -> list[tuple[str, int, bytes]]:
+        return self.recorder.records
+
+    def latest_msg(self, topic: str) -> Any:
+        """The newest message of ``topic`` deserialized, or None."""
+        return self.recorder.latest_msg(topic)
+
+    def recent_gap_ns(self, topic: str, window_ns: int) -> int | None:
+        return self.recorder.recent_gap_ns(topic, window_ns)
+
+    def release_stamp_ns(self) -> int | None:
+        return self.recorder.release_stamp_ns()
+
+    def matched(self, topics: list[str]) -> bool:
+        return self.recorder.matched(topics)
+
+    def subscribed(self, topics: list[str]) -> bool:
+        return self.recorder.subscribed(topics)
+
     def stop_recording(self) -> list[tuple[str, int, bytes]]:
-        time.sleep(2 * self.DRAIN_PERIOD)  # what is queued now
-        with self._lock:
-            self.recording = False
-            return list(self.records)
+        return self.recorder.stop_recording()
+
+    # the suite
+    def call(self, srv_type: Any, name: str, request: Any, timeout: float = 5.0) -> Any:
+        return self.client.call(srv_type, name, request, timeout)
+
+    def has_service(self, name: str) -> bool:
+        return self.client.has_service(name)
+
+    def lifecycle(self, node: str, transition: str, timeout: float = 10.0) -> bool:
+        return self.client.lifecycle(node, transition, timeout)
+
+    def lifecycle_state(self, node: str, timeout: float = 2.0) -> str | None:
+        return self.client.lifecycle_state(node, timeout)
+
+    def get_parameters(self, node: str, names: list[str] | None = None, timeout: float = 5.0) -> dict[str, Any]:
+        return self.client.get_parameters(node, names, timeout)
+
+    def set_parameters(self, node: str, values: dict[str, Any], timeout: float = 5.0) -> list[tuple[bool, str]]:
+        return self.client.set_parameters(node, values, timeout)
 
     def close(self) -> None:
-        self._stop.set()
-        self._drainer.join(timeout=2.0)
-        self.executor.shutdown(timeout_sec=1.0)
-        self.rec_node.destroy_node()
-        self.node.destroy_node()
+        self.recorder.close()
+        self.client.executor.shutdown(timeout_sec=1.0)
+        self.client.node.destroy_node()
         self.rclpy.try_shutdown(context=self.context)
-        self._thread.join(timeout=2.0)
+        self.client._thread.join(timeout=2.0)
 
 
 def wait_until(cond: Callable[[], bool], timeout: float, what: str, procs: list[NodeProcess] | None = None,
@@ -555,12 +672,15 @@ class Trial:
     """The suite as processes plus the recorder, one trial in steps (module docstring):
     :meth:`start`, :meth:`bring_up`, :meth:`go`, :meth:`run_for`, :meth:`stop`, :meth:`write`,
     :meth:`close`. ``executables`` maps a node name to another executable path (tests).
-    """
+    ``composed``: the estimator and the controller in one process (``estimator_controller``; a
+    ``-p`` override then applies to its own node only). ``prefixes`` maps a process name to a
+    command prefix (``taskset -c 1``, ``chrt -f 20``: docs/realtime.md)."""
 
     def __init__(self, out: Path, robot: bool = False, params_file: Path | None = None,
                  overrides: dict[str, dict[str, Any]] | None = None, domain_id: int | None = None,
                  quiet: bool = False, executables: dict[str, str] | None = None, nice: bool = True,
-                 realtime: bool = True, clock: str = "wall") -> None:
+                 realtime: bool = True, clock: str = "wall", composed: bool = False,
+                 prefixes: dict[str, list[str]] | None = None) -> None:
         if clock not in CLOCKS:
             raise ValueError(f"clock={clock!r} is not one of {CLOCKS}")
         if clock == "sim" and robot:
@@ -578,10 +698,13 @@ class Trial:
         self.quiet = quiet
         self.driver_name = NODE_DRIVER if robot else NODE_MOCK_DRIVER
         self.file_params = load_params(self.params_file) if self.params_file.is_file() else {}
-        self.procs: dict[str, NodeProcess] = {}
+        self.procs: dict[str, NodeProcess] = {}  # process name -> process
+        self.node_procs: dict[str, NodeProcess] = {}  # node name -> the process it runs in
+        self.composed = composed
+        self.prefixes = {k: list(v) for k, v in (prefixes or {}).items()}  # process name -> command prefix
         self.recorder: Recorder | None = None
         self.meta: dict[str, Any] = {"robot": robot, "domain_id": self.domain_id, "params_file": str(self.params_file),
-                                     "clock": clock}
+                                     "clock": clock, "composed": composed}
         self.t_release: float | None = None  # monotonic
         self.release_ns: int | None = None  # sim: the release stamp (simulated ns)
         self.steps = int(self.node_params(NODE_CONTROLLER).get("steps", 1))  # the controller's: when to stop
@@ -614,10 +737,19 @@ class Trial:
             if "max_sample_gap" not in self.file_params.get(NODE_ESTIMATOR, {}):
                 est.setdefault("max_sample_gap", TRIAL_MAX_SAMPLE_GAP)
         logs = self.out / "logs"
-        for name in (self.driver_name, NODE_ESTIMATOR, NODE_CONTROLLER):
-            self.procs[name] = NodeProcess(name, self.executables.get(name, name),
-                                           self.params_file if self.params_file.is_file() else None,
-                                           self.overrides.get(name, {}), env, logs)
+        params_file = self.params_file if self.params_file.is_file() else None
+        groups: list[tuple[str, tuple[str, ...]]] = [(self.driver_name, (self.driver_name,))]
+        groups += ([(COMPOSED_EXECUTABLE, (NODE_ESTIMATOR, NODE_CONTROLLER))] if self.composed
+                   else [(NODE_ESTIMATOR, (NODE_ESTIMATOR,)), (NODE_CONTROLLER, (NODE_CONTROLLER,))])
+        for name, nodes in groups:
+            if len(nodes) == 1:
+                overrides = self.overrides.get(name, {})
+            else:  # one process, several nodes: each override for its own node only (-p node:name:=value)
+                overrides = {f"{n}:{k}": v for n in nodes for k, v in self.overrides.get(n, {}).items()}
+            proc = self.procs[name] = NodeProcess(name, self.executables.get(name, name), params_file, overrides,
+                                                  env, logs, prefix=self.prefixes.get(name))
+            for n in nodes:
+                self.node_procs[n] = proc
         if self.nice:
             _nice_once()
         self.recorder = Recorder(suite_topics(self.robot, sim=self.sim), self.domain_id)
@@ -652,9 +784,9 @@ class Trial:
         assert rec is not None
         state = rec.lifecycle_state(node)
         if state == "unconfigured" and not rec.lifecycle(node, "configure"):
-            raise RuntimeError(f"/{node}: configure failed:\n{self.procs[node].tail()}")
+            raise RuntimeError(f"/{node}: configure failed:\n{self.node_procs[node].tail()}")
         if rec.lifecycle_state(node) == "inactive" and not rec.lifecycle(node, "activate"):
-            raise RuntimeError(f"/{node}: activate failed:\n{self.procs[node].tail()}")
+            raise RuntimeError(f"/{node}: activate failed:\n{self.node_procs[node].tail()}")
 
     def bring_up(self, timeout: float = 60.0) -> None:
         """Drivers and estimator active, the estimate valid, the controller configured (inactive).
@@ -665,14 +797,14 @@ class Trial:
         rec = self.recorder
         assert rec is not None
         t_start = time.monotonic()
-        self.lifecycle_nodes = {n: self._is_lifecycle(n, timeout) for n in self.procs}
+        self.lifecycle_nodes = {n: self._is_lifecycle(n, timeout) for n in self.node_procs}
         if self.sim:
             self.activate(NODE_CONTROLLER)
             self.meta["controller"] = rec.get_parameters(NODE_CONTROLLER)
             self.meta["estimator"] = rec.get_parameters(NODE_ESTIMATOR)
             if rec.lifecycle_state(self.driver_name) == "unconfigured" and not rec.lifecycle(self.driver_name,
                                                                                              "configure"):
-                raise RuntimeError(f"/{self.driver_name}: configure failed:\n{self.procs[self.driver_name].tail()}")
+                raise RuntimeError(f"/{self.driver_name}: configure failed:\n{self.node_procs[self.driver_name].tail()}")
             # every publisher exists now: record from the first sample on (matched on the reader's
             # side; the writer's side follows within discovery's round trip, hence the pause)
             wait_until(lambda: rec.matched(list(rec.topics)), 20.0, "the recorder's subscriptions",
@@ -686,7 +818,7 @@ class Trial:
         # and the driver's first samples do not compete with it for the 2 cores
         if self.lifecycle_nodes[NODE_CONTROLLER] and rec.lifecycle_state(NODE_CONTROLLER) == "unconfigured":
             if not rec.lifecycle(NODE_CONTROLLER, "configure"):
-                raise RuntimeError(f"/controller: configure failed:\n{self.procs[NODE_CONTROLLER].tail()}")
+                raise RuntimeError(f"/controller: configure failed:\n{self.node_procs[NODE_CONTROLLER].tail()}")
         self.meta["controller"] = rec.get_parameters(NODE_CONTROLLER)
         self.meta["estimator"] = rec.get_parameters(NODE_ESTIMATOR)
         for n in (self.driver_name, NODE_ESTIMATOR):
@@ -827,7 +959,7 @@ class Trial:
                 if reason != "duration":
                     self.say(f"{reason} at t {t:.3f} s (simulated)")
                     end_at = min(end_at, t + AFTER_END)
-            if time.monotonic() >= next_print:
+            if not self.quiet and time.monotonic() >= next_print:  # (three deserializations: not when quiet)
                 self.say(self.progress_line())
                 next_print += progress_period
             time.sleep(0.01)
@@ -874,7 +1006,7 @@ class Trial:
                 if reason != "duration":
                     self.say(f"{reason} at t {time.monotonic() - self.t_release:.2f} s")
                     end_at = min(end_at, time.monotonic() + AFTER_END)
-            if time.monotonic() >= next_print:
+            if not self.quiet and time.monotonic() >= next_print:
                 self.say(self.progress_line())
                 next_print += progress_period
             time.sleep(0.01)
@@ -898,7 +1030,7 @@ class Trial:
         return self.exit_codes
 
     def lifecycle_nodes_ok(self, node: str) -> bool:
-        return bool(getattr(self, "lifecycle_nodes", {}).get(node)) and self.procs[node].alive()
+        return bool(getattr(self, "lifecycle_nodes", {}).get(node)) and self.node_procs[node].alive()
 
     def write(self) -> Path:
         """Write the bag (out/bag) with the trial metadata; returns its path."""

@@ -1,0 +1,141 @@
+# Parameters of the controller node (fivebar_ros/nodes/controller.py): the one source of their types,
+# defaults, descriptions, ranges and checks. generate_parameter_library's YAML format (one node per
+# file; validators `name<>: [args]`, fivebar_ros:: ones are the package's own, see
+# fivebar_ros/parameters/rules.py). config/params.yaml and docs/parameters.md are generated from it:
+#   python -m fivebar_ros.parameters.docgen
+# Accepted sets are staged and swapped in at the start of the next control cycle, never half-way
+# through a step; a set is also validated by ControlParams.validate and the supervisor (plan_file).
+controller:
+  strategy:
+    type: string
+    default_value: switching
+    description: "switching: COG mode then shape mode (Sec. 3.4); cog / shape: one mode alone; auto: kappa from the energy margin; idle / passive: zero torque."
+    validation:
+      one_of<>: [[switching, cog, shape, passive, idle, auto]]
+  kappa:
+    type: double
+    default_value: 0.8
+    description: "dimensionless, COG mode: desired phi_G_ddot = kappa * phi_grav (Eq. 17); Sec. 5 uses 0.8."
+    validation:
+      bounds<>: [-5.0, 5.0]
+  kp:
+    type: double
+    default_value: 100.0
+    description: "1/s^2, shape-mode PD stiffness of Eq. (21) (critically damped at 10 rad/s with kd 20)."
+    validation:
+      bounds<>: [0.0, 10000.0]
+  kd:
+    type: double
+    default_value: 20.0
+    description: "1/s, shape-mode PD damping of Eq. (21)."
+    validation:
+      bounds<>: [0.0, 1000.0]
+  theta_ref:
+    type: double_array
+    default_value: [5.026548245743669, 1.8849555921538759, 1.2566370614359172, 1.2566370614359172]
+    description: "rad, shape reference theta1..theta4 (model labels of the case), default Sec. 4.1's (288, 108, 72, 72) deg."
+    validation:
+      fixed_size<>: [4]
+  switch_phi_g:
+    type: double
+    default_value: 1.5707963267948966
+    description: "rad (default pi/2), COG mode while phi_G - slope <= this (the COG angle from the horizontal, Sec. 3.4), shape mode after."
+    validation:
+      gt<>: [0.0]
+      lt<>: [3.141592653589793]
+  switch_delay:
+    type: double
+    default_value: 0.0
+    description: "s, COG mode kept this long after phi_G first exceeds switch_phi_g."
+    validation:
+      bounds<>: [0.0, 10.0]
+  cog_joint:
+    type: int
+    default_value: 2
+    description: "theta index (1..4) whose acceleration COG mode fixes (2, theta2, in the paper)."
+    validation:
+      bounds<>: [1, 4]
+  cog_kp:
+    type: double
+    default_value: 0.0
+    description: "1/s^2, PD stiffness of the COG-mode joint toward cog_ref (0 with cog_kd 0: desired acceleration 0, the paper's simulation)."
+    validation:
+      bounds<>: [0.0, 10000.0]
+  cog_kd:
+    type: double
+    default_value: 0.0
+    description: "1/s, PD damping of the COG-mode joint."
+    validation:
+      bounds<>: [0.0, 1000.0]
+  cog_ref:
+    type: double
+    default_value: 1.8849555921538759
+    description: "rad, reference of the COG-mode joint (default 108 deg)."
+    validation:
+      bounds<>: [-6.283185307179586, 6.283185307179586]
+  torque_limit:
+    type: double_array
+    default_value: [6.0, 6.0]
+    description: "N m, per-actuator saturation (left_motor_joint, right_motor_joint, effort_command order); the default is the actuators' effort limit in config/devices.yaml, so that the saturation the status reports is the one the driver would otherwise apply silently."
+    validation:
+      fixed_size<>: [2]
+      fivebar_ros::gt_elements: [0.0]
+  cond_limit:
+    type: double
+    default_value: 200.0
+    description: "above this condition number of M_G / M_S a step is singular (Sec. 4.3: damped fallback, FAULT_SINGULAR)."
+    validation:
+      gt<>: [1.0]
+      lt_eq<>: [1.0e+09]
+  input_timeout:
+    type: double
+    default_value: 0.05
+    description: "s, a rolling_state older than this (header stamp), or stamped further than this in the future, is a fault: zero torque."
+    validation:
+      bounds<>: [0.001, 10.0]
+  contact_case:
+    type: string
+    default_value: ""
+    description: "'': the contact case from the estimator; otherwise a fixed case of config/cases.yaml."
+    validation:
+      fivebar_ros::contact_case_or_empty: []
+  slope:
+    type: double
+    default_value: 0.0
+    description: "rad, floor slope of the model (positive: rises in the rolling direction)."
+    validation:
+      bounds<>: [-1.5, 1.5]
+  rate_hz:
+    type: double
+    default_value: 500.0
+    description: "Hz, control rate (one step per timer period; holds 1000)."
+    validation:
+      bounds<>: [1.0, 2000.0]
+  steps:
+    type: int
+    default_value: 1
+    description: "rolling steps to roll: 1 holds (zero torque) after the first landing until ~/reset; N carries on in each new case's law after a landing, up to N steps."
+    validation:
+      bounds<>: [1, 1000]
+  plan_file:
+    type: string
+    default_value: ""
+    description: "'' or a plans file of fivebar-plan (config/plans.yaml): each case with a feasible plan runs the plan's law settings instead of these parameters' (validated on set: made for torque_limit, cond_limit, rate_hz, plan_mu)."
+  plan_mu:
+    type: double
+    default_value: 0.6
+    description: "dimensionless, the floor friction coefficient the plans must have been made for."
+    validation:
+      bounds<>: [0.001, 10.0]
+  trigger:
+    type: string
+    default_value: timer
+    read_only: true
+    description: "timer: a cycle per rate_hz period (the robot); input: a cycle per new rolling_state, stamped with its stamp (sim-time lockstep, fivebar-trial --clock sim). Read at start."
+    validation:
+      one_of<>: [[timer, input]]
+  autostart:
+    type: bool
+    default_value: false
+    read_only: true
+    description: "configure and activate at start (main); false on the robot, the tests and trials pass autostart:=true. Read once, at start."
