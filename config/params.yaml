@@ -80,6 +80,10 @@ mock_driver:
     # (floor contact with friction: slip, lift-off and landing impacts;
     # fivebar_ros.sim.mujoco_plant). At configure.
     plant: "pinocchio"
+    # rclpy executor of the process, read at start (fivebar_ros/nodes/run.py): single
+    # (SingleThreadedExecutor, the default) or events (rclpy's experimental EventsExecutor: about
+    # half the CPU per message, but it segfaulted here on a signal's shutdown; docs/realtime.md).
+    executor: "single"
 
 controller:
   ros__parameters:
@@ -140,6 +144,10 @@ controller:
     # configure and activate at start (main); false on the robot, the tests and trials pass
     # autostart:=true. Read once, at start.
     autostart: false
+    # rclpy executor of the process, read at start (fivebar_ros/nodes/run.py): single
+    # (SingleThreadedExecutor, the default) or events (rclpy's experimental EventsExecutor: about
+    # half the CPU per message, but it segfaulted here on a signal's shutdown; docs/realtime.md).
+    executor: "single"
 
 driver:
   ros__parameters:
@@ -173,6 +181,10 @@ driver:
     # configure and activate at start (main); false on the robot, the tests and trials pass
     # autostart:=true. Read once, at start.
     autostart: false
+    # rclpy executor of the process, read at start (fivebar_ros/nodes/run.py): single
+    # (SingleThreadedExecutor, the default) or events (rclpy's experimental EventsExecutor: about
+    # half the CPU per message, but it segfaulted here on a signal's shutdown; docs/realtime.md).
+    executor: "single"
 
 estimator:
   ros__parameters:
@@ -213,3 +225,7 @@ estimator:
     # process joint_states and imu samples of equal stamp together (sim-time lockstep:
     # deterministic; a repeated stamp re-publishes its estimate). Read at start.
     pair_by_stamp: false
+    # rclpy executor of the process, read at start (fivebar_ros/nodes/run.py): single
+    # (SingleThreadedExecutor, the default) or events (rclpy's experimental EventsExecutor: about
+    # half the CPU per message, but it segfaulted here on a signal's shutdown; docs/realtime.md).
+    executor: "single"

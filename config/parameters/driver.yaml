@@ -70,3 +70,10 @@ driver:
     default_value: false
     read_only: true
     description: "configure and activate at start (main); false on the robot, the tests and trials pass autostart:=true. Read once, at start."
+  executor:
+    type: string
+    default_value: single
+    read_only: true
+    description: "rclpy executor of the process, read at start (fivebar_ros/nodes/run.py): single (SingleThreadedExecutor, the default) or events (rclpy's experimental EventsExecutor: about half the CPU per message, but it segfaulted here on a signal's shutdown; docs/realtime.md)."
+    validation:
+      one_of<>: [[single, events]]

@@ -91,3 +91,10 @@ estimator:
     default_value: false
     read_only: true
     description: "process joint_states and imu samples of equal stamp together (sim-time lockstep: deterministic; a repeated stamp re-publishes its estimate). Read at start."
+  executor:
+    type: string
+    default_value: single
+    read_only: true
+    description: "rclpy executor of the process, read at start (fivebar_ros/nodes/run.py): single (SingleThreadedExecutor, the default) or events (rclpy's experimental EventsExecutor: about half the CPU per message, but it segfaulted here on a signal's shutdown; docs/realtime.md)."
+    validation:
+      one_of<>: [[single, events]]

@@ -164,3 +164,10 @@ mock_driver:
     description: "the simulated robot: pinocchio (the pinned-pivot model of the offline simulator) or mujoco (floor contact with friction: slip, lift-off and landing impacts; fivebar_ros.sim.mujoco_plant). At configure."
     validation:
       one_of<>: [[pinocchio, mujoco]]
+  executor:
+    type: string
+    default_value: single
+    read_only: true
+    description: "rclpy executor of the process, read at start (fivebar_ros/nodes/run.py): single (SingleThreadedExecutor, the default) or events (rclpy's experimental EventsExecutor: about half the CPU per message, but it segfaulted here on a signal's shutdown; docs/realtime.md)."
+    validation:
+      one_of<>: [[single, events]]

@@ -160,6 +160,7 @@ class DriverParams:
     allow_unstamped_commands: bool = _DEFAULT["allow_unstamped_commands"]
     realtime_priority: int = _DEFAULT["realtime_priority"]
     autostart: bool = _DEFAULT["autostart"]
+    executor: str = _DEFAULT["executor"]  # read by run_node (fivebar_ros/nodes/run.py)
 
     def validate(self) -> DriverParams:
         """Return self or raise :class:`ConfigError` naming the bad value: the schema's checks (ranges,

@@ -174,6 +174,7 @@ class MockConfig:
     lockstep_timeout: float = _DEFAULT["lockstep_timeout"]
     allow_unstamped_commands: bool = _DEFAULT["allow_unstamped_commands"]
     plant: str = _DEFAULT["plant"]
+    executor: str = _DEFAULT["executor"]  # read by run_node (fivebar_ros/nodes/run.py)
 
     @classmethod
     def from_values(cls, values: dict[str, object]) -> MockConfig:

@@ -233,7 +233,7 @@ def rest_accelerations(sim: RollingSimulator, q: np.ndarray, qd: np.ndarray,
     return sol[:5], float(-sol[7])
 
 
-def _project_rest(sim: RollingSimulator, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def project_rest(sim: RollingSimulator, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Back onto the resting manifold: loop closed, phi = 0, phi_dot = 0, the rest M-projected."""
     q = q.copy()
     q[:4] = kin.project_to_closure(q[:4], sim.lengths, tol=1e-11)
@@ -283,7 +283,7 @@ def rest_phase(sim: RollingSimulator, controller: SwitchingController, q: np.nda
     dt = period / n_sub
     log = SimLog()
     controller.reset()
-    q, qd = _project_rest(sim, q, qd)
+    q, qd = project_rest(sim, q, qd)
 
     def deriv(qa: np.ndarray, qda: np.ndarray, tau: np.ndarray) -> np.ndarray:
         a, _ = rest_accelerations(sim, qa, qda, tau)
@@ -327,7 +327,7 @@ def rest_phase(sim: RollingSimulator, controller: SwitchingController, q: np.nda
             a3 = deriv(q3, v3, tau_model)
             q4, v4 = q + dt * v3, qd + dt * a3
             a4 = deriv(q4, v4, tau_model)
-            q, qd = _project_rest(sim, q + dt / 6.0 * (qd + 2.0 * v2 + 2.0 * v3 + v4),
+            q, qd = project_rest(sim, q + dt / 6.0 * (qd + 2.0 * v2 + 2.0 * v3 + v4),
                                   qd + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4))
         k += 1
 

@@ -185,7 +185,8 @@ def offline_reference(trial: dict[str, Any], duration: float | None = None):  # 
 
 
 def _offline_settings(trial: dict[str, Any]) -> tuple[Callable[[str], Any], Any, SimConfigArgs]:
-    """(case -> ControlParams, RobotModel, SimConfig keyword arguments) of the trial's settings.
+    """(case -> ControlParams, RobotModel, SimConfig keyword arguments) of the trial's settings
+    (:func:`_offline_law` also gives the per-step plans).
 
     The law's settings are the controller's parameters, or, for the cases its ``plan_file`` plans,
     the plan's. The control rate is the controller's ``rate_hz`` on the wall clock, and the sensor
@@ -213,6 +214,34 @@ def _offline_settings(trial: dict[str, Any]) -> tuple[Callable[[str], Any], Any,
     return (lambda case: plans.get(case, params)), model, cfg
 
 
+def _offline_step_law(trial: dict[str, Any], params_for: Callable[[str], Any], model: Any,
+                      rate: float) -> Callable[[int, str, Any, Any, bool], Any] | None:
+    """``params_for_step`` for the multi-step runner when the controller's ``plan_file`` holds a
+    multi-step sequence from the trial's first case: the same choice as the controller's
+    (:meth:`fivebar_ros.control.supervisor.ControllerSettings.control_for`), else None."""
+    ctrl = dict(trial.get("controller", {}))
+    if not ctrl.get("plan_file"):
+        return None
+    from fivebar_ros.control.law import ControlParams
+    from fivebar_ros.control.supervisor import DEFAULT_PLAN_MU, load_sequences
+
+    names = {f.name for f in fields(ControlParams)}
+    kw: dict[str, Any] = {k: (tuple(v) if isinstance(v, list) else v) for k, v in ctrl.items() if k in names}
+    control = ControlParams(**{k: v for k, v in kw.items() if k != "strategy" or v != "idle"}).validate()
+    seqs = load_sequences(str(ctrl["plan_file"]), model.cases, control,
+                          float(ctrl.get("plan_mu", DEFAULT_PLAN_MU)), float(ctrl.get("rate_hz", rate)))
+    seq = seqs.get(str(trial.get("case", "A")), ())
+    if not seq:
+        return None
+
+    def params_for_step(step: int, case: str, _q: Any, _qd: Any, _resting: bool) -> Any:
+        if 1 <= step <= len(seq) and seq[step - 1][0] == case:
+            return seq[step - 1][1]
+        return params_for(case)
+
+    return params_for_step
+
+
 #: deg: a multi-step trial matches its offline multi-step run when phi_G stays within this of it in
 #: every step (issue 12)
 STEPS_PHI_G_TOL_DEG = 0.5
@@ -229,7 +258,8 @@ def offline_steps(trial: dict[str, Any]):  # noqa: ANN201 - MultiStepResult
     params_for, model, cfg = _offline_settings(trial)
     return roll(model, str(trial.get("case", "A")), np.asarray(trial["q0"], dtype=float),
                 np.asarray(trial["qd0"], dtype=float), steps, SimConfig(**cfg), params_for=params_for,
-                slope=float(trial.get("slope", 0.0)))
+                slope=float(trial.get("slope", 0.0)),
+                params_for_step=_offline_step_law(trial, params_for, model, cfg["rate_hz"]))
 
 
 def compare_steps(data: TrialData, result: Any) -> list[dict[str, Any]]:
