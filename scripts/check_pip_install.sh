@@ -73,8 +73,17 @@ from fivebar_ros import config_dir
 # runner needs rclpy only lazily); the wheel ships py.typed
 core = [m.name for m in pkgutil.walk_packages(fivebar_ros.__path__, "fivebar_ros.")
         if not m.name.startswith(("fivebar_ros.nodes", "fivebar_ros.msg", "fivebar_ros.bench"))]
+from fivebar_ros.errors import FivebarError
+
+optional = []
 for name in core:
-    importlib.import_module(name)
+    try:
+        importlib.import_module(name)
+    except FivebarError as exc:  # an optional extra (MuJoCo): the error must say what to install
+        assert "pip install" in str(exc), f"{name}: {exc}"
+        optional.append(f"{name} ({exc})")
+for line in optional:
+    print(f"check-pip: optional, not installed here: {line}")
 assert (Path(fivebar_ros.__file__).parent / "py.typed").is_file(), "the wheel has no py.typed"
 
 assert "rclpy" not in sys.modules, "importing the core imported rclpy"
