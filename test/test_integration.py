@@ -601,13 +601,13 @@ def test_estimator_killed_controller_zero_torque_and_clean_sigint(tmp_path: Path
     ctrl = file_params["controller"]
     bound = ctrl["input_timeout"] + 2.0 / ctrl["rate_hz"]
     # the last input the controller used: its last status before the fault (stamped with its input on
-    # the sim clock). A SIGTERM mid-publish may deliver the estimator's last sample to the recorder
-    # and not to the controller, so the recorder's last rolling_state may be one sample later.
+    # the sim clock). A SIGTERM mid-publish may deliver the estimator's last sample to one reader
+    # and not the other, so the recorder's last rolling_state may be one sample later or earlier.
     modes = np.asarray(st["mode_name"])
     stale = np.array([m == "fault" and "old" in f for m, f in zip(modes, st["fault_text"], strict=True)])
     first_fault = st.stamp[stale][0]
     s_last = st.stamp[(modes != "fault") & (st.stamp < first_fault)][-1]
-    assert s_last in rs.stamp and rs.stamp[-1] - s_last <= 1.0 / ctrl["rate_hz"] + 1e-9, (s_last, rs.stamp[-1])
+    assert abs(rs.stamp[-1] - s_last) <= 1.0 / ctrl["rate_hz"] + 1e-9, (s_last, rs.stamp[-1])
     eff = np.asarray(cmd["effort"])
     before = eff[(cmd.stamp > s_last - 0.05) & (cmd.stamp <= s_last)]
     assert before.size and np.all(np.abs(before).max(axis=1) > 0.5)

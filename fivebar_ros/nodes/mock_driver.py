@@ -112,6 +112,7 @@ from fivebar_ros import parameters
 from fivebar_ros.errors import ConfigError, FivebarError
 from fivebar_ros.nodes.params import add_on_set_check, declare
 from fivebar_ros.msg import RollingState
+from fivebar_ros.sim.realtime import RealtimeStepper
 from fivebar_ros.sim.plant import RollingPlant
 
 #: at most this many physics steps per physics tick: a deficit is caught up over several ticks, so
@@ -293,7 +294,8 @@ class MockDriverNode(LifecycleNode):
         self._release_wall: float | None = None
         self._release_stamp_ns = 0
         self._activate_wall = 0.0
-        self._sim_ref = 0.0  # wall time (perf_counter) at which sim time would be 0
+        # the plant follows the wall clock (perf_counter) in whole physics steps (fivebar_ros/sim/realtime.py)
+        self._pacer = RealtimeStepper(1.0 / self.cfg.physics_rate_hz, MAX_LAG, MAX_STEPS_PER_TICK)
         self._win = {"wall": time.perf_counter(), "sim": 0.0}
         self._pub_times: list[float] = []
         self._step_times: list[float] = []
@@ -580,7 +582,9 @@ class MockDriverNode(LifecycleNode):
             self.plant = plant
             self.frozen = False
             now = time.perf_counter()
-            self._release_wall = self._sim_ref = now
+            self._release_wall = now
+            self._pacer = RealtimeStepper(1.0 / self.plant_cfg.physics_rate_hz, MAX_LAG, MAX_STEPS_PER_TICK)
+            self._pacer.start(now)
             self._win = {"wall": now, "sim": 0.0}
             self._release_stamp_ns = self._now_ns() if stamp_ns is None else stamp_ns
         self.get_logger().info("plant released: rolling from the initial state")
@@ -636,12 +640,9 @@ class MockDriverNode(LifecycleNode):
         dt = 1.0 / c.physics_rate_hz
         with self._lock:
             plant = self.plant
-            lag = (now - self._sim_ref) - plant.t
-            if lag > MAX_LAG:
-                self.counters["physics_overruns"] += 1
-                self._sim_ref += lag - MAX_LAG  # drop the excess: the plant slows down
-                lag = MAX_LAG
-            n = min(int(round(lag / dt)), MAX_STEPS_PER_TICK)
+            overruns = self._pacer.overruns
+            n = self._pacer.due(now, plant.t)  # a deficit above MAX_LAG is dropped: the plant slows down
+            self.counters["physics_overruns"] += self._pacer.overruns - overruns
             if n <= 0:
                 return
             t0 = time.perf_counter()
@@ -768,7 +769,7 @@ class MockDriverNode(LifecycleNode):
         periods = np.diff(self._pub_times) if len(self._pub_times) > 2 else np.array([])
         steps = self._step_times
         out = {"rtf_window": self.rtf_window, "rtf_total": self.rtf_total,
-               "sim_lag": (now - self._sim_ref - sim) if not self.frozen else 0.0,
+               "sim_lag": self._pacer.lag(now, sim) if not self.frozen else 0.0,
                "publish_period_mean": float(np.mean(periods)) if len(periods) else float("nan"),
                "publish_jitter_p99": _percentile(np.abs(periods - nominal), 99) if len(periods) else float("nan"),
                "publish_jitter_max": float(np.max(np.abs(periods - nominal))) if len(periods) else float("nan"),

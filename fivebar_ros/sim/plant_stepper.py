@@ -1,8 +1,9 @@
 """The plant side of the CAN robot emulator: step the simulated robot in wall-clock periods.
 
-:class:`PlantStepper` advances a :class:`~fivebar_ros.sim.plant.RollingPlant` by the time since its
-previous step (at most :data:`MAX_STEP_PERIODS` periods: a late loop drops the rest of its deficit)
-with the actuators' joint torques, and keeps what the devices measure (physical joint names: rad,
+:class:`PlantStepper` advances a :class:`~fivebar_ros.sim.plant.RollingPlant` to follow the wall clock
+in whole physics steps, the package's one real-time stepper (:class:`fivebar_ros.sim.realtime.RealtimeStepper`,
+also the mock driver's: a deficit beyond :data:`MAX_STEP_PERIODS` periods is dropped, so a late loop
+integrates at most that much) with the actuators' joint torques, and keeps what the devices measure (physical joint names: rad,
 rad/s, N.m; gyro rad/s) and a history of it. A failed step stops the plant and is kept in
 :attr:`PlantStepper.error`. Not thread-safe: the emulator calls it under its lock.
 """
@@ -17,6 +18,7 @@ import numpy as np
 
 from fivebar_ros.errors import FivebarError
 from fivebar_ros.sim.plant import RollingPlant, Sensors
+from fivebar_ros.sim.realtime import RealtimeStepper
 
 MAX_STEP_PERIODS = 5
 """A late loop steps the plant by at most this many periods (the rest of a deficit is dropped)."""
@@ -43,7 +45,7 @@ class PlantStepper:
         self.velocity: dict[str, float] = {}
         self.effort: dict[str, float] = {}
         self._history: deque[Snapshot] = deque(maxlen=HISTORY)
-        self._last_step = 0.0
+        self._pacer = RealtimeStepper(plant.physics_dt, MAX_STEP_PERIODS * self.period)
         self._measure()
 
     @property
@@ -53,14 +55,16 @@ class PlantStepper:
 
     def start(self, now: float) -> None:
         """The clock starts at ``now`` (the first step integrates from here)."""
-        self._last_step = now
+        self._pacer.start(now, self.plant.t)
 
     def step(self, now: float, torques: Mapping[str, float]) -> None:
         """Integrate up to ``now`` with joint-side ``torques`` (N.m by actuated joint; others 0),
         then measure and record."""
-        dt = min(now - self._last_step, MAX_STEP_PERIODS * self.period)
-        self._last_step = now
-        if not self.hold and not self.error and dt > 0.0:
+        n = self._pacer.due(now, self.plant.t)
+        dt = n * self.plant.physics_dt
+        if self.hold or self.error:
+            self._pacer.start(now, self.plant.t)  # not integrating: the clock does not run ahead of it
+        if not self.hold and not self.error and n > 0:
             torque = np.zeros(len(self.actuated))
             for joint, value in torques.items():
                 torque[self.actuated.index(joint)] = value
