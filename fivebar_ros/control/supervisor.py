@@ -34,7 +34,7 @@ is still fresh, one nanosecond more is stale, whatever the float representation 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Mapping
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import IntEnum
 from typing import Any
@@ -136,10 +136,7 @@ class ControllerSettings:
         """The law's settings in ``case`` at rolling step ``step`` (1-based) of a sequence that started in
         ``first_case``: the sequence's plan of that step if it is in this case, else the case's stored
         plan, else the parameters' ``control``."""
-        seq = self.sequences.get(first_case or "", ())
-        if 1 <= step <= len(seq) and seq[step - 1][0] == case:
-            return seq[step - 1][1]
-        return self.plans.get(case, self.control)
+        return law_for(case, step, self.sequences.get(first_case or "", ()), self.plans, self.control)
 
     @property
     def period(self) -> float:
@@ -240,6 +237,16 @@ def load_plans(path: str, cases: Mapping[str, Any] | list[str], control: Control
     if not out:
         raise ConfigError(f"plan_file={path!r} holds no feasible plan for any contact case")
     return out
+
+
+def law_for(case: str, step: int, sequence: Sequence[tuple[str, ControlParams]],
+            plans: Mapping[str, ControlParams], control: ControlParams) -> ControlParams:
+    """The law of rolling step ``step`` (1-based) in ``case``: ``sequence``'s plan of that step if it is
+    in this case, else the case's stored plan, else ``control``. The controller and the trial report's
+    offline reference both choose with it."""
+    if 1 <= step <= len(sequence) and sequence[step - 1][0] == case:
+        return sequence[step - 1][1]
+    return plans.get(case, control)
 
 
 def load_sequences(path: str, cases: Mapping[str, Any] | list[str], control: ControlParams, mu: float,

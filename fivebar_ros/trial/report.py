@@ -175,7 +175,7 @@ def offline_reference(trial: dict[str, Any], duration: float | None = None):  # 
 
     if not trial or "q0" not in trial:
         return None
-    params_for, robot_model, cfg = _offline_settings(trial)
+    params_for, robot_model, cfg, _step_law = _offline_settings(trial)
     if duration is not None:
         cfg["duration"] = float(duration)
     case = str(trial.get("case", "A"))
@@ -184,13 +184,17 @@ def offline_reference(trial: dict[str, Any], duration: float | None = None):  # 
     return sim.run(np.asarray(trial["q0"], dtype=float), np.asarray(trial["qd0"], dtype=float))
 
 
-def _offline_settings(trial: dict[str, Any]) -> tuple[Callable[[str], Any], Any, SimConfigArgs]:
-    """(case -> ControlParams, RobotModel, SimConfig keyword arguments) of the trial's settings
-    (:func:`_offline_law` also gives the per-step plans).
+def _offline_settings(trial: dict[str, Any]) -> tuple[Callable[[str], Any], Any, SimConfigArgs,
+                                                     Callable[[int, str, Any, Any, bool], Any] | None]:
+    """(case -> ControlParams, RobotModel, SimConfig keyword arguments, per-step law or None) of the
+    trial's settings.
 
     The law's settings are the controller's parameters, or, for the cases its ``plan_file`` plans,
-    the plan's. The control rate is the controller's ``rate_hz`` on the wall clock, and the sensor
-    rate (one cycle per sample) on the sim clock; the physics step the mock driver's."""
+    the plan's; with a multi-step sequence from the trial's first case in that file, the per-step law
+    (``params_for_step`` of the multi-step runner) chooses as the controller does
+    (:func:`fivebar_ros.control.supervisor.law_for`). The control rate is the controller's ``rate_hz``
+    on the wall clock, and the sensor rate (one cycle per sample) on the sim clock; the physics step
+    the mock driver's."""
     from fivebar_ros.control.law import ControlParams
     from fivebar_ros.model.dynamics import RobotModel
 
@@ -205,41 +209,23 @@ def _offline_settings(trial: dict[str, Any]) -> tuple[Callable[[str], Any], Any,
     rate = float(mock.get("publish_rate_hz", 500.0)) if trial.get("clock") == "sim" else float(ctrl.get("rate_hz", 500.0))
     physics_dt = min(1.0 / float(mock.get("physics_rate_hz", 1000.0)), 1.0 / rate)
     plans: dict[str, Any] = {}
+    sequence: tuple[tuple[str, Any], ...] = ()
     if ctrl.get("plan_file"):
-        from fivebar_ros.control.supervisor import DEFAULT_PLAN_MU, load_plans
+        from fivebar_ros.control.supervisor import DEFAULT_PLAN_MU, load_plans, load_sequences
 
-        plans = load_plans(str(ctrl["plan_file"]), model.cases, params,
-                           float(ctrl.get("plan_mu", DEFAULT_PLAN_MU)), float(ctrl.get("rate_hz", rate)))
+        plan_args = (str(ctrl["plan_file"]), model.cases, params, float(ctrl.get("plan_mu", DEFAULT_PLAN_MU)),
+                     float(ctrl.get("rate_hz", rate)))
+        plans = load_plans(*plan_args)
+        sequence = load_sequences(*plan_args).get(str(trial.get("case", "A")), ())
     cfg: SimConfigArgs = {"rate_hz": rate, "physics_dt": physics_dt, "duration": float(trial.get("duration", 1.5))}
-    return (lambda case: plans.get(case, params)), model, cfg
+    step_law = None
+    if sequence:
+        from fivebar_ros.control.supervisor import law_for
 
+        def step_law(step: int, case: str, _q: Any, _qd: Any, _resting: bool) -> Any:
+            return law_for(case, step, sequence, plans, params)
 
-def _offline_step_law(trial: dict[str, Any], params_for: Callable[[str], Any], model: Any,
-                      rate: float) -> Callable[[int, str, Any, Any, bool], Any] | None:
-    """``params_for_step`` for the multi-step runner when the controller's ``plan_file`` holds a
-    multi-step sequence from the trial's first case: the same choice as the controller's
-    (:meth:`fivebar_ros.control.supervisor.ControllerSettings.control_for`), else None."""
-    ctrl = dict(trial.get("controller", {}))
-    if not ctrl.get("plan_file"):
-        return None
-    from fivebar_ros.control.law import ControlParams
-    from fivebar_ros.control.supervisor import DEFAULT_PLAN_MU, load_sequences
-
-    names = {f.name for f in fields(ControlParams)}
-    kw: dict[str, Any] = {k: (tuple(v) if isinstance(v, list) else v) for k, v in ctrl.items() if k in names}
-    control = ControlParams(**{k: v for k, v in kw.items() if k != "strategy" or v != "idle"}).validate()
-    seqs = load_sequences(str(ctrl["plan_file"]), model.cases, control,
-                          float(ctrl.get("plan_mu", DEFAULT_PLAN_MU)), float(ctrl.get("rate_hz", rate)))
-    seq = seqs.get(str(trial.get("case", "A")), ())
-    if not seq:
-        return None
-
-    def params_for_step(step: int, case: str, _q: Any, _qd: Any, _resting: bool) -> Any:
-        if 1 <= step <= len(seq) and seq[step - 1][0] == case:
-            return seq[step - 1][1]
-        return params_for(case)
-
-    return params_for_step
+    return (lambda case: plans.get(case, params)), model, cfg, step_law
 
 
 #: deg: a multi-step trial matches its offline multi-step run when phi_G stays within this of it in
@@ -255,11 +241,11 @@ def offline_steps(trial: dict[str, Any]):  # noqa: ANN201 - MultiStepResult
     steps = int(trial.get("controller", {}).get("steps", 1) or 1)
     if steps <= 1 or "q0" not in trial:
         return None
-    params_for, model, cfg = _offline_settings(trial)
+    params_for, model, cfg, step_law = _offline_settings(trial)
     return roll(model, str(trial.get("case", "A")), np.asarray(trial["q0"], dtype=float),
                 np.asarray(trial["qd0"], dtype=float), steps, SimConfig(**cfg), params_for=params_for,
                 slope=float(trial.get("slope", 0.0)),
-                params_for_step=_offline_step_law(trial, params_for, model, cfg["rate_hz"]))
+                params_for_step=step_law)
 
 
 def compare_steps(data: TrialData, result: Any) -> list[dict[str, Any]]:
