@@ -80,10 +80,11 @@ mock_driver:
     # (floor contact with friction: slip, lift-off and landing impacts;
     # fivebar_ros.sim.mujoco_plant). At configure.
     plant: "pinocchio"
-    # rclpy executor of the process, read at start (fivebar_ros/nodes/run.py): single
-    # (SingleThreadedExecutor, the default) or events (rclpy's experimental EventsExecutor: about
-    # half the CPU per message, but it segfaulted here on a signal's shutdown; docs/realtime.md).
-    executor: "single"
+    # rclpy executor of the process, read at start (fivebar_ros/nodes/run.py): events (rclpy's
+    # experimental EventsExecutor, the default: about half the CPU per message; safe on a signal's
+    # shutdown since the nodes handle SIGINT/SIGTERM themselves) or single (SingleThreadedExecutor);
+    # docs/realtime.md.
+    executor: "events"
 
 controller:
   ros__parameters:
@@ -144,10 +145,11 @@ controller:
     # configure and activate at start (main); false on the robot, the tests and trials pass
     # autostart:=true. Read once, at start.
     autostart: false
-    # rclpy executor of the process, read at start (fivebar_ros/nodes/run.py): single
-    # (SingleThreadedExecutor, the default) or events (rclpy's experimental EventsExecutor: about
-    # half the CPU per message, but it segfaulted here on a signal's shutdown; docs/realtime.md).
-    executor: "single"
+    # rclpy executor of the process, read at start (fivebar_ros/nodes/run.py): events (rclpy's
+    # experimental EventsExecutor, the default: about half the CPU per message; safe on a signal's
+    # shutdown since the nodes handle SIGINT/SIGTERM themselves) or single (SingleThreadedExecutor);
+    # docs/realtime.md.
+    executor: "events"
 
 driver:
   ros__parameters:
@@ -181,10 +183,11 @@ driver:
     # configure and activate at start (main); false on the robot, the tests and trials pass
     # autostart:=true. Read once, at start.
     autostart: false
-    # rclpy executor of the process, read at start (fivebar_ros/nodes/run.py): single
-    # (SingleThreadedExecutor, the default) or events (rclpy's experimental EventsExecutor: about
-    # half the CPU per message, but it segfaulted here on a signal's shutdown; docs/realtime.md).
-    executor: "single"
+    # rclpy executor of the process, read at start (fivebar_ros/nodes/run.py): events (rclpy's
+    # experimental EventsExecutor, the default: about half the CPU per message; safe on a signal's
+    # shutdown since the nodes handle SIGINT/SIGTERM themselves) or single (SingleThreadedExecutor);
+    # docs/realtime.md.
+    executor: "events"
 
 estimator:
   ros__parameters:
@@ -225,7 +228,8 @@ estimator:
     # process joint_states and imu samples of equal stamp together (sim-time lockstep:
     # deterministic; a repeated stamp re-publishes its estimate). Read at start.
     pair_by_stamp: false
-    # rclpy executor of the process, read at start (fivebar_ros/nodes/run.py): single
-    # (SingleThreadedExecutor, the default) or events (rclpy's experimental EventsExecutor: about
-    # half the CPU per message, but it segfaulted here on a signal's shutdown; docs/realtime.md).
-    executor: "single"
+    # rclpy executor of the process, read at start (fivebar_ros/nodes/run.py): events (rclpy's
+    # experimental EventsExecutor, the default: about half the CPU per message; safe on a signal's
+    # shutdown since the nodes handle SIGINT/SIGTERM themselves) or single (SingleThreadedExecutor);
+    # docs/realtime.md.
+    executor: "events"

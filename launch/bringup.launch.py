@@ -5,6 +5,7 @@
     ros2 launch fivebar_ros bringup.launch.py record:=true bag:=trial1
     ros2 launch fivebar_ros bringup.launch.py use_mock:=true lockstep:=true record:=true   # simulated time
     ros2 launch fivebar_ros bringup.launch.py namespace:=robot1     # every node and topic under /robot1
+    ros2 launch fivebar_ros bringup.launch.py use_mock:=true rviz:=true   # and RViz on config/fivebar.rviz
 
 A thin mirror of what ``fivebar-trial`` starts (fivebar_ros/cli/trial.py): the same executables, the
 same params file (``params_file``, default share/fivebar_ros/config/params.yaml), the estimator's
@@ -18,6 +19,10 @@ activated, and the controller configured; the controller is activated too when
 with ``ros2 lifecycle set /controller activate`` once the robot rests and the estimate is valid).
 The mock driver releases its plant ``start_delay`` s after activation (params file), or on
 ``ros2 service call /mock_driver/release std_srvs/srv/Trigger`` with ``wait_for_release:=true``.
+
+``robot_state_publisher:=true`` (default) starts robot_state_publisher on config/fivebar.urdf in the
+suite's namespace: with the estimator's ``floor -> base_link`` on /tf it gives every link's frame
+(docs/visualisation.md); ``rviz:=true`` adds rviz2 with config/fivebar.rviz.
 
 ``lockstep:=true`` (with ``use_mock:=true``) runs the suite on simulated time in lockstep, as
 ``fivebar-trial --clock sim`` does (docs/architecture.md): the mock publishes ``/clock``, every node
@@ -58,6 +63,9 @@ PACKAGE = "fivebar_ros"
 EXECUTABLES = (NODE_DRIVER, NODE_MOCK_DRIVER, NODE_ESTIMATOR, NODE_CONTROLLER)
 #: the params file, relative to the package share directory
 PARAMS_FILE = os.path.join("config", "params.yaml")
+#: the robot's URDF (python -m fivebar_ros.model.urdf) and the RViz config, relative to the share directory
+URDF_FILE = os.path.join("config", "fivebar.urdf")
+RVIZ_FILE = os.path.join("config", "fivebar.rviz")
 
 
 def _true(text: str) -> bool:
@@ -109,6 +117,16 @@ def _setup(context, *args, **kwargs) -> list:  # noqa: ANN001, ANN002, ANN003 - 
     controller = LifecycleNode(package=PACKAGE, executable=NODE_CONTROLLER, name=NODE_CONTROLLER,
                                namespace=namespace, parameters=[params_file, sim_controller], output="screen")
     actions: list = [driver, estimator, controller]
+    share = get_package_share_directory(PACKAGE)
+    if _true(LaunchConfiguration("robot_state_publisher").perform(context)):
+        with open(os.path.join(share, URDF_FILE), encoding="utf-8") as fh:
+            urdf = fh.read()
+        actions.append(Node(package="robot_state_publisher", executable="robot_state_publisher",
+                            namespace=namespace, output="screen",
+                            parameters=[{"robot_description": urdf, "use_sim_time": sim}]))
+    if _true(LaunchConfiguration("rviz").perform(context)):
+        actions.append(Node(package="rviz2", executable="rviz2", arguments=["-d", os.path.join(share, RVIZ_FILE)],
+                            parameters=[{"use_sim_time": sim}], output="screen"))
     if autostart:
         actions += _lifecycle_up(driver, activate=True)
         actions += _lifecycle_up(controller, activate=activate_controller)
@@ -143,5 +161,8 @@ def generate_launch_description() -> LaunchDescription:
                               description="simulated time in lockstep with the mock driver (use_sim_time for every "
                                           "node; deterministic; needs use_mock:=true)"),
         DeclareLaunchArgument("namespace", default_value="", description="namespace of the suite's nodes"),
+        DeclareLaunchArgument("robot_state_publisher", default_value="true",
+                              description="robot_state_publisher on config/fivebar.urdf (the links' frames on /tf)"),
+        DeclareLaunchArgument("rviz", default_value="false", description="rviz2 with config/fivebar.rviz"),
         OpaqueFunction(function=_setup),
     ])

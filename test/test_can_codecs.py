@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+import random
 import struct
 from pathlib import Path
 
@@ -25,6 +27,7 @@ from fivebar_ros.can.dbc_codec import (
     TimeoutConfig,
     TorqueCommand,
     TorqueMode,
+    _Layout,
     kind_of_message,
 )
 from fivebar_ros.errors import CanFrameError, DeviceConfigError
@@ -459,3 +462,39 @@ def test_bus_load_warns_above_half() -> None:
     budget = bus_load([FrameRate("a", 8, 4000.0)], 1_000_000)
     assert budget.load == pytest.approx(0.528) and budget.warning
     assert "above 50%" in budget.summary()
+
+
+# --- the driver's fast path (shift and mask) against cantools -----------------------------
+
+
+def test_layout_matches_cantools_on_every_message() -> None:
+    """The shift-and-mask path (the driver's per-frame decode and encode) gives cantools' values and bytes."""
+    codec = DbcCodec.load()
+    rng = random.Random(1)
+    for m in codec.database.messages:
+        layout = _Layout.of(m)
+        assert layout is not None, m.name
+        for _ in range(2000):
+            data = bytes(rng.randrange(256) for _ in range(m.length))
+            ref = m.decode(data, decode_choices=False, scaling=True, allow_truncated=False, allow_excess=False)
+            assert layout.unpack(data) == {k: float(v) for k, v in ref.items()}
+            values = {s.name: (rng.uniform(s.minimum, s.maximum) if m.get_signal_by_name(s.name).conversion.is_float
+                               or isinstance(s.scale, float) else rng.randint(int(s.minimum), int(s.maximum)))
+                      for s in m.signals}
+            assert layout.pack(values) == m.encode(values, scaling=True, padding=False, strict=True)
+        out_of_range = {s.name: (s.maximum or 0) + 10 for s in m.signals}
+        assert layout.pack(out_of_range) is None  # left to cantools, which raises its own error
+
+
+def test_torque_command_is_the_generic_encoding() -> None:
+    codec = DbcCodec.load()
+    fid = codec.frame_ids("TorqueCommand")[0]
+    message = codec.message(fid)
+    for torque, mode, counter in [(0.0, TorqueMode.ZERO_TORQUE, 0), (1.2345, TorqueMode.TORQUE, 300), (-99.0, TorqueMode.TORQUE, -1)]:
+        got = codec.encode(fid, TorqueCommand(torque, mode, counter))
+        lo, hi = codec.signal_range(fid, "Torque")
+        ref = message.encode({"Torque": min(max(torque, lo), hi), "Mode": int(mode), "Counter": counter % 256},
+                             scaling=True, padding=False, strict=True)
+        assert bytes(got.data) == ref
+    with pytest.raises(ValueError, match="not finite"):
+        codec.encode(fid, TorqueCommand(math.nan))

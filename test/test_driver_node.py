@@ -371,8 +371,10 @@ def test_joint_states_and_gyro_match_the_emulator_truth(rig_factory: Callable[..
 
 
 def test_joint_states_follow_a_moving_robot(rig_factory: Callable[..., Rig]) -> None:
-    rig = rig_factory("dbc", hold=False)
+    rig = rig_factory("dbc")  # held until the driver is up: the passive roll is over within about 1 s
     rig.start()
+    rig.emu.set_hold(False)
+    wait_for(lambda: len(rig.joint_states) >= 1, 3.0, "a joint state")
     n0 = len(rig.joint_states)
     wait_for(lambda: len(rig.joint_states) >= n0 + 100, 3.0, "100 joint states")
     history = rig.emu.history()  # (time.time(), positions, velocities, gyro) per emulator period
@@ -548,7 +550,9 @@ def test_watchdog_zeroes_torque_within_command_timeout_plus_one_period(
             break
         t_start = time.monotonic()
         rig.stream(3.0, -3.0, 0.15)
-        time.sleep(0.1)  # the last command is in and the watchdog has long fired
+        # until the watchdog has zeroed both (it fires ~20 ms after the last command; a bound, not a wait,
+        # on a loaded machine)
+        rig.emu.wait_until(lambda t: all(abs(a.applied_torque) <= tol for a in t.actuators.values()), 5.0)
         for name in ACTUATORS:
             torques = rig.emu.events(name, kinds=("torque",), since=t_start)
             nonzero = [e for e in torques if abs(e.value) > 1.0]
@@ -569,7 +573,9 @@ def test_watchdog_zeroes_torque_within_command_timeout_plus_one_period(
     # command's own frame may leave the driver later still, under load)
     for _delay, _late, since_publish in delays:
         assert since_publish >= COMMAND_TIMEOUT
-    st = rig.wait_status("commands", lambda s: int(s["values"]["watchdog_trips"]) >= 3, 3.0)
+    # no command since the last burst: the status settles on the watchdog (the first one with the trips
+    # counted may still be from a burst)
+    st = rig.wait_status("commands", lambda s: int(s["values"]["watchdog_trips"]) >= 3 and s["level"] != 0, 3.0)
     assert st["level"] == 1 and "watchdog" in st["message"], st
 
 
@@ -592,7 +598,11 @@ def watch():
 
 threading.Thread(target=watch, daemon=True).start()
 sys.argv = [exe, "--ros-args", "-r", f"__ns:={ns}", "-p", "can_interface:=virtual", "-p", f"can_channel:={channel}",
-            "-p", f"device_table:={table_path}", "-p", "autostart:=true", "-p", "command_timeout:=0.2"]
+            "-p", f"device_table:={table_path}", "-p", "autostart:=true",
+            # timeouts far above this shared machine's stalls (a stall of more than device_timeout latches a
+            # fault: zero torque, rightly, and the motors would never apply the test's torque): the test is
+            # about the way out on a signal, the timeouts' own tests are in-process above
+            "-p", "command_timeout:=1.0", "-p", "device_timeout:=10.0"]
 try:
     runpy.run_path(exe, run_name="__main__")
 finally:
@@ -620,9 +630,12 @@ def test_signal_leaves_the_motors_disabled(ros: Ros, tmp_path: Path, node_execut
     pub = probe.create_publisher(JointState, "effort_command", 10)
     seen: list[str] = []
     try:
-        deadline = time.monotonic() + 30.0
+        # a bound only for a child that never gets there (its start, DDS discovery and the enable take
+        # 1-30 s on this shared machine under load); nothing is decided by it
+        deadline = time.monotonic() + 120.0
         while "TORQUE" not in seen:  # commands over DDS from this process until the motors apply them
-            assert time.monotonic() < deadline, f"child never applied torque; stderr:\n{_stderr(proc)}"
+            if time.monotonic() >= deadline:
+                pytest.fail(f"child never applied torque; stdout {seen}; stderr:\n{_stderr(proc, kill=True)}")
             assert proc.poll() is None, f"child exited early; stderr:\n{_stderr(proc)}"
             msg = JointState()
             msg.header.stamp = probe.get_clock().now().to_msg()
@@ -631,6 +644,8 @@ def test_signal_leaves_the_motors_disabled(ros: Ros, tmp_path: Path, node_execut
             time.sleep(0.004)
             while not lines.empty():
                 seen.append(lines.get())
+        print(f"signal test ({protocol}): the motors applied torque {time.monotonic() - deadline + 120.0:.2f} s "
+              f"after the first command")
         proc.send_signal(sig)
         rc = proc.wait(timeout=15.0)
         while True:
@@ -655,7 +670,11 @@ def test_signal_leaves_the_motors_disabled(ros: Ros, tmp_path: Path, node_execut
         assert (k1, k2) == ("torque", "disable") and abs(v1) <= tol  # zero torque, then disable, last
 
 
-def _stderr(proc: subprocess.Popen[str]) -> str:
+def _stderr(proc: subprocess.Popen[str], kill: bool = False) -> str:
+    """The child's stderr once it has exited (``kill``: SIGKILL it first, to read it now)."""
+    if kill and proc.poll() is None:
+        proc.kill()
+        proc.wait()
     if proc.poll() is None or proc.stderr is None:
         return "(running)"
     err = proc.stderr.read()
@@ -687,7 +706,6 @@ def test_a_silent_device_is_a_latched_fault_until_cleared(rig_factory: Callable[
     rig.start()
     rig.stream(2.0, 2.0, 0.1)
     rig.emu.silence("right_base_encoder")
-    t0 = time.monotonic()
     commanding = threading.Event()
     commanding.set()
 
@@ -705,7 +723,10 @@ def test_a_silent_device_is_a_latched_fault_until_cleared(rig_factory: Callable[
         assert "right_base_encoder: timeout" in st["message"] and "zero torque" in st["message"]
         truth = rig.emu.wait_until(lambda t: all(a.applied_torque == 0.0 for a in t.actuators.values()), 1.0)
         assert all(a.applied_torque == 0.0 for a in truth.actuators.values())  # zeroed despite fresh commands
-        assert time.monotonic() - t0 >= 0.1  # device_timeout
+        # never early: when the fault is reported the device has been silent for at least device_timeout
+        # on the driver's clock (not from the test's silence() call: on a loaded machine a stall of the
+        # emulator thread can silence the device earlier, and the driver then rightly faults earlier)
+        assert float(dev["values"]["last_seen_age_s"]) >= 0.1, dev
         rig.emu.silence("right_base_encoder", False)
         time.sleep(0.3)
         assert all(a.applied_torque == 0.0 for a in rig.emu.truth().actuators.values())  # still latched

@@ -24,6 +24,7 @@ from rclpy.executors import SingleThreadedExecutor  # noqa: E402
 from rclpy.node import Node  # noqa: E402
 from rclpy.parameter import Parameter  # noqa: E402
 from rclpy.parameter_client import AsyncParameterClient  # noqa: E402
+from rclpy.serialization import deserialize_message  # noqa: E402
 from sensor_msgs.msg import Imu, JointState  # noqa: E402
 
 from fivebar_ros.control.law import PAPER_SHAPE  # noqa: E402
@@ -217,7 +218,9 @@ def test_bad_input_reported_in_state_and_diagnostics(context: Context) -> None:
     try:
         t0 = node.get_clock().now().nanoseconds * 1e-9 - node._epoch
         published: list[RollingState] = []
-        node._pub.publish = published.append  # type: ignore[method-assign]
+        # the node publishes bytes (fivebar_ros/nodes/cdr.py) or, without a template, the message
+        node._pub.publish = lambda m: published.append(  # type: ignore[method-assign]
+            deserialize_message(m, RollingState) if isinstance(m, bytes) else m)
         for k in range(8):
             stamp = sec_to_stamp(t0 + k * 1e-3, node._epoch)
             node._on_imu(imu_msg(stamp))

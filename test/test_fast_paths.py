@@ -143,6 +143,53 @@ def reference_rk4(sim: RollingSimulator, q: np.ndarray, qd: np.ndarray, tau: np.
     return q + dt / 6.0 * (qd + 2.0 * v2 + 2.0 * v3 + v4), qd + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
 
 
+def reference_acc_pin(sim: RollingSimulator, x: list[float], tau_pin: np.ndarray) -> list[float]:
+    """RollingSimulator._acc_pin as it was: closure_floats, then fresh arrays for every Pinocchio input."""
+    _phi, t2, t1, t3, t4, _dphi, d2, d1, d3, d4 = x
+    (c0, c1, p00, p01, p02, p03, _z0, p10, p11, p12, p13, _z1, h0, h1) = kin.closure_floats(
+        (t1, t2, t3, t4), (d1, d2, d3, d4), sim._lf)
+    b1, b2 = sim._b1, sim._b2
+    gamma = np.array((h0 + b1 * (p00 * d1 + p01 * d2 + p02 * d3 + p03 * d4) + b2 * c0,
+                      h1 + b1 * (p10 * d1 + p11 * d2 + p12 * d3 + p13 * d4) + b2 * c1))
+    J = np.array(((0.0, p01, p00, p02, p03), (0.0, p11, p10, p12, p13)))
+    model, data = sim.model.model, sim.model.model.createData()
+    qp, vp = np.array(x[:5]), np.array(x[5:])
+    pin.crba(model, data, qp)
+    pin.nonLinearEffects(model, data, qp, vp)
+    return pin.forwardDynamics(model, data, tau_pin, J, gamma, 0.0).tolist()
+
+
+def reference_rk4_pin(sim: RollingSimulator, x: list[float], tau: np.ndarray, dt: float) -> list[float]:
+    """RollingSimulator._rk4_pin as it was: the stage states as comprehensions over zip."""
+    half = 0.5 * dt
+    k1 = x[5:] + sim._acc_pin(x, tau)
+    x2 = [a + half * b for a, b in zip(x, k1, strict=True)]
+    k2 = x2[5:] + sim._acc_pin(x2, tau)
+    x3 = [a + half * b for a, b in zip(x, k2, strict=True)]
+    k3 = x3[5:] + sim._acc_pin(x3, tau)
+    x4 = [a + dt * b for a, b in zip(x, k3, strict=True)]
+    k4 = x4[5:] + sim._acc_pin(x4, tau)
+    sixth = dt / 6.0
+    return [a + sixth * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4, strict=True)]
+
+
+def reference_records(sim: RollingSimulator, log) -> dict[str, list[float]]:  # type: ignore[no-untyped-def]
+    """The run loop's per-tick records as it computed them before (numpy 2-vector and 5x5 products
+    every tick): the reaction F = m (J_com q_ddot + drift - g), the energy and the closure residual."""
+    cm, g = sim.model, sim.model.gravity_vector
+    out: dict[str, list] = {"reaction": [], "energy": [], "residual": []}
+    ctrl = sim.controller
+    assert ctrl is not None
+    ctrl.reset()
+    for t, q, qd in zip(log.t, log.q, log.qd, strict=True):
+        terms = cm.terms(q, qd)
+        qdd = ctrl.step(t, q, qd, terms).qdd
+        out["reaction"].append(cm.mass * (terms.jcom @ qdd + terms.com_drift - g))
+        out["energy"].append(0.5 * float(qd @ terms.M @ qd) - cm.mass * float(g @ terms.com))
+        out["residual"].append(math.hypot(*terms.closure.tolist()))
+    return out
+
+
 class ReferenceSimulator(RollingSimulator):
     """The simulator with its plant calls as they were (the run loop, sampling and events are shared)."""
 
@@ -154,6 +201,10 @@ class ReferenceSimulator(RollingSimulator):
 
     def project(self, q, qd, M=None):  # type: ignore[no-untyped-def]
         return reference_project(self, q, qd)
+
+    def advance(self, q, qd, tau_model, dt):  # type: ignore[no-untyped-def]
+        # the run loop's physics tick: without this override the reference run took the fast path
+        return self.project(*self.rk4(q, qd, tau_model, dt))
 
 
 # -- the law --------------------------------------------------------------------------------------
@@ -261,6 +312,46 @@ def test_rk4_and_projection_match_the_reference(model: RobotModel, name: str) ->
         assert qp == pytest.approx(qpr, abs=1e-13) and vp == pytest.approx(vpr, abs=1e-12)
         assert math.hypot(*kin.closure_residual(qp[:4], cm.lengths)) < 1e-11
         assert np.abs(kin.psi(qp[:4], cm.lengths) @ vp).max() < 1e-12
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_rk4_stage_is_the_reference_stage_bit_for_bit(model: RobotModel, name: str) -> None:
+    """The stage with its closure terms inlined and its Pinocchio inputs preallocated: the same bits."""
+    cm = model.case_model(name)
+    sim = RollingSimulator(cm, None, SimConfig(rate_hz=1000.0))
+    rng = np.random.default_rng(21)
+    for q, qd in random_states(cm, 20, seed=13):
+        q = q + rng.normal(0.0, 1e-4, 5)  # off the manifold: the Baumgarte terms act
+        x = [*q[PIN_FROM_PAPER].tolist(), *qd[PIN_FROM_PAPER].tolist()]
+        tau = rng.normal(0.0, 2.0, 5)
+        assert sim._acc_pin(x, tau) == reference_acc_pin(sim, x, tau)
+
+
+@pytest.mark.parametrize("name", CASES)
+def test_written_out_rk4_is_the_reference_rk4_bit_for_bit(model: RobotModel, name: str) -> None:
+    cm = model.case_model(name)
+    sim = RollingSimulator(cm, None, SimConfig(rate_hz=1000.0))
+    rng = np.random.default_rng(17)
+    for q, qd in random_states(cm, 15, seed=19):
+        x = [*q[PIN_FROM_PAPER].tolist(), *qd[PIN_FROM_PAPER].tolist()]
+        tau = rng.normal(0.0, 2.0, 5)
+        for dt in (1e-3, 5e-4, 3.7e-4):
+            assert sim._rk4_pin(x, tau, dt) == reference_rk4_pin(sim, x, tau, dt)
+
+
+@pytest.mark.parametrize("strategy", ["switching", "passive"])
+def test_run_records_match_the_per_tick_formulas(model: RobotModel, strategy: str) -> None:
+    """Reaction (floats, per tick), energy and residual (batched after the loop) against the per-tick
+    numpy products they replaced: round-off apart (seen: ~1e-16 relative)."""
+    cm = model.case_model("A")
+    ctrl = SwitchingController(cm, ControlParams(strategy=strategy, kappa=0.8))
+    sim = RollingSimulator(cm, ctrl, SimConfig(rate_hz=1000.0, duration=0.6))
+    log = sim.run()
+    ref = reference_records(sim, log)
+    assert len(log.energy) == len(log.residual) == len(log.reaction) == len(log.t)
+    assert np.array(log.reaction) == pytest.approx(np.array(ref["reaction"]), rel=1e-12, abs=1e-12)
+    assert np.array(log.energy) == pytest.approx(np.array(ref["energy"]), rel=1e-12, abs=1e-12)
+    assert np.array(log.residual) == pytest.approx(np.array(ref["residual"]), rel=1e-12, abs=1e-20)
 
 
 def test_vertices_and_heights_are_the_chain_points(model: RobotModel) -> None:

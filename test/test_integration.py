@@ -393,16 +393,22 @@ def test_multi_step_through_the_suite_matches_the_offline_run(tmp_path: Path) ->
 
 def test_stored_plans_through_the_suite_match_the_offline_run(tmp_path: Path) -> None:
     """``fivebar-trial --plan --steps 5`` (sim clock, 1 kHz): the controller loads config/plans.yaml (the
-    plan made offline is what runs): the first step matches the offline multi-step run within 0.5 deg,
-    and the per-step plans of the sequence carry the trial through the same landings in the same cases.
+    plan made offline is what runs), the per-step plans of the sequence carry the trial through the
+    same landings in the same cases as the offline multi-step run, and phi_G matches it within 0.5 deg
+    in every step (issue 12). The offline reference models the suite's control grid: one tick grid for
+    the whole run, the landing learnt from the estimate (landing_tolerance), the command held across
+    the contact (fivebar_ros.trial.report.offline_steps; test_multistep.py checks it against the plant
+    and the supervisor to 1e-3 deg).
 
-    Steps 2 on start lying on the new floor link (every landing is a ``rest`` impact) and their lift
-    and roll are sensitive to sub-period timing at the landing (the estimator's landing_tolerance, the
-    control grid restarting at the contact instant offline but not on the robot): there phi_G differs
-    from the offline run by 2.0-2.7 deg (measured; issue 12's note), so this test asserts the landings,
-    not the 0.5 deg, after step 1."""
+    The sensors are noise-free here (no encoder quantisation, no gyro noise; the gyro bias stays and
+    is estimated): the sequence's per-step plans pass their crests slowly (~0.3 rad/s), where a
+    perturbation grows about 40-fold per step, so the mock's default sensor noise alone moves steps
+    2-3 by 0.8-1.1 deg (measured; issue 12's note). The paper-law multi-step test above keeps the noise."""
+    from fivebar_ros.trial.report import STEPS_PHI_G_TOL_DEG
+
     cmd = [sys.executable, "-m", "fivebar_ros.cli.trial", "--clock", "sim", "--plan", "--steps", "5", "--duration",
-           "3", "--out", str(tmp_path), "--no-plots", "--quiet", "--domain-id", str(_domain())]
+           "3", "--out", str(tmp_path), "--no-plots", "--quiet", "--domain-id", str(_domain()),
+           "--param", "mock_driver:encoder_counts:=0", "--param", "mock_driver:gyro_noise_density:=0.0"]
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
     assert res.returncode == 0, f"fivebar-trial failed:\n{res.stdout}\n{res.stderr}"
     s = _summary(tmp_path)
@@ -410,13 +416,14 @@ def test_stored_plans_through_the_suite_match_the_offline_run(tmp_path: Path) ->
     assert s["passed_90"] and s["landing_time"] is not None
     st = s["steps"]
     rows = st["rows"]
-    assert rows[0]["offline_end"] == "landed" and rows[0]["max_abs_deg"] < 0.5, rows
+    landed = [r for r in rows if r["offline_end"] == "landed"]
+    assert len(landed) >= 3, rows  # A, B and C land within the 3 s (the sequence's steps 1-3)
+    # every step of the offline run (the sequence's steps 1-3 and the start of 4) within 0.5 deg
+    assert st["matched"] and all(r["max_abs_deg"] <= STEPS_PHI_G_TOL_DEG for r in rows), rows
     # the trial's own landings (the mock's plant): the same cases, in the same order, as offline
     truth = read_bag(tmp_path / "bag")[GROUND_TRUTH]
     cases = [c for i, c in enumerate(truth["contact_case"]) if i == 0 or c != truth["contact_case"][i - 1]]
     offline_cases = [r["case"] for r in rows]
-    landed = [r for r in rows if r["offline_end"] == "landed"]
-    assert len(landed) >= 3, rows  # A, B and C land within the 3 s (the sequence's steps 1-3)
     assert cases[:len(landed) + 1] == offline_cases[:len(landed) + 1], (cases, offline_cases)
 
 

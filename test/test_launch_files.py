@@ -61,6 +61,27 @@ def test_launch_file_package_and_params_file_exist(install_prefix: Path) -> None
     assert (share / "launch" / LAUNCH.name).is_file(), "launch file not installed: run make setup"
 
 
+def test_launch_file_visualisation_files_and_dependencies(install_prefix: Path) -> None:
+    """robot_state_publisher:=true / rviz:=true read the installed URDF and RViz config, and the two
+    packages they start are exec_depends (rosdep installs them on the robot)."""
+    tree = _tree()
+    share = install_prefix / "share" / "fivebar_ros"
+    for const in ("URDF_FILE", "RVIZ_FILE"):
+        rel = _constant(tree, const)
+        assert isinstance(rel, ast.Call)
+        parts = [a.value for a in rel.args if isinstance(a, ast.Constant)]
+        assert REPO.joinpath(*parts).is_file(), parts
+        assert share.joinpath(*parts).is_file(), f"{parts} not installed: run make setup"
+    package_xml = (REPO / "package.xml").read_text()
+    text = LAUNCH.read_text()
+    for pkg in ("robot_state_publisher", "rviz2"):
+        assert f"<exec_depend>{pkg}</exec_depend>" in package_xml, pkg
+        assert f'package="{pkg}"' in text, pkg
+    declared = {c.args[0].value for c in ast.walk(tree) if isinstance(c, ast.Call)
+                and getattr(c.func, "id", "") == "DeclareLaunchArgument" and isinstance(c.args[0], ast.Constant)}
+    assert {"robot_state_publisher", "rviz"} <= declared
+
+
 def test_launch_records_the_suite_topics() -> None:
     tree = _tree()
     imported = {a.name for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) and n.module == "fivebar_ros.topics"

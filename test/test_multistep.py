@@ -272,3 +272,101 @@ def test_a_hop_after_a_release_landing_goes_on_lying_on_the_floor_link(model: Ro
     assert 0.2 < log.t[-1] - log.t[lying[0]] <= REST_TIMEOUT + 1e-9
     with pytest.raises(ConfigError, match="rest or a release"):
         roll(model, "A", q0, qd0, 1, CONFIG, passive, start_resting=True, start_released=True)
+
+
+# -- the fixed control grid (the robot's model, issue 12) --------------------------------------------
+
+#: deg: the fixed-grid runner against the mock's plant driven by the controller's supervisor on that
+#: grid. Both integrate the same arithmetic (measured: 5e-6 deg over 3 s of the stored sequence)
+GRID_PHI_G_TOL_DEG = 1e-3
+
+
+def _plant_on_the_grid(model: RobotModel, settings: object, q0: np.ndarray, qd0: np.ndarray, period: float,
+                       phase: float, tolerance: float, duration: float) -> list[tuple[float, str, float]]:
+    """What the sim-clock suite does, without ROS and without sensor noise: the mock's plant
+    (RollingPlant, physics step = control period), the controller's Supervisor ticking at ``phase + k
+    period`` s on the true state, the case by the estimator's landing rule (the landing vertex within
+    ``tolerance`` m of the floor: the next case's labels), the first command its answer to the robot
+    held still (zero rates) half a tick before the release. Rows (t s, plant case, plant phi_G rad)."""
+    from fivebar_ros.control.supervisor import ControllerInput, Supervisor
+    from fivebar_ros.model.contact import NEXT_PIVOT_VERTEX, landing_vertex
+    from fivebar_ros.sim.plant import RollingPlant
+
+    plant = RollingPlant(model, "A", q0=q0, qd0=qd0, physics_dt=period)
+    sup = Supervisor(model, settings)  # type: ignore[arg-type]
+    told = ["A"]  # the case the estimate reports
+
+    def sample(t: float, still: bool = False) -> ControllerInput:
+        x, xd = plant.physical()
+        xd = np.zeros(5) if still else xd
+        told[0] = plant.case.name if plant.case.name != told[0] else told[0]
+        for _ in range(2):
+            case = model.case(told[0])
+            q, qd = case.to_model(x), case.to_model_rate(xd)
+            q[4] = kin.wrap(float(q[4]))
+            if landing_vertex(model.case_model(told[0]).vertices(q), tolerance) != NEXT_PIVOT_VERTEX:
+                break
+            told[0] = case.next_case
+        return ControllerInput(int(round((t + 1.0) * 1e9)), True, "", told[0], q, qd)
+
+    inp = sample(phase - period, still=True)
+    plant.step(sup.cycle(inp.stamp_ns, inp).torque, phase)
+    rows = []
+    while plant.t < duration - 1e-9:
+        t = plant.t
+        truth = plant.ground_truth()
+        rows.append((t, str(truth["case"]), float(truth["phi_g"])))
+        inp = sample(t)
+        plant.step(sup.cycle(inp.stamp_ns, inp).torque, period)
+    return rows
+
+
+@pytest.mark.parametrize("tolerance", [0.001, 0.0])
+def test_fixed_grid_is_the_suites_plant_and_controller(model: RobotModel, tolerance: float) -> None:
+    """roll(tick_phase=...) (the trial report's offline reference) against the plant the mock driver
+    runs, stepped by the controller's supervisor on the same grid: every step of config/plans.yaml's
+    sequence A (its per-step plans are sensitive: 1 ms of grid at a landing moves a later step by
+    degrees, so only a faithful model of the grid and of the handover agrees). ``tolerance`` 0.001 m
+    (the estimator's default) hands over at the tick before the contact, 0 at the tick after it."""
+    from fivebar_ros.control.plans import default_plans_path
+    from fivebar_ros.control.supervisor import ControllerSettings, law_for, settings_from_values, settings_values
+
+    period, phase, duration = 1e-3, 0.5e-3, 2.4
+    settings = settings_from_values({**settings_values(ControllerSettings()), "rate_hz": 1000.0,
+                                     "plan_file": str(default_plans_path()), "steps": 5}, model.cases)
+    sequence = settings.sequences["A"]
+    res = roll(model, "A", PAPER_Q0, PAPER_QD0, 5, SimConfig(rate_hz=1000.0, physics_dt=period, duration=duration, mu=MU),
+               params_for=lambda c: settings.plans.get(c, settings.control),
+               params_for_step=lambda k, c, _q, _qd, _r: law_for(c, k, sequence, settings.plans, settings.control),
+               tick_phase=phase, landing_tolerance=tolerance, first_sample_qd=np.zeros(5))
+    assert res.landings >= 2, res.table()
+    rows = _plant_on_the_grid(model, settings, PAPER_Q0, PAPER_QD0, period, phase, tolerance, duration)
+    t = np.array([r[0] for r in rows])
+    cases = np.array([r[1] for r in rows])
+    phi_g = np.array([r[2] for r in rows])
+    plant_cases = [c for i, c in enumerate(cases) if i == 0 or c != cases[i - 1]]
+    assert plant_cases == [s.case for s in res.segments], (plant_cases, res.table())
+    for seg in res.segments:
+        ts, pg = np.asarray(seg.log.t), np.asarray(seg.log.phi_g)
+        # the controller's ticks (the grid), not the contact rows: where the plant was sampled too
+        on = np.abs((ts - phase) / period - np.round((ts - phase) / period)) < 1e-6
+        ok = cases == seg.case
+        m = on & (ts >= t[ok][0] - 1e-9) & (ts <= t[ok][-1] + 1e-9)
+        assert m.sum() > 100
+        idx = np.searchsorted(t, ts[m] - 1e-9)
+        assert np.allclose(t[idx], ts[m], atol=1e-9)
+        err = np.degrees(np.abs(phi_g[idx] - pg[m]))
+        assert err.max() < GRID_PHI_G_TOL_DEG, (seg.step, seg.case, err.max())
+    # the grid is one for the whole run: every controller row after the start lies on it
+    for seg, rep in zip(res.segments[1:], res.steps[1:], strict=True):
+        # (the first row is the post-impact state at the contact, a landed step's last the contact row)
+        ts = np.asarray(seg.log.t)[1:-1 if rep.impact is not None else None]
+        assert np.all(np.abs((ts - phase) / period - np.round((ts - phase) / period)) < 1e-6), seg.step
+
+
+def test_tick_phase_and_landing_tolerance_are_validated(model: RobotModel) -> None:
+    for bad in (-1e-4, 2e-3, float("nan")):
+        with pytest.raises(ConfigError, match="tick_phase"):
+            roll(model, "A", PAPER_Q0, PAPER_QD0, 2, CONFIG, tick_phase=bad)
+    with pytest.raises(ConfigError, match="landing_tolerance"):
+        roll(model, "A", PAPER_Q0, PAPER_QD0, 2, CONFIG, tick_phase=0.0, landing_tolerance=-1.0)

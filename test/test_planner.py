@@ -30,6 +30,7 @@ from fivebar_ros.planning.planner import (CREST_RATE_MIN, NORMAL_FORCE_MARGIN, P
                                           load_step_plans, next_start, params_for, params_from_vector, read_plans,
                                           read_sequences, sec41_start, simulate, static_lift,
                                           warm_start)
+from fivebar_ros.planning.planner import PROFILE_LAW, StepStart, TorqueProfile, profile_lift, simulate_step
 from fivebar_ros.sim.multistep import MultiStepResult, roll
 from fivebar_ros.sim.simulator import PAPER_Q0, PAPER_QD0, SimConfig
 
@@ -476,3 +477,45 @@ def test_a_single_case_plan_keeps_the_stored_sequences(tmp_path: Path) -> None:
     before = read_sequences(out)
     assert plan_cli.main(["--case", "A", "--budget", "29", "--maxiter", "1", "--out", str(out), "--quiet"]) == 0
     assert read_sequences(out) == before
+
+
+def _lying_start(case: str = "E") -> StepStart:
+    """The pentagon lying on the case's floor link at rest (a start like step 5's after a rest landing)."""
+    return StepStart(case=case, q=(*PAPER_Q0[:4], 0.0), qd=(0.0,) * 5, resting=True)
+
+
+def test_torque_profile_is_what_is_sent_through_the_rest_phase_and_the_roll(model: RobotModel) -> None:
+    """The evidence search's open-loop profile replaces the law's torque in the rest phase and in the
+    roll (the runner passes one law object to both), up to its last knot; after it the law runs."""
+    prof = TorqueProfile(knots=(0.0, 0.1, 0.2), values=((0.0, 0.0), (2.0, -1.5), (-1.0, 0.5)))
+    res = simulate_step(model, _lying_start(), PROFILE_LAW, LIMITS, strict=False, profile=prof)
+    log = res.segments[0].log
+    t = np.asarray(log.t) - log.t[0]
+    tau = np.asarray(log.torque)
+    inside = t <= 0.2 - 1e-9
+    assert inside.sum() >= 150
+    expected = np.array([prof.at(float(v)) for v in t[inside]])
+    assert np.allclose(tau[inside], expected, atol=1e-12)
+    assert np.allclose(np.asarray(log.torque_commanded)[inside], expected, atol=1e-12)
+    after = ~inside
+    if after.any():  # the law's own torques afterwards (not the profile's held last value)
+        assert not np.allclose(tau[after][:5], prof.at(0.2))
+    # the law with no profile sends something else from the first step on
+    plain = simulate_step(model, _lying_start(), PROFILE_LAW, LIMITS, strict=False).segments[0].log
+    assert not np.allclose(np.asarray(plain.torque)[1:20], tau[1:20])
+
+
+def test_profile_lift_reports_an_evaluation_its_profile_reproduces(model: RobotModel) -> None:
+    """A tiny profile search: the best profile it reports, re-run, measures exactly as reported, keeps
+    its torques inside the bound, and the evidence entry names the region and the binding constraint."""
+    out = profile_lift(model, _lying_start(), LIMITS, budget=6, knots=4, horizon=0.3)
+    assert out.evaluations == 6
+    vals = np.asarray(out.profile.values)
+    assert vals.shape == (4, 2) and np.abs(vals).max() <= 0.99 * LIMITS.torque_limit
+    again, _res = evaluate_step(model, _lying_start(), PROFILE_LAW, LIMITS, strict=False, profile=out.profile)
+    assert again.margins == pytest.approx(out.evaluation.margins, abs=1e-12)
+    d = out.as_dict()
+    assert d["evaluations"] == 6 and len(d["knots_s"]) == 4 and d["binding"] == out.evaluation.binding
+    assert d["feasible"] is out.feasible
+    with pytest.raises(ConfigError):
+        profile_lift(model, _lying_start(), LIMITS, knots=1)

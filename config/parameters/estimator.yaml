@@ -93,8 +93,8 @@ estimator:
     description: "process joint_states and imu samples of equal stamp together (sim-time lockstep: deterministic; a repeated stamp re-publishes its estimate). Read at start."
   executor:
     type: string
-    default_value: single
+    default_value: events
     read_only: true
-    description: "rclpy executor of the process, read at start (fivebar_ros/nodes/run.py): single (SingleThreadedExecutor, the default) or events (rclpy's experimental EventsExecutor: about half the CPU per message, but it segfaulted here on a signal's shutdown; docs/realtime.md)."
+    description: "rclpy executor of the process, read at start (fivebar_ros/nodes/run.py): events (rclpy's experimental EventsExecutor, the default: about half the CPU per message; safe on a signal's shutdown since the nodes handle SIGINT/SIGTERM themselves) or single (SingleThreadedExecutor); docs/realtime.md."
     validation:
       one_of<>: [[single, events]]

@@ -16,11 +16,13 @@ Prints, from one run, each figure beside its reference measured in the same run:
 
 CPU figures are the thread's CPU time (``time.thread_time``), so that a busy machine inflates them
 less than the wall clock; per-call figures are wall-clock ``perf_counter`` samples. Run:
-``python -m fivebar_ros.bench.core_bench`` (or ``make bench``).
+``python -m fivebar_ros.bench.core_bench [--only step|sim|plant|process] [--repeats N]`` (or
+``make bench``).
 """
 
 from __future__ import annotations
 
+import argparse
 import os
 import shutil
 import subprocess
@@ -31,8 +33,8 @@ from collections.abc import Callable
 import numpy as np
 import pinocchio as pin
 
-from fivebar_ros.control.law import ControlParams, SwitchingController
-from fivebar_ros.model.dynamics import RobotModel
+from fivebar_ros.control.law import ControlParams, SwitchingController, singular_values, solve
+from fivebar_ros.model.dynamics import CaseModel, RobotModel
 from fivebar_ros.sim.plant import RollingPlant
 from fivebar_ros.sim.simulator import PAPER_Q0, PAPER_QD0, RollingSimulator, SimConfig
 
@@ -93,7 +95,11 @@ def bench_step(model: RobotModel) -> tuple[float, float]:
 def bench_simulator(model: RobotModel, step_median: float) -> None:
     """The offline simulator's real-time factor (median of REPEATS runs) at 1 kHz and 500 Hz control."""
     cm = model.case_model("A")
+    floor = _tick_floor(cm)
     print(f"offline simulator (RollingSimulator, kappa 0.8, 1.1 s, RK4 1 ms), median of {REPEATS} runs")
+    print(f"  reference: the native calls of one 1 kHz tick (computeAllTerms + centerOfMass, the 2x8x8 SVD and "
+          f"the 8x8 solve of the law, 4 x (crba + nle + forwardDynamics), impulseDynamics) {_us(floor)} "
+          f"= a real-time factor ceiling of {PERIOD_1KHZ / floor:.0f}x")
     for rate in (1000.0, 500.0):
         sim = RollingSimulator(cm, SwitchingController(cm, ControlParams(kappa=0.8)),
                                SimConfig(duration=1.1, rate_hz=rate, physics_dt=1e-3))
@@ -108,7 +114,33 @@ def bench_simulator(model: RobotModel, step_median: float) -> None:
         print(f"  {rate:6.0f} Hz control: {run.t[-1]:.2f} s simulated in {wall:.3f} s (CPU {cpu:.3f} s), "
               f"real-time factor {run.t[-1] / wall:5.1f}x (CPU {run.t[-1] / cpu:5.1f}x)"
               + ("   (target >= 10x at 1 kHz)" if rate == 1000.0 else ""))
-        print(f"    per control tick {_us(wall / ticks)} (of which the control step, median above: {_us(step_median)})")
+        print(f"    per control tick {_us(wall / ticks)} (of which the control step, median above: {_us(step_median)})"
+              + (f"; {wall / ticks / floor:.1f}x the native calls" if rate == 1000.0 else ""))
+
+
+def _tick_floor(cm: CaseModel) -> float:
+    """Median wall time (s) of the native calls one 1 kHz tick of the simulator makes, back to back
+    with prepared arguments: what is left when every Python cost of the tick is gone."""
+    model, data = cm.model, cm.model.createData()
+    qp, vp = cm.to_pin(PAPER_Q0), cm.to_pin(PAPER_QD0)
+    J, gamma, tau, zero = np.ones((2, 5)), np.zeros(2), np.zeros(5), np.zeros(5)
+    J[:, 0] = 0.0
+    both, rhs = np.random.default_rng(0).standard_normal((2, 8, 8)), np.ones(8)
+
+    def tick() -> None:
+        pin.computeAllTerms(model, data, qp, vp)
+        pin.centerOfMass(model, data, qp, vp, zero)
+        singular_values(both)  # the law's LAPACK calls (numpy's gufuncs)
+        solve(both[0], rhs)
+        for _ in range(4):
+            pin.crba(model, data, qp)
+            pin.nonLinearEffects(model, data, qp, vp)
+            pin.forwardDynamics(model, data, tau, J, gamma, 0.0)
+        pin.impulseDynamics(model, data, qp, vp, J, 0.0, 0.0)
+
+    for _ in range(100):
+        tick()
+    return float(np.median(_samples(tick, 2000)))
 
 
 def bench_plant(model: RobotModel) -> None:
@@ -191,13 +223,38 @@ def bench_process() -> None:
     print(f"    it printed: {line}")
 
 
-def main() -> None:
+PARTS = ("step", "sim", "plant", "process")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The benchmark's flags."""
+    p = argparse.ArgumentParser(prog="python -m fivebar_ros.bench.core_bench",
+                                description="Control-law step, offline simulator real-time factor, the mock's "
+                                            "plant and the fivebar-sim process, each beside its bare "
+                                            "Pinocchio/import reference from the same run (issue 10).")
+    p.add_argument("--only", action="append", choices=PARTS, default=None,
+                   help="run only this part (repeatable; default: all of " + ", ".join(PARTS) + ")")
+    p.add_argument("--repeats", type=int, default=REPEATS,
+                   help="repeats of the whole-run figures, the median printed (default %(default)s)")
+    return p
+
+
+def main(argv: list[str] | None = None) -> None:
     """Print the figures."""
+    args = build_parser().parse_args(argv)
+    if args.repeats < 1:
+        raise SystemExit(f"--repeats {args.repeats} must be >= 1")
+    global REPEATS
+    REPEATS = args.repeats
+    parts = set(args.only or PARTS)
     model = RobotModel.load()
-    med, _ = bench_step(model)
-    bench_simulator(model, med)
-    bench_plant(model)
-    bench_process()
+    med = bench_step(model)[0] if "step" in parts or "sim" in parts else float("nan")
+    if "sim" in parts:
+        bench_simulator(model, med)
+    if "plant" in parts:
+        bench_plant(model)
+    if "process" in parts:
+        bench_process()
 
 
 if __name__ == "__main__":

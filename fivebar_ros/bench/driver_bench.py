@@ -15,9 +15,28 @@ test/test_driver_node.py. Printed, per emulator streaming rate:
 Plus the decode cost alone, without ROS or a bus (DriverCore.on_frame on pre-encoded frames).
 The driver's control rate stays 500 Hz (its watchdog ticks answer with actuator feedback); above
 500 Hz the encoders and the gyro stream faster than the actuators reply, so joint_states stays
-near 500 Hz while the decoded frame rate grows. Figures, never assertions.
+near 500 Hz while the decoded frame rate grows.
 
-Run: ``python -m fivebar_ros.bench.driver_bench [--seconds 4] [--rates 500 1000 2000]``.
+CPU (issue 10, ``--only cpu``): the driver at 500 Hz with commands flowing. DriverNode under the
+``single`` or ``events`` executor (passed explicitly, driven as fivebar_ros/nodes/run.py drives it) and
+the emulator (500 Hz streams, plant held) share this process, as they must (python-can's ``virtual``
+bus connects buses of one process only); a peer process publishes effort_command at 500 Hz (the
+controller) and subscribes joint_states and imu/data_raw (the estimator); its CPU is not counted.
+CPU per thread from /proc/self/task/<tid>/stat (utime + stime) over the window: the emulator's
+thread (``emulator[<channel>]``) is the emulator's, this bench's sleeping main thread is left out,
+everything else is the driver's (the executor thread, ``driver-can-reader``, ``driver-tick``, DDS and
+other native threads; the virtual bus's send costs fall in the sending thread: the driver's for its
+torque frames). Each run under ``sys.setswitchinterval`` 0.5 ms (what the driver's main sets) and the
+default 5 ms. Also per unit of work (reader us per frame, executor us per command, tick us per tick),
+which a loaded machine bends less than the fractions, and the driver's fraction recomputed at the
+nominal rates (2550 frames/s, 500 commands/s). Reference from the same run: a bare python-can
+virtual bus, a sender thread at the same frames per period and a receiver thread in a
+``recv(timeout)`` loop that answers with two frames per period. One interpreter holds the driver and
+the emulator here: their threads contend for the GIL, which a real bus (the kernel as the sender)
+does not add. Figures, never assertions.
+
+Run: ``python -m fivebar_ros.bench.driver_bench [--seconds 4] [--rates 500 1000 2000] [--only latency,cpu]
+[--cpu-seconds 5] [--executors single events] [--switch-intervals 0.0005 0.005] [--repeat 1]``.
 """
 
 from __future__ import annotations
@@ -29,6 +48,7 @@ import threading
 import time
 import uuid
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -150,28 +170,337 @@ def run_rate(rate_hz: float, seconds: float) -> dict[str, float]:
     }
 
 
+# --- CPU per thread (issue 10): the driver's threads vs the emulator's, commands flowing ------------
+
+#: the driver's peers in another process (its CPU is not counted): an effort_command publisher (the
+#: controller) and joint_states + imu/data_raw subscriptions (the estimator). argv[1] namespace, argv[2]
+#: rate Hz; publishes stamped small efforts until stdin closes, then prints its publication rate and
+#: the rates it received (Hz)
+COMMANDER = r"""
+import sys, threading, time
+import rclpy
+from sensor_msgs.msg import Imu, JointState
+from fivebar_ros.nodes.qos import COMMAND_PUBLISHER, SENSOR_SUBSCRIBER
+from fivebar_ros.nodes.run import make_executor
+ns, rate = sys.argv[1], float(sys.argv[2])
+rclpy.init()
+node = rclpy.create_node("bench_commander", namespace=ns)
+pub = node.create_publisher(JointState, "effort_command", COMMAND_PUBLISHER)
+got = [0, 0]
+node.create_subscription(JointState, "joint_states", lambda m: got.__setitem__(0, got[0] + 1), SENSOR_SUBSCRIBER)
+node.create_subscription(Imu, "imu/data_raw", lambda m: got.__setitem__(1, got[1] + 1), SENSOR_SUBSCRIBER)
+ex = make_executor("events")
+ex.add_node(node)
+def spin():
+    while rclpy.ok():
+        ex.spin_once(timeout_sec=0.1)
+threading.Thread(target=spin, daemon=True).start()
+clock = node.get_clock()
+msg = JointState(name=["left_motor_joint", "right_motor_joint"], effort=[0.05, -0.05])
+stop = threading.Event()
+threading.Thread(target=lambda: (sys.stdin.read(), stop.set()), daemon=True).start()
+period, n = 1.0 / rate, 0
+t0 = next_t = time.monotonic()
+while not stop.is_set():
+    msg.header.stamp = clock.now().to_msg()
+    pub.publish(msg)
+    n += 1
+    next_t += period
+    delay = next_t - time.monotonic()
+    if delay > 0.0:
+        time.sleep(delay)
+wall = time.monotonic() - t0
+print(n / wall, got[0] / wall, got[1] / wall, flush=True)
+rclpy.try_shutdown()
+"""
+
+_CLK_TCK = os.sysconf("SC_CLK_TCK")
+
+
+def thread_cpu() -> dict[int, tuple[str, float, float]]:
+    """Every thread of this process: native id -> (its comm name, user + system CPU s so far, system
+    CPU s so far), /proc."""
+    out: dict[int, tuple[str, float, float]] = {}
+    for tid in os.listdir("/proc/self/task"):
+        try:
+            stat = open(f"/proc/self/task/{tid}/stat").read()
+        except OSError:  # the thread ended meanwhile
+            continue
+        head, rest = stat.rsplit(")", 1)
+        fields = rest.split()
+        out[int(tid)] = (head.split("(", 1)[1], (int(fields[11]) + int(fields[12])) / _CLK_TCK,
+                         int(fields[12]) / _CLK_TCK)
+    return out
+
+
+def cpu_delta(before: dict[int, tuple[str, float, float]],
+              after: dict[int, tuple[str, float, float]]) -> dict[int, tuple[str, float, float]]:
+    """CPU s per thread (total, system) between two :func:`thread_cpu` readings (threads that ended
+    meanwhile are lost: none should)."""
+    out = {}
+    for tid, (name, cpu, sys_cpu) in after.items():
+        _, cpu0, sys0 = before.get(tid, (name, 0.0, 0.0))
+        out[tid] = (name, cpu - cpu0, sys_cpu - sys0)
+    return out
+
+
+def _python_threads() -> dict[int, str]:
+    return {t.native_id: t.name for t in threading.enumerate() if t.native_id is not None}
+
+
+def _start_commander(ns: str, rate_hz: float) -> Any:
+    import subprocess
+
+    return subprocess.Popen([sys.executable, "-c", COMMANDER, ns, str(rate_hz)], stdin=subprocess.PIPE,
+                            stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, start_new_session=True)
+
+
+def _stop_commander(proc: Any) -> tuple[float, float, float]:
+    """Stop the peer process; its (commands published, joint_states received, imu received) per s."""
+    nan = float("nan")
+    try:
+        proc.stdin.close()
+        out = proc.stdout.read().decode().split()
+        proc.wait(5.0)
+        return (float(out[0]), float(out[1]), float(out[2])) if len(out) == 3 else (nan, nan, nan)
+    except Exception:  # noqa: BLE001 - a hung child: kill it, no figure
+        proc.kill()
+        proc.wait()
+        return nan, nan, nan
+
+
+def cpu_run(executor_kind: str, seconds: float, switch_interval: float, rate_hz: float = 500.0,
+            command_hz: float = 500.0) -> dict[str, Any]:
+    """The driver (DriverNode, ``executor_kind`` executor driven as run_node does) and the emulator
+    (500 Hz streams, plant held) in this process, effort_command from another process at
+    ``command_hz``; CPU per thread over ``seconds`` s, as fractions of one core."""
+    from rclpy.parameter import Parameter
+
+    from fivebar_ros.nodes.driver import DriverNode
+    from fivebar_ros.nodes.run import SPIN_TIMEOUT, make_executor
+
+    old_interval = sys.getswitchinterval()
+    sys.setswitchinterval(switch_interval)
+    channel = f"fivebar-bench-{uuid.uuid4().hex}"
+    ns = f"/bench_{uuid.uuid4().hex[:8]}"
+    emu = RobotEmulator(channel, hold=True, rate_hz=rate_hz).start()
+    node = DriverNode(namespace=ns, parameter_overrides=[
+        Parameter("can_interface", value="virtual"), Parameter("can_channel", value=channel),
+        Parameter("device_timeout", value=1.0), Parameter("executor", value=executor_kind)])
+    executor = make_executor(executor_kind)
+    executor.add_node(node)
+    node.attach_executor(executor, executor_kind)
+    spinning = threading.Event()
+    spinning.set()
+
+    def spin() -> None:
+        while spinning.is_set():
+            executor.spin_once(timeout_sec=SPIN_TIMEOUT)
+
+    thread = threading.Thread(target=spin, name="driver-executor", daemon=True)
+    thread.start()
+    commander = None
+    peer = (float("nan"),) * 3
+    try:
+        node.trigger_configure()
+        node.trigger_activate()
+        commander = _start_commander(ns, command_hz)
+        time.sleep(2.0)  # discovery, the first commands
+        assert node.core is not None
+        core = node.core
+        c0 = dict(core.counters)
+        n0, _, _ = node.stats.snapshot()
+        bus0 = emu.frames_sent + emu.frames_received
+        p0, t0, w0 = time.process_time(), thread_cpu(), time.perf_counter()
+        time.sleep(seconds)
+        p1, t1, wall = time.process_time(), thread_cpu(), time.perf_counter() - w0
+        c1 = dict(core.counters)
+        n1, _, _ = node.stats.snapshot()
+        bus = emu.frames_sent + emu.frames_received - bus0
+        names = _python_threads()
+    finally:
+        if commander is not None:
+            peer = _stop_commander(commander)
+        node.trigger_deactivate()
+        spinning.clear()
+        thread.join(timeout=2.0)
+        executor.shutdown(timeout_sec=1.0)
+        node.destroy_node()
+        emu.stop()
+        sys.setswitchinterval(old_interval)
+    delta = cpu_delta(t0, t1)
+    emulator_ids = {tid for tid, name in names.items() if name.startswith("emulator[")}
+    main_id = threading.main_thread().native_id
+    by_role: dict[str, float] = {"executor_cpu": 0.0, "reader": 0.0, "tick": 0.0, "native": 0.0}
+    native: dict[str, float] = {}
+    emulator = bench = driver_sys = 0.0
+    for tid, (comm, cpu, sys_cpu) in delta.items():
+        name = names.get(tid)
+        if tid not in emulator_ids and tid != main_id:
+            driver_sys += sys_cpu
+        if tid in emulator_ids:
+            emulator += cpu
+        elif tid == main_id:
+            bench += cpu  # this thread sleeps through the window
+        elif name == "driver-executor":
+            by_role["executor_cpu"] += cpu
+        elif name == "driver-can-reader":
+            by_role["reader"] += cpu
+        elif name == "driver-tick":
+            by_role["tick"] += cpu
+        else:  # DDS, rcl logging and other native threads: the driver's
+            by_role["native"] += cpu
+            native[comm] = native.get(comm, 0.0) + cpu
+    driver = sum(by_role.values())
+    return {
+        "executor": executor_kind, "switch_interval": switch_interval, "wall": wall,
+        "driver": driver / wall, "driver_sys": driver_sys / wall, "emulator": emulator / wall, "bench_main": bench / wall,
+        "process": (p1 - p0) / wall, **{k: v / wall for k, v in by_role.items()},
+        "native_threads": {k: v / wall for k, v in sorted(native.items(), key=lambda kv: -kv[1])},
+        "bus_fps": bus / wall,
+        "decoded_fps": (c1["frames_received"] - c0["frames_received"]) / wall,
+        "commands_hz": (c1["commands_received"] - c0["commands_received"]) / wall,
+        "accepted_hz": (c1["commands_accepted"] - c0["commands_accepted"]) / wall,
+        "zero_frames_hz": (c1["zero_torque_frames"] - c0["zero_torque_frames"]) / wall,
+        "joint_states_hz": (n1["joint_states_published"] - n0["joint_states_published"]) / wall,
+        "imu_hz": (n1["imu_published"] - n0["imu_published"]) / wall,
+        # CPU per unit of work (us): comparable across runs whose rates a loaded machine bent
+        "reader_us_per_frame": by_role["reader"] / max(c1["frames_received"] - c0["frames_received"], 1) * 1e6,
+        "executor_us_per_command": by_role["executor_cpu"] / max(c1["commands_received"] - c0["commands_received"], 1) * 1e6,
+        "tick_us_per_tick": by_role["tick"] / max(wall * 500.0, 1.0) * 1e6,
+        "peer_cmd_hz": peer[0], "peer_js_hz": peer[1], "peer_imu_hz": peer[2],
+    }
+
+
+def bare_bus_reference(seconds: float, frames_per_period: int, replies_per_period: int,
+                       rate_hz: float = 500.0) -> dict[str, float]:
+    """The bare python-can ``virtual`` bus at the driver's frame rates: a sender thread sends
+    ``frames_per_period`` feedback-sized frames every period, a receiver thread ``recv``s them (the
+    reader's timeout) and sends ``replies_per_period`` frames back per period (as the driver's torque
+    commands). CPU of each thread over ``seconds`` s, fraction of one core."""
+    import can
+
+    from fivebar_ros.can import bus_io
+
+    channel = f"fivebar-bare-{uuid.uuid4().hex}"
+    tx = bus_io.open_bus("virtual", channel)
+    rx = bus_io.open_bus("virtual", channel)
+    frame = can.Message(arbitration_id=0x101, is_extended_id=False, data=bytes(8))
+    reply = can.Message(arbitration_id=0x111, is_extended_id=False, data=bytes(8))
+    stop = threading.Event()
+    counts = {"rx": 0}
+
+    def sender() -> None:
+        period, next_t = 1.0 / rate_hz, time.monotonic()
+        while not stop.is_set():
+            for _ in range(frames_per_period):
+                tx.send(frame, timeout=0.005)
+            while tx.recv(timeout=0.0) is not None:  # drain the replies
+                pass
+            next_t += period
+            delay = next_t - time.monotonic()
+            if delay > 0.0:
+                stop.wait(delay)
+
+    def receiver() -> None:
+        got = 0
+        while not stop.is_set():
+            msg = rx.recv(timeout=0.05)
+            if msg is None:
+                continue
+            counts["rx"] += 1
+            got += 1
+            if got >= frames_per_period:
+                got = 0
+                for _ in range(replies_per_period):
+                    rx.send(reply, timeout=0.005)
+
+    threads = [threading.Thread(target=sender, name="bare-sender", daemon=True),
+               threading.Thread(target=receiver, name="bare-receiver", daemon=True)]
+    for t in threads:
+        t.start()
+    time.sleep(0.5)
+    t0, n0, w0 = thread_cpu(), counts["rx"], time.perf_counter()
+    time.sleep(seconds)
+    t1, n1, wall = thread_cpu(), counts["rx"], time.perf_counter() - w0
+    stop.set()
+    for t in threads:
+        t.join(timeout=2.0)
+    bus_io.close_bus(tx)
+    bus_io.close_bus(rx)
+    delta = cpu_delta(t0, t1)
+    sender_cpu, receiver_cpu = (delta.get(t.native_id or -1, ("", 0.0, 0.0))[1] / wall for t in threads)
+    return {"sender": sender_cpu, "receiver": receiver_cpu, "rx_fps": (n1 - n0) / wall}
+
+
+def print_cpu(rows: list[dict[str, Any]], ref: dict[str, float], frames_per_period: int) -> None:
+    """The CPU table."""
+    print("  CPU, fraction of one core (/proc/self/task, utime + stime), driver = every thread but the emulator's "
+          "and this bench's idle main thread; effort_command from another process (not counted)")
+    print("  executor  switch   driver | executor  reader  tick   DDS+native | emulator  process | bus fps  "
+          "decoded  cmd Hz  js Hz  imu Hz")
+    for r in rows:
+        print(f"  {r['executor']:8s}  {r['switch_interval'] * 1e3:4.1f}ms  {r['driver']:6.3f} | {r['executor_cpu']:8.3f}"
+              f"  {r['reader']:6.3f}  {r['tick']:5.3f}  {r['native']:10.3f} | {r['emulator']:8.3f}  {r['process']:7.3f}"
+              f" | {r['bus_fps']:7.0f}  {r['decoded_fps']:7.0f}  {r['accepted_hz']:6.0f}  {r['joint_states_hz']:5.0f}"
+              f"  {r['imu_hz']:6.0f}")
+        nominal = (r["reader_us_per_frame"] * 2550 + r["executor_us_per_command"] * 500) * 1e-6 + r["tick"] + r["native"]
+        print(f"      per unit: reader {r['reader_us_per_frame']:.1f} us/frame, executor {r['executor_us_per_command']:.0f} "
+              f"us/command, tick {r['tick_us_per_tick']:.0f} us/tick; at the nominal 2550 frames/s and 500 commands/s: "
+              f"driver {nominal:.3f}; the driver's system (kernel) CPU {r['driver_sys']:.3f}")
+        top = ", ".join(f"{k} {v:.3f}" for k, v in list(r["native_threads"].items())[:3])
+        print(f"      native threads: {top}; peer process: {r['peer_cmd_hz']:.0f} commands/s published, "
+              f"{r['peer_js_hz']:.0f} joint_states/s and {r['peer_imu_hz']:.0f} imu/s received")
+    print(f"  reference, bare python-can virtual bus ({frames_per_period} frames per 2 ms in, 2 out, recv(timeout) "
+          f"loop): receiver {ref['receiver']:.3f}, sender {ref['sender']:.3f} ({ref['rx_fps']:.0f} frames/s)")
+
+
 def main(argv: list[str] | None = None) -> None:
     """Print the figures."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--seconds", type=float, default=4.0, help="measurement time per rate (s)")
     parser.add_argument("--rates", type=float, nargs="+", default=[500.0, 1000.0, 2000.0],
                         help="emulator streaming rates (Hz); the driver's control rate stays 500 Hz")
+    parser.add_argument("--cpu-seconds", type=float, default=5.0, help="measurement time per CPU run (s)")
+    parser.add_argument("--executors", nargs="+", default=["single", "events"], help="executors of the CPU runs")
+    parser.add_argument("--switch-intervals", type=float, nargs="+", default=[0.0005, 0.005],
+                        help="sys.setswitchinterval values of the CPU runs (s; the driver's main sets 0.0005)")
+    parser.add_argument("--only", default="latency,cpu", help="comma-separated: latency, cpu")
+    parser.add_argument("--repeat", type=int, default=1, help="CPU runs: rounds of every (executor, interval)")
     args = parser.parse_args([] if argv is None else argv)
     os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    only = set(args.only.split(","))
     sys.setswitchinterval(0.0005)  # as the driver's main does
 
-    per_frame = decode_cost()
-    per_msg = message_cost()
-    print("driver benchmark (DriverNode + RobotEmulator, python-can virtual bus, DDS localhost)")
-    print(f"  decode alone (DriverCore.on_frame, no ROS): {per_frame:6.1f} us/frame -> {1e6 / per_frame:8.0f} frames/s; "
-          f"JointState build {per_msg:5.1f} us")
     import rclpy
 
-    rclpy.init()
-    try:
-        rows = [run_rate(rate, args.seconds) for rate in args.rates]
-    finally:
-        rclpy.try_shutdown()
+    print("driver benchmark (DriverNode + RobotEmulator, python-can virtual bus, DDS localhost)")
+    if "latency" in only:
+        per_frame = decode_cost()
+        per_msg = message_cost()
+        print(f"  decode alone (DriverCore.on_frame, no ROS): {per_frame:6.1f} us/frame -> {1e6 / per_frame:8.0f} frames/s; "
+              f"JointState build {per_msg:5.1f} us")
+        rclpy.init()
+        try:
+            rows = [run_rate(rate, args.seconds) for rate in args.rates]
+        finally:
+            rclpy.try_shutdown()
+        print_latency(rows)
+    if "cpu" in only:
+        print(f"  CPU at 500 Hz, commands at 500 Hz; load average before: {os.getloadavg()[0]:.2f}")
+        rclpy.init()
+        try:
+            cpu_rows = [cpu_run(kind, args.cpu_seconds, interval)
+                        for _ in range(args.repeat) for kind in args.executors for interval in args.switch_intervals]
+        finally:
+            rclpy.try_shutdown()
+        per_period = 5  # the nominal frames of one period: 4 feedback (2 encoders, 2 actuators' replies), 1 gyro
+        ref = bare_bus_reference(args.cpu_seconds, per_period, 2)
+        print_cpu(cpu_rows, ref, per_period)
+
+
+def print_latency(rows: list[dict[str, float]]) -> None:
+    """The latency table."""
     print("  emulator  bus frames  decoded   joint_states  imu     frame->publish   wire->publish    "
           "frame->subscriber  tick late")
     print("  rate Hz   per s       per s     per s         per s   med / p99 us     med / p99 us     "

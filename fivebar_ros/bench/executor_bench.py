@@ -12,6 +12,10 @@ fraction of one core, with its inputs published by a feeder in another process (
 4. the estimator -> controller chain on the same sensor stream at 500 Hz: separate processes
    (``estimator`` + ``controller``) against one process (``estimator_controller``, one executor).
 
+``conversions`` also prints the per-message cost of rclpy's message conversion against the nodes'
+serialized I/O (fivebar_ros/nodes/cdr.py). ``FIVEBAR_CDR=0`` in the environment makes the nodes use
+rclpy's conversion (the A/B switch of that change).
+
 Executors: ``single`` (SingleThreadedExecutor) and ``events`` (rclpy.experimental EventsExecutor),
 each node's read-only ``executor`` parameter (fivebar_ros/nodes/run.py). The load average before each
 run is printed: other jobs on this 2-core machine show up in it and in the figures.
@@ -232,6 +236,47 @@ def conversions(n: int = 20000) -> list[tuple[str, float, float]]:
     return out
 
 
+def serialized(n: int = 20000) -> list[tuple[str, float, float]]:
+    """(what, us with rclpy's message conversion, us with fivebar_ros/nodes/cdr.py) per message: a
+    received message taken apart (what a subscription's take costs in Python) and a published one
+    serialized (what ``publish`` converts), the nodes' hot paths."""
+    import math
+
+    from rclpy.serialization import deserialize_message, serialize_message
+    from sensor_msgs.msg import Imu, JointState
+
+    from fivebar_ros.msg import RollingState
+    from fivebar_ros.nodes import cdr
+
+    def us(fn: Any) -> float:
+        best = math.inf
+        for _ in range(3):
+            t0 = time.perf_counter()
+            for _ in range(n // 3):
+                fn()
+            best = min(best, (time.perf_counter() - t0) / (n // 3) * 1e6)
+        return best
+
+    names = ["left_base_joint", "left_motor_joint", "right_base_joint", "right_motor_joint"]
+    js = JointState(name=names, position=[0.1] * 4, velocity=[0.2] * 4, effort=[0.0] * 4)
+    imu = Imu()
+    imu.header.frame_id = "base_link"
+    imu.orientation_covariance[0] = imu.linear_acceleration_covariance[0] = -1.0
+    rs = RollingState(valid=True, contact_case="A", floor_link="link1", pivot_joint="left_base_joint")
+    b_js, b_imu, b_rs = serialize_message(js), serialize_message(imu), serialize_message(rs)
+    cmd = JointState(name=names[1::2], effort=[0.5, -0.5])
+    def fill(m: JointState) -> None:
+        m.name, m.effort = names[1::2], [0.0, 0.0]
+
+    tpl = cdr.Template(JointState, fill, ["effort"])
+    return [("JointState received", us(lambda: deserialize_message(b_js, JointState)),
+             us(lambda: cdr.read_joint_state(b_js))),
+            ("Imu received", us(lambda: deserialize_message(b_imu, Imu)), us(lambda: cdr.read_imu(b_imu))),
+            ("RollingState received", us(lambda: deserialize_message(b_rs, RollingState)),
+             us(lambda: cdr.read_rolling_state(b_rs))),
+            ("effort_command published", us(lambda: serialize_message(cmd)), us(lambda: tpl.pack(1, 2, (0.5, -0.5))))]
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
@@ -256,6 +301,9 @@ def main(argv: list[str] | None = None) -> int:
         for what, new, refill in conversions():
             print(f"  {what}: {new:.2f} us new, {refill:.2f} us refilling the preallocated message "
                   f"({new - refill:+.2f} us saved per message)", flush=True)
+        for what, conv, raw in serialized():
+            print(f"  {what}: {conv:.2f} us with rclpy's message conversion, {raw:.2f} us serialized "
+                  f"(fivebar_ros/nodes/cdr.py; {conv - raw:+.2f} us saved per message)", flush=True)
     for ex in args.executors:
         if "relay" in parts:
             (c,), (_, relayed) = measure(env, ("relay", 1000.0), [[sys.executable, "-c", RELAY, ex]], 1.0,

@@ -25,6 +25,7 @@ import math
 from dataclasses import dataclass
 from enum import IntEnum
 from pathlib import Path
+from typing import Any
 
 import can
 import cantools
@@ -144,6 +145,8 @@ class Heartbeat:
 
 DbcFrame = ControlFrame | TorqueCommand | TimeoutConfig | JointFeedback | GyroRate | Heartbeat
 
+_TORQUE_SIGNALS = frozenset(("Torque", "Mode", "Counter"))
+
 _KIND_OF_TYPE: dict[type, str] = {
     ControlFrame: "Control",
     TorqueCommand: "TorqueCommand",
@@ -168,6 +171,77 @@ def kind_of_message(message: Message) -> str:
     return kind
 
 
+
+class _Layout:
+    """The signals of one DBC message as shifts and masks of the payload read as one little-endian
+    integer: the same values as cantools' ``Message.decode`` / ``encode`` (scaling on, no choices, no
+    padding, strict ranges) for about a fifth of the Python per frame. Built only for messages whose
+    signals are all little-endian integers without multiplexing (:meth:`of` returns None otherwise:
+    those go through cantools). Encoding hands back None for anything it does not take on itself
+    (a value outside the signal range, a non-number), so that cantools raises its own error."""
+
+    __slots__ = ("length", "fields", "names")
+
+    def __init__(self, message: Message) -> None:
+        self.length = message.length
+        # (name, shift, mask, sign bit (0: unsigned), scale, offset, conversion, low, high)
+        fields: list[tuple[str, int, int, int, float | int, float | int, Any, float, float]] = []
+        for sig in message.signals:
+            conv = sig.conversion
+            scale = getattr(conv, "scale", 1)
+            offset = getattr(conv, "offset", 0)
+            slack = abs(scale) * 1e-6  # cantools' range tolerance
+            low = -math.inf if sig.minimum is None else sig.minimum - slack
+            high = math.inf if sig.maximum is None else sig.maximum + slack
+            fields.append((sig.name, sig.start, (1 << sig.length) - 1, (1 << (sig.length - 1)) if sig.is_signed else 0,
+                           scale, offset, conv, low, high))
+        self.fields = tuple(fields)
+        self.names = frozenset(f[0] for f in fields)
+
+    @classmethod
+    def of(cls, message: Message) -> _Layout | None:
+        """The layout of ``message``, None if it needs cantools (big-endian, float or multiplexed signals,
+        a container)."""
+        if message.is_container or message.is_multiplexed() or not message.signals:
+            return None
+        for sig in message.signals:
+            if (sig.byte_order != "little_endian" or sig.conversion.is_float
+                    or sig.multiplexer_ids or sig.is_multiplexer or sig.start + sig.length > 8 * message.length):
+                return None
+        return cls(message)
+
+    def unpack(self, data: bytes) -> dict[str, float]:
+        """Physical values of ``data`` (its length checked by the caller), as floats."""
+        word = int.from_bytes(data, "little")
+        values: dict[str, float] = {}
+        for name, shift, mask, sign, scale, offset, _conv, _low, _high in self.fields:
+            raw = (word >> shift) & mask
+            if raw & sign:
+                raw -= sign << 1
+            values[name] = float(raw * scale + offset)
+        return values
+
+    def pack(self, values: dict[str, float | int]) -> bytes | None:
+        """The payload of ``values`` (every signal, physical units), None to let cantools decide."""
+        if len(values) != len(self.fields):
+            return None
+        word = 0
+        for name, shift, mask, sign, _scale, _offset, conv, low, high in self.fields:
+            value = values.get(name)
+            if type(value) is not float and type(value) is not int:
+                return None
+            if not low <= value <= high:
+                return None
+            raw = conv.numeric_scaled_to_raw(value)
+            if sign:
+                if not -sign <= raw < sign:
+                    return None
+            elif not 0 <= raw <= mask:
+                return None
+            word |= (raw & mask) << shift
+        return word.to_bytes(self.length, "little")
+
+
 class DbcCodec:
     """cantools-backed codec for config/fivebar.dbc.
 
@@ -179,11 +253,23 @@ class DbcCodec:
         self.database = database
         self._messages: dict[int, Message] = {}
         self._kinds: dict[int, str] = {}
+        self._layouts: dict[int, _Layout | None] = {}
+        self._signal_names: dict[int, frozenset[str]] = {}
+        self._bounds: dict[tuple[int, str], tuple[float, float]] = {}  # (id, signal) -> physical range
+        self._moduli: dict[int, int | None] = {}
         for message in database.messages:
             if message.is_extended_frame or message.frame_id > 0x7FF:
                 raise DeviceConfigError(f"DBC message {message.name!r}: id 0x{message.frame_id:X} is not 11-bit")
             self._messages[message.frame_id] = message
             self._kinds[message.frame_id] = kind_of_message(message)
+            self._layouts[message.frame_id] = _Layout.of(message)
+            self._signal_names[message.frame_id] = frozenset(s.name for s in message.signals)
+            for sig in message.signals:
+                self._bounds[(message.frame_id, sig.name)] = (
+                    sig.minimum if sig.minimum is not None else -math.inf,
+                    sig.maximum if sig.maximum is not None else math.inf)
+            counter = next((s for s in message.signals if s.name == "Counter"), None)
+            self._moduli[message.frame_id] = None if counter is None else 1 << counter.length
 
     @classmethod
     def load(cls, path: str | Path | None = None) -> DbcCodec:
@@ -233,9 +319,8 @@ class DbcCodec:
 
     def counter_modulus(self, frame_id: int) -> int | None:
         """Number of values of the message's ``Counter`` signal (16 for 4 bits), None if it has none."""
-        if not self.has_signal(frame_id, "Counter"):
-            return None
-        return 1 << self.message(frame_id).get_signal_by_name("Counter").length
+        self.message(frame_id)  # CanFrameError for an unknown id
+        return self._moduli[frame_id]
 
     def frame_ids(self, kind: str | None = None) -> list[int]:
         """Ids of every message (of ``kind`` if given), ascending."""
@@ -244,9 +329,7 @@ class DbcCodec:
     # --- encode ------------------------------------------------------------------------------
 
     def _clamp(self, message: Message, name: str, value: float) -> float:
-        sig = message.get_signal_by_name(name)
-        lo = sig.minimum if sig.minimum is not None else -math.inf
-        hi = sig.maximum if sig.maximum is not None else math.inf
+        lo, hi = self._bounds[(message.frame_id, name)]
         return min(max(float(value), lo), hi)
 
     def _message_for(self, frame_id: int, kind: str) -> Message:
@@ -264,10 +347,14 @@ class DbcCodec:
         DBC range is sent as the range limit, never wrapped); counters wrap modulo their range.
         Raises ValueError for a non-finite value.
         """
+        if type(frame) is TorqueCommand:
+            return self.torque_command(frame_id, frame.torque, frame.mode, frame.counter)
         kind = _KIND_OF_TYPE[type(frame)]
-        message = self._message_for(frame_id, kind)
+        return self._encode_generic(frame_id, self._message_for(frame_id, kind), frame)
+
+    def _encode_generic(self, frame_id: int, message: Message, frame: DbcFrame) -> can.Message:
         values: dict[str, float | int] = {}
-        signals = {s.name for s in message.signals}
+        signals = self._signal_names[frame_id]
 
         def put(name: str, value: float | int | bool | None, *, scaled: bool = False) -> None:
             if name not in signals:
@@ -308,10 +395,58 @@ class DbcCodec:
                 put(signal, flag in frame.errors)
             put("Temperature", frame.temperature, scaled=True)
             put("Counter", frame.counter % 256)
-        data = message.encode(values, scaling=True, padding=False, strict=True)
+        layout = self._layouts[frame_id]
+        data = layout.pack(values) if layout is not None else None
+        if data is None:  # no layout, or a value it leaves to cantools (which raises its own error)
+            data = message.encode(values, scaling=True, padding=False, strict=True)
+        return can.Message(arbitration_id=frame_id, is_extended_id=False, data=data, dlc=len(data))
+
+    def torque_command(self, frame_id: int, torque: float, mode: TorqueMode, counter: int) -> can.Message:
+        """The frame of ``encode(frame_id, TorqueCommand(torque, mode, counter))``, without the
+        dataclass and the generic signal plumbing (the command path: two frames per command)."""
+        message = self._message_for(frame_id, "TorqueCommand")
+        if self._signal_names[frame_id] != _TORQUE_SIGNALS:  # a DBC with other signals: the generic way
+            return self._encode_generic(frame_id, message, TorqueCommand(torque, mode, counter))
+        if not math.isfinite(float(torque)):
+            raise ValueError(f"{message.name}.Torque: value {torque!r} is not finite")
+        lo, hi = self._bounds[(frame_id, "Torque")]
+        values: dict[str, float | int] = {"Torque": min(max(float(torque), lo), hi), "Mode": int(mode),
+                                          "Counter": int(counter % 256)}
+        layout = self._layouts[frame_id]
+        data = layout.pack(values) if layout is not None else None
+        if data is None:
+            data = message.encode(values, scaling=True, padding=False, strict=True)
         return can.Message(arbitration_id=frame_id, is_extended_id=False, data=data, dlc=len(data))
 
     # --- decode ------------------------------------------------------------------------------
+
+    def signals(self, msg: can.Message) -> tuple[str, dict[str, float]]:
+        """The kind of a received frame and its physical signal values (floats), checked as
+        :meth:`decode` checks it but without building the dataclass (the driver's per-frame path).
+
+        Raises :class:`CanFrameError` as :meth:`decode` does (enum values are not checked here)."""
+        if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id or msg.is_fd:
+            self.decode(msg)  # raises the error that names the frame's kind
+        message = self._messages.get(msg.arbitration_id)
+        if message is None:
+            raise frame_error(msg, "id not in the DBC")
+        data = bytes(msg.data)
+        if len(data) != message.length or msg.dlc != message.length:
+            raise frame_error(msg, f"{message.name} needs DLC {message.length}")
+        return self._values(msg, message, data)
+
+    def _values(self, msg: can.Message, message: Message, data: bytes) -> tuple[str, dict[str, float]]:
+        """(kind, physical values) of ``data``, whose length fits ``message``."""
+        layout = self._layouts[msg.arbitration_id]
+        if layout is not None:
+            return self._kinds[msg.arbitration_id], layout.unpack(data)
+        try:
+            raw = message.decode(data, decode_choices=False, scaling=True, allow_truncated=False, allow_excess=False)
+        except Exception as exc:  # cantools DecodeError and friends
+            raise frame_error(msg, f"cannot decode as {message.name}: {exc}") from exc
+        if not isinstance(raw, dict):  # containers are not used by this DBC
+            raise frame_error(msg, f"{message.name} decoded to {type(raw).__name__}, not signals")
+        return self._kinds[msg.arbitration_id], {k: float(v) for k, v in raw.items()}  # type: ignore[arg-type]
 
     def decode(self, msg: can.Message) -> DbcFrame:
         """Decode a received frame into its dataclass.
@@ -333,14 +468,7 @@ class DbcCodec:
         data = bytes(msg.data)
         if len(data) != message.length or msg.dlc != message.length:
             raise frame_error(msg, f"{message.name} needs DLC {message.length}")
-        try:
-            raw = message.decode(data, decode_choices=False, scaling=True, allow_truncated=False, allow_excess=False)
-        except Exception as exc:  # cantools DecodeError and friends
-            raise frame_error(msg, f"cannot decode as {message.name}: {exc}") from exc
-        if not isinstance(raw, dict):  # containers are not used by this DBC
-            raise frame_error(msg, f"{message.name} decoded to {type(raw).__name__}, not signals")
-        values: dict[str, float] = {k: float(v) for k, v in raw.items()}  # type: ignore[arg-type]
-        kind = self._kinds[msg.arbitration_id]
+        kind, values = self._values(msg, message, data)
 
         def enum(cls: type[IntEnum], name: str) -> IntEnum:
             value = int(values[name])

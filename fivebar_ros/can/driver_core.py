@@ -88,7 +88,11 @@ __all__ = ["COUNTERS", "ERROR", "LEVEL_NAMES", "OK", "STALE", "WARN", "BusHealth
            "JointSample", "Recovery"]
 
 
-@dataclass(frozen=True)
+# The samples are made 500 times a second each: slotted plain dataclasses (a frozen one costs about
+# four times as much to construct); treat them as immutable.
+
+
+@dataclass(slots=True)
 class JointSample:
     """One complete joint sample: joint-side rad, rad/s, N.m (NaN: no torque sensor).
 
@@ -102,7 +106,7 @@ class JointSample:
     stamp_ns: int
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class GyroSample:
     """One gyro sample: rate about ``link`` z in rad/s, receive time, covariance (row-major 3x3)."""
 
@@ -164,6 +168,8 @@ class DriverCore:
         self._actuators = [rt for rt in self._rt.values() if rt.device.is_actuator]
         self._actuator_by_joint = {rt.device.joint: rt for rt in self._actuators if rt.device.joint}
         self._encoders = [rt for rt in self._rt.values() if rt.device.has_encoder]
+        self._encoder_names = frozenset(rt.device.name for rt in self._encoders)
+        self._encoder_joints = tuple(str(rt.device.joint) for rt in self._encoders)
         self._gyros = [rt for rt in self._rt.values() if rt.device.kind is DeviceKind.GYRO]
 
         self.enabled = False
@@ -366,16 +372,17 @@ class DriverCore:
         Joints in table order; effort NaN for joints whose device has no torque sensor.
         """
         with self._lock:
-            if not self._encoders or any(rt.device.name not in self._reported for rt in self._encoders):
+            if not self._encoders or not self._encoder_names <= self._reported:
                 return None
             self._reported.clear()
             self.counters["joint_samples"] += 1
+            encoders = self._encoders
             return JointSample(
-                names=tuple(str(rt.device.joint) for rt in self._encoders),
-                position=tuple(_f(rt.position) for rt in self._encoders),
-                velocity=tuple(_f(rt.velocity) for rt in self._encoders),
-                effort=tuple(_f(rt.effort) for rt in self._encoders),
-                stamp_ns=max(int(rt.feedback_ns or 0) for rt in self._encoders),
+                self._encoder_joints,
+                tuple([_f(rt.position) for rt in encoders]),
+                tuple([_f(rt.velocity) for rt in encoders]),
+                tuple([_f(rt.effort) for rt in encoders]),
+                max([int(rt.feedback_ns or 0) for rt in encoders]),
             )
 
     def gyro_sample(self) -> GyroSample | None:

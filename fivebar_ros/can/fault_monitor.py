@@ -118,8 +118,11 @@ class FaultMonitor:
 
     def check_timeouts(self, last_seen: Iterable[tuple[str, int | None]], now_ns: int) -> None:
         """Latch :data:`TIMEOUT` for every (device, last frame time) that is timed out."""
+        # timed_out inlined (every tick, every device): the newer of the two references, if any
+        start, limit = self.start_ns, now_ns - self.timeout_ns
         for name, seen_ns in last_seen:
-            if self.timed_out(seen_ns, now_ns):
+            ref = start if seen_ns is None or (start is not None and start > seen_ns) else seen_ns
+            if ref is not None and ref < limit:
                 self.latch(name, TIMEOUT, now_ns)
 
     def latch(self, device: str, reason: str, now_ns: int) -> None:

@@ -33,7 +33,6 @@ from fivebar_ros.can.dbc_codec import (
     Heartbeat,
     JointFeedback,
     TimeoutConfig,
-    TorqueCommand,
     TorqueMode,
 )
 from fivebar_ros.can.devices import PROTOCOL_DBC, PROTOCOL_MIT, Device, DeviceTable
@@ -196,6 +195,24 @@ class DbcAdapter(ProtocolAdapter):
         return None if modulus is None else FrameCounter(msg.arbitration_id, value, modulus)
 
     def decode(self, device: Device, msg: can.Message) -> Reading | None:
+        # The streams (feedback, gyro: thousands per second) straight from the signal values into
+        # the reading, the same fields as through their JointFeedback / GyroRate dataclasses
+        # (DbcCodec.decode) without building those; heartbeats (enums to check) through decode.
+        kind, values = self.codec.signals(msg)
+        if kind == "Feedback":
+            get = values.get
+            enabled, timeout_active = get("Enabled"), get("TimeoutActive")
+            return FeedbackReading(
+                values["Position"], values["Velocity"], get("Torque"),
+                ("device reports fault (feedback)",) if get("Fault", 0.0) else (),
+                None if enabled is None else bool(enabled),
+                None if timeout_active is None else bool(timeout_active),
+                None, None, self._counter(msg, int(get("Counter", 0.0))))
+        if kind == "Rate":
+            get = values.get
+            return RateReading(values["RateZ"], bool(get("Saturated", 0.0)),
+                               ("device reports fault (gyro)",) if get("Fault", 0.0) else (),
+                               self._counter(msg, int(get("Counter", 0.0))))
         frame = self.codec.decode(msg)
         if isinstance(frame, JointFeedback):
             return FeedbackReading(
@@ -218,7 +235,7 @@ class DbcAdapter(ProtocolAdapter):
         counter = self._tx_counter[device.name]
         self._tx_counter[device.name] = (counter + 1) % 256
         mode = TorqueMode.ZERO_TORQUE if zero else TorqueMode.TORQUE
-        return self.codec.encode(device.can_ids["command"], TorqueCommand(torque, mode, counter))
+        return self.codec.torque_command(device.can_ids["command"], torque, mode, counter)
 
     def _control(self, device: Device, command: ControlCommand) -> can.Message:
         return self.codec.encode(device.can_ids["control"], ControlFrame(command))

@@ -82,6 +82,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--landing-energy-min", type=float, default=0.0,
                    help="with --steps: every step but the last leaves at least this kinetic energy after its "
                         "landing impact, J; 0: off (default %(default)s)")
+    p.add_argument("--profile-budget", type=int, default=0,
+                   help="with --steps: where a step has no plan, also search open-loop torque profiles within the "
+                        "limit for this many simulations (evidence beyond the law family); 0: off (default %(default)s)")
     p.add_argument("--from-step", type=_positive_int, default=1,
                    help="with --steps: keep the stored steps before this one (step 1: the case's plan if no "
                         "sequence is stored) and plan from here (default %(default)s)")
@@ -142,6 +145,7 @@ def _run_steps(args: argparse.Namespace, model: Any, limits: Limits) -> int:
                         maxiter=args.maxiter, warm=args.warm, landing_shape_tol_deg=args.landing_shape_tol_deg,
                         landing_cond_fraction=args.landing_cond_fraction if args.landing_cond_fraction > 0 else None,
                         landing_energy_min=args.landing_energy_min if args.landing_energy_min > 0 else None,
+                        profile_budget=args.profile_budget,
                         progress=None if args.quiet else (lambda msg: print(msg, flush=True)))
     status = 0
     for row in out:

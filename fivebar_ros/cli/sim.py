@@ -59,6 +59,12 @@ def build_parser() -> argparse.ArgumentParser:
                         "(default: one step, today's run)")
     p.add_argument("--strip", default=None, help="with --steps: PNG of the configurations along the floor (default: none)")
     p.add_argument("--energy-plot", default=None, help="with --steps: PNG of the energy per step (default: none)")
+    p.add_argument("--tick-phase", type=float, default=None,
+                   help="with --steps: s, one control grid for the whole run at this phase after the start, the "
+                        "landing learnt from the estimate, as the node suite runs (fivebar-trial's reference); "
+                        "default: each step's grid starts at its contact instant (the planner's model)")
+    p.add_argument("--landing-tolerance", type=float, default=None,
+                   help="with --tick-phase: m, the estimator's landing_tolerance (default: 0, the contact itself)")
     return p
 
 

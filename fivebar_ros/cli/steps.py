@@ -61,8 +61,13 @@ def run_steps_cli(args: argparse.Namespace, model: RobotModel, params: ControlPa
     """
     config = SimConfig(rate_hz=args.rate, physics_dt=args.physics_dt, duration=args.duration, mu=args.mu)
     per_step = _stored_plans(args, params) if params_for is None and getattr(args, "plan", False) else None
+    # the robot's control grid (fivebar_ros.sim.multistep.roll): ``tick_phase`` s (one grid for the run,
+    # the landing learnt from the estimate within ``landing_tolerance`` m); absent, the planner's model
+    # (each step's grid and law start at its contact instant)
+    phase = getattr(args, "tick_phase", None)
     result = roll(model, args.case, q0, qd0, args.steps, config, params_for or (lambda _name: params),
-                  math.radians(args.slope_deg), params_for_step=per_step)
+                  math.radians(args.slope_deg), params_for_step=per_step, tick_phase=phase,
+                  landing_tolerance=float(getattr(args, "landing_tolerance", None) or 0.0))
     if args.csv:
         write_multistep_csv(result, args.csv)
     if args.plot:

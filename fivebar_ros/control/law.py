@@ -21,6 +21,7 @@ separate, visible step after the solve.
 from __future__ import annotations
 
 import math
+import struct
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
@@ -236,6 +237,9 @@ def _gufunc(*names: str) -> Callable[..., np.ndarray] | None:
     return None
 
 
+#: 8 doubles written straight into an array's buffer (cheaper than np.array of a tuple; same bits)
+_PACK8: Callable[..., None] = struct.Struct("8d").pack_into  # (numpy arrays are buffers; typed loosely)
+
 _SOLVE1 = _gufunc("solve1")  # (m,m),(m)->(m)
 _SOLVE = _gufunc("solve")  # (m,m),(m,n)->(m,n)
 _SVD_VALUES = _gufunc("svd", "svd_n")
@@ -412,10 +416,13 @@ class SwitchingController:
             W[:5, 6:8] = terms.psi.T
             W[5, :5] = terms.L
             W[6:8, :5] = terms.psi
+        # h0 = (-(C + G), -K, -Psi_dot q_dot) from floats: the same IEEE operations as the numpy
+        # expression, one array instead of five temporaries
+        c0, c1, c2, c3, c4 = terms.C.tolist()
+        g0, g1, g2, g3, g4 = terms.G.tolist()
+        e0, e1 = terms.psi_dot_qdot.tolist()
         h0 = np.empty(8)
-        h0[:5] = -(terms.C + terms.G)
-        h0[5] = -terms.K
-        h0[6:8] = -terms.psi_dot_qdot
+        _PACK8(h0, 0, -(c0 + g0), -(c1 + g1), -(c2 + g2), -(c3 + g3), -(c4 + g4), -terms.K, -e0, -e1)
         j = p.cog_joint - 1
         a, b = self.shape_joints
         ref = p.theta_ref

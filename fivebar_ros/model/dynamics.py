@@ -16,6 +16,8 @@ Gravity on a slope of ``slope`` rad (positive: the floor rises in the rolling di
 from __future__ import annotations
 
 import math
+import struct
+from collections.abc import Callable
 from dataclasses import dataclass
 from functools import cached_property
 from pathlib import Path
@@ -37,6 +39,11 @@ PAPER_FROM_PIN = np.argsort(PIN_FROM_PAPER)
 _M_TAKE = np.array([[min(i, j) * 5 + max(i, j) for j in PAPER_FROM_PIN] for i in PAPER_FROM_PIN])
 # flat indices that read the paper-ordered 2x5 x-y rows out of Pinocchio's 3x5 centre-of-mass Jacobian
 _JCOM_TAKE = np.array([[r * 5 + j for j in PAPER_FROM_PIN] for r in range(2)])
+
+#: doubles written straight into an array's buffer (struct, 2x cheaper than numpy's sequence
+#: conversion in np.array(tuple) or a slice assignment from one); the same bits
+_PACK10: Callable[..., None] = struct.Struct("10d").pack_into  # (numpy arrays are buffers; typed loosely)
+_PACK25: Callable[..., None] = struct.Struct("25d").pack_into  # (numpy arrays are buffers; typed loosely)
 
 #: names of the loop vertices in the world-position output of :meth:`CaseModel.vertices`
 VERTEX_NAMES = ("pivot", "theta1", "coupling", "theta4", "theta3")
@@ -129,6 +136,13 @@ class CaseModel:
         d = self.data
         self._v_M, self._v_g, self._v_nle, self._v_jcom = d.M, d.g, d.nle, d.Jcom
         self._v_com, self._v_vcom, self._v_acom = d.com[0], d.vcom[0], d.acom[0]
+        # data.Ig is returned by reference (it follows every computeAllTerms): held once, it spares
+        # building a Python Inertia object per call (its .inertia is still a copy, read per call)
+        self._ig = d.Ig
+        # terms()' Pinocchio inputs (q, q_dot in Pinocchio's order) as two views of one array, filled
+        # in place (Pinocchio copies what it reads); with the views and the model in one tuple
+        x = np.zeros(10)
+        self._terms_in = (self.model, d, x, x[:5], x[5:])
 
     def _build(self) -> pin.Model:
         model = pin.Model()
@@ -182,9 +196,8 @@ class CaseModel:
         if not math.isfinite(sum(ql) + sum(qdl)):  # a NaN or inf anywhere (one check, then the detail)
             self.check_state(q, qd)
         # Pinocchio's order (PIN_FROM_PAPER = 4, 1, 0, 2, 3) from the floats
-        qp = np.array((ql[4], ql[1], ql[0], ql[2], ql[3]))
-        vp = np.array((qdl[4], qdl[1], qdl[0], qdl[2], qdl[3]))
-        model, data = self.model, self.data
+        model, data, x_in, qp, vp = self._terms_in
+        _PACK10(x_in, 0, ql[4], ql[1], ql[0], ql[2], ql[3], qdl[4], qdl[1], qdl[0], qdl[2], qdl[3])
         # computeAllTerms: M (upper triangle), nle, g, Jcom and the centroidal inertia in one pass;
         # centerOfMass with zero acceleration then gives COG, its rate and its drift acceleration
         pin.computeAllTerms(model, data, qp, vp)
@@ -192,7 +205,7 @@ class CaseModel:
         G = self._v_g.take(PAPER_FROM_PIN)
         C = self._v_nle.take(PAPER_FROM_PIN) - G
         jcom = self._v_jcom.take(_JCOM_TAKE)
-        inertia_g = float(data.Ig.inertia[2, 2])
+        inertia_g = float(self._ig.inertia[2, 2])
         pin.centerOfMass(model, data, qp, vp, self._zero)
         x, y, _ = self._v_com.tolist()
         xd, yd, _ = self._v_vcom.tolist()
@@ -209,7 +222,8 @@ class CaseModel:
         gx, gy = self._g_xy
         phi_grav = self.mass * (x * gy - y * gx) / (inertia_g + self.mass * r2)  # Eq. (18)
         # the closure terms, L and the COG vectors in one array (views of it), built from floats
-        flat = np.array((*kin.closure_floats(ql, qdl, self._lengths_f), x, y, xd, yd, ax, ay, *L))
+        flat = np.empty(25)
+        _PACK25(flat, 0, *kin.closure_floats(ql, qdl, self._lengths_f), x, y, xd, yd, ax, ay, *L)
         return Terms(M=M, C=C, G=G, psi=flat[2:12].reshape(2, 5), psi_dot_qdot=flat[12:14], closure=flat[0:2],
                      L=flat[20:25], K=K, com=flat[14:16], com_dot=flat[16:18], jcom=jcom, com_drift=flat[18:20],
                      phi_g=math.atan2(y, x), phi_g_dot=cross / r2, phi_grav=phi_grav, inertia_g=inertia_g,

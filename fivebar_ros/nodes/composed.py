@@ -10,18 +10,16 @@ served by one executor thread (the ``executor`` parameter of the estimator decid
 estimate and the control cycle it triggers run back to back in one process
 (fivebar_ros/bench/executor_bench.py and docs/realtime.md have the figures).
 
-Shutdown: the controller's (without rclpy's signal handlers): SIGINT/SIGTERM hand the controller's
-lifecycle shutdown (one zero-torque command) to the executor, the spin loop ends, then both nodes are
-destroyed (controller first) and rclpy shut down. A second signal exits at once.
+Shutdown: the controller's (without rclpy's signal handlers): SIGINT/SIGTERM end the spin loop, the
+controller's lifecycle shutdown (one zero-torque command) runs in the main thread, then both nodes
+are destroyed (controller first) and rclpy shut down. A second signal is ignored.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-from rclpy.signals import SignalHandlerOptions
-
-from fivebar_ros.nodes.controller import ControllerNode, _SignalWaker
+from fivebar_ros.nodes.controller import ControllerNode, _zero_on_signal
 from fivebar_ros.nodes.estimator import EstimatorNode
 from fivebar_ros.nodes.run import run_node
 
@@ -29,14 +27,13 @@ from fivebar_ros.nodes.run import run_node
 def main(args: list[str] | None = None) -> None:
     """Entry point of ``lib/fivebar_ros/estimator_controller``: both nodes, one executor (module
     docstring); exit status 1 on bad parameters or configuration of either."""
-    waker = _SignalWaker()  # before rclpy.init, as in the controller's main
 
-    def on_spin(node: Any, executor: Any) -> None:
+    def on_signal(node: Any) -> None:
         if isinstance(node, ControllerNode):
-            waker.start(node.shutdown_on_signal(executor.create_task))
+            _zero_on_signal(node)
 
-    run_node([EstimatorNode, ControllerNode], "estimator_controller", args,
-             signal_handler_options=SignalHandlerOptions.NO, on_spin=on_spin, autostart_required=True)
+    run_node([EstimatorNode, ControllerNode], "estimator_controller", args, on_signal=on_signal,
+             autostart_required=True)
 
 
 if __name__ == "__main__":

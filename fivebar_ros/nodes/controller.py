@@ -75,23 +75,25 @@ activation (or ``~/reset``) fixes the rolling step's case, and an input in any c
 one or its ``next`` is FAULT_INPUT_INVALID. A non-empty ``contact_case`` fixes it (an input in
 another case than it or its ``next`` is FAULT_INPUT_INVALID; an empty one is accepted).
 
+CPU (issue 10): ``rolling_state`` is a serialized subscription read by fivebar_ros/nodes/cdr.py, and
+``effort_command`` and ``~/status`` go out as bytes patched into templates (``FIVEBAR_CDR=0``: rclpy's
+message conversion); the publishers carry no QoS-event handlers (fivebar_ros/nodes/qos.py).
+
 Execution: every callback (timer, subscription, parameter and lifecycle services) is short and
-non-blocking; one executor thread is enough (``executor`` parameter: single, the default, or events;
+non-blocking; one executor thread is enough (``executor`` parameter: events, the default, or single;
 fivebar_ros/nodes/run.py). The timer callback measures its own compute
 time (``compute_time``: cycle start to just before publishing). Shutdown order in :func:`main`:
-SIGINT/SIGTERM hand a task to the executor (``create_task``: EventsExecutor has no guard conditions); the node takes the lifecycle shutdown
-transition (timer cancelled, one zero-torque command published, publishers disabled), spin returns,
-then ``destroy_node`` and ``rclpy.try_shutdown``. A second signal exits at once. (rclpy's own signal
-handler would shut the context down before a last command could go out, so it is not installed.)
+SIGINT/SIGTERM set run_node's flag and the spin loop returns; then, in the main thread, the node
+takes the lifecycle shutdown transition (timer cancelled, one zero-torque command published,
+publishers disabled), then ``destroy_node`` and ``rclpy.try_shutdown``. A second signal is ignored.
+(rclpy's own signal handler would shut the context down before a last command could go out, so it
+is not installed; fivebar_ros/nodes/run.py.)
 """
 
 from __future__ import annotations
 
 import math
-import os
-import signal
-import socket
-import threading
+import struct
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -101,7 +103,7 @@ import numpy as np
 from rclpy.duration import Duration
 from rclpy.lifecycle import LifecycleNode, LifecyclePublisher, LifecycleState, TransitionCallbackReturn
 from rclpy.publisher import Publisher
-from rclpy.signals import SignalHandlerOptions
+from rclpy.serialization import deserialize_message
 from diagnostic_msgs.msg import DiagnosticArray
 from sensor_msgs.msg import JointState
 from std_srvs.srv import Trigger
@@ -109,7 +111,8 @@ from std_srvs.srv import Trigger
 from fivebar_ros.model.dynamics import RobotModel
 from fivebar_ros.diagnostics import FrequencyStatus, TopicStatus, informational, make_status, merge_checks
 from fivebar_ros.msg import ControllerStatus, RollingState
-from fivebar_ros.nodes.convert import rolling_state_to_input
+from fivebar_ros.nodes import cdr
+from fivebar_ros.nodes.convert import rolling_state_bytes_to_input, rolling_state_to_input
 from fivebar_ros.nodes import qos as roles
 from fivebar_ros.nodes.run import run_node
 from fivebar_ros.nodes.driver_interface import diagnostic_array
@@ -218,13 +221,22 @@ class ControllerNode(LifecycleNode):
         self._cmd_msg.name = self.joint_names
         self._status_msg = CS()
         self._status_msg.joint_names = self.joint_names
+        # serialized output (fivebar_ros/nodes/cdr.py): effort_command and ~/status as bytes patched into
+        # templates that rclpy serialized (about 4 us against 11-15 us per message); one status
+        # template per set of its strings and flags (mode, fault, ...: they change rarely)
+        self._cdr = cdr.ENABLED
+        self._cmd_tpl = (cdr.Template(JointState, self._fill_command, ["effort"]) if self._cdr else None)
+        self._cmd_last: JointState | bytes = self._cmd_msg  # what a re-sent input is answered with
+        self._status_tpls: dict[tuple[Any, ...], cdr.Template] = {}
+        self._status_key: tuple[Any, ...] | None = None  # the previous status' strings and flags
         self._last_report: tuple[int, str] = (-1, "")
         # /diagnostics from construction on (inactive too): ``controller: control`` (the newest cycle's
         # mode and fault, the cycle rate) and ``controller: rolling_state`` (the input's rate and age)
         self._last_out: CycleOutput | None = None
         self._input_topic = TopicStatus.within(self.settings.input_timeout, "rolling_state ")
         self._cycle_rate = FrequencyStatus(self.settings.rate_hz, self.settings.rate_hz)
-        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", roles.DIAGNOSTICS)
+        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", roles.DIAGNOSTICS,
+                                               event_callbacks=roles.publisher_events())
         self._diag_timer = self.create_timer(DIAGNOSTICS_PERIOD, self._periodic_diagnostics)
         self._cycle_check: tuple[int, str, dict[str, str]] = (0, "", {})
 
@@ -251,10 +263,15 @@ class ControllerNode(LifecycleNode):
     # -- lifecycle ---------------------------------------------------------------------------------
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         """Create the publishers (disabled until activation), the subscription and ``~/reset``."""
-        self._effort_pub = self.create_lifecycle_publisher(JointState, "effort_command", COMMAND_QOS)
-        self._status_pub = self.create_lifecycle_publisher(ControllerStatus, "~/status", STATUS_QOS)
+        self._effort_pub = self.create_lifecycle_publisher(JointState, "effort_command", COMMAND_QOS,
+                                                            event_callbacks=roles.publisher_events())
+        self._status_pub = self.create_lifecycle_publisher(ControllerStatus, "~/status", STATUS_QOS,
+                                                            event_callbacks=roles.publisher_events())
         qos = INPUT_STATE_QOS if self.settings.trigger == "input" else STATE_QOS
-        self._sub = self.create_subscription(RollingState, "rolling_state", self._on_rolling_state, qos)
+        # serialized: the input read from its bytes (fivebar_ros/nodes/cdr.py), not rclpy's conversion
+        self._sub = self.create_subscription(RollingState, "rolling_state",
+                                             self._on_rolling_state_bytes if self._cdr else self._on_rolling_state,
+                                             qos, raw=self._cdr)
         self._reset_srv = self.create_service(Trigger, "~/reset", self._on_reset)
         self.get_logger().info(f"configured: {len(self.model.cases)} contact cases, actuated {self.joint_names}")
         return super().on_configure(state)
@@ -341,8 +358,19 @@ class ControllerNode(LifecycleNode):
         return self._active
 
     # -- inputs ------------------------------------------------------------------------------------
+    def _on_rolling_state_bytes(self, data: bytes) -> None:
+        try:
+            latest = rolling_state_bytes_to_input(data)
+        except (ValueError, IndexError, UnicodeDecodeError, struct.error):
+            latest = None
+        if latest is None:  # another encapsulation (or bytes the reader cannot parse): rclpy's conversion
+            latest = rolling_state_to_input(deserialize_message(data, RollingState))
+        self._on_input(latest)
+
     def _on_rolling_state(self, msg: RollingState) -> None:
-        latest = rolling_state_to_input(msg)
+        self._on_input(rolling_state_to_input(msg))
+
+    def _on_input(self, latest: ControllerInput) -> None:
         self._input_topic.tick(latest.stamp_ns, self.get_clock().now().nanoseconds)
         if self.settings.trigger != "input":
             self._latest = latest
@@ -353,7 +381,7 @@ class ControllerNode(LifecycleNode):
         last = self._last_input_ns
         if last is not None and latest.stamp_ns <= last:
             if latest.stamp_ns == last and self._effort_pub is not None:
-                self._effort_pub.publish(self._cmd_msg)  # the same answer to a re-sent sample
+                self._effort_pub.publish(self._cmd_last)  # the same answer to a re-sent sample
             return
         self._latest = latest
         self._last_input_ns = latest.stamp_ns
@@ -413,9 +441,14 @@ class ControllerNode(LifecycleNode):
         # final guard: a NaN or inf is never published
         t0 = t0 if math.isfinite(t0) else 0.0
         t1 = t1 if math.isfinite(t1) else 0.0
-        cmd = self._cmd_msg
-        cmd.header.stamp.sec, cmd.header.stamp.nanosec = sec, nsec
-        cmd.effort = [t0, t1]
+        cmd: JointState | bytes
+        if self._cmd_tpl is not None:
+            cmd = self._cmd_tpl.pack(sec, nsec, (t0, t1))  # (t0, t1 finite: checked above)
+        else:
+            cmd = self._cmd_msg
+            cmd.header.stamp.sec, cmd.header.stamp.nanosec = sec, nsec
+            cmd.effort = [t0, t1]
+        self._cmd_last = cmd
         if self._effort_pub is not None:
             if force:
                 Publisher.publish(self._effort_pub, cmd)  # bypass the lifecycle gate (shutdown)
@@ -450,12 +483,49 @@ class ControllerNode(LifecycleNode):
         st.fault_code = int(out.fault_code)
         st.fault_text = out.fault_text
         if self._status_pub is not None:
+            data = self._status_bytes(st) if self._cdr else None
             if force:
-                Publisher.publish(self._status_pub, st)
+                Publisher.publish(self._status_pub, data or st)
             else:
-                self._status_pub.publish(st)
+                self._status_pub.publish(data or st)
         self._report(out)
         return publish_ns
+
+    #: the doubles of ~/status patched into its template, in order (the other fields are its key)
+    STATUS_SLOTS = ("kappa", "phi_g", "phi_g_ddot_desired", "phi_g_ddot_achieved", "phi_grav", "condition_number",
+                    "cond_limit", "torque_commanded", "torque_saturated", "compute_time", "input_age")
+    #: at most this many status templates (then they are all dropped and made again as needed)
+    STATUS_TEMPLATES_MAX = 32
+
+    def _fill_command(self, msg: JointState) -> None:
+        msg.name = self.joint_names
+        msg.effort = [0.0] * len(self.joint_names)
+
+    def _status_bytes(self, st: ControllerStatus) -> bytes | None:
+        """The refilled status as bytes from the template of its strings and flags, or None: publish
+        the message. A template is made for strings and flags that repeat (two cycles in a row): a
+        fault text with a number in it changes every cycle and would cost a template (about 0.1 ms)
+        per cycle."""
+        key = (st.mode, st.mode_name, st.strategy, st.contact_case, st.saturated, st.fault_code, st.fault_text)
+        tpl = self._status_tpls.get(key)
+        if tpl is None:
+            repeated, self._status_key = key == self._status_key, key
+            if not repeated:
+                return None
+            if len(self._status_tpls) >= self.STATUS_TEMPLATES_MAX:
+                self._status_tpls.clear()
+            names = list(self.joint_names)
+
+            def fill(m: ControllerStatus) -> None:
+                m.mode, m.mode_name, m.strategy, m.contact_case, m.saturated, m.fault_code, m.fault_text = key
+                m.joint_names = names
+                m.torque_commanded = m.torque_saturated = [0.0] * len(names)
+
+            tpl = self._status_tpls[key] = cdr.Template(CS, fill, self.STATUS_SLOTS)
+        stamp = st.header.stamp
+        return tpl.pack(stamp.sec, stamp.nanosec, (
+            st.kappa, st.phi_g, st.phi_g_ddot_desired, st.phi_g_ddot_achieved, st.phi_grav, st.condition_number,
+            st.cond_limit, *st.torque_commanded, *st.torque_saturated, st.compute_time, st.input_age))
 
     def _report(self, out: CycleOutput) -> None:
         """Log fault and mode changes once each (never per cycle)."""
@@ -538,48 +608,20 @@ class ControllerNode(LifecycleNode):
         return self._signal_gc.trigger
 
 
-class _SignalWaker:
-    """SIGINT/SIGTERM -> a guard-condition trigger, without rclpy's handler (which ends the context).
-
-    Python's handlers (no-ops here) run in the main thread only, which may be blocked in the
-    executor's wait; so the signal number goes through ``signal.set_wakeup_fd`` to a socket that a
-    thread reads, and that thread wakes the executor. A second signal exits at once (status 128+n).
-    Construct in the main thread.
-    """
-
-    SIGNALS = (signal.SIGINT, signal.SIGTERM)
-
-    def __init__(self) -> None:
-        self._rsock, self._wsock = socket.socketpair()
-        self._wsock.setblocking(False)
-        signal.set_wakeup_fd(self._wsock.fileno(), warn_on_full_buffer=False)
-        for sig in self.SIGNALS:
-            signal.signal(sig, lambda *_: None)
-
-    def start(self, trigger: Callable[[], None]) -> None:
-        """Call ``trigger`` (thread-safe) on the first signal, from a daemon thread."""
-
-        def run() -> None:
-            self._rsock.recv(1)
-            trigger()
-            sig = self._rsock.recv(1)
-            os._exit(128 + (sig[0] if sig else 0))
-
-        threading.Thread(target=run, name="controller-signals", daemon=True).start()
-
-
 def main(args: list[str] | None = None) -> None:
     """Entry point of ``lib/fivebar_ros/controller`` (``ros2 run fivebar_ros controller``).
 
     ``autostart`` true configures and activates the node at once; otherwise it waits, unconfigured,
     for the lifecycle services. Exit status 1 on bad parameters or configuration (also a failed
-    autostart). :func:`fivebar_ros.nodes.run.run_node`, without rclpy's signal handlers (see the
-    module docstring for the shutdown order).
+    autostart). :func:`fivebar_ros.nodes.run.run_node`: SIGINT/SIGTERM end its spin loop, then the
+    lifecycle shutdown (one zero-torque command) runs in the main thread before the node goes.
     """
-    waker = _SignalWaker()  # before rclpy.init
-    run_node(ControllerNode, "controller", args, signal_handler_options=SignalHandlerOptions.NO,
-             on_spin=lambda node, ex: waker.start(node.shutdown_on_signal(ex.create_task)),  # type: ignore[attr-defined]
-             autostart_required=True)
+    run_node(ControllerNode, "controller", args, on_signal=_zero_on_signal, autostart_required=True)
+
+
+def _zero_on_signal(node: Any) -> None:
+    """run_node's ``on_signal``: the lifecycle shutdown (zero torque first), in the calling thread."""
+    node.shutdown_on_signal(lambda stop: stop())()
 
 
 __all__ = ["ControllerNode", "CycleOutput", "CycleRecord", "NodeSettings", "PARAMETERS", "TRIGGERS", "main",

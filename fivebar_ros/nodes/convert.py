@@ -167,3 +167,19 @@ def rolling_state_to_input(msg: RollingState) -> ControllerInput:
         qd=np.array([*msg.theta_dot, msg.phi_dot], dtype=float),
         phi_g=float(msg.phi_g),
     )
+
+
+def rolling_state_bytes_to_input(data: bytes) -> ControllerInput | None:
+    """A serialized ``fivebar_ros/RollingState`` (a raw subscription's bytes) -> :class:`ControllerInput`,
+    what :func:`rolling_state_to_input` gives for the message; None if the bytes are not CDR
+    little-endian (then deserialize and use that). Raises ValueError/struct.error on truncated bytes."""
+    from fivebar_ros.nodes.cdr import read_rolling_state
+
+    r = read_rolling_state(data)
+    if r is None:
+        return None
+    sec, nsec, valid, reason, case, d = r
+    # d: phi, phi_dot, phi_g, phi_g_dot, cog (4), theta[4], theta_dot[4], closure_residual
+    return ControllerInput(stamp_ns=sec * NANO + nsec, valid=valid, reason=reason, contact_case=case,
+                           q=np.array((d[8], d[9], d[10], d[11], d[0])), qd=np.array((d[12], d[13], d[14], d[15], d[1])),
+                           phi_g=d[2])

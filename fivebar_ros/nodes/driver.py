@@ -90,7 +90,6 @@ from __future__ import annotations
 
 import atexit
 import os
-import signal
 import sys
 import threading
 import time
@@ -257,6 +256,7 @@ class DriverNode(LifecycleNode):
         self._next_state_poll_ns = 0
         self.last_recovery = ""
         self._torn_down = True
+        self._clock_handle = self.get_clock().handle
 
     # --- parameters ----------------------------------------------------------------------------
 
@@ -583,7 +583,7 @@ class DriverNode(LifecycleNode):
                 self.stats.add("tick_overruns")
                 next_t = time.monotonic()
             elif delay > 0.0:
-                self._stop.wait(delay)
+                time.sleep(delay)  # < one period; cheaper than Event.wait (a lock per call); _stop is checked above
 
     def _poll_bus_state(self, core: DriverCore, now: int) -> None:
         """Interfaces that report a controller state (pcan, kvaser, ...) feed it to the core on change."""
@@ -602,11 +602,17 @@ class DriverNode(LifecycleNode):
     # --- diagnostics ---------------------------------------------------------------------------
 
     def _check_diagnostics_change(self, core: DriverCore, now: int) -> None:
-        signature = (self._state_label, core.enabled, core.bus_health, tuple(core.fault_reasons()),
-                     core.watchdog_active(now))
+        faults = tuple(core.fault_reasons())
+        signature = (self._state_label, core.enabled, core.bus_health, faults, core.watchdog_active(now))
         if signature != self._diag_signature:
+            previous = self._diag_signature[3] if self._diag_signature is not None else ()
             self._diag_signature = signature
             self._diag_pending = True
+            if faults != previous and faults:  # a latched fault zeroes the torque: say so, not only on /diagnostics
+                try:
+                    self.get_logger().error(f"fault latched, zero torque until ~/clear_faults: {'; '.join(faults)}")
+                except Exception:  # noqa: BLE001 - logging after the context is gone
+                    pass
         if self._diag_pending and now - self._diag_last_change_ns >= DIAG_MIN_INTERVAL_NS:
             self._diag_pending = False
             self._diag_last_change_ns = now
@@ -715,7 +721,10 @@ class DriverNode(LifecycleNode):
 
     def now_ns(self) -> int:
         """The node clock, ns (the one clock of receive times, stamps and timeouts)."""
-        return self.get_clock().now().nanoseconds
+        # its handle directly: Clock.now() builds an rclpy Time (3 us of Python, per received frame)
+        handle = self._clock_handle
+        with handle:
+            return handle.get_now().nanoseconds
 
     def _warn(self, text: str, throttle: bool = True) -> None:
         try:
@@ -725,20 +734,6 @@ class DriverNode(LifecycleNode):
                 self.get_logger().warning(text)
         except Exception:  # noqa: BLE001 - logging after the context is gone
             pass
-
-
-def _install_sigterm_fallback() -> None:
-    """rclpy's default handlers turn SIGTERM into an external shutdown; if they were not installed
-    for SIGTERM, raise KeyboardInterrupt in the main thread instead (the same way out of spin)."""
-    from rclpy.signals import SignalHandlerOptions, get_current_signal_handlers_options
-
-    if get_current_signal_handlers_options() in (SignalHandlerOptions.ALL, SignalHandlerOptions.SIGTERM):
-        return
-
-    def handler(signum: int, frame: object) -> None:
-        raise KeyboardInterrupt(f"signal {signum}")
-
-    signal.signal(signal.SIGTERM, handler)
 
 
 def main(args: list[str] | None = None) -> None:
@@ -752,7 +747,9 @@ def main(args: list[str] | None = None) -> None:
     def on_spin(node: Any, executor: Any) -> None:
         atexit.register(node.safe_stop, "exit")
 
-    run_node(DriverNode, "driver", args, after_init=_install_sigterm_fallback, on_spin=on_spin,
+    # SIGINT/SIGTERM: run_node's flag (no exception, no rclpy handler): a second signal cannot
+    # interrupt the zero torque + disable of destroy_node
+    run_node(DriverNode, "driver", args, on_spin=on_spin,
              cleanup=lambda node: atexit.unregister(node.safe_stop))  # type: ignore[attr-defined]
 
 

@@ -36,6 +36,11 @@ has a value (simulated time, no /clock received yet) the future-stamp check is s
 ``rolling_state`` is reliable, keep-last 10, volatile, the profile every publisher of the suite
 uses, so that the controller's reliable subscription matches. ``/diagnostics``: reliable, depth 10.
 
+CPU (issue 10): the inputs are serialized subscriptions read by fivebar_ros/nodes/cdr.py and
+``rolling_state`` goes out as bytes patched into a template (rclpy's message conversion cost more
+than the estimator's maths; ``FIVEBAR_CDR=0`` switches back to it); without a /tf publisher the transform is
+computed only when :attr:`EstimatorNode.last_transform` is read.
+
 Parameters: config/parameters/estimator.yaml is their one source (types, defaults, ranges,
 descriptions; docs/parameters.md lists them); each is declared with a descriptor from it and every
 set is checked against it (fivebar_ros/nodes/params.py) and by :meth:`EstimatorSettings.validate`; a
@@ -46,12 +51,15 @@ samples); the others apply from the next sample.
 
 from __future__ import annotations
 
+import struct
 from typing import Any
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.node import Node
+from rclpy.serialization import deserialize_message
 from sensor_msgs.msg import Imu, JointState
 
+from fivebar_ros.nodes import cdr
 from fivebar_ros.nodes import qos as roles
 from fivebar_ros.nodes.run import run_node
 from fivebar_ros.diagnostics import TopicStatus, merge_checks, status_name
@@ -72,9 +80,9 @@ from fivebar_ros.nodes.convert import (
     estimate_to_rolling_state,
     imu_to_sample,
     joint_state_to_arrays,
+    NANO,
     ns_to_sec,
     stamp_ns,
-    stamp_to_sec,
 )
 
 #: reliable keep-last 10: the profile of every publisher of the suite
@@ -136,26 +144,44 @@ class EstimatorNode(Node):
         self.pair_by_stamp = bool(values["pair_by_stamp"])
         self._pending: dict[str, dict[int, Any]] = {"joint_states": {}, "imu": {}}
         self._last_pair_ns: int | None = None
-        self._last_msg: RollingState | None = None
+        self._last_msg: RollingState | bytes | None = None  # the newest rolling_state as published
         self._state_msg = RollingState()
+        # rolling_state as bytes patched into a template rclpy serialized, one per set of its strings
+        # and validity (fivebar_ros/nodes/cdr.py: about 5 us against 25 us to fill and convert the message)
+        self._state_tpls: dict[tuple[Any, ...], cdr.Template] = {}
+        self._state_key: tuple[Any, ...] | None = None  # the previous estimate's strings and validity
         self.pair_counts = {"pairs": 0, "repeated": 0, "unmatched_dropped": 0}
         qos = PAIRED_SENSOR_QOS if self.pair_by_stamp else SENSOR_QOS
-        self._pub = self.create_publisher(RollingState, "rolling_state", STATE_QOS)
-        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", roles.DIAGNOSTICS)
+        self._pub = self.create_publisher(RollingState, "rolling_state", STATE_QOS,
+                                          event_callbacks=roles.publisher_events())
+        self._diag_pub = self.create_publisher(DiagnosticArray, "/diagnostics", roles.DIAGNOSTICS,
+                                               event_callbacks=roles.publisher_events())
         # inputs' rate and stamp age (diagnostic_updater style): a sample at least every max_sample_gap
         self._inputs = {label: TopicStatus.within(self.estimator.settings.max_sample_gap, f"{label} ",
                                                   future=self.estimator.settings.future_tolerance)
                         for label in ("joint_states", "imu")}
         # floor -> base_link (REP 103, fivebar_ros.model.frames) per valid estimate, on /tf if available
         self.frames = PivotTracker(self.model.robot, self.model.cases)
-        self.last_transform: Transform | None = None
-        self._tf_pub = self.create_publisher(TFMessage, "/tf", TF_QOS) if TFMessage is not None else None
+        self._last_tf: Transform | None = None
+        # without a /tf publisher the transform is computed when read (last_transform), and the
+        # tracker is told only of case changes: (case, q) of the newest valid estimate, not applied yet
+        self._tf_pending: tuple[str, list[float]] | None = None
+        self._tf_pub = self.create_publisher(TFMessage, "/tf", TF_QOS, event_callbacks=roles.publisher_events()) if TFMessage is not None else None
+        # serialized subscriptions, the few fields needed read from the bytes (fivebar_ros/nodes/cdr.py:
+        # 2-8 us against rclpy's 22-47 us per message); _on_imu/_on_joint_state take messages (tests, tools)
+        raw = cdr.ENABLED
         if self.pair_by_stamp:
-            self.create_subscription(JointState, "joint_states", lambda m: self._on_paired("joint_states", m), qos)
-            self.create_subscription(Imu, "imu/data_raw", lambda m: self._on_paired("imu", m), qos)
+            self.create_subscription(JointState, "joint_states",
+                                     (lambda d: self._pair("joint_states", self._joint_bytes(d))) if raw
+                                     else (lambda m: self._on_paired("joint_states", m)), qos, raw=raw)
+            self.create_subscription(Imu, "imu/data_raw", (lambda d: self._pair("imu", self._imu_bytes(d))) if raw
+                                     else (lambda m: self._on_paired("imu", m)), qos, raw=raw)
         else:
-            self.create_subscription(JointState, "joint_states", self._on_joint_state, qos)
-            self.create_subscription(Imu, "imu/data_raw", self._on_imu, qos)
+            self.create_subscription(JointState, "joint_states",
+                                     (lambda d: self._joints(*self._joint_bytes(d))) if raw else self._on_joint_state,
+                                     qos, raw=raw)
+            self.create_subscription(Imu, "imu/data_raw", (lambda d: self._imu(*self._imu_bytes(d))) if raw
+                                     else self._on_imu, qos, raw=raw)
         self.create_timer(DIAGNOSTICS_PERIOD, self._periodic_diagnostics)
         self.last_estimate: Estimate | None = None
         self._diag_key: tuple[Any, ...] | None = None
@@ -177,6 +203,7 @@ class EstimatorNode(Node):
         if any(name in changes for name in REINIT_PARAMETERS):
             self.estimator.reset(settings.initial_case, settings.phi0)
             self.frames.reset()  # the robot may have been moved: the floor's origin at the new pivot
+            self._tf_pending = None
             self.get_logger().info(f"re-initialising in case {settings.initial_case} at phi0 {settings.phi0:.4g} rad "
                                    f"(robot must rest for {settings.bias.samples} gyro samples)")
 
@@ -186,11 +213,48 @@ class EstimatorNode(Node):
         now_ns = self.get_clock().now().nanoseconds
         return None if now_ns == 0 else ns_to_sec(now_ns, self._epoch)
 
+    # A sample is a plain tuple from here on: (stamp_ns, sec, nanosec, rate, accel) for the gyro,
+    # (stamp_ns, sec, nanosec, names, positions, velocities) for the joints, from a message or its bytes.
+    @staticmethod
+    def _imu_sample(msg: Imu) -> tuple[Any, ...]:
+        rate, acc = imu_to_sample(msg)
+        st = msg.header.stamp
+        return stamp_ns(st), st.sec, st.nanosec, rate, acc
+
+    @staticmethod
+    def _joint_sample(msg: JointState) -> tuple[Any, ...]:
+        names, pos, vel, _eff = joint_state_to_arrays(msg)
+        st = msg.header.stamp
+        return stamp_ns(st), st.sec, st.nanosec, names, pos, vel
+
+    def _imu_bytes(self, data: Any) -> tuple[Any, ...]:
+        try:
+            r = cdr.read_imu(data)
+        except (ValueError, IndexError, TypeError, struct.error):
+            r = None
+        if r is None:  # another encapsulation (or bytes the reader cannot parse): rclpy's conversion
+            return self._imu_sample(deserialize_message(data, Imu))
+        sec, nsec, rate, acc = r
+        return sec * NANO + nsec, sec, nsec, rate, acc
+
+    def _joint_bytes(self, data: Any) -> tuple[Any, ...]:
+        try:
+            r = cdr.read_joint_state(data)
+        except (ValueError, IndexError, TypeError, UnicodeDecodeError, struct.error):
+            r = None
+        if r is None:
+            return self._joint_sample(deserialize_message(data, JointState))
+        sec, nsec, names, pos, vel, _eff = r
+        return sec * NANO + nsec, sec, nsec, names, pos, vel
+
     def _on_paired(self, which: str, msg: Any) -> None:
         """pair_by_stamp: keep the sample until the other input's sample of the same stamp is here."""
-        key = stamp_ns(msg.header.stamp)
+        self._pair(which, self._joint_sample(msg) if which == "joint_states" else self._imu_sample(msg))
+
+    def _pair(self, which: str, sample: tuple[Any, ...]) -> None:
+        key = sample[0]
         pending = self._pending[which]
-        pending[key] = msg
+        pending[key] = sample
         if len(pending) > PAIR_PENDING_MAX:
             del pending[min(pending)]
             self.pair_counts["unmatched_dropped"] += 1
@@ -210,24 +274,37 @@ class EstimatorNode(Node):
                 self.pair_counts["unmatched_dropped"] += 1
         self._last_pair_ns = key
         self.pair_counts["pairs"] += 1
-        self._on_imu(imu)
-        self._on_joint_state(js)
+        self._imu(*imu)
+        self._joints(*js)
 
     def _on_imu(self, msg: Imu) -> None:
-        self._inputs["imu"].tick(stamp_ns(msg.header.stamp), self.get_clock().now().nanoseconds)
-        rate, acc = imu_to_sample(msg)
-        self.estimator.on_gyro(stamp_to_sec(msg.header.stamp, self._epoch), rate, acc, now=self._now())
+        self._imu(*self._imu_sample(msg))
 
     def _on_joint_state(self, msg: JointState) -> None:
-        names, pos, vel, _eff = joint_state_to_arrays(msg)
-        est = self.estimator.on_joints(stamp_to_sec(msg.header.stamp, self._epoch), names, pos, vel, now=self._now())
+        self._joints(*self._joint_sample(msg))
+
+    def _imu(self, t_ns: int, sec: int, nsec: int, rate: float, acc: Any) -> None:
+        now_ns = self.get_clock().now().nanoseconds  # one clock read per sample (the rate check and now)
+        self._inputs["imu"].tick(t_ns, now_ns)
+        self.estimator.on_gyro(float(sec - self._epoch) + nsec * 1e-9, rate, acc,
+                               now=None if now_ns == 0 else ns_to_sec(now_ns, self._epoch))
+
+    def _joints(self, t_ns: int, sec: int, nsec: int, names: Any, pos: Any, vel: Any) -> None:
+        now_ns = self.get_clock().now().nanoseconds
+        est = self.estimator.on_joints(float(sec - self._epoch) + nsec * 1e-9, names, pos, vel if vel is not None and len(vel) else None,
+                                       now=None if now_ns == 0 else ns_to_sec(now_ns, self._epoch))
         self.last_estimate = est
-        # one preallocated RollingState, refilled per estimate (it is also the re-sent answer)
-        self._last_msg = estimate_to_rolling_state(est, msg.header.stamp, into=self._state_msg)
+        # its stamp is the joint sample's, unchanged; the bytes (or the one preallocated message,
+        # refilled) are also the answer to a re-sent sample
+        msg = self._state_msg
+        stamp = msg.header.stamp
+        stamp.sec, stamp.nanosec = sec, nsec
+        data = self._state_bytes(est, sec, nsec) if cdr.ENABLED else None
+        self._last_msg = data if data is not None else estimate_to_rolling_state(est, stamp, into=msg)
         self._pub.publish(self._last_msg)
-        self._inputs["joint_states"].tick(stamp_ns(msg.header.stamp), self.get_clock().now().nanoseconds)
+        self._inputs["joint_states"].tick(t_ns, now_ns)
         if est.valid:
-            self._publish_tf(est, msg.header.stamp)
+            self._publish_tf(est, stamp)
         key = (est.valid, est.failed_input, self.estimator.status().phase, est.contact_case)
         if key != self._diag_key:
             if est.valid and self._diag_key is not None and not self._diag_key[0]:
@@ -236,6 +313,40 @@ class EstimatorNode(Node):
                 self.get_logger().warn(f"estimate invalid: {est.reason}", throttle_duration_sec=1.0)
             self._diag_key = key
             self.publish_diagnostics()
+
+    #: the doubles of a RollingState in message order (a template's slots)
+    STATE_SLOTS = ("phi", "phi_dot", "phi_g", "phi_g_dot", "cog_x", "cog_y", "cog_x_dot", "cog_y_dot", "theta",
+                   "theta_dot", "closure_residual")
+    #: at most this many rolling_state templates (then they are all dropped and made again as needed)
+    STATE_TEMPLATES_MAX = 32
+
+    def _state_bytes(self, est: Estimate, sec: int, nsec: int) -> bytes | None:
+        """The estimate's rolling_state as bytes (what :func:`estimate_to_rolling_state` fills, frame
+        ``floor``), or None: use the message. A template is made for strings that repeat (two
+        estimates in a row): a reason that changes every sample (the bias window's count) would
+        cost a template (about 0.1 ms) per message."""
+        key = (bool(est.valid), est.reason, est.contact_case, est.floor_link, est.pivot_joint)
+        tpl = self._state_tpls.get(key)
+        if tpl is None:
+            repeated, self._state_key = key == self._state_key, key
+            if not repeated:
+                return None
+            if len(self._state_tpls) >= self.STATE_TEMPLATES_MAX:
+                self._state_tpls.clear()
+
+            def fill(m: RollingState) -> None:
+                m.header.frame_id = "floor"
+                m.valid, m.reason, m.contact_case, m.floor_link, m.pivot_joint = key
+
+            tpl = self._state_tpls[key] = cdr.Template(RollingState, fill, self.STATE_SLOTS)
+        cog, cog_dot = est.cog, est.cog_dot
+        try:
+            return tpl.pack(sec, nsec, (float(est.phi), float(est.phi_dot), float(est.phi_g), float(est.phi_g_dot),
+                                        float(cog[0]), float(cog[1]), float(cog_dot[0]), float(cog_dot[1]),
+                                        *map(float, est.theta), *map(float, est.theta_dot),
+                                        float(est.closure_residual)))
+        except (ValueError, struct.error):  # not 4 + 4 angles: the message path says what is wrong
+            return None
 
     # -- diagnostics -------------------------------------------------------------------------------
     def diagnostics(self) -> DiagnosticArray:
@@ -297,12 +408,33 @@ class EstimatorNode(Node):
         self.publish_diagnostics()
 
     def _publish_tf(self, est: Estimate, stamp: Any) -> None:
-        """floor -> base_link of a valid estimate (fivebar_ros.model.frames), stamped as its joint sample."""
-        tf = self.frames.update(est.contact_case, [*est.theta, est.phi])
-        self.last_transform = tf
-        if tf is None or self._tf_pub is None:
+        """floor -> base_link of a valid estimate (fivebar_ros.model.frames), stamped as its joint sample.
+
+        Without a /tf publisher (no tf2_msgs) nothing is published, so the transform (about 30 us) is
+        computed only when :attr:`last_transform` is read; the pivot tracker still sees every case
+        change with the old case's last state, which is all its pivot position depends on."""
+        q = [*est.theta, est.phi]
+        if self._tf_pub is None:
+            pending = self._tf_pending
+            if pending is not None and pending[0] != est.contact_case:
+                self.frames.update(*pending)  # the old case's last state: where the new pivot is
+                self._last_tf = self.frames.update(est.contact_case, q)
+                self._tf_pending = None
+            else:
+                self._tf_pending = (est.contact_case, q)
+            return
+        tf = self._last_tf = self.frames.update(est.contact_case, q)
+        if tf is None:
             return
         self._tf_pub.publish(TFMessage(transforms=[transform_stamped(tf, stamp)]))
+
+    @property
+    def last_transform(self) -> Transform | None:
+        """floor -> base_link of the newest valid estimate (REP 103), or None before one."""
+        if self._tf_pending is not None:
+            self._last_tf = self.frames.update(*self._tf_pending)
+            self._tf_pending = None
+        return self._last_tf
 
     def publish_diagnostics(self) -> None:
         """Publish :meth:`diagnostics` on ``/diagnostics``."""

@@ -47,6 +47,11 @@ simulator does) and the plant's time starts at 0, i.e. from then on the run matc
 started from the same state. The estimator must then be given ``phi0 = initial_phi`` (fivebar-trial
 does so). Diagnostics report ``plant_state`` (frozen|running|fault) and ``release_stamp``.
 
+CPU (issue 10): the sensor and ground-truth messages go out as bytes patched into templates and
+``effort_command`` is a serialized subscription read by fivebar_ros/nodes/cdr.py (``FIVEBAR_CDR=0``:
+rclpy's message conversion); the publishers carry no QoS-event handlers (fivebar_ros/nodes/qos.py).
+What remains is mostly Fast DDS' synchronous write (shared-memory transport, per reader) and the plant.
+
 Commands and watchdog: :class:`fivebar_ros.command_gate.CommandGate`, the CAN driver's own
 implementation and counter names. A command is rejected whole (and counted by reason) while
 inactive, when malformed (name/effort lengths, a joint twice), naming an unknown joint, holding
@@ -76,17 +81,20 @@ from __future__ import annotations
 import gc
 import math
 import os
+import struct
 import sys
 import threading
 import time
 from collections import deque
 from dataclasses import dataclass, fields, replace
+from typing import Any
 
 import numpy as np
 import rclpy
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.lifecycle import LifecycleNode, LifecycleState, TransitionCallbackReturn
 from rclpy.publisher import Publisher
+from rclpy.serialization import deserialize_message
 from rclpy.subscription import Subscription
 from builtin_interfaces.msg import Time
 from rosgraph_msgs.msg import Clock
@@ -103,6 +111,7 @@ from fivebar_ros.nodes.driver_interface import (
     diagnostic_status,
     SensorMessages,
 )
+from fivebar_ros.nodes import cdr
 from fivebar_ros.nodes import qos as roles
 from fivebar_ros.nodes.run import run_node
 from fivebar_ros.model import kinematics as kin
@@ -241,6 +250,11 @@ class MockDriverNode(LifecycleNode):
         # one message per sensor topic, refilled each tick by the clock thread (publish serialises at once)
         self._sensor_msgs = SensorMessages()
         self._truth = RollingState()
+        # serialized I/O (fivebar_ros/nodes/cdr.py): the sensor and ground-truth messages as bytes
+        # patched into templates rclpy serialized (a few us against 13-19 us per message), the
+        # commands read from their bytes (8 us against 22 us); FIVEBAR_CDR=0: rclpy's messages
+        self._cdr = cdr.ENABLED
+        self._tpl: dict[Any, cdr.Template] = {}
         self._reset_state()
 
     # -- parameters ---------------------------------------------------------------------------
@@ -283,7 +297,7 @@ class MockDriverNode(LifecycleNode):
         self._connected_ns: int | None = None
         self._answered_ns = -1
         self._release_requested = False
-        self._tick_msgs: tuple[JointState | None, Imu | None] = (None, None)
+        self._tick_msgs: tuple[JointState | bytes | None, Imu | bytes | None] = (None, None)
         self._lockstep_warn = ""
         # the command gate and watchdog: the same implementation as the CAN driver's (one vocabulary)
         self.gate = CommandGate(self.actuated, self.cfg.command_timeout, limits=self.cfg.torque_limit,
@@ -314,14 +328,17 @@ class MockDriverNode(LifecycleNode):
             self.get_logger().error(f"configure failed: {err}")
             return TransitionCallbackReturn.FAILURE
         self.rng = np.random.default_rng(cfg.seed)
-        self.pub_joints = self.create_lifecycle_publisher(JointState, "joint_states", SENSOR_QOS)
-        self.pub_imu = self.create_lifecycle_publisher(Imu, "imu/data_raw", SENSOR_QOS)
-        self.pub_truth = self.create_lifecycle_publisher(RollingState, "~/ground_truth", SENSOR_QOS)
-        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", roles.DIAGNOSTICS)
-        self.pub_clock = self.create_publisher(Clock, "/clock", CLOCK_QOS) if cfg.lockstep else None
+        quiet = roles.publisher_events  # the publishers' QoS-event handlers (fivebar_ros/nodes/qos.py)
+        self.pub_joints = self.create_lifecycle_publisher(JointState, "joint_states", SENSOR_QOS, event_callbacks=quiet())
+        self.pub_imu = self.create_lifecycle_publisher(Imu, "imu/data_raw", SENSOR_QOS, event_callbacks=quiet())
+        self.pub_truth = self.create_lifecycle_publisher(RollingState, "~/ground_truth", SENSOR_QOS,
+                                                         event_callbacks=quiet())
+        self.pub_diag = self.create_publisher(DiagnosticArray, "/diagnostics", roles.DIAGNOSTICS, event_callbacks=quiet())
+        self.pub_clock = self.create_publisher(Clock, "/clock", CLOCK_QOS, event_callbacks=quiet()) if cfg.lockstep else None
         # on this node (ros2 node info lists it); in lockstep every command counts: reliable
-        self.sub_cmd = self.create_subscription(JointState, "effort_command", self._on_command,
-                                                LOCKSTEP_COMMAND_QOS if cfg.lockstep else COMMAND_QOS)
+        self.sub_cmd = self.create_subscription(JointState, "effort_command",
+                                                self._on_command_bytes if self._cdr else self._on_command,
+                                                LOCKSTEP_COMMAND_QOS if cfg.lockstep else COMMAND_QOS, raw=self._cdr)
         self.srv_release = self.create_service(Trigger, "~/release", self._on_release)
         self._timers.append(self.create_timer(cfg.diagnostics_period, lambda: self._publish_diagnostics(periodic=True)))
         gc.collect()
@@ -657,13 +674,27 @@ class MockDriverNode(LifecycleNode):
         self._count_events(events)
 
     # -- commands -----------------------------------------------------------------------------
+    def _on_command_bytes(self, data: bytes) -> None:
+        """effort_command, serialized: read from the bytes (rclpy's conversion if they are not CDR_LE)."""
+        try:
+            r = cdr.read_joint_state(data)
+        except (ValueError, IndexError, UnicodeDecodeError, struct.error):
+            r = None
+        if r is None:
+            self._on_command(deserialize_message(data, JointState))
+            return
+        sec, nsec, names, _pos, _vel, effort = r
+        self._command(sec * NANO + nsec, names, effort)
+
     def _on_command(self, msg: JointState) -> None:
         """effort_command: through the command gate (checks, clamp, counters: the CAN driver's)."""
-        stamp_ns = msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec
+        self._command(msg.header.stamp.sec * NANO + msg.header.stamp.nanosec, msg.name, msg.effort)
+
+    def _command(self, stamp_ns: int, names: Any, effort: Any) -> None:
         with self._answered:
             now_ns = self._now_ns()
             self._cmd_topic.tick(stamp_ns, now_ns)
-            accepted = self.gate.offer(msg.name, msg.effort, stamp_ns, now_ns, enabled=self.active)
+            accepted = self.gate.offer(names, effort, stamp_ns, now_ns, enabled=self.active)
             if self.active:
                 self._answered_ns = stamp_ns  # lockstep: this tick has its answer (accepted or not)
                 self._answered.notify_all()
@@ -718,8 +749,13 @@ class MockDriverNode(LifecycleNode):
         if p_drop > 0 and self.rng.random() < p_drop:
             self.counters["joint_states_dropped"] += 1
         else:
-            js = self._sensor_msgs.joint_state(JointSample(self.encoders, tuple(pos.tolist()), tuple(vel.tolist()),
-                                                           tuple(effort.tolist()), stamp_ns))
+            js: JointState | bytes
+            if self._cdr:
+                js = self._joint_template(len(pos), len(vel), len(effort)).pack(
+                    stamp.sec, stamp.nanosec, (*pos.tolist(), *vel.tolist(), *effort.tolist()))
+            else:
+                js = self._sensor_msgs.joint_state(JointSample(self.encoders, tuple(pos.tolist()), tuple(vel.tolist()),
+                                                               tuple(effort.tolist()), stamp_ns))
             self.pub_joints.publish(js)
             self._tick_msgs = (js, self._tick_msgs[1])
             self.counters["joint_states_published"] += 1
@@ -727,12 +763,63 @@ class MockDriverNode(LifecycleNode):
             self.counters["imu_dropped"] += 1
         else:
             var = white_noise_variance(self.cfg.gyro_noise_density, self.plant_cfg.publish_rate_hz)
-            imu = self._sensor_msgs.imu(GyroSample("base_link", float(gyro), abs(gyro) >= self.cfg.gyro_range,
-                                                   stamp_ns, (1e3, 0.0, 0.0, 0.0, 1e3, 0.0, 0.0, 0.0, var)))
+            imu: Imu | bytes
+            if self._cdr:
+                imu = self._imu_template().pack(stamp.sec, stamp.nanosec, (float(gyro), var))
+            else:
+                imu = self._sensor_msgs.imu(GyroSample("base_link", float(gyro), abs(gyro) >= self.cfg.gyro_range,
+                                                       stamp_ns, (1e3, 0.0, 0.0, 0.0, 1e3, 0.0, 0.0, 0.0, var)))
             self.pub_imu.publish(imu)
             self._tick_msgs = (self._tick_msgs[0], imu)
             self.counters["imu_published"] += 1
-        self.pub_truth.publish(self._truth_msg(truth, stamp))
+        self.pub_truth.publish(self._truth_bytes(truth, stamp) if self._cdr else self._truth_msg(truth, stamp))
+
+    #: the doubles of a RollingState, in message order (a template's slots)
+    STATE_SLOTS = ("phi", "phi_dot", "phi_g", "phi_g_dot", "cog_x", "cog_y", "cog_x_dot", "cog_y_dot", "theta",
+                   "theta_dot", "closure_residual")
+
+    def _joint_template(self, n_pos: int, n_vel: int, n_eff: int) -> cdr.Template:
+        """The joint_states template: the encoder names, ``n_*`` positions, velocities, efforts."""
+        key = ("joint_states", n_pos, n_vel, n_eff)
+        tpl = self._tpl.get(key)
+        if tpl is None:
+            def fill(m: JointState) -> None:
+                m.name = list(self.encoders)
+                m.position, m.velocity, m.effort = [0.0] * n_pos, [0.0] * n_vel, [0.0] * n_eff
+
+            tpl = self._tpl[key] = cdr.Template(JointState, fill, [f for f, n in (
+                ("position", n_pos), ("velocity", n_vel), ("effort", n_eff)) if n])
+        return tpl
+
+    def _imu_template(self) -> cdr.Template:
+        """The imu/data_raw template: base_link, orientation and acceleration absent (covariance[0] -1),
+        angular_velocity.z and its variance patched."""
+        tpl = self._tpl.get("imu")
+        if tpl is None:
+            def fill(m: Imu) -> None:
+                m.header.frame_id = "base_link"
+                m.orientation_covariance[0] = m.linear_acceleration_covariance[0] = -1.0
+                m.angular_velocity_covariance = [1e3, 0.0, 0.0, 0.0, 1e3, 0.0, 0.0, 0.0, 1.0]
+
+            tpl = self._tpl["imu"] = cdr.Template(Imu, fill, ["angular_velocity.z", "angular_velocity_covariance[8]"])
+        return tpl
+
+    def _truth_bytes(self, truth: dict, stamp: Time) -> bytes:
+        """~/ground_truth as bytes: what :meth:`_truth_msg` gives, from the template of the case."""
+        assert self.plant is not None
+        case = self.plant.case
+        key = ("truth", case.name, case.floor_link, case.pivot_joint)
+        tpl = self._tpl.get(key)
+        if tpl is None:
+            def fill(m: RollingState) -> None:
+                m.header.frame_id, m.valid = "floor", True
+                m.contact_case, m.floor_link, m.pivot_joint = key[1:]
+
+            tpl = self._tpl[key] = cdr.Template(RollingState, fill, self.STATE_SLOTS)
+        q, qd, com, com_dot = truth["q"], truth["qd"], truth["com"], truth["com_dot"]
+        return tpl.pack(stamp.sec, stamp.nanosec, (
+            float(q[4]), float(qd[4]), float(truth["phi_g"]), float(truth["phi_g_dot"]), float(com[0]), float(com[1]),
+            float(com_dot[0]), float(com_dot[1]), *q[:4].tolist(), *qd[:4].tolist(), float(truth["residual"])))
 
     def _truth_msg(self, truth: dict, stamp: object) -> RollingState:
         assert self.plant is not None

@@ -34,6 +34,9 @@ deep enough that a recorder which drains in batches loses nothing.
 
 from __future__ import annotations
 
+import os
+
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
 
@@ -58,6 +61,20 @@ TF_PUBLISHER = _profile(True, 100)
 RECORDER_DEPTH = 500
 
 
+def publisher_events() -> PublisherEventCallbacks | None:
+    """``event_callbacks`` of the suite's own publishers: rclpy's defaults (None) unless
+    ``FIVEBAR_PUBLISHER_EVENTS=0``, which drops them.
+
+    rclpy gives every publisher and subscription default QoS-event handlers (incompatible QoS and
+    type: a warning in the log); each is a waitable that SingleThreadedExecutor puts into its wait set
+    on every wake-up (10 per node here). Dropping the publishers' cut the waitables to 4-6 per node
+    but measured 0-5 % of the CPU per message on this loaded machine (not resolved from the noise),
+    so the default keeps the warnings: a QoS mismatch is then logged on both sides."""
+    if os.environ.get("FIVEBAR_PUBLISHER_EVENTS", "1") == "0":
+        return PublisherEventCallbacks(use_default_callbacks=False)
+    return None
+
+
 def recorder_profile(reliable: bool, latched: bool, depth: int = RECORDER_DEPTH) -> QoSProfile:
     """A recorder's subscription that matches the topic's publishers: reliable only if all of them
     are, transient-local only if all of them are."""
@@ -66,4 +83,4 @@ def recorder_profile(reliable: bool, latched: bool, depth: int = RECORDER_DEPTH)
 
 __all__ = ["CLOCK_PUBLISHER", "COMMAND_PUBLISHER", "COMMAND_SUBSCRIBER", "DIAGNOSTICS", "LOCKSTEP_SUBSCRIBER",
            "RECORDER_DEPTH", "SENSOR_PUBLISHER", "SENSOR_SUBSCRIBER", "STATE_PUBLISHER", "STATE_SUBSCRIBER",
-           "STATUS_PUBLISHER", "TF_PUBLISHER", "recorder_profile"]
+           "STATUS_PUBLISHER", "TF_PUBLISHER", "publisher_events", "recorder_profile"]

@@ -29,7 +29,9 @@ so step k starts lying on its floor link with the shape moving, and its evaluati
 (:func:`evaluate_step`) runs the rest phase, the roll and the landing impact (whose sticking impulse
 must stay within mu). Stage 1b of the search covers shape mode from the start, which a robot lying in
 case B needs (its COG-mode matrix is above the cond limit there). Each step is stored under
-``sequences`` in the plans file with the start it was made for (:class:`StepStart`).
+``sequences`` in the plans file with the start it was made for (:class:`StepStart`). Where a step has
+no plan, :func:`static_lift` (a slow lift from lying) and, opt-in, :func:`profile_lift` (open-loop
+torque profiles within the limit: what any controller could do from that start) are its evidence.
 """
 
 from __future__ import annotations
@@ -37,7 +39,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -289,14 +291,68 @@ def _step_config(limits: Limits) -> SimConfig:
                      mu=limits.mu)
 
 
+@dataclass(frozen=True)
+class TorqueProfile:
+    """An open-loop torque profile of one step (evidence only, no law runs it): per actuator, torques
+    (N m) at ``knots`` (s from the step's start), linear in between. It replaces the law's torque from
+    the step's start until phi_G first passes 90 deg or the last knot, whichever comes first; after
+    that the step's law (:data:`PROFILE_LAW`: shape mode toward the pentagon) carries it to the landing.
+    It is the richest "law" of all up to the top: any law's torques within the limit are such a
+    profile (to the knots' resolution), so a profile search bounds what any controller could do."""
+
+    knots: tuple[float, ...]
+    values: tuple[tuple[float, float], ...]
+
+    def at(self, t: float) -> np.ndarray:
+        """The profile's torques (N m) at ``t`` (s from the step's start)."""
+        v = np.asarray(self.values, dtype=float)
+        return np.array([np.interp(t, self.knots, v[:, 0]), np.interp(t, self.knots, v[:, 1])])
+
+
+#: the law after a torque profile's end (shape mode toward the pentagon, the paper's PD)
+PROFILE_LAW = ControlParams(strategy="shape", kp=100.0, kd=20.0)  # theta_ref: the pentagon (default)
+
+
+def _profile_simulator(profile: TorqueProfile, limits: Limits, strict: bool) -> Callable[..., RollingSimulator]:
+    """A simulator factory for :func:`~fivebar_ros.sim.multistep.roll` that makes the step's law send
+    ``profile``'s torques. The runner builds one law per step and passes it both to each phase's
+    simulator (built first) and to its rest phase, so wrapping that law object's ``step`` here reaches
+    both phases without a change to the runner."""
+
+    def make(model: CaseModel, controller: SwitchingController, config: SimConfig) -> RollingSimulator:
+        if not getattr(controller, "_profile_wrapped", False):
+            inner = controller.step
+            crest = {"passed": False}
+
+            def step(t: float, q: np.ndarray, qd: np.ndarray, terms: Any = None) -> Any:
+                res = inner(t, q, qd, terms)
+                t_step = t + float(getattr(controller, "time_offset", 0.0))
+                if res.phi_g - model.slope > math.pi / 2:
+                    crest["passed"] = True
+                if crest["passed"] or t_step > profile.knots[-1]:
+                    return res
+                tau = profile.at(t_step)
+                return replace(res, torque=tau, torque_commanded=tau.copy(), saturated=False)
+
+            controller.step = step  # type: ignore[method-assign]
+            controller._profile_wrapped = True  # type: ignore[attr-defined]
+        return RollingSimulator(model, controller, config) if strict else _PlanningSimulator(model, controller,
+                                                                                               config, limits)
+    return make
+
+
 def simulate_step(robot_model: RobotModel, start: StepStart, params: ControlParams, limits: Limits, *,
-                  strict: bool = True) -> MultiStepResult:
+                  strict: bool = True, profile: TorqueProfile | None = None) -> MultiStepResult:
     """One step of a sequence from ``start`` (its rest phase first if it starts lying), exactly as the
     multi-step runner (:func:`fivebar_ros.sim.multistep.roll`) runs it, up to and through its landing
     impact. ``strict``: as ``fivebar-sim --steps`` runs it; otherwise slips and lift-offs of the roll
-    are measured through (the search's variant)."""
+    are measured through (the search's variant). ``profile``: the law's torques replaced by this
+    open-loop profile up to the top (evidence, :func:`profile_lift`)."""
     params = params.with_(torque_limit=(limits.torque_limit, limits.torque_limit), cond_limit=limits.cond_limit)
-    factory = None if strict else (lambda m, c, conf: _PlanningSimulator(m, c, conf, limits))
+    factory: Callable[..., RollingSimulator] | None = (
+        None if strict else (lambda m, c, conf: _PlanningSimulator(m, c, conf, limits)))
+    if profile is not None:
+        factory = _profile_simulator(profile, limits, strict)
     return roll(robot_model, start.case, np.array(start.q, dtype=float), np.array(start.qd, dtype=float), 1,
                 _step_config(limits), start_resting=start.resting, start_released=start.released,
                 params_for_step=lambda *_a: params, simulator=factory)
@@ -304,8 +360,8 @@ def simulate_step(robot_model: RobotModel, start: StepStart, params: ControlPara
 
 def evaluate_step(robot_model: RobotModel, start: StepStart, params: ControlParams, limits: Limits, *,
                   strict: bool = False, landing_shape_tol: float | None = None,
-                  landing_cond_limit: float | None = None, landing_energy_min: float | None = None
-                  ) -> tuple[Evaluation, MultiStepResult | None]:
+                  landing_cond_limit: float | None = None, landing_energy_min: float | None = None,
+                  profile: TorqueProfile | None = None) -> tuple[Evaluation, MultiStepResult | None]:
     """Simulate one step from ``start`` and measure it (rest phase, roll and the landing impact's
     friction); a run that breaks the numerics scores as an infeasible failure (result None).
 
@@ -316,7 +372,7 @@ def evaluate_step(robot_model: RobotModel, start: StepStart, params: ControlPara
     ``landing_energy_min`` (J): adds ``landing_energy = (KE+ - min) / min``, KE+ the post-impact kinetic
     energy (what the next step starts with)."""
     try:
-        res = simulate_step(robot_model, start, params, limits, strict=strict)
+        res = simulate_step(robot_model, start, params, limits, strict=strict, profile=profile)
     except (FivebarError, np.linalg.LinAlgError, FloatingPointError, ValueError) as exc:
         return _failed(exc), None
     seg, rep = res.segments[0], res.steps[0]
@@ -818,7 +874,7 @@ def plan_sequence(robot_model: RobotModel, first_case: str, steps: int, limits: 
                   warm: bool = False, progress: Callable[[str], None] | None = None,
                   landing_shape_tol_deg: float | None = LANDING_SHAPE_TOL_DEG,
                   landing_cond_fraction: float | None = LANDING_COND_FRACTION,
-                  landing_energy_min: float | None = None) -> list[dict[str, Any]]:
+                  landing_energy_min: float | None = None, profile_budget: int = 0) -> list[dict[str, Any]]:
     """Plan steps ``from_step..steps`` of multi-step rolling from the Sec. 4.1 start in ``first_case``,
     each from the state the step before delivers, and store each in ``path`` as it is made.
 
@@ -829,7 +885,8 @@ def plan_sequence(robot_model: RobotModel, first_case: str, steps: int, limits: 
     ``landing_shape_tol_deg`` of the pentagon, and where the next case's COG mode has a joint with cond
     below ``landing_cond_fraction`` of the cond limit, with at least ``landing_energy_min`` J of kinetic
     energy after the impact (None: no such constraint). Stops at the first step
-    without a feasible plan (stored with its evidence). Returns one summary per step handled (step,
+    without a feasible plan (stored with its evidence: :func:`static_lift`, and with ``profile_budget``
+    > 0 simulations :func:`profile_lift`, the open-loop torque profiles that bound any controller). Returns one summary per step handled (step,
     case, feasible, result).
     """
     limits = limits.validate()
@@ -904,6 +961,9 @@ def plan_sequence(robot_model: RobotModel, first_case: str, steps: int, limits: 
                 f"{lift.max_phi_g_deg:.1f} deg within {limits.torque_limit:g} N m; over the pivot takes "
                 f"{lift.torque_to_tip:.2f} N m")
             extra = {"static_lift": lift.as_dict()}
+            if profile_budget > 0:
+                prof = profile_lift(robot_model, start, limits, budget=profile_budget, progress=progress)
+                extra["profile_lift"] = prof.as_dict()
         write_sequence_step(path, first_case, limits, result, landing, extra)
         stored_steps = list(read_sequences(path)[first_case]["steps"])
         out.append({"step": k, "case": start.case, "feasible": result.feasible, "result": ev.as_dict(),
@@ -992,3 +1052,123 @@ def static_lift(robot_model: RobotModel, case: str, torque_limit: float, *, span
                 best_tip = min(best_tip, peak)
     return StaticLift(case=case, torque_limit=float(torque_limit), max_phi_g_deg=best_phi, torque_to_tip=best_tip,
                       shapes=shapes)
+
+
+# -- evidence: what could any controller do from a step's start? (open-loop torque profiles) ----------
+#: knots of the torque profile searched by :func:`profile_lift` and the time they span (s): a knot
+#: every 67 ms over the first 0.6 s (the rest phase ends ``fell_back`` after multistep.REST_TIMEOUT,
+#: 0.5 s, so a lift from lying must start within it)
+PROFILE_KNOTS = 10
+PROFILE_HORIZON = 0.6
+#: the profile's torques are searched within this fraction of the torque limit (a margin for the
+#: interpolation: the profile never reaches the limit itself)
+PROFILE_TORQUE_FRACTION = 0.99
+#: default budget (simulations) of :func:`profile_lift`
+PROFILE_BUDGET = 1500
+
+
+@dataclass
+class ProfileLift:
+    """The best open-loop torque profile :func:`profile_lift` found from one step's start.
+
+    ``evaluation`` is that profile's run, measured exactly as a plan's step (:func:`evaluate_step`,
+    the search's variant that measures through slips); ``profile`` the torques; ``evaluations`` and
+    ``seconds`` the search's size. Where even this is infeasible, the law family is not what stops the
+    step: no controller whose torques this profile family can approximate gets over within the limits.
+    """
+
+    case: str
+    limits: Limits
+    profile: TorqueProfile
+    evaluation: Evaluation
+    evaluations: int
+    seconds: float
+
+    @property
+    def feasible(self) -> bool:
+        """The best profile passed 90 deg, landed and kept every constraint."""
+        return self.evaluation.feasible
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain YAML types (the evidence entry)."""
+        ev = self.evaluation
+        return {"method": "scipy.optimize.differential_evolution over an open-loop torque profile (evidence only)",
+                "seed": SEED, "knots_s": [round(k, 4) for k in self.profile.knots],
+                "torque_bound": round(PROFILE_TORQUE_FRACTION * self.limits.torque_limit, 4),
+                "after_profile": "shape mode toward the pentagon (kp 100, kd 20)",
+                "evaluations": self.evaluations, "seconds": round(self.seconds, 1), "feasible": self.feasible,
+                "best_max_phi_g_deg": round(math.degrees(ev.max_phi_g), 3), "best_end": ev.end,
+                "best_violation": round(ev.violation, 5), "binding": ev.binding,
+                "best_margins": {k: round(v, 5) for k, v in ev.margins.items()},
+                "best_profile": [[round(float(a), 4), round(float(b), 4)] for a, b in self.profile.values]}
+
+
+def profile_lift(robot_model: RobotModel, start: StepStart, limits: Limits, *, budget: int = PROFILE_BUDGET,
+                 knots: int = PROFILE_KNOTS, horizon: float = PROFILE_HORIZON,
+                 progress: Callable[[str], None] | None = None, warm: TorqueProfile | None = None) -> ProfileLift:
+    """Search open-loop torque profiles (:class:`TorqueProfile`, ``knots`` knots over ``horizon`` s,
+    each torque within :data:`PROFILE_TORQUE_FRACTION` of the limit) for step ``start`` of a sequence:
+    differential evolution (seed :data:`SEED`, ``budget`` simulations) on the plan's own objective
+    (:meth:`Evaluation.objective` of :func:`evaluate_step`: rest phase, roll, landing impact, every
+    constraint of a plan). A bound beyond the law family: it asks whether any torques within the
+    limit, not only the law's settings, carry the step over the top. ``warm``: an earlier best profile
+    (resampled at these knots) joins the initial population, with six perturbations of it. Returns the
+    best profile.
+    """
+    from scipy.optimize import differential_evolution
+
+    limits = limits.validate()
+    if knots < 2 or not (math.isfinite(horizon) and horizon > 0) or budget < 1:
+        raise ConfigError(f"profile_lift: knots={knots!r} (>= 2), horizon={horizon!r} s (> 0), budget={budget!r} (>= 1)")
+    say = progress or (lambda _msg: None)
+    times = tuple(float(v) for v in np.linspace(0.0, horizon, knots))
+    bound = PROFILE_TORQUE_FRACTION * limits.torque_limit
+    label = f"{start.case} from t {start.t:.3f} s"
+    t0 = time.monotonic()
+    count = 0
+    best: dict[str, Any] = {"f": math.inf}
+
+    def to_profile(x: np.ndarray) -> TorqueProfile:
+        v = np.asarray(x, dtype=float).reshape(knots, 2)
+        return TorqueProfile(knots=times, values=tuple((float(a), float(b)) for a, b in v))
+
+    def score(x: np.ndarray) -> float:
+        nonlocal count
+        if count >= budget:
+            raise _Budget
+        count += 1
+        prof = to_profile(x)
+        ev, _res = evaluate_step(robot_model, start, PROFILE_LAW, limits, strict=False, profile=prof)
+        f = ev.objective()
+        if f < best["f"]:
+            best.update(f=f, profile=prof, ev=ev)
+            say(f"  [{count:4d} sims, {time.monotonic() - t0:6.1f} s] torque profile: "
+                f"{'feasible, energy %.3f J' % ev.energy if ev.feasible else 'infeasible, violation %.4f' % ev.violation}"
+                f", max phi_G {math.degrees(ev.max_phi_g):.2f} deg ({ev.end} at {ev.t_end:.3f} s, binding {ev.binding})")
+        return f
+
+    say(f"{label}: open-loop torque profiles, {knots} knots over {horizon:g} s, |tau| <= {bound:.3g} N m, "
+        f"{budget} simulations")
+    rng = np.random.default_rng(SEED)
+    pop = 24
+    init = rng.uniform(-bound, bound, (pop, 2 * knots))
+    init[0] = 0.0  # no torque: what the landing alone does
+    if warm is not None:
+        # resampled at this search's knots (a coarser earlier profile refines into a finer one)
+        w = np.clip(np.array([warm.at(t) for t in times]).reshape(-1), -bound, bound)
+        init[1] = w
+        for i in range(2, 8):
+            init[i] = np.clip(w + rng.normal(0.0, 0.05 * bound, w.shape), -bound, bound)
+    try:
+        differential_evolution(score, [(-bound, bound)] * (2 * knots), init=init, maxiter=100000, seed=SEED, tol=0.0,
+                               polish=False, updating="immediate", mutation=(0.5, 1.0), recombination=0.7)
+    except _Budget:
+        pass
+    out = ProfileLift(case=start.case, limits=limits, profile=best["profile"], evaluation=best["ev"],
+                      evaluations=count, seconds=time.monotonic() - t0)
+    ev = out.evaluation
+    say(f"{label}: torque profiles: {'FEASIBLE' if out.feasible else 'none feasible'} after {count} simulations, "
+        f"{out.seconds:.0f} s: best max phi_G {math.degrees(ev.max_phi_g):.2f} deg, {ev.end} at {ev.t_end:.3f} s, "
+        f"peak {ev.peak_torque:.2f} N m, friction used {ev.friction_used:.3f}, violation {ev.violation:.4f}, "
+        f"binding {ev.binding}")
+    return out

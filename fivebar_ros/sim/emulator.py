@@ -334,6 +334,13 @@ class RobotEmulator:
                     return truth
                 self._tick.wait(min(remaining, 0.05))
 
+    def set_hold(self, hold: bool) -> None:
+        """Hold the plant (True: a constant state) or let it move from its current state (False): a
+        test releases the robot once the driver is up, so that it is still moving then."""
+        with self._lock:
+            self.hold = bool(hold)
+            self._stepper.hold = self.hold
+
     # --- fault injection -------------------------------------------------------------------
 
     def set_drop_probability(self, p: float, device: str | None = None) -> None:

@@ -23,6 +23,17 @@ over the two actuated joints (J), the signed work, the smallest normal force and
 ``|F_t| / (mu N)`` at the pivot, the distance along the floor (pivot to pivot, m) and the cost of
 transport ``energy / (m g distance)``.
 
+Control grid. By default (the planner's model) each step's control grid and law start at its contact
+instant. With ``tick_phase`` (the robot's model: what the suite's controller does, and the trial
+report's offline reference) one grid of ticks runs through the whole run, the command of the tick
+before a contact is held across it into the next case (the plant's physics steps stay on that grid:
+the rest of the one the landing fell in, then whole ones, as fivebar_ros.sim.plant.RollingPlant), and
+the next step's law takes over at the tick where the estimator declares the landing (the landing
+vertex within ``landing_tolerance`` of the floor: with the estimator's 1 mm usually the tick *before*
+the contact, on the pre-impact state in the new case's labels). The stored per-step plans are so
+sensitive that this matters: 0.1 ms of grid phase moves steps 2-3 of config/plans.yaml's sequence A
+by 0.8-1.1 deg of phi_G (issue 12's note).
+
 Log rows: a step's log ends with the **contact row**: the pre-impact state at the contact time
 ``t_c`` (it replaces the simulator's row at the first tick past the contact); the next step's first
 row is the post-impact state at the same ``t_c``. Times are global (s from the start of the run).
@@ -41,6 +52,7 @@ import numpy as np
 from scipy.optimize import brentq
 
 from fivebar_ros.model import kinematics as kin
+from fivebar_ros.model.contact import landing_vertex
 from fivebar_ros.control.law import ControlParams, StepResult, SwitchingController, solve
 from fivebar_ros.model.dynamics import CaseModel, RobotModel, Terms
 from fivebar_ros.errors import ConfigError
@@ -267,6 +279,26 @@ def _append_row(log: SimLog, t: float, model: CaseModel, terms: object, step: ob
     log.event.append(event)
 
 
+def rest_step(sim: RollingSimulator, q: np.ndarray, qd: np.ndarray, tau_model: np.ndarray,
+              h: float) -> tuple[np.ndarray, np.ndarray]:
+    """One RK4 step of ``h`` s of the resting dynamics (phi held at 0 by the floor), torque held,
+    then :func:`project_rest` (the plant's ``RollingPlant._rest_rk4``: the same arithmetic)."""
+    def deriv(qa: np.ndarray, qda: np.ndarray) -> np.ndarray:
+        a, _ = rest_accelerations(sim, qa, qda, tau_model)
+        a[4] = 0.0
+        return a
+
+    a1 = deriv(q, qd)
+    q2, v2 = q + 0.5 * h * qd, qd + 0.5 * h * a1
+    a2 = deriv(q2, v2)
+    q3, v3 = q + 0.5 * h * v2, qd + 0.5 * h * a2
+    a3 = deriv(q3, v3)
+    q4, v4 = q + h * v3, qd + h * a3
+    a4 = deriv(q4, v4)
+    return project_rest(sim, q + h / 6.0 * (qd + 2.0 * v2 + 2.0 * v3 + v4),
+                        qd + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4))
+
+
 def rest_phase(sim: RollingSimulator, controller: SwitchingController, q: np.ndarray, qd: np.ndarray,
                t0: float, t_end: float) -> tuple[SimLog, str, float, np.ndarray, np.ndarray]:
     """Lie on the floor link under the controller until the floor stops carrying the old pivot.
@@ -284,11 +316,6 @@ def rest_phase(sim: RollingSimulator, controller: SwitchingController, q: np.nda
     log = SimLog()
     controller.reset()
     q, qd = project_rest(sim, q, qd)
-
-    def deriv(qa: np.ndarray, qda: np.ndarray, tau: np.ndarray) -> np.ndarray:
-        a, _ = rest_accelerations(sim, qa, qda, tau)
-        a[4] = 0.0
-        return a
 
     k = 0
     while True:
@@ -320,15 +347,7 @@ def rest_phase(sim: RollingSimulator, controller: SwitchingController, q: np.nda
         if step.singular:
             log.event[-1] = "singular"
         for _ in range(n_sub):  # RK4 of the resting dynamics, torque held
-            a1 = deriv(q, qd, tau_model)
-            q2, v2 = q + 0.5 * dt * qd, qd + 0.5 * dt * a1
-            a2 = deriv(q2, v2, tau_model)
-            q3, v3 = q + 0.5 * dt * v2, qd + 0.5 * dt * a2
-            a3 = deriv(q3, v3, tau_model)
-            q4, v4 = q + dt * v3, qd + dt * a3
-            a4 = deriv(q4, v4, tau_model)
-            q, qd = project_rest(sim, q + dt / 6.0 * (qd + 2.0 * v2 + 2.0 * v3 + v4),
-                                  qd + dt / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4))
+            q, qd = rest_step(sim, q, qd, tau_model, dt)
         k += 1
 
 
@@ -418,10 +437,84 @@ class StepLaw(SwitchingController):
         return super().step(t + self.time_offset, q, qd, terms)
 
 
+@dataclass
+class _Held:
+    """A command held from the last control tick into the next step (the zero-order hold across a
+    landing): actuator torques (N m), the mode and torques before saturation of the tick that made it."""
+
+    torque: np.ndarray
+    commanded: np.ndarray
+    mode: str
+
+
+@dataclass
+class _Hold:
+    """What a ``hold`` cycle commands (the controller after its last step: zero torque)."""
+
+    mode: str = "hold"
+    torque: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    torque_commanded: np.ndarray = field(default_factory=lambda: np.zeros(2))
+    cond: float = math.nan
+    cond_g: float = math.nan
+    cond_s: float = math.nan
+    singular: bool = False
+
+
+def _in_case(robot_model: RobotModel, old: CaseModel, new_case: str, slope: float, q: np.ndarray,
+             qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A state of ``old``'s model coordinates in ``new_case``'s (phi wrapped), as the estimator reports
+    it once it has declared the landing: the same physical state, the new floor link's labels."""
+    new = robot_model.case_model(new_case, slope).case
+    qn = new.to_model(old.case.to_physical(q))
+    qn[4] = kin.wrap(float(qn[4]))
+    return qn, new.to_model_rate(old.case.to_physical_rate(qd))
+
+
+def _reaction(sim: RollingSimulator, q: np.ndarray, qd: np.ndarray, tau_model: np.ndarray, lying: bool
+              ) -> np.ndarray:
+    """The floor's total reaction m (a_G - g) (N, floor frame) rolling or lying on the floor link."""
+    model = sim.model
+    terms = model.terms(q, qd)
+    qdd = rest_accelerations(sim, q, qd, tau_model)[0] if lying else sim.accelerations(q, qd, tau_model)[0]
+    return model.mass * (terms.jcom @ qdd + terms.com_drift - model.gravity_vector)
+
+
+def _bridge(sim: RollingSimulator, q: np.ndarray, qd: np.ndarray, lying: bool, tau_model: np.ndarray,
+            t_from: float, t_to: float, grid_dt: float, grid_origin: float
+            ) -> tuple[np.ndarray, np.ndarray, bool]:
+    """The plant from ``t_from`` (a contact instant) to the next control tick ``t_to`` (s) under the held
+    torque, as the mock's plant (fivebar_ros.sim.plant.RollingPlant) integrates it: the rest of the
+    physics step the landing fell in, then whole physics steps (``grid_dt`` s, aligned to the control
+    grid through ``grid_origin``); at the start of each, lying on the floor link, the lift test.
+    Returns (q, qd, lying) at ``t_to``."""
+    t = t_from
+    while t < t_to - MIN_BRIDGE:
+        m = math.floor((t - grid_origin) / grid_dt + 1e-9) + 1
+        b = min(grid_origin + m * grid_dt, t_to)
+        h = b - t
+        if lying and sim.accelerations(q, qd, tau_model)[0][4] > 0.0:
+            lying = False
+        if lying:
+            q, qd = rest_step(sim, q, qd, tau_model, h)
+        else:
+            q, qd = sim.advance(q, qd, tau_model, h)
+            if q[4] <= 0.0 and qd[4] <= 0.0:  # back on the floor link (the plant's fall-back)
+                q, qd = project_rest(sim, q, qd)
+                lying = True
+        t = b
+    return q, qd, lying
+
+
+#: s, a bridge shorter than this (a contact on a control tick, to round-off) is not integrated
+MIN_BRIDGE = 1e-12
+
+
 def roll(robot_model: RobotModel, case: str, q0: np.ndarray, qd0: np.ndarray, steps: int,
          config: SimConfig | None = None, params_for: Callable[[str], ControlParams] | None = None,
          slope: float = 0.0, *, start_resting: bool = False, start_released: bool = False,
-         params_for_step: StepLawFactory | None = None, simulator: SimulatorFactory | None = None) -> MultiStepResult:
+         params_for_step: StepLawFactory | None = None, simulator: SimulatorFactory | None = None,
+         tick_phase: float | None = None, landing_tolerance: float = 0.0,
+         first_sample_qd: np.ndarray | None = None) -> MultiStepResult:
     """Roll up to ``steps`` steps from (q0, qd0) in ``case`` (model coordinates, rad, rad/s).
 
     ``config.duration`` is the whole run's (s); ``params_for(case_name)`` gives each step's law
@@ -432,6 +525,18 @@ def roll(robot_model: RobotModel, case: str, q0: np.ndarray, qd0: np.ndarray, st
     (it may hop, see the module docstring). ``simulator`` builds each step's simulator (default
     :class:`RollingSimulator`).
     ``config.stop_on_event`` must be True.
+
+    Control grid. ``tick_phase`` None (default, the planner's model): each step's control grid and
+    law start at its contact instant. ``tick_phase`` in [0, period) (the robot's model, what the
+    suite does): one fixed grid of control ticks at ``tick_phase + k / rate_hz`` s for the whole run.
+    Then the controller learns of a landing from its estimate: at the first tick where the landing
+    vertex is within ``landing_tolerance`` (m, the estimator's setting) of the floor, or the first
+    tick after the contact, the next step's law takes over (if that tick is before the contact, on
+    the pre-impact state in the new case's labels; after the last step, ``hold``: zero torque); the
+    command of the tick before a contact is held across it into the next case until the next tick.
+    With ``tick_phase`` > 0 the first command is the law's at ``tick_phase - period`` (the sample
+    before the start: rates ``first_sample_qd``, default ``qd0``; a robot held still until released
+    shows zeros), held until the first tick.
     """
     if not isinstance(steps, int) or steps < 1:
         raise ConfigError(f"steps={steps!r} must be an integer >= 1")
@@ -443,6 +548,13 @@ def roll(robot_model: RobotModel, case: str, q0: np.ndarray, qd0: np.ndarray, st
     robot = robot_model.robot
     actuated_idx = [list(robot.encoder_joints).index(j) for j in robot.actuated_joints]
     period = 1.0 / config.rate_hz
+    fixed = tick_phase is not None
+    if fixed and not (math.isfinite(float(tick_phase)) and 0.0 <= float(tick_phase) < period):  # type: ignore[arg-type]
+        raise ConfigError(f"tick_phase={tick_phase!r} s must be in [0, {period!r}) (one control period)")
+    if not (math.isfinite(landing_tolerance) and landing_tolerance >= 0.0):
+        raise ConfigError(f"landing_tolerance={landing_tolerance!r} m must be a finite number >= 0")
+    phase = float(tick_phase) if fixed else 0.0  # type: ignore[arg-type]
+    n_sub = max(1, int(math.ceil(period / config.physics_dt - 1e-9)))
     result = MultiStepResult(mass=robot_model.case_model(case, slope).mass, gravity=robot_model.robot.gravity)
     q, qd = np.array(q0, dtype=float), np.array(qd0, dtype=float)
     t0, origin = 0.0, 0.0
@@ -452,19 +564,53 @@ def roll(robot_model: RobotModel, case: str, q0: np.ndarray, qd0: np.ndarray, st
         raise ConfigError("start_resting and start_released: a landing is either a rest or a release")
     if resting:
         q[4], qd[4] = 0.0, 0.0
+    held: _Held | None = None  # fixed grid: the command held into the step from the tick before it
+    handed: StepLaw | None = None  # fixed grid: the next step's law, already running (handed over early)
+
+    def law_of(k: int, case_name: str, qa: np.ndarray, qda: np.ndarray, lying: bool) -> ControlParams:
+        return params_for_step(k, case_name, qa, qda, lying) if params_for_step is not None else params_for(case_name)
+
     for k in range(1, steps + 1):
         remaining = config.duration - t0
         if remaining < period:
             result.end = END_DURATION
             break
         model = robot_model.case_model(case, slope)
-        law = params_for_step(k, case, q, qd, resting) if params_for_step is not None else params_for(case)
-        controller = StepLaw(model, law)
+        if handed is not None:
+            controller, handed = handed, None
+        else:
+            controller = StepLaw(model, law_of(k, case, q, qd, resting))
         impact: ImpactResult | None = None
         parts: list[SimLog] = []
         lying, t_phase, hopped = resting, t0, False
+        if fixed:
+            # the law runs on the run's clock (global s); the first command, before the first tick
+            tick = phase + math.ceil((t0 - phase) / period - 1e-9) * period  # first tick at or after t0
+            if k == 1 and phase > 0.0:
+                first_qd = qd if first_sample_qd is None else np.asarray(first_sample_qd, dtype=float)
+                controller.time_offset = 0.0
+                st = controller.step(phase - period, q, first_qd)
+                held = _Held(st.torque.copy(), st.torque_commanded.copy(), st.mode)
+            sim = make_sim(model, controller, replace(config, duration=max(config.duration - t0, period)))
+            # the state as the plant holds it: on the loop's manifold (lying: phi and its rate 0)
+            q, qd = sim.project(q, qd)
+            if lying:
+                q[4], qd[4] = 0.0, 0.0
+            if held is not None and tick > t0 + MIN_BRIDGE:
+                tau_model = model.torque_columns @ held.torque
+                head = SimLog()
+                _append_row(head, t0, model, model.terms(q, qd), _Hold(held.mode, held.torque, held.commanded),
+                            tau_model, q, qd, _reaction(sim, q, qd, tau_model, lying), "")
+                parts.append(head)
+                q, qd, lying = _bridge(sim, q, qd, lying, tau_model, t0, tick, period / n_sub, phase)
+                if lying:
+                    q, qd = project_rest(sim, q, qd)
+                elif resting:  # it lifted during the bridge: rolling from the tick on
+                    q[4] = max(q[4], LAUNCH_PHI)
+                t_phase = tick
+            held = None
         while True:  # the step's phases: lying (rest phase), rolling; a hop after a release goes back to lying
-            controller.time_offset = t_phase - t0  # one law clock from the step's start
+            controller.time_offset = t_phase if fixed else t_phase - t0  # one law clock from the step's start
             sim = make_sim(model, controller, replace(config, duration=max(config.duration - t_phase, period)))
             if lying:
                 rest_log, rest_end, t_lift, q, qd = rest_phase(sim, controller, q, qd, t_phase, config.duration)
@@ -474,7 +620,7 @@ def roll(robot_model: RobotModel, case: str, q0: np.ndarray, qd0: np.ndarray, st
                     break
                 q[4], qd[4] = LAUNCH_PHI, 0.0
                 t_phase = t_lift
-                controller.time_offset = t_phase - t0
+                controller.time_offset = t_phase if fixed else t_phase - t0
                 sim = make_sim(model, controller, replace(config, duration=max(config.duration - t_phase, period)))
             log = sim.run(q, qd)
             ends = [e for e in log.event if e in TERMINAL_EVENTS]
@@ -494,6 +640,14 @@ def roll(robot_model: RobotModel, case: str, q0: np.ndarray, qd0: np.ndarray, st
             if end == "landed":
                 if model.vertices(log.q[-1])[LANDING_VERTEX, 1] > 0.0:
                     end = END_LANDED_OTHER
+                elif fixed:
+                    end, impact, held, handed, log = _fixed_grid_landing(
+                        robot_model, sim, controller, log, k, steps, case, slope, landing_tolerance, period,
+                        t_phase, config.duration, law_of)
+                    if impact is None:
+                        _shift_time(log, t_phase)
+                        parts.append(log)
+                        break
                 else:
                     n = len(log.t)
                     if n >= 2:
@@ -526,7 +680,84 @@ def roll(robot_model: RobotModel, case: str, q0: np.ndarray, qd0: np.ndarray, st
         resting = impact.mode == "rest"
         released = not resting
         q[4] = 0.0 if resting else LAUNCH_PHI
+        if resting and fixed:
+            qd[4] = 0.0
     return result
+
+
+def _fixed_grid_landing(robot_model: RobotModel, sim: RollingSimulator, controller: StepLaw, log: SimLog,
+                        k: int, steps: int, case: str, slope: float, tolerance: float, period: float,
+                        t_phase: float, duration: float, law_of: StepLawFactory
+                        ) -> tuple[str, ImpactResult | None, _Held | None, StepLaw | None, SimLog]:
+    """A landing on the fixed control grid (see :func:`roll`): the handover to the next step's law at
+    the first tick the estimator would declare the landing, the ticks until the contact under that
+    law, the contact row and the impact. ``log`` is the rolling part's (times from ``t_phase``); it
+    ends at the first tick on or past the contact. Returns (end, impact or None, the command held
+    across the contact, the next step's law if it already ran, the step's log)."""
+    model = sim.model
+    n = len(log.t)
+    # the first tick whose state the estimator reports in the next case (the landing vertex within
+    # ``tolerance`` of the floor; the last row, on or past the contact, always is)
+    first = n - 1
+    for i in range(n - 1):
+        if model.vertex_heights(log.q[i])[LANDING_VERTEX] <= tolerance + 1e-6 and \
+                landing_vertex(model.vertices(log.q[i]), tolerance) == LANDING_VERTEX:
+            first = i
+            break
+    nxt = model.case.next_case
+    if first == n - 1:
+        # the controller learns of it at the tick after the contact: the old law's command of the tick
+        # before is held across the contact (as today's runner, but the next law waits for that tick)
+        if n >= 2:
+            h, qc, qdc = locate_contact(sim, log.q[-2], log.qd[-2], log.tau_model[-2], period)
+            t_c = log.t[-2] + h
+            held = _Held(log.torque[-2].copy(), log.torque_commanded[-2].copy(), log.mode[-2])
+            log = _slice_log(log, n - 1)
+            _contact_row(log, sim, controller, t_c, qc, qdc)
+        else:
+            qc, qdc, held = log.q[-1], log.qd[-1], None
+        return "landed", impact_map(robot_model, case, qc, qdc, slope), held, None, log
+    # handover at tick ``first`` (before the contact): from there the next step's law (or hold after
+    # the last step) commands, on the state in the new case's labels, while the plant rolls on in this
+    # case until the contact
+    q, qd = log.q[first], log.qd[first]
+    t = log.t[first]
+    log = _slice_log(log, first)
+    new_law: StepLaw | None = None
+    if k < steps:
+        qn, qdn = _in_case(robot_model, model, nxt, slope, q, qd)
+        new_law = StepLaw(robot_model.case_model(nxt, slope), law_of(k + 1, nxt, qn, qdn, False))
+        new_law.time_offset = t_phase
+    n_sub = max(1, int(math.ceil(period / sim.config.physics_dt - 1e-9)))
+    dt = period / n_sub
+    while True:
+        if new_law is not None:
+            qn, qdn = _in_case(robot_model, model, nxt, slope, q, qd)
+            step: StepResult | _Hold = new_law.step(t, qn, qdn)
+        else:
+            step = _Hold()
+        tau_model = model.torque_columns @ step.torque
+        reaction = _reaction(sim, q, qd, tau_model, False)
+        # phi back to 0 ends the step; the reaction is recorded (the step's friction use and normal
+        # force show it) but does not: the new law's first commands meet the old pivot a tick or two
+        # before the impact, and the plant the trial runs holds its pivot (a pinned pivot, no slip)
+        event = "fell_back" if q[4] <= 0.0 else ""
+        _append_row(log, t, model, model.terms(q, qd), step, tau_model, q, qd, reaction, event)
+        if event:
+            return event, None, None, None, log
+        if t_phase + t + period > duration + 1e-12:
+            return END_DURATION, None, None, None, log
+        t_sub = 0.0
+        for _ in range(n_sub):
+            qn_, qdn_ = sim.advance(q, qd, tau_model, dt)
+            if float(model.vertices(qn_)[LANDING_VERTEX, 1]) <= 0.0:
+                h, qc, qdc = locate_contact(sim, q, qd, tau_model, dt)
+                _contact_row(log, sim, controller, t + t_sub + h, qc, qdc)
+                held = _Held(np.array(step.torque, dtype=float), np.array(step.torque_commanded, dtype=float),
+                             str(step.mode))
+                return "landed", impact_map(robot_model, case, qc, qdc, slope), held, new_law, log
+            q, qd, t_sub = qn_, qdn_, t_sub + dt
+        t += period
 
 
 def write_multistep_csv(result: MultiStepResult, path: str | Path) -> None:

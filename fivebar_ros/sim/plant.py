@@ -159,9 +159,11 @@ class RollingPlant:
         q_prev, qd_prev = self.q, self.qd
         self.q, self.qd = self._sim.advance(self.q, self.qd, tau_model, h)  # rk4, then project
         if self.q[4] <= 0.0 and self.qd[4] <= 0.0:
-            self.q[4], self.qd[4] = 0.0, 0.0
-            self.q, self.qd = self._sim.project(self.q, self.qd)
-            self.qd[4] = 0.0
+            # back on the floor link: a plastic impact there, the mass-weighted projection onto the
+            # resting manifold (loop closed, phi = 0, phi_dot = 0) of the multi-step runner's hop
+            # (fivebar_ros.sim.multistep.project_rest). Zeroing phi_dot and then projecting onto the
+            # loop alone is no impulse and left the shape rates after a hop ~1 deg of phi_G off it
+            self.q, self.qd = project_rest(self._sim, self.q, self.qd)
             self.resting = True
             events.append("fell_back")
         elif self.case_model.vertex_heights(self.q)[1] <= NEAR_FLOOR and self.case_model.vertices(self.q)[1, 1] <= 0.0:

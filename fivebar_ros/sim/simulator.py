@@ -19,6 +19,9 @@ The ground reaction at the pivot is ``F = m (a_G - g)`` (Newton for the whole ro
 from __future__ import annotations
 
 import math
+import operator
+import struct
+from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -37,6 +40,13 @@ PAPER_QD0 = np.array([0.0, 0.0, 0.0, 0.0, math.radians(68.0)])
 #: m: a landing candidate vertex closer to the floor than this (by the float heights) is tested with
 #: the shared criterion on the exact vertices (far above round-off, far below a physics step's travel)
 NEAR_FLOOR = 1e-9
+
+#: doubles written straight into a preallocated array's buffer (``_PACK10(array, 0, *ten_floats)``)
+_PACK10: Callable[..., None] = struct.Struct("10d").pack_into  # (numpy arrays are buffers; typed loosely)
+_PACK12: Callable[..., None] = struct.Struct("12d").pack_into  # (numpy arrays are buffers; typed loosely)
+
+#: the heights of the landing candidates out of CaseModel.vertex_heights (one C call, not a generator)
+_candidate_heights = operator.itemgetter(*LANDING_CANDIDATES)
 
 #: events that end a run (``singular`` only flags)
 TERMINAL_EVENTS = ("landed", "fell_back", "lift_off", "slip")
@@ -191,6 +201,15 @@ class RollingSimulator:
         self._lf = tuple(float(v) for v in self.lengths)
         w = self.config.baumgarte_omega
         self._b1, self._b2 = 2.0 * w, w * w
+        # preallocated inputs of the Pinocchio calls, filled in place from floats (one slice
+        # assignment instead of an np.array per argument): the state x = (q, q_dot) in Pinocchio's
+        # order with its two halves as views, and the loop's Jacobian (2x5) and drift (2,) as views
+        # of one 12-array. The calls copy what they read, so reusing the buffers is safe.
+        # (struct's pack_into writes the doubles straight into the array's buffer: 2-3x cheaper than
+        # a slice assignment from a tuple, which goes through numpy's sequence discovery)
+        xbuf, jg = np.zeros(10), np.zeros(12)
+        self._fast = (self._pin_model, self._pin_data, xbuf, xbuf[:5], xbuf[5:], jg, jg[:10].reshape(2, 5),
+                      jg[10:], self._lf, self._b1, self._b2)
         #: kept for callers of ``project(q, qd, sim._last_M)``: None, so that they get the exact metric
         self._last_M: np.ndarray | None = None
 
@@ -229,18 +248,31 @@ class RollingSimulator:
 
         ``forwardDynamics`` solves ``M q_ddot + nle = tau + J' lambda``, ``J q_ddot = -gamma`` with
         ``J = Psi`` (columns in Pinocchio's order) and ``gamma = Psi_dot q_dot + b`` (Baumgarte).
+        The closure terms are :func:`~fivebar_ros.model.kinematics.closure_floats`' arithmetic
+        inlined (the same operations in the same order, so the same bits), written with the state
+        into the preallocated Pinocchio inputs: 4 calls per RK4 step, Python's call and tuple costs
+        were a third of a stage.
         """
+        model, data, xbuf, qv, vv, jg, J, gamma, lengths, b1, b2 = self._fast
         _phi, t2, t1, t3, t4, _dphi, d2, d1, d3, d4 = x
-        (c0, c1, p00, p01, p02, p03, _z0, p10, p11, p12, p13, _z1, h0, h1) = kin.closure_floats(
-            (t1, t2, t3, t4), (d1, d2, d3, d4), self._lf)
-        b1, b2 = self._b1, self._b2
-        gamma = np.array((h0 + b1 * (p00 * d1 + p01 * d2 + p02 * d3 + p03 * d4) + b2 * c0,
-                          h1 + b1 * (p10 * d1 + p11 * d2 + p12 * d3 + p13 * d4) + b2 * c1))
-        J = np.array(((0.0, p01, p00, p02, p03), (0.0, p11, p10, p12, p13)))
-        model, data = self._pin_model, self._pin_data
-        qp, vp = np.array(x[:5]), np.array(x[5:])
-        pin.crba(model, data, qp)
-        pin.nonLinearEffects(model, data, qp, vp)
+        l1, l2, l3, l4, l5 = lengths
+        s12, c12 = math.sin(t1 + t2), math.cos(t1 + t2)
+        s34, c34 = math.sin(t3 + t4), math.cos(t3 + t4)
+        s2, c2, s3, c3 = math.sin(t2), math.cos(t2), math.sin(t3), math.cos(t3)
+        w12, w34 = (d1 + d2) ** 2, (d3 + d4) ** 2
+        a1s, a1c, a2s, a2c = l1 * s12, l1 * c12, l2 * s2, l2 * c2
+        b5s, b5c, b4s, b4c = l5 * s34, l5 * c34, l4 * s3, l4 * c3
+        d22, d33 = d2 * d2, d3 * d3
+        p00, p01, p02, p03 = -a1s, -a1s - a2s, b5s + b4s, b5s
+        p10, p11, p12, p13 = a1c, a1c + a2c, -b5c - b4c, -b5c
+        _PACK12(jg, 0, 0.0, p01, p00, p02, p03, 0.0, p11, p10, p12, p13,
+                (-a1c * w12 - a2c * d22 + b5c * w34 + b4c * d33)
+                + b1 * (p00 * d1 + p01 * d2 + p02 * d3 + p03 * d4) + b2 * (a1c + a2c - l3 - b5c - b4c),
+                (-a1s * w12 - a2s * d22 + b5s * w34 + b4s * d33)
+                + b1 * (p10 * d1 + p11 * d2 + p12 * d3 + p13 * d4) + b2 * (a1s + a2s - b5s - b4s))
+        _PACK10(xbuf, 0, *x)
+        pin.crba(model, data, qv)
+        pin.nonLinearEffects(model, data, qv, vv)
         acc: list[float] = pin.forwardDynamics(model, data, tau_pin, J, gamma, 0.0).tolist()
         return acc
 
@@ -258,17 +290,35 @@ class RollingSimulator:
         return (np.array((xn[2], xn[1], xn[3], xn[4], xn[0])), np.array((xn[7], xn[6], xn[8], xn[9], xn[5])))
 
     def _rk4_pin(self, x: list[float], tau: np.ndarray, dt: float) -> list[float]:
-        """:meth:`rk4` on ``x = (q, q_dot)`` in Pinocchio's order (floats in, floats out)."""
+        """:meth:`rk4` on ``x = (q, q_dot)`` in Pinocchio's order (floats in, floats out).
+
+        Written out per coordinate (the stage states ``x + h k`` as list displays, not comprehensions
+        over zip, which cost a fifth of the step): the same operations in the same order as the
+        element-wise form, ``x + (dt/6) (((k1 + 2 k2) + 2 k3) + k4)``.
+        """
+        acc = self._acc_pin
         half = 0.5 * dt
-        k1 = x[5:] + self._acc_pin(x, tau)
-        x2 = [a + half * b for a, b in zip(x, k1, strict=True)]
-        k2 = x2[5:] + self._acc_pin(x2, tau)
-        x3 = [a + half * b for a, b in zip(x, k2, strict=True)]
-        k3 = x3[5:] + self._acc_pin(x3, tau)
-        x4 = [a + dt * b for a, b in zip(x, k3, strict=True)]
-        k4 = x4[5:] + self._acc_pin(x4, tau)
-        sixth = dt / 6.0
-        return [a + sixth * (b1 + 2.0 * b2 + 2.0 * b3 + b4) for a, b1, b2, b3, b4 in zip(x, k1, k2, k3, k4, strict=True)]
+        q0, q1, q2, q3, q4, v0, v1, v2, v3, v4 = x
+        a0, a1, a2, a3, a4 = acc(x, tau)
+        # stage 2 at x + (dt/2) k1, k1 = (v, a)
+        u0, u1, u2, u3, u4 = v0 + half * a0, v1 + half * a1, v2 + half * a2, v3 + half * a3, v4 + half * a4
+        b0, b1, b2, b3, b4 = acc([q0 + half * v0, q1 + half * v1, q2 + half * v2, q3 + half * v3, q4 + half * v4,
+                                  u0, u1, u2, u3, u4], tau)
+        # stage 3 at x + (dt/2) k2, k2 = (u, b)
+        w0, w1, w2, w3, w4 = v0 + half * b0, v1 + half * b1, v2 + half * b2, v3 + half * b3, v4 + half * b4
+        c0, c1, c2, c3, c4 = acc([q0 + half * u0, q1 + half * u1, q2 + half * u2, q3 + half * u3, q4 + half * u4,
+                                  w0, w1, w2, w3, w4], tau)
+        # stage 4 at x + dt k3, k3 = (w, c)
+        z0, z1, z2, z3, z4 = v0 + dt * c0, v1 + dt * c1, v2 + dt * c2, v3 + dt * c3, v4 + dt * c4
+        e0, e1, e2, e3, e4 = acc([q0 + dt * w0, q1 + dt * w1, q2 + dt * w2, q3 + dt * w3, q4 + dt * w4,
+                                  z0, z1, z2, z3, z4], tau)
+        s = dt / 6.0
+        return [q0 + s * (v0 + 2.0 * u0 + 2.0 * w0 + z0), q1 + s * (v1 + 2.0 * u1 + 2.0 * w1 + z1),
+                q2 + s * (v2 + 2.0 * u2 + 2.0 * w2 + z2), q3 + s * (v3 + 2.0 * u3 + 2.0 * w3 + z3),
+                q4 + s * (v4 + 2.0 * u4 + 2.0 * w4 + z4),
+                v0 + s * (a0 + 2.0 * b0 + 2.0 * c0 + e0), v1 + s * (a1 + 2.0 * b1 + 2.0 * c1 + e1),
+                v2 + s * (a2 + 2.0 * b2 + 2.0 * c2 + e2), v3 + s * (a3 + 2.0 * b3 + 2.0 * c3 + e3),
+                v4 + s * (a4 + 2.0 * b4 + 2.0 * c4 + e4)]
 
     def advance(self, q: np.ndarray, qd: np.ndarray, tau_model: np.ndarray, dt: float
                 ) -> tuple[np.ndarray, np.ndarray]:
@@ -278,9 +328,10 @@ class RollingSimulator:
         self._last_M = None
         theta, f = _project_closure([xn[2], xn[1], xn[3], xn[4]], self._lf)
         t1, t2, t3, t4 = theta
-        J = np.array(((0.0, f[3], f[2], f[4], f[5]), (0.0, f[8], f[7], f[9], f[10])))
-        vn = pin.impulseDynamics(self._pin_model, self._pin_data, np.array((xn[0], t2, t1, t3, t4)),
-                                 np.array(xn[5:]), J, 0.0, 0.0)
+        model, data, xbuf, qv, vv, jg, J, _gamma, _lf, _b1, _b2 = self._fast
+        _PACK10(jg, 0, 0.0, f[3], f[2], f[4], f[5], 0.0, f[8], f[7], f[9], f[10])
+        _PACK10(xbuf, 0, xn[0], t2, t1, t3, t4, *xn[5:])  # the projected shape, Pinocchio's order
+        vn = pin.impulseDynamics(model, data, qv, vv, J, 0.0, 0.0)
         return np.array((t1, t2, t3, t4, xn[0])), vn.take(PAPER_FROM_PIN)
 
     def project(self, q: np.ndarray, qd: np.ndarray, M: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
@@ -312,8 +363,7 @@ class RollingSimulator:
         # the shared landing criterion (fivebar_ros/model/contact.py) on the exact vertices, asked only
         # when a candidate vertex is within NEAR_FLOOR of the floor by the cheap float heights
         # (they agree with the vertices to ~1e-16 m, so no decision changes)
-        heights = self.model.vertex_heights(q)
-        if min(heights[i] for i in LANDING_CANDIDATES) <= NEAR_FLOOR \
+        if min(_candidate_heights(self.model.vertex_heights(q))) <= NEAR_FLOOR \
                 and landing_vertex(self.model.vertices(q)) is not None:
             return "landed"
         # the components along the floor normal (y) and tangent (x) of the floor frame
@@ -347,43 +397,62 @@ class RollingSimulator:
             self.controller.reset()
         mass = self.model.mass
         g = self.model.gravity_vector
+        gx, gy = g.tolist()
+        controller, check_events, advance = self.controller, self.check_events, self.advance
+        terms_of, torque_columns = self.model.terms, self.torque_columns
+        zero_tau, nan = np.zeros(5), float("nan")
+        # the per-tick records that are functions of what the tick already has (kinetic and
+        # potential energy, closure residual) are evaluated once after the loop, batched
+        Ms: list[np.ndarray] = []
+        coms: list[np.ndarray] = []
+        closures: list[np.ndarray] = []
         for k in range(n_steps + 1):
             t = k * period
-            terms = self.model.terms(q, qd)
-            if self.controller is not None:
-                step = self.controller.step(t, q, qd, terms)
+            terms = terms_of(q, qd)
+            if controller is not None:
+                step = controller.step(t, q, qd, terms)
                 torque, qdd = step.torque, step.qdd
                 mode = step.mode
+                commanded, cond, cond_g, cond_s = step.torque_commanded, step.cond, step.cond_g, step.cond_s
             else:
                 step, torque, mode = None, np.zeros(2), "passive"
-                qdd, _ = self.accelerations(q, qd, np.zeros(5))
-            tau_model = self.torque_columns @ torque
-            a_g = terms.jcom @ qdd + terms.com_drift
-            reaction = mass * (a_g - g)
-            event = self.check_events(q, step, reaction)
-            kinetic = 0.5 * float(qd @ terms.M @ qd)
-            potential = -mass * float(g @ terms.com)
+                qdd, _ = self.accelerations(q, qd, zero_tau)
+                commanded, cond, cond_g, cond_s = np.zeros(2), nan, nan, nan
+            tau_model = torque_columns @ torque
+            # F = m (a_G - g), a_G = J_com q_ddot + drift, on floats (two numpy 2-vector ops cost more)
+            (j00, j01, j02, j03, j04), (j10, j11, j12, j13, j14) = terms.jcom.tolist()
+            a0, a1, a2, a3, a4 = qdd.tolist()
+            drift_x, drift_y = terms.com_drift.tolist()
+            reaction = np.array((mass * ((j00 * a0 + j01 * a1 + j02 * a2 + j03 * a3 + j04 * a4 + drift_x) - gx),
+                                 mass * ((j10 * a0 + j11 * a1 + j12 * a2 + j13 * a3 + j14 * a4 + drift_y) - gy)))
+            event = check_events(q, step, reaction)
             log.t.append(t)
             log.mode.append(mode)
-            # (no copies: q and qd are fresh arrays every tick, rk4/project never write into them)
+            # (no copies: q, qd and the step's arrays are fresh every tick, nothing writes into them)
             log.q.append(q)
             log.qd.append(qd)
             log.phi_g.append(terms.phi_g)
             log.phi_g_dot.append(terms.phi_g_dot)
             log.tau_model.append(tau_model)
-            log.torque.append(torque.copy())
-            log.torque_commanded.append(step.torque_commanded.copy() if step else np.zeros(2))
-            log.cond.append(step.cond if step else float("nan"))
-            log.cond_g.append(step.cond_g if step else float("nan"))
-            log.cond_s.append(step.cond_s if step else float("nan"))
+            log.torque.append(torque)
+            log.torque_commanded.append(commanded)
+            log.cond.append(cond)
+            log.cond_g.append(cond_g)
+            log.cond_s.append(cond_s)
             log.reaction.append(reaction)
-            log.residual.append(math.hypot(*terms.closure.tolist()))
-            log.energy.append(kinetic + potential)
             log.event.append(event)
+            Ms.append(terms.M)
+            coms.append(terms.com)
+            closures.append(terms.closure)
             if (event in TERMINAL_EVENTS and cfg.stop_on_event) or k == n_steps:
                 break
             for _ in range(n_sub):
-                q, qd = self.advance(q, qd, tau_model, dt)  # rk4, then project
+                q, qd = advance(q, qd, tau_model, dt)  # rk4, then project
+        QD = np.array(log.qd)
+        kinetic = 0.5 * np.einsum("ni,nij,nj->n", QD, np.array(Ms), QD)
+        potential = -mass * (np.array(coms) @ g)
+        log.energy = (kinetic + potential).tolist()
+        log.residual = np.hypot(*np.array(closures).T).tolist()
         return log
 
 

@@ -233,8 +233,35 @@ def _offline_settings(trial: dict[str, Any]) -> tuple[Callable[[str], Any], Any,
 STEPS_PHI_G_TOL_DEG = 0.5
 
 
-def offline_steps(trial: dict[str, Any]):  # noqa: ANN201 - MultiStepResult
-    """The offline multi-step run (fivebar_ros.sim.multistep.roll) of a trial with ``steps`` > 1, or None."""
+def tick_phase(trial: dict[str, Any], data: TrialData | None = None) -> float:
+    """The control grid of a mock trial: the time of the first control tick after the plant's
+    release (s, in [0, period)). From the trial's commands (the first ``effort_command`` stamped at or
+    after t = 0, modulo the period) when there are any, else, on the sim clock, the mock's lockstep
+    rule: the release lies half a tick after a sample (``period - period // 2`` in ns)."""
+    cfg = _offline_settings_rate(trial)
+    period_ns = int(round(1e9 / cfg))
+    if data is not None and data.command is not None and len(data.command):
+        after = data.command.t[data.command.t >= -1e-9]
+        if len(after):
+            ns = int(round(float(after[0]) * 1e9)) % period_ns
+            return ns * 1e-9
+    return (period_ns - period_ns // 2) * 1e-9 if trial.get("clock") == "sim" else 0.0
+
+
+def _offline_settings_rate(trial: dict[str, Any]) -> float:
+    """The control rate (Hz) of the offline reference: as :func:`_offline_settings` chooses it."""
+    ctrl, mock = dict(trial.get("controller", {})), dict(trial.get("mock_driver", {}))
+    return float(mock.get("publish_rate_hz", 500.0)) if trial.get("clock") == "sim" else float(ctrl.get("rate_hz", 500.0))
+
+
+def offline_steps(trial: dict[str, Any], data: TrialData | None = None):  # noqa: ANN201 - MultiStepResult
+    """The offline multi-step run (fivebar_ros.sim.multistep.roll) of a trial with ``steps`` > 1, or None.
+
+    It models what the suite does (issue 12): one fixed control grid for the whole run
+    (:func:`tick_phase`), the first command the controller's answer to the sample before the release
+    (the mock holds the robot still until then: zero rates), and each landing learnt from the
+    estimate (the estimator's ``landing_tolerance``: the next step's law takes over at the first tick
+    where the landing vertex is that close to the floor, before the contact if it is)."""
     from fivebar_ros.sim.multistep import roll
     from fivebar_ros.sim.simulator import SimConfig
 
@@ -242,10 +269,12 @@ def offline_steps(trial: dict[str, Any]):  # noqa: ANN201 - MultiStepResult
     if steps <= 1 or "q0" not in trial:
         return None
     params_for, model, cfg, step_law = _offline_settings(trial)
+    tolerance = float(trial.get("estimator", {}).get("landing_tolerance", 0.0))
     return roll(model, str(trial.get("case", "A")), np.asarray(trial["q0"], dtype=float),
                 np.asarray(trial["qd0"], dtype=float), steps, SimConfig(**cfg), params_for=params_for,
                 slope=float(trial.get("slope", 0.0)),
-                params_for_step=step_law)
+                params_for_step=step_law, tick_phase=tick_phase(trial, data), landing_tolerance=tolerance,
+                first_sample_qd=np.zeros(5))
 
 
 def compare_steps(data: TrialData, result: Any) -> list[dict[str, Any]]:
@@ -471,7 +500,7 @@ def summarize(data: TrialData, offline: bool = True) -> dict[str, Any]:
         out["end_event"] = trial_end(out)
         out["reproduced"], out["reproduced_reason"] = reproduction(out, 1.0 / float(ctrl.get("rate_hz", 500.0)))
         try:
-            result = offline_steps(trial)
+            result = offline_steps(trial, data)
         except Exception as err:  # noqa: BLE001 - the comparison is an extra: report, don't fail
             out["steps"] = {"error": str(err)}
         else:

@@ -333,14 +333,14 @@ class TopicRecorder:
         batch: list[tuple[str, int, bytes]] = []
         for topic, sub in list(self.subs.items()):
             handle, msg_type = sub.handle, sub.msg_type
-            while True:
-                with handle:
+            with handle:  # one handle lock per topic and drain, not per message
+                while True:
                     taken = handle.take_message(msg_type, True)
-                if taken is None:
-                    break
-                data, info = taken
-                t_ns = int(info.get("received_timestamp") or 0) or clock.now().nanoseconds
-                batch.append((topic, t_ns, data))
+                    if taken is None:
+                        break
+                    data, info = taken
+                    t_ns = info.get("received_timestamp") or clock.now().nanoseconds
+                    batch.append((topic, t_ns, data))
         if batch:
             with self._lock:  # one lock per drain, not per message
                 latest, counts = self.latest, self.counts
