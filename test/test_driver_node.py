@@ -472,17 +472,21 @@ def test_lifecycle_transitions_send_the_right_frames(rig_factory: Callable[..., 
         after = [e for e in rig.emu.events(name, since=t_deactivate) if e.kind in ("torque", "disable")]
         # zero torque, then disable (DBC Control DISABLE / MIT FF..FD), and nothing after
         assert [e.kind for e in after][-2:] == ["torque", "disable"] and abs(after[-2].value) <= torque_tolerance(protocol)
-    n_js = len(rig.joint_states)
+    t_inactive_ns = time.time_ns()  # the transition has returned: no sample measured after this is published
     time.sleep(0.2)
-    assert len(rig.joint_states) <= n_js + 1  # publishing stopped
+    # publishing stopped: whatever still arrives was measured before the deactivation (a loaded machine
+    # delivers the last ones late; a stamp is its newest frame's receive time, on the same clock)
+    stamps = [js.header.stamp.sec * 1_000_000_000 + js.header.stamp.nanosec for _, js in rig.joint_states]
+    assert all(stamp <= t_inactive_ns for stamp in stamps), [st - t_inactive_ns for st in stamps if st > t_inactive_ns]
     last_disable = rig.emu.events(kinds=("disable",))[-1].t
     assert rig.emu.events(kinds=("torque", "enable"), since=last_disable) == []  # the tick sends nothing
 
     t_cleanup = time.monotonic()
     assert rig.transition(Transition.TRANSITION_CLEANUP)
     assert rig.state() == "unconfigured"
-    time.sleep(0.1)
-    assert [e.kind for e in rig.emu.events(since=t_cleanup) if e.device in ACTUATORS][-2:] == ["disable", "disable"]
+    # the emulator has handled the cleanup's frames (a bound, not a wait, on a loaded machine)
+    wait_for(lambda: [e.kind for e in rig.emu.events(since=t_cleanup) if e.device in ACTUATORS][-2:]
+             == ["disable", "disable"], 3.0, "the cleanup's disable frames")
     last_disable = rig.emu.events(kinds=("disable",))[-1].t
     assert rig.emu.events(kinds=("torque", "enable"), since=last_disable) == []
     # configure again on the same channel: the bus is reopened
@@ -692,8 +696,7 @@ def test_dropped_frames_are_counted_and_reported(rig_factory: Callable[..., Rig]
     dev = rig.wait_status("left_base_encoder", lambda s: "dropped" in s["message"], 4.0)
     assert dev["level"] == 1 and int(dev["values"]["counter_gaps"]) > 0
     n = len(rig.joint_states)
-    time.sleep(0.3)
-    assert len(rig.joint_states) > n + 10  # still publishing (fewer complete samples)
+    wait_for(lambda: len(rig.joint_states) > n + 10, 3.0, "still publishing (fewer complete samples)")
     commands = rig.status("commands")
     assert commands is not None and commands["level"] != 2 and "fault" not in commands["message"]
     rig.emu.set_drop_probability(0.0)
