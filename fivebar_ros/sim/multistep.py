@@ -282,7 +282,7 @@ def _append_row(log: SimLog, t: float, model: CaseModel, terms: object, step: ob
 def rest_step(sim: RollingSimulator, q: np.ndarray, qd: np.ndarray, tau_model: np.ndarray,
               h: float) -> tuple[np.ndarray, np.ndarray]:
     """One RK4 step of ``h`` s of the resting dynamics (phi held at 0 by the floor), torque held,
-    then :func:`project_rest` (the plant's ``RollingPlant._rest_rk4``: the same arithmetic)."""
+    then :func:`project_rest`; the mock's plant (``RollingPlant``) rests with this same step."""
     def deriv(qa: np.ndarray, qda: np.ndarray) -> np.ndarray:
         a, _ = rest_accelerations(sim, qa, qda, tau_model)
         a[4] = 0.0

@@ -34,7 +34,7 @@ from fivebar_ros.errors import InputError, ModelError
 # (imported here, not at the first landing: the mock driver's real-time clock thread steps the plant,
 # and importing scipy.optimize there stalled it for ~0.24 s)
 from fivebar_ros.model.impact import impact_map
-from fivebar_ros.sim.multistep import locate_contact, project_rest, rest_accelerations
+from fivebar_ros.sim.multistep import locate_contact, project_rest, rest_step
 from fivebar_ros.sim.simulator import NEAR_FLOOR, PAPER_Q0, PAPER_QD0, RollingSimulator, SimConfig
 
 
@@ -107,22 +107,6 @@ class RollingPlant:
         self._b = np.asarray(self.case.b, dtype=float)
         self._sim = RollingSimulator(self.case_model, None, SimConfig(physics_dt=self.physics_dt, rate_hz=1.0 / self.physics_dt))
 
-    def _rest_rk4(self, q: np.ndarray, qd: np.ndarray, tau_model: np.ndarray, h: float) -> tuple[np.ndarray, np.ndarray]:
-        """One RK4 step of ``h`` s of the resting dynamics (phi held at 0), torque held."""
-        def deriv(qa: np.ndarray, qda: np.ndarray) -> np.ndarray:
-            a, _ = rest_accelerations(self._sim, qa, qda, tau_model)
-            a[4] = 0.0
-            return a
-
-        a1 = deriv(q, qd)
-        q2, v2 = q + 0.5 * h * qd, qd + 0.5 * h * a1
-        a2 = deriv(q2, v2)
-        q3, v3 = q + 0.5 * h * v2, qd + 0.5 * h * a2
-        a3 = deriv(q3, v3)
-        q4, v4 = q + h * v3, qd + h * a3
-        a4 = deriv(q4, v4)
-        return project_rest(self._sim, q + h / 6.0 * (qd + 2.0 * v2 + 2.0 * v3 + v4),
-                            qd + h / 6.0 * (a1 + 2.0 * a2 + 2.0 * a3 + a4))
 
     def step(self, torque: np.ndarray, dt: float) -> list[str]:
         """Advance ``dt`` s under ``torque`` (2,, N m, held); returns the contact events that happened."""
@@ -153,7 +137,7 @@ class RollingPlant:
             # fivebar_ros.sim.multistep.rest_accelerations, then its projection: loop closed, phi = 0
             # and phi_dot = 0 exactly), so that a trial's rest phase is the offline one
             q_prev = self.q
-            self.q, self.qd = self._rest_rk4(self.q, self.qd, tau_model, h)
+            self.q, self.qd = rest_step(self._sim, self.q, self.qd, tau_model, h)  # the offline runner's step
             self._check_unmodelled(q_prev, LANDING_CANDIDATES, events)
             return
         q_prev, qd_prev = self.q, self.qd
