@@ -808,6 +808,18 @@ def landing_summary(result: MultiStepResult) -> dict[str, Any]:
             "next_case": imp.case}
 
 
+def _steps_for_limits(seq: Any, limits: Limits, where: str) -> list[Any]:
+    """The stored steps of sequence entry ``seq`` if it was made for ``limits``, else [] (a sequence made
+    for other limits is replanned and replaced, not continued)."""
+    if not isinstance(seq, dict):
+        return []
+    try:
+        check_limits(seq.get("limits"), limits, where)
+    except ConfigError:
+        return []
+    return list(seq.get("steps") or [])
+
+
 def write_sequence_step(path: str | Path, first_case: str, limits: Limits, result: PlanResult,
                         landing: dict[str, Any] | None = None, evidence: dict[str, Any] | None = None) -> None:
     """Put step ``result.step`` of the sequence starting in ``first_case`` into the plans file; steps after
@@ -822,14 +834,7 @@ def write_sequence_step(path: str | Path, first_case: str, limits: Limits, resul
         raw = yaml.safe_load(path.read_text(encoding="utf-8"))
     plans = raw.get("plans", {}) if raw else {}
     seqs = dict(raw.get(SEQUENCES_KEY) or {}) if raw else {}
-    seq = seqs.get(first_case)
-    steps: list[Any] = []
-    if isinstance(seq, dict):
-        try:
-            check_limits(seq.get("limits"), limits, f"{path}: sequence {first_case}")
-            steps = list(seq.get("steps") or [])
-        except ConfigError:
-            steps = []
+    steps = _steps_for_limits(seqs.get(first_case), limits, f"{path}: sequence {first_case}")
     entry = result.entry()
     if landing is not None:
         entry["landing"] = landing
@@ -896,13 +901,7 @@ def plan_sequence(robot_model: RobotModel, first_case: str, steps: int, limits: 
     path = Path(path)
     plans = read_plans(path) if path.is_file() else {}
     seq = read_sequences(path).get(first_case) if path.is_file() else None
-    stored_steps: list[Any] = []
-    if isinstance(seq, dict):
-        try:
-            check_limits(seq.get("limits"), limits, f"{path}: sequence {first_case}")
-            stored_steps = list(seq.get("steps") or [])
-        except ConfigError:
-            stored_steps = []
+    stored_steps = _steps_for_limits(seq, limits, f"{path}: sequence {first_case}")
     start: StepStart | None = sec41_start(first_case)
     out: list[dict[str, Any]] = []
     for k in range(1, steps + 1):
