@@ -1883,11 +1883,11 @@ sequences:
         - 1.264031
         - 1.481258
         kp: 200.0
-        kd: 40.55099677769881
+        kd: 40.55054270335306
         theta_ref:
-        - 4.959585841638826
+        - 4.959618743882718
         - 1.8849555921538759
-        - 2.3038345843311756
+        - 2.303834577830801
         - 1.2566370614359172
         switch_phi_g: 0.5235987755982988
         switch_delay: 0.0
@@ -1902,20 +1902,20 @@ sequences:
         kappa_2: 1.481258
         switch_phi_g_deg: 30.0
         switch_delay: 0.0
-        ref_a_deg: -3.836663
+        ref_a_deg: -3.834778
         ref_b_deg: 59.999998
         shape_kp: 200.0
         cog_kp: 187.283229
         cog_kd: 5.77311
         cog_ref_deg: 20.283655
         kappa_ramp: 0.180946
-        shape_damping: 1.433694
+        shape_damping: 1.433678
       result:
         end: fell_back
         t_end: 0.5
         passed_90deg: false
         max_phi_g_deg: 68.96
-        peak_torque_commanded: 6.6587
+        peak_torque_commanded: 6.6586
         min_normal_force: 49.6047
         friction_used: 0.1469
         max_cond: 14.93
@@ -1923,19 +1923,19 @@ sequences:
         saturated_steps: 97
         singular_steps: 0
         margins:
-          goal: -2.10402
+          goal: -2.10404
           crest_rate: -1.0
-          torque: -0.10979
+          torque: -0.10977
           normal_force: 0.85736
-          friction: 0.43635
+          friction: 0.43634
           cond: 0.92536
         binding: torque
       search:
         method: 'scipy.optimize: differential_evolution, then Nelder-Mead polish'
         seed: 12
         warm_start: true
-        evaluations: 1200
-        seconds: 135.6
+        evaluations: 1164
+        seconds: 122.1
         cog_joints:
         - 2
         - 1
@@ -1986,11 +1986,11 @@ sequences:
         best_max_phi_g_deg: 68.96
         best_violation: 3.21381
         best_margins:
-          goal: -2.10402
+          goal: -2.10404
           crest_rate: -1.0
-          torque: -0.10979
+          torque: -0.10977
           normal_force: 0.85736
-          friction: 0.43635
+          friction: 0.43634
           cond: 0.92536
         binding: torque
         static_lift:
@@ -1999,5 +1999,57 @@ sequences:
           max_phi_g_deg: 78.0
           torque_to_tip: 9.475
           shapes: 5426
+        profile_lift:
+          method: scipy.optimize.differential_evolution over an open-loop torque profile (evidence only)
+          seed: 12
+          knots_s:
+          - 0.0
+          - 0.0667
+          - 0.1333
+          - 0.2
+          - 0.2667
+          - 0.3333
+          - 0.4
+          - 0.4667
+          - 0.5333
+          - 0.6
+          torque_bound: 5.94
+          after_profile: shape mode toward the pentagon (kp 100, kd 20)
+          evaluations: 2500
+          seconds: 316.5
+          feasible: false
+          best_max_phi_g_deg: 89.283
+          best_end: landed
+          best_violation: 1.07166
+          binding: friction
+          best_margins:
+            goal: -0.07166
+            crest_rate: -1.0
+            torque: 0.07534
+            normal_force: 0.32447
+            friction: 0.04527
+            cond: 1.0
+            impact_friction: 0.70094
+          best_profile:
+          - - -0.6556
+            - 4.095
+          - - -0.9123
+            - 5.4132
+          - - -0.6135
+            - 5.5486
+          - - -2.9091
+            - 4.8772
+          - - -2.1623
+            - 0.949
+          - - -0.3256
+            - -4.6411
+          - - -4.819
+            - -1.2891
+          - - -4.1176
+            - -2.9947
+          - - -5.7549
+            - -1.1981
+          - - -3.4684
+            - -5.1046
       landing:
         end: fell_back

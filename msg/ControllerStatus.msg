@@ -6,6 +6,7 @@ uint8 MODE_COG=1            # COG mode (paper Eqs. 15-17)
 uint8 MODE_SHAPE=2          # shape mode (paper Eqs. 19-21)
 uint8 MODE_HOLD=3           # holding the current shape
 uint8 MODE_FAULT=4          # fault: see fault_code and fault_text
+uint8 MODE_PROFILE=5        # a stored plan's open-loop torque profile (before its modes take over)
 
 uint8 FAULT_NONE=0
 uint8 FAULT_INPUT_TIMEOUT=1 # no fresh rolling_state within the timeout
@@ -17,7 +18,7 @@ uint8 FAULT_MODEL=5         # the model could not be evaluated
 std_msgs/Header header      # stamp: time the command was computed
 
 uint8 mode                  # one of MODE_*
-string mode_name            # idle|cog|shape|hold|fault
+string mode_name            # idle|cog|shape|hold|fault|profile
 string strategy             # switching|cog|shape|passive
 string contact_case         # active contact case id (config/cases.yaml)
 

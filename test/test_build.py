@@ -136,7 +136,10 @@ def test_rolling_state_roundtrip() -> None:
 def test_controller_status_roundtrip() -> None:
     from fivebar_ros.msg import ControllerStatus as CS
 
-    assert (CS.MODE_IDLE, CS.MODE_COG, CS.MODE_SHAPE, CS.MODE_HOLD, CS.MODE_FAULT) == (0, 1, 2, 3, 4)
+    assert (CS.MODE_IDLE, CS.MODE_COG, CS.MODE_SHAPE, CS.MODE_HOLD, CS.MODE_FAULT, CS.MODE_PROFILE) == (0, 1, 2, 3, 4, 5)
+    from fivebar_ros.control.supervisor import Mode
+
+    assert {m.name: int(m) for m in Mode} == {n[5:]: getattr(CS, n) for n in dir(CS) if n.startswith("MODE_")}
     assert (
         CS.FAULT_NONE, CS.FAULT_INPUT_TIMEOUT, CS.FAULT_INPUT_MISSING,
         CS.FAULT_INPUT_INVALID, CS.FAULT_SINGULAR, CS.FAULT_MODEL,

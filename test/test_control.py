@@ -142,6 +142,10 @@ def test_switch_at_90_deg_with_delay_and_latch(model: RobotModel) -> None:
     ({"kappa": float("nan")}, "kappa"), ({"kp": -1.0}, "kp"), ({"strategy": "dance"}, "strategy"),
     ({"torque_limit": (0.0, 1.0)}, "torque_limit"), ({"cond_limit": 0.5}, "cond_limit"),
     ({"cog_joint": 5}, "cog_joint"), ({"switch_phi_g": 4.0}, "switch_phi_g"),
+    ({"profile_t": (0.0, 0.1), "profile_torque": ((1.0, 1.0),)}, "profile_t"),
+    ({"profile_t": (0.0, 0.0), "profile_torque": ((1.0, 1.0), (0.0, 0.0))}, "strictly increasing"),
+    ({"profile_t": (-0.1, 0.1), "profile_torque": ((1.0, 1.0), (0.0, 0.0))}, ">= 0"),
+    ({"profile_t": (0.0, 0.1), "profile_torque": ((1.0, float("nan")), (0.0, 0.0))}, "profile_torque entry"),
 ])
 def test_bad_parameters_name_the_value(changes: dict, needle: str) -> None:  # type: ignore[type-arg]
     with pytest.raises(ConfigError, match=needle):
@@ -168,3 +172,36 @@ def test_singular_fallback_is_continuous_at_the_limit_and_bounded() -> None:
         assert np.linalg.norm(x) <= 200.0 * np.linalg.norm(b) * (1 + 1e-9)
         if cond < 201:
             assert x == pytest.approx(np.linalg.solve(A, b), rel=1e-6)
+
+
+def test_a_stored_torque_profile_runs_open_loop_until_the_top_then_the_strategy(model: RobotModel) -> None:
+    """Mode ``profile``: the knots' torques, linear in between, from the law's first step (its own
+    clock: the caller's time minus the first step's), saturated like any command; it ends after the
+    last knot or once phi_G passes 90 deg, for good until reset(); then the strategy's modes."""
+    cm = model.case_model("A")
+    params = ControlParams(strategy="shape", profile_t=(0.0, 0.1, 0.2),
+                           profile_torque=((1.0, -2.0), (3.0, 0.0), (9.0, 4.0)))
+    ctrl = SwitchingController(cm, params)
+    t0 = 5.0  # the caller's clock need not start at 0
+    st = ctrl.step(t0, Q0, QD0)
+    assert st.mode == "profile" and st.torque.tolist() == [1.0, -2.0] and math.isnan(st.cond)
+    st = ctrl.step(t0 + 0.05, Q0, QD0)
+    assert st.torque == pytest.approx([2.0, -1.0], abs=1e-12)
+    st = ctrl.step(t0 + 0.125, Q0, QD0)
+    assert st.torque == pytest.approx([4.5, 1.0], abs=1e-12) and not st.saturated
+    st = ctrl.step(t0 + 0.19, Q0, QD0)  # 8.4 N m asked: saturated to the limit, visibly
+    assert st.mode == "profile" and st.saturated and st.torque == pytest.approx([6.0, 3.6], abs=1e-12)
+    assert st.torque_commanded == pytest.approx([8.4, 3.6], abs=1e-12)
+    assert ctrl.step(t0 + 0.2001, Q0, QD0).mode == "shape"  # past the last knot
+    assert ctrl.step(t0 + 0.05, Q0, QD0).mode == "shape"  # ended for good (no time travel back)
+    ctrl.reset()
+    assert ctrl.step(1.0, Q0, QD0).mode == "profile"
+    # the COG above the pivot ends it at once, before its last knot
+    over = Q0.copy()
+    over[4] = Q0[4] + math.radians(100.0)
+    assert cm.terms(over, QD0).phi_g > math.pi / 2
+    assert ctrl.step(1.01, over, QD0).mode == "shape"
+    assert ctrl.step(1.02, Q0, QD0).mode == "shape"
+    # without a profile nothing changes (the default law)
+    plain = SwitchingController(cm, ControlParams(strategy="shape"))
+    assert plain.step(0.0, Q0, QD0).mode == "shape"

@@ -22,13 +22,16 @@ from fivebar_ros.model.dynamics import RobotModel
 from fivebar_ros.errors import ConfigError
 from fivebar_ros.model.impact import LANDING_VERTEX
 from fivebar_ros.sim.multistep import (
+    END_TOUCHDOWN_SLIP,
     LAUNCH_PHI,
     MULTISTEP_COLUMNS,
     REST_TIMEOUT,
     MultiStepResult,
     StepLaw,
+    project_rest,
     rest_accelerations,
     roll,
+    touchdown_impulse_ratio,
     write_multistep_csv,
 )
 from fivebar_ros.sim.simulator import CSV_COLUMNS, PAPER_Q0, PAPER_QD0, TERMINAL_EVENTS, RollingSimulator, SimConfig, write_csv
@@ -270,6 +273,9 @@ def test_a_hop_after_a_release_landing_goes_on_lying_on_the_floor_link(model: Ro
     # until another vertex reaches the floor, or after REST_TIMEOUT it has fallen back
     assert hop.end in ("landed_other_vertex", "fell_back")
     assert 0.2 < log.t[-1] - log.t[lying[0]] <= REST_TIMEOUT + 1e-9
+    # one touchdown, its plastic impulse inside the friction cone (the floor pushes, little sideways)
+    assert hop.steps[0].touchdowns == 1 and plain.steps[0].touchdowns == 0
+    assert 0.0 < hop.steps[0].touchdown_ratio < MU
     with pytest.raises(ConfigError, match="rest or a release"):
         roll(model, "A", q0, qd0, 1, CONFIG, passive, start_resting=True, start_released=True)
 
@@ -370,3 +376,41 @@ def test_tick_phase_and_landing_tolerance_are_validated(model: RobotModel) -> No
             roll(model, "A", PAPER_Q0, PAPER_QD0, 2, CONFIG, tick_phase=bad)
     with pytest.raises(ConfigError, match="landing_tolerance"):
         roll(model, "A", PAPER_Q0, PAPER_QD0, 2, CONFIG, tick_phase=0.0, landing_tolerance=-1.0)
+
+
+def test_a_touchdown_outside_the_friction_cone_ends_the_step(model: RobotModel) -> None:
+    """A hop that slams the floor link down (phi_dot -4 rad/s) on a floor that holds the short roll
+    before it (friction use < 0.1) but not the touchdown's impulse (|P_t| / P_n 0.23): the step ends
+    there, ``touchdown_slip`` on the touchdown's row, instead of going on lying."""
+    q0 = np.array([*PAPER_Q0[:4], 0.05])
+    qd0 = np.array([0.0, 0.0, 0.0, 0.0, -4.0])
+    passive = lambda _c: ControlParams(strategy="shape")  # noqa: E731
+    ok = roll(model, "A", q0, qd0, 1, CONFIG, passive, start_released=True)
+    ratio = ok.steps[0].touchdown_ratio
+    assert ok.steps[0].touchdowns == 1 and 0.15 < ratio < MU
+    slippery = SimConfig(rate_hz=CONFIG.rate_hz, duration=CONFIG.duration, mu=0.15)
+    res = roll(model, "A", q0, qd0, 1, slippery, passive, start_released=True)
+    assert res.end == END_TOUCHDOWN_SLIP and res.steps[0].end == END_TOUCHDOWN_SLIP
+    assert res.steps[0].touchdowns == 1 and res.steps[0].touchdown_ratio == pytest.approx(ratio, rel=1e-9)
+    log = res.segments[0].log
+    assert log.event[-1] == END_TOUCHDOWN_SLIP and log.q[-1][4] <= 0.0  # the touchdown's row, not lying
+
+
+def test_the_touchdown_impulse_is_the_change_of_momentum_of_the_projection(model: RobotModel) -> None:
+    """touchdown_impulse_ratio against an independent evaluation: the COM velocity before and after
+    the plastic projection from finite differences of the COM position along each velocity."""
+    sim = RollingSimulator(model.case_model("A"), SwitchingController(model.case_model("A")), CONFIG)
+    rng = np.random.default_rng(5)
+    q = np.array([*kin.project_to_closure(np.array(PAPER_Q0[:4]), sim.lengths), -1e-6])
+    for _ in range(5):
+        qd = sim.project(q, np.concatenate([rng.normal(0.0, 0.5, 4), [-abs(rng.normal(1.0, 0.3))]]))[1]
+        qp, qdp = project_rest(sim, q, qd)
+
+        def vcom(qa: np.ndarray, v: np.ndarray, h: float = 1e-6) -> np.ndarray:
+            # the COM (floor frame) moved along v: central differences, no Jacobian involved
+            return (sim.model.terms(qa + h * v, v).com - sim.model.terms(qa - h * v, v).com) / (2 * h)
+
+        impulse = sim.model.mass * (vcom(qp, qdp) - vcom(q, qd))
+        expected = abs(impulse[0]) / impulse[1] if impulse[1] > 0 else np.inf
+        assert touchdown_impulse_ratio(sim, q, qd) == pytest.approx(expected, rel=1e-6, abs=1e-9)
+        assert impulse[1] > 0.0  # falling onto the floor link: the floor pushes

@@ -519,3 +519,84 @@ def test_profile_lift_reports_an_evaluation_its_profile_reproduces(model: RobotM
     assert d["feasible"] is out.feasible
     with pytest.raises(ConfigError):
         profile_lift(model, _lying_start(), LIMITS, knots=1)
+
+
+def test_a_torque_profile_plan_round_trips_through_the_plans_format() -> None:
+    """A profile law (control/law.py's ``profile`` mode) is stored and read back exactly; a law-setting
+    plan's entry has no profile keys; malformed profiles are refused with the value."""
+    from fivebar_ros.control.plans import params_from_dict, params_to_dict
+
+    prof = TorqueProfile(knots=(0.0, 0.25, 0.5), values=((1.5, -2.0), (0.0, 5.9), (-5.9, 0.25)))
+    law = prof.params()
+    assert law.strategy == PROFILE_LAW.strategy and law.profile_t == prof.knots
+    d = params_to_dict(law)
+    assert d["profile_t"] == [0.0, 0.25, 0.5] and d["profile_torque"][2] == [-5.9, 0.25]
+    assert params_from_dict(d) == law
+    assert "profile_t" not in params_to_dict(ControlParams())
+    bad = dict(d, profile_torque=[[1.0, 2.0], [3.0], [4.0, 5.0]])
+    with pytest.raises(ConfigError, match="profile_torque"):
+        params_from_dict(bad, "here")
+    with pytest.raises(ConfigError, match="here: .*profile_t"):
+        params_from_dict(dict(d, profile_t=[0.0, 0.5]), "here")
+
+
+def test_a_profile_of_a_laws_own_torques_replays_it_and_is_stored_as_a_plan(model: RobotModel, tmp_path: Path) -> None:
+    """Cross-check of the law's ``profile`` mode against the law itself: the torques the stored step-3
+    plan (case C, lying after B's rest landing) sends at its ticks, as a profile with a knot at each
+    tick up to the top, give the same trajectory bit for bit up to there; then the profile law's shape
+    mode lands it within the limits. Stored by the planner's profile path (``_profile_plan``,
+    ``write_sequence_step``), it reads back as the same law, as the controller loads it."""
+    import math
+
+    from fivebar_ros.control.plans import load_step_plans, params_from_dict
+    from fivebar_ros.planning.planner import (PAPER_VECTOR, PlanResult, ProfileLift, _profile_plan,
+                                              write_sequence_step)
+
+    seq = yaml.safe_load(default_plans_path().read_text())["sequences"]["A"]
+    entry = seq["steps"][2]
+    st = entry["start"]
+    start = StepStart(case=st["case"], q=tuple(st["q"]), qd=tuple(st["qd"]), resting=st["resting"],
+                      released=st["released"], t=st["t"])
+    law = params_from_dict(entry["params"])
+    ev, res = evaluate_step(model, start, law, LIMITS, strict=True)
+    assert res is not None and ev.feasible
+    log = res.segments[0].log
+    t = np.asarray(log.t) - log.t[0]
+    n = int(np.argmax(np.asarray(log.phi_g) > math.pi / 2)) + 1  # up to the first row past the top
+    prof = TorqueProfile(knots=tuple(float(v) for v in t[:n]),
+                         values=tuple((float(a), float(b)) for a, b in np.asarray(log.torque)[:n]))
+    pev, pres = evaluate_step(model, start, PROFILE_LAW, LIMITS, strict=False, profile=prof)
+    assert pres is not None
+    plog = pres.segments[0].log
+    assert np.array_equal(np.asarray(plog.q)[:n], np.asarray(log.q)[:n])
+    assert set(plog.mode[: n - 1]) == {"profile"} and plog.mode[n] == "shape"
+    assert pev.feasible, pev.margins
+    family = PlanResult(case=start.case, limits=LIMITS, feasible=False, params=law, vector=tuple(PAPER_VECTOR),
+                        cog_joint=2, evaluation=ev, strict_evaluation=ev, evaluations=7, seconds=1.0, start=start,
+                        step=3)
+    lift = ProfileLift(case=start.case, limits=LIMITS, profile=prof, evaluation=pev, evaluations=1, seconds=0.5)
+    found = _profile_plan(model, start, LIMITS, family, lift, None, None, None, lambda _m: None)
+    assert found is not None
+    plan, sev, _sres = found
+    assert plan.feasible and sev.feasible and plan.params.profile_t == prof.knots
+    # stored as step 3 after the sequence's first two steps, and read back as the controller reads it
+    out = tmp_path / "plans.yaml"
+    raw = yaml.safe_load(default_plans_path().read_text())
+    raw["sequences"]["A"]["steps"] = raw["sequences"]["A"]["steps"][:2]
+    out.write_text(yaml.safe_dump(raw, sort_keys=False))
+    write_sequence_step(out, "A", LIMITS, plan)
+    stored = yaml.safe_load(out.read_text())["sequences"]["A"]["steps"][2]
+    assert "vector" not in stored and "torque profile" in stored["search"]["method"]
+    steps = load_step_plans(out, "A", LIMITS)
+    assert steps[2].params == plan.params
+    # and a profile that does not carry the step is no plan
+    short = ProfileLift(case=start.case, limits=LIMITS, profile=prof, evaluation=replace_margins(ev, goal=-1.0),
+                        evaluations=1, seconds=0.5)
+    assert _profile_plan(model, start, LIMITS, family, short, None, None, None, lambda _m: None) is None
+
+
+def replace_margins(ev: Any, **margins: float) -> Any:
+    """A copy of an Evaluation with some margins replaced."""
+    from dataclasses import replace
+
+    return replace(ev, margins={**ev.margins, **margins})

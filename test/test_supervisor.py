@@ -454,3 +454,30 @@ def test_per_step_plans_of_a_sequence_set_the_law_of_each_step(model: RobotModel
     path.write_text(yaml.safe_dump(bad))
     with pytest.raises(ConfigError, match="sequence A: made for mu=1.0"):
         settings_from_values(values, model.cases)
+
+
+def test_a_plan_with_a_torque_profile_runs_it_from_the_step_s_first_cycle(model: RobotModel, tmp_path: Any) -> None:
+    """A stored plan whose law has a torque profile (fivebar-plan's profile plans): the controller loads
+    it from plan_file and sends the profile from the step's first cycle, on the law's own clock (the
+    supervisor's epoch is not the step's start), status mode ``profile`` (code 5); after the profile,
+    the plan's modes."""
+    import yaml
+
+    from fivebar_ros.control.law import ControlParams
+    from fivebar_ros.control.plans import PLANS_VERSION, Limits, params_to_dict
+
+    limits = Limits(rate_hz=500.0)
+    law = ControlParams(strategy="shape", profile_t=(0.0, 0.004), profile_torque=((1.0, -1.0), (3.0, 1.0)))
+    path = tmp_path / "plans.yaml"
+    path.write_text(yaml.safe_dump({"version": PLANS_VERSION, "plans": {
+        "A": {"feasible": True, "limits": limits.as_dict(), "params": params_to_dict(law)}}}))
+    values = {**settings_values(ControllerSettings()), "plan_file": str(path), "rate_hz": 500.0}
+    sup = Supervisor(model, settings_from_values(values, model.cases), epoch_ns=T0)
+    t = T0 + 7 * PERIOD_NS  # the first cycle is 14 ms after the epoch
+    outs = []
+    for _ in range(4):
+        outs.append(sup.cycle(t, inp(t, "A")))
+        t += PERIOD_NS
+    assert [o.mode for o in outs] == ["profile", "profile", "profile", "shape"]
+    assert [o.mode_code for o in outs[:3]] == [Mode.PROFILE] * 3
+    assert [o.torque.tolist() for o in outs[:3]] == [[1.0, -1.0], [2.0, 0.0], [3.0, 1.0]]

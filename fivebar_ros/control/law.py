@@ -50,7 +50,13 @@ AUTO_SAFETY_FACTOR = 1.5
 AUTO_KAPPA_MIN = -1.0
 
 STRATEGIES = ("switching", "cog", "shape", "passive", "idle", "auto")
-MODES = ("idle", "cog", "shape", "hold", "fault", "passive")
+MODES = ("idle", "cog", "shape", "hold", "fault", "passive", "profile")
+#: a stored torque profile (``ControlParams.profile_t``) runs until the COG passes above the pivot
+#: (phi_G - slope > this, rad), then the strategy's modes take over
+PROFILE_END_PHI_G = math.pi / 2
+#: s: a profile's last knot still counts this far past it (the law's clock is a difference of two
+#: floats: a knot on a control tick must not be lost to round-off)
+PROFILE_TIME_TOL = 1e-9
 
 #: shape joints (1-based theta indices) per arrangement: the actuated joints where both are among
 #: theta1..theta4; where one actuator drives the model coupling theta5 (B, E), the joint of chain B
@@ -74,6 +80,13 @@ class ControlParams:
     robot starts in) over that time after the first step, so the COG mode's demand does not jump.
     ``auto_safety`` and ``auto_kappa_min`` are used by strategy ``auto`` only (kappa from the energy
     margin each cycle, :meth:`SwitchingController.auto_kappa`; modes and switch as ``switching``).
+
+    ``profile_t`` (s from the law's first step, strictly increasing, >= 0) and ``profile_torque``
+    (N m per actuator at each knot) give an open-loop torque profile, linear between the knots: mode
+    ``profile`` sends it from the first step until the last knot or until the COG passes above the
+    pivot (:data:`PROFILE_END_PHI_G`), whichever comes first; then the strategy runs as without it.
+    Empty (the default): no profile. A plan made by ``fivebar-plan`` for a step that no setting of the
+    modes carries over (issue 12, step 5) stores one; saturation still applies to it.
     """
 
     strategy: str = "switching"
@@ -94,6 +107,8 @@ class ControlParams:
     auto_safety: float = AUTO_SAFETY_FACTOR
     auto_kappa_min: float = AUTO_KAPPA_MIN
     kappa_ramp: float = 0.0
+    profile_t: tuple[float, ...] = ()
+    profile_torque: tuple[tuple[float, float], ...] = ()
 
     def validate(self) -> ControlParams:
         """Return self, or raise :class:`ConfigError` naming the first bad value."""
@@ -132,7 +147,24 @@ class ControlParams:
             raise ConfigError(f"auto_safety={self.auto_safety!r} must be a finite number > 0")
         if not (math.isfinite(self.auto_kappa_min) and self.auto_kappa_min <= 1.0):
             raise ConfigError(f"auto_kappa_min={self.auto_kappa_min!r} must be finite and <= 1")
+        self._validate_profile()
         return self
+
+    def _validate_profile(self) -> None:
+        pt, pv = tuple(self.profile_t), tuple(self.profile_torque)
+        if not pt and not pv:
+            return
+        if len(pt) < 2 or len(pt) != len(pv):
+            raise ConfigError(f"profile_t={list(pt)!r} and profile_torque={[list(v) for v in pv]!r}: need the "
+                              "same number (>= 2) of knots and torque pairs")
+        if not all(isinstance(v, (int, float)) and math.isfinite(v) for v in pt) or pt[0] < 0.0:
+            raise ConfigError(f"profile_t={list(pt)!r} must be finite times >= 0 (s)")
+        if any(b <= a for a, b in zip(pt, pt[1:], strict=False)):
+            raise ConfigError(f"profile_t={list(pt)!r} must be strictly increasing (s)")
+        for pair in pv:
+            if (not isinstance(pair, (tuple, list)) or len(pair) != 2
+                    or not all(isinstance(v, (int, float)) and math.isfinite(v) for v in pair)):
+                raise ConfigError(f"profile_torque entry {pair!r} must be 2 finite torques (N m)")
 
     def kappa_at(self, phi_g: float) -> float:
         """kappa at the COG angle ``phi_g`` (rad from the horizontal): the schedule, or ``kappa``."""
@@ -330,15 +362,34 @@ class SwitchingController:
         self._limit_f = (float(self._limit[0]), float(self._limit[1]))
 
     def reset(self) -> None:
-        """Forget the switch: the next step starts in the strategy's first mode."""
+        """Forget the switch: the next step starts in the strategy's first mode (and the profile, if
+        the parameters have one, at its start)."""
         self._latched_shape = False
         self._crossed_at: float | None = None
         self._t_first: float | None = None
+        self._profile_done = False
 
     def set_params(self, params: ControlParams) -> None:
         """Replace the parameters (validated); takes effect at the next :meth:`step`."""
         self.params = params.validate()
         self._set_limit()
+
+    def profile_torque(self, t: float, phi_g: float) -> np.ndarray | None:
+        """The stored profile's torques (N m) at law time ``t`` (s) and COG angle ``phi_g`` (rad), or
+        None once it has ended (after its last knot or once the COG passed above the pivot; it does
+        not come back until :meth:`reset`) or when there is none."""
+        p = self.params
+        if not p.profile_t or self._profile_done:
+            return None
+        if self._t_first is None:
+            self._t_first = t
+        t_rel = t - self._t_first
+        if t_rel > p.profile_t[-1] + PROFILE_TIME_TOL or phi_g - self.model.slope > PROFILE_END_PHI_G:
+            self._profile_done = True
+            return None
+        v = p.profile_torque
+        return np.array([np.interp(t_rel, p.profile_t, [a for a, _ in v]),
+                         np.interp(t_rel, p.profile_t, [b for _, b in v])])
 
     def choose_mode(self, t: float, phi_g: float) -> str:
         """Sec. 3.4: COG mode while phi_G <= switch_phi_g, shape mode after (+ switch_delay).
@@ -406,6 +457,9 @@ class SwitchingController:
         p = self.params
         terms = terms if terms is not None else self.model.terms(q, qd)
         mode = self.choose_mode(t, terms.phi_g)
+        tau_profile = self.profile_torque(t, terms.phi_g) if p.profile_t else None
+        if tau_profile is not None:
+            mode = "profile"
         # Eq. (14)'s [W Z] and h0 (ModeMatrices' layout); the matrix buffer is reused: the step runs
         # in one thread, and StepResult keeps no view of it
         W = self._w_buffer
@@ -473,6 +527,8 @@ class SwitchingController:
                 sol = np.empty(10)
                 sol[self._cols(fixed)] = x
                 sol[fixed[0]], sol[fixed[1]] = values
+        elif tau_profile is not None:  # the stored open-loop profile: nothing to solve
+            tau_cmd, cond, desired = tau_profile, float("nan"), float("nan")
         else:  # passive, idle: no torque
             tau_cmd, cond, desired = np.zeros(2), float("nan"), float("nan")
         # saturation: a separate step on the law's output (saturate(), on two floats)

@@ -66,7 +66,10 @@ def params_to_dict(p: ControlParams) -> dict[str, Any]:
             "kappa_values": [float(v) for v in p.kappa_values], "kp": float(p.kp), "kd": float(p.kd),
             "theta_ref": [float(v) for v in p.theta_ref], "switch_phi_g": float(p.switch_phi_g),
             "switch_delay": float(p.switch_delay), "cog_joint": int(p.cog_joint), "cog_kp": float(p.cog_kp),
-            "cog_kd": float(p.cog_kd), "cog_ref": float(p.cog_ref), "kappa_ramp": float(p.kappa_ramp)}
+            "cog_kd": float(p.cog_kd), "cog_ref": float(p.cog_ref), "kappa_ramp": float(p.kappa_ramp),
+            # a torque profile only where the plan has one (the law-setting plans stay as they were)
+            **({"profile_t": [float(v) for v in p.profile_t],
+                "profile_torque": [[float(a), float(b)] for a, b in p.profile_torque]} if p.profile_t else {})}
 
 
 def default_plans_path() -> Path:
@@ -108,7 +111,7 @@ def params_from_dict(d: Any, where: str = "plan") -> ControlParams:
     if not isinstance(d, dict):
         raise ConfigError(f"{where}: params={d!r} must be a mapping")
     known = {"strategy", "kappa", "kappa_phi_g", "kappa_values", "kp", "kd", "theta_ref", "switch_phi_g",
-             "switch_delay", "cog_joint", "cog_kp", "cog_kd", "cog_ref", "kappa_ramp"}
+             "switch_delay", "cog_joint", "cog_kp", "cog_kd", "cog_ref", "kappa_ramp", "profile_t", "profile_torque"}
     unknown = sorted(set(d) - known)
     if unknown:
         raise ConfigError(f"{where}: unknown params {unknown}")
@@ -122,8 +125,12 @@ def params_from_dict(d: Any, where: str = "plan") -> ControlParams:
             kw[k] = v
         elif k == "theta_ref":
             kw[k] = _float_tuple(f"{where}: theta_ref", v, 4)
-        elif k in ("kappa_phi_g", "kappa_values"):
+        elif k in ("kappa_phi_g", "kappa_values", "profile_t"):
             kw[k] = _float_tuple(f"{where}: {k}", v)
+        elif k == "profile_torque":
+            if not isinstance(v, (list, tuple)):
+                raise ConfigError(f"{where}: profile_torque={v!r} must be a list of [left, right] torques (N m)")
+            kw[k] = tuple(_float_tuple(f"{where}: profile_torque entry", pair, 2) for pair in v)
         else:
             if isinstance(v, bool) or not isinstance(v, (int, float)):
                 raise ConfigError(f"{where}: {k}={v!r} must be a number")

@@ -85,6 +85,7 @@ class Mode(IntEnum):
     SHAPE = 2
     HOLD = 3
     FAULT = 4
+    PROFILE = 5
 
 
 class Fault(IntEnum):
@@ -100,7 +101,8 @@ class Fault(IntEnum):
 
 #: mode name of a cycle (the law's modes plus ``hold``/``fault``) -> its code
 MODE_CODES: dict[str, Mode] = {"idle": Mode.IDLE, "passive": Mode.IDLE, "cog": Mode.COG, "shape": Mode.SHAPE,
-                               "hold": Mode.HOLD, "fault": Mode.FAULT}
+                               "hold": Mode.HOLD, "fault": Mode.FAULT,
+                               "profile": Mode.PROFILE}
 
 
 # -- settings --------------------------------------------------------------------------------------

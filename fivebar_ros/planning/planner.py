@@ -293,10 +293,11 @@ def _step_config(limits: Limits) -> SimConfig:
 
 @dataclass(frozen=True)
 class TorqueProfile:
-    """An open-loop torque profile of one step (evidence only, no law runs it): per actuator, torques
-    (N m) at ``knots`` (s from the step's start), linear in between. It replaces the law's torque from
-    the step's start until phi_G first passes 90 deg or the last knot, whichever comes first; after
-    that the step's law (:data:`PROFILE_LAW`: shape mode toward the pentagon) carries it to the landing.
+    """An open-loop torque profile of one step: per actuator, torques (N m) at ``knots`` (s from the
+    step's start), linear in between. The law runs it (mode ``profile`` of control/law.py, through
+    :meth:`params`) from the step's start until phi_G first passes 90 deg or the last knot, whichever
+    comes first; after that the step's law (:data:`PROFILE_LAW`: shape mode toward the pentagon)
+    carries it to the landing.
     It is the richest "law" of all up to the top: any law's torques within the limit are such a
     profile (to the knots' resolution), so a profile search bounds what any controller could do."""
 
@@ -308,37 +309,16 @@ class TorqueProfile:
         v = np.asarray(self.values, dtype=float)
         return np.array([np.interp(t, self.knots, v[:, 0]), np.interp(t, self.knots, v[:, 1])])
 
+    def params(self, law: ControlParams | None = None) -> ControlParams:
+        """The law that runs this profile: ``law`` (default :data:`PROFILE_LAW`) with the profile as
+        its ``profile_t``/``profile_torque`` (the law's ``profile`` mode, control/law.py): what a
+        plan stores and the controller runs."""
+        return (law or PROFILE_LAW).with_(profile_t=tuple(self.knots),
+                                           profile_torque=tuple((float(a), float(b)) for a, b in self.values))
+
 
 #: the law after a torque profile's end (shape mode toward the pentagon, the paper's PD)
 PROFILE_LAW = ControlParams(strategy="shape", kp=100.0, kd=20.0)  # theta_ref: the pentagon (default)
-
-
-def _profile_simulator(profile: TorqueProfile, limits: Limits, strict: bool) -> Callable[..., RollingSimulator]:
-    """A simulator factory for :func:`~fivebar_ros.sim.multistep.roll` that makes the step's law send
-    ``profile``'s torques. The runner builds one law per step and passes it both to each phase's
-    simulator (built first) and to its rest phase, so wrapping that law object's ``step`` here reaches
-    both phases without a change to the runner."""
-
-    def make(model: CaseModel, controller: SwitchingController, config: SimConfig) -> RollingSimulator:
-        if not getattr(controller, "_profile_wrapped", False):
-            inner = controller.step
-            crest = {"passed": False}
-
-            def step(t: float, q: np.ndarray, qd: np.ndarray, terms: Any = None) -> Any:
-                res = inner(t, q, qd, terms)
-                t_step = t + float(getattr(controller, "time_offset", 0.0))
-                if res.phi_g - model.slope > math.pi / 2:
-                    crest["passed"] = True
-                if crest["passed"] or t_step > profile.knots[-1]:
-                    return res
-                tau = profile.at(t_step)
-                return replace(res, torque=tau, torque_commanded=tau.copy(), saturated=False)
-
-            controller.step = step  # type: ignore[method-assign]
-            controller._profile_wrapped = True  # type: ignore[attr-defined]
-        return RollingSimulator(model, controller, config) if strict else _PlanningSimulator(model, controller,
-                                                                                               config, limits)
-    return make
 
 
 def simulate_step(robot_model: RobotModel, start: StepStart, params: ControlParams, limits: Limits, *,
@@ -352,7 +332,7 @@ def simulate_step(robot_model: RobotModel, start: StepStart, params: ControlPara
     factory: Callable[..., RollingSimulator] | None = (
         None if strict else (lambda m, c, conf: _PlanningSimulator(m, c, conf, limits)))
     if profile is not None:
-        factory = _profile_simulator(profile, limits, strict)
+        params = profile.params(params)
     return roll(robot_model, start.case, np.array(start.q, dtype=float), np.array(start.qd, dtype=float), 1,
                 _step_config(limits), start_resting=start.resting, start_released=start.released,
                 params_for_step=lambda *_a: params, simulator=factory)
@@ -379,6 +359,8 @@ def evaluate_step(robot_model: RobotModel, start: StepStart, params: ControlPara
     end = "landed" if rep.end == END_IMPACT_SLIP else rep.end
     ratio = rep.impact.impulse_ratio if rep.impact is not None else None
     ev = evaluate_log(seg.model, seg.log, limits, end=end, impact_ratio=ratio)
+    if rep.touchdowns:  # the rocking touchdowns' plastic impulses must stay inside the friction cone too
+        ev.margins["touchdown_friction"] = max((limits.mu - rep.touchdown_ratio) / limits.mu, -ABORT_VIOLATION)
     if landing_shape_tol is not None:
         ev.margins["landing_shape"] = -1.0
         if rep.impact is not None:
@@ -496,6 +478,9 @@ class PlanResult:
     warm_started: bool = False
     start: StepStart | None = None
     step: int | None = None
+    #: the torque-profile search that made this plan (:func:`profile_lift`'s summary), when the law
+    #: family had none and a profile is the plan (its params carry ``profile_t``/``profile_torque``)
+    profile_search: dict[str, Any] | None = None
 
     def entry(self) -> dict[str, Any]:
         """The plans.yaml entry."""
@@ -515,6 +500,9 @@ class PlanResult:
                        "cog_joints": list(COG_JOINTS),
                        "region": {n: [lo, hi] for n, lo, hi, _ in PARAMETERS}},
         }
+        if self.profile_search is not None:  # the plan is a torque profile: its search, not the family's
+            out.pop("vector")
+            out["search"] = dict(self.profile_search)
         if self.start is not None:
             out = {"step": self.step, "case": self.case, "start": self.start.as_dict(), **out}
         if not self.feasible:
@@ -961,8 +949,20 @@ def plan_sequence(robot_model: RobotModel, first_case: str, steps: int, limits: 
                 f"{lift.torque_to_tip:.2f} N m")
             extra = {"static_lift": lift.as_dict()}
             if profile_budget > 0:
-                prof = profile_lift(robot_model, start, limits, budget=profile_budget, progress=progress)
+                # warm: the profile of the step stored before, if it had one (a profile plan being refined)
+                stored_law = (stored_steps[k - 1].get("params") if warm and k <= len(stored_steps)
+                              and isinstance(stored_steps[k - 1], dict) else None)
+                prev_profile = None
+                if isinstance(stored_law, dict) and stored_law.get("profile_t"):
+                    pl = params_from_dict(stored_law, f"{path}: sequence {first_case} step {k}")
+                    prev_profile = TorqueProfile(knots=pl.profile_t, values=pl.profile_torque)
+                prof = profile_lift(robot_model, start, limits, budget=profile_budget, progress=progress,
+                                    warm=prev_profile)
                 extra["profile_lift"] = prof.as_dict()
+                found = _profile_plan(robot_model, start, limits, result, prof, tol, cond, energy, say)
+                if found is not None:  # a torque profile carries the step: that is the plan
+                    result, ev, res = found
+                    landing, extra = landing_summary(res), None
         write_sequence_step(path, first_case, limits, result, landing, extra)
         stored_steps = list(read_sequences(path)[first_case]["steps"])
         out.append({"step": k, "case": start.case, "feasible": result.feasible, "result": ev.as_dict(),
@@ -974,6 +974,33 @@ def plan_sequence(robot_model: RobotModel, first_case: str, steps: int, limits: 
         if start is None:
             break
     return out
+
+
+def _profile_plan(robot_model: RobotModel, start: StepStart, limits: Limits, family: PlanResult, prof: ProfileLift,
+                  tol: float | None, cond: float | None, energy: float | None, say: Callable[[str], None]
+                  ) -> tuple[PlanResult, Evaluation, MultiStepResult] | None:
+    """The plan of a step the law family cannot carry, if :func:`profile_lift` found a profile that
+    does: its law (:meth:`TorqueProfile.params`, the limits applied) re-simulated strictly, as
+    ``fivebar-sim --steps`` runs it, with the step's landing constraints. None if that run is not
+    feasible (the search's variant measures through slips; the strict run must not slip at all)."""
+    if not prof.feasible:
+        return None
+    law = prof.profile.params(PROFILE_LAW).with_(torque_limit=(limits.torque_limit, limits.torque_limit),
+                                                 cond_limit=limits.cond_limit)
+    ev, res = evaluate_step(robot_model, start, law, limits, strict=True, landing_shape_tol=tol,
+                            landing_cond_limit=cond, landing_energy_min=energy)
+    say(f"step {family.step} ({start.case}): the torque profile re-simulated strictly: {ev.end} at {ev.t_end:.3f} s, "
+        f"feasible {ev.feasible} (binding {ev.binding})")
+    if res is None or not ev.feasible:
+        return None
+    search = {**prof.as_dict(), "method": "scipy.optimize.differential_evolution over an open-loop torque profile "
+              "(the law's profile mode, then shape mode toward the pentagon)",
+              "law_family": {"evaluations": family.evaluations, "best_violation": round(family.evaluation.violation, 5),
+                             "binding": family.evaluation.binding}}
+    plan = replace(family, feasible=True, params=law, evaluation=prof.evaluation, strict_evaluation=ev,
+                   evaluations=family.evaluations + prof.evaluations, seconds=family.seconds + prof.seconds,
+                   profile_search=search)
+    return plan, ev, res
 
 
 # -- evidence: can the robot lying on a link put its COG over the pivot at all, statically? ---------------

@@ -11,12 +11,15 @@ new floor link with both contacts on the floor; the rolling model (one pivot) ca
 so the step starts with a **rest phase** (phi held at 0 by the floor, the controller running, the
 plant's lift test of :class:`fivebar_ros.sim.plant.RollingPlant`: it rolls on once the phi acceleration
 with phi free turns positive; still lying after :data:`REST_TIMEOUT` it is ``fell_back``). After a
-``release`` impact (the old pivot lifts off) the step starts rolling; if the old pivot comes back down
-before the roll gets going (a **hop**: the first fall-back of a step that started from a release
-landing, before any rest phase), the floor takes it plastically (phi_dot to 0 by the mass-weighted
-projection of the rest phase) and the step goes on lying on its floor link, in the same law. The run ends at the first other terminal event (``fell_back``,
-``lift_off``, ``slip``), a landing on another vertex (no next case models it), a sticking impact
-that would need more friction than ``mu``, ``steps`` landings, or the duration.
+``release`` impact (the old pivot lifts off) the step starts rolling. A step that starts from a landing
+(either kind) may **rock**: when the old pivot comes back down (phi <= 0 while rolling) the floor
+takes it plastically (phi_dot to 0 by the mass-weighted projection of the rest phase, the impulse
+checked against the friction cone: ``touchdown_slip`` if |P_t| > mu P_n) and the step goes on lying on
+its floor link, in the same law, whose clock runs on; up to :data:`MAX_TOUCHDOWNS` times per step, as
+the mock's plant does. The first step from the caller's rolling state (the Sec. 4.1 push) has no such
+rule: its fall-back is the paper's failure. The run ends at the first other terminal event
+(``fell_back``, ``lift_off``, ``slip``), a landing on another vertex (no next case models it), a
+sticking impact that would need more friction than ``mu``, ``steps`` landings, or the duration.
 
 Per step it reports the peak actuator torque (N m), the actuator energy ``int sum_j |tau_j w_j| dt``
 over the two actuated joints (J), the signed work, the smallest normal force and largest friction use
@@ -76,6 +79,15 @@ END_IMPACT_SLIP = "impact_slip"           # the sticking impact needs |Lambda_t|
 #: no longer has to push at the old pivot. Still lying there after this long (s), it has not rolled
 #: on: the step ends ``fell_back``
 REST_TIMEOUT = 0.5
+#: a step that starts from a landing (lying after a ``rest`` impact, or rolling after a ``release``)
+#: may rock: when its floor link comes back down (phi <= 0, the old pivot touches the floor again)
+#: the floor takes it plastically and the step goes on lying, in the same law, as the mock's plant
+#: does (fivebar_ros.sim.plant.RollingPlant). After this many touchdowns in one step the next one
+#: ends it ``fell_back`` (a robot rocking on its floor link is not rolling on)
+MAX_TOUCHDOWNS = 3
+#: a touchdown whose plastic impulse needs more friction than mu (|P_t| > mu P_n, P the floor's total
+#: impulse on the robot) ends the step: the contact would slide
+END_TOUCHDOWN_SLIP = "touchdown_slip"
 
 
 @dataclass
@@ -100,6 +112,10 @@ class StepReport:
     singular_steps: int
     saturated_steps: int
     impact: ImpactResult | None = None
+    #: plastic touchdowns of the old pivot in the step (rocking, :data:`MAX_TOUCHDOWNS`)
+    touchdowns: int = 0
+    #: the largest ``|P_t| / P_n`` of those touchdowns' floor impulses (0: none; inf: the floor pulled)
+    touchdown_ratio: float = 0.0
 
 
 @dataclass
@@ -148,7 +164,7 @@ class MultiStepResult:
         """Per-step figures, one line each."""
         head = (f"{'step':>4} {'case':>5} {'t0 s':>7} {'t1 s':>7} {'end':>19} {'phiGmax':>8} {'|tau|max':>8} "
                 f"{'E_act J':>8} {'W J':>7} {'N_min N':>8} {'fric':>6} {'dist m':>7} {'CoT':>6} "
-                f"{'impact':>7} {'KE- J':>7} {'KE+ J':>7} {'phid+':>7}")
+                f"{'impact':>7} {'KE- J':>7} {'KE+ J':>7} {'phid+':>7} {'td':>3}")
         lines = [head]
         for s in self.steps:
             imp = s.impact
@@ -157,7 +173,7 @@ class MultiStepResult:
             lines.append(f"{s.step:4d} {s.case:>5} {s.t_start:7.3f} {s.t_end:7.3f} {s.end:>19} "
                          f"{math.degrees(s.max_phi_g):8.2f} {s.peak_torque:8.3f} {s.energy:8.4f} {s.work:7.3f} "
                          f"{s.min_normal:8.3f} {s.max_friction_use:6.3f} {s.distance:7.4f} "
-                         f"{s.cost_of_transport:6.3f} {tail}")
+                         f"{s.cost_of_transport:6.3f} {tail} {s.touchdowns:3d}")
         return "\n".join(lines)
 
     def summary(self) -> str:
@@ -243,6 +259,20 @@ def rest_accelerations(sim: RollingSimulator, q: np.ndarray, qd: np.ndarray,
     rhs = np.concatenate([tau_model - bias, -pdq - 2.0 * w * (P @ qd) - w * w * c, [0.0]])
     sol = solve(kkt, rhs)
     return sol[:5], float(-sol[7])
+
+
+def touchdown_impulse_ratio(sim: RollingSimulator, q: np.ndarray, qd: np.ndarray) -> float:
+    """``|P_t| / P_n`` of the floor's impulse when the old pivot touches down plastically at (q, qd)
+    (:func:`project_rest`): P = m (v_G+ - v_G-), the total impulse of the floor on the robot (both
+    contacts; gravity and the motors' torques are not impulsive), floor frame. inf if the floor would
+    have to pull (P_n <= 0)."""
+    model = sim.model
+    qp, qdp = project_rest(sim, q, qd)
+    before = model.terms(q, qd)
+    after = model.terms(qp, qdp)
+    impulse = model.mass * (after.jcom @ qdp - before.jcom @ qd)
+    normal, tangential = float(impulse[1]), float(impulse[0])
+    return abs(tangential) / normal if normal > 0.0 else math.inf
 
 
 def project_rest(sim: RollingSimulator, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -582,7 +612,10 @@ def roll(robot_model: RobotModel, case: str, q0: np.ndarray, qd0: np.ndarray, st
             controller = StepLaw(model, law_of(k, case, q, qd, resting))
         impact: ImpactResult | None = None
         parts: list[SimLog] = []
-        lying, t_phase, hopped = resting, t0, False
+        lying, t_phase = resting, t0
+        # a step that starts from a landing may rock on its floor link (MAX_TOUCHDOWNS)
+        may_rock = resting or released
+        touchdowns, touchdown_ratio = 0, 0.0
         if fixed:
             # the law runs on the run's clock (global s); the first command, before the first tick
             tick = phase + math.ceil((t0 - phase) / period - 1e-9) * period  # first tick at or after t0
@@ -625,13 +658,22 @@ def roll(robot_model: RobotModel, case: str, q0: np.ndarray, qd0: np.ndarray, st
             log = sim.run(q, qd)
             ends = [e for e in log.event if e in TERMINAL_EVENTS]
             end = ends[0] if ends else END_DURATION
-            if end == "fell_back" and released and not lying and not hopped and len(log.t) >= 2:
-                # a hop: after a release landing the old pivot came back down before the roll got going.
-                # The floor takes it plastically (the rest phase's projection) and the step goes on
-                # lying on its floor link, in the same law, from the fell-back state at that time
-                hopped, lying = True, True
+            if end == "fell_back" and may_rock and touchdowns < MAX_TOUCHDOWNS and len(log.t) >= 2:
+                # a touchdown: the old pivot came back down. The floor takes it plastically (the rest
+                # phase's projection) and the step goes on lying on its floor link, in the same law,
+                # from the fell-back state at that time, if the impulse is inside the friction cone
                 q, qd = log.q[-1].copy(), log.qd[-1].copy()
+                ratio = touchdown_impulse_ratio(sim, q, qd)
+                touchdowns += 1
+                touchdown_ratio = max(touchdown_ratio, ratio)
                 t_next = t_phase + log.t[-1]
+                if ratio > config.mu:  # the row of the touchdown ends the step
+                    log.event[-1] = END_TOUCHDOWN_SLIP
+                    end = END_TOUCHDOWN_SLIP
+                    _shift_time(log, t_phase)
+                    parts.append(log)
+                    break
+                lying = True
                 log = _slice_log(log, len(log.t) - 1)
                 _shift_time(log, t_phase)
                 parts.append(log)
@@ -666,7 +708,8 @@ def roll(robot_model: RobotModel, case: str, q0: np.ndarray, qd0: np.ndarray, st
             log = _concat(log, part)
         if impact is not None and impact.impulse_ratio > config.mu:
             end = END_IMPACT_SLIP
-        report = step_report(k, case, model, log, end, config.mu, actuated_idx, impact)
+        report = replace(step_report(k, case, model, log, end, config.mu, actuated_idx, impact),
+                         touchdowns=touchdowns, touchdown_ratio=touchdown_ratio)
         result.steps.append(report)
         result.segments.append(Segment(k, case, model, log, origin))
         if impact is None or end == END_IMPACT_SLIP:

@@ -42,7 +42,7 @@ from fivebar_ros.topics import (  # noqa: E402
 )
 
 DEG = 180.0 / math.pi
-ACTIVE_MODES = ("cog", "shape")
+ACTIVE_MODES = ("cog", "shape", "profile")
 
 
 @dataclass
