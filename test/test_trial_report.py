@@ -75,6 +75,7 @@ class Edit:
     drop_commands: tuple[int, ...] = ()  # tick indices whose effort_command is missing
     metadata: bool = True
     kappa_in_metadata: float = 0.8
+    after_phi_g_offset_deg: float = 0.0  # added to phi_G of the samples after the landing (case B)
 
 
 @pytest.fixture(scope="module")
@@ -239,8 +240,9 @@ def build_bag(path: Path, model: RobotModel, log: SimLog, after: list[Tick], par
         for j, tick in enumerate(after):
             k, s = n + j, RELEASE_NS + (n + j) * PERIOD_NS
             case = model.case(tick.case)
-            put(GROUND_TRUTH, s, rolling_state(s, case, tick.q, tick.qd, tick.phi_g, tick.phi_g_dot), 200_000)
-            put(ROLLING_STATE, s, rolling_state(s, case, tick.q, tick.qd, tick.phi_g + noise[k], tick.phi_g_dot),
+            pg = tick.phi_g + math.radians(edit.after_phi_g_offset_deg)
+            put(GROUND_TRUTH, s, rolling_state(s, case, tick.q, tick.qd, pg, tick.phi_g_dot), 200_000)
+            put(ROLLING_STATE, s, rolling_state(s, case, tick.q, tick.qd, pg + noise[k], tick.phi_g_dot),
                 300_000)
             put(CONTROLLER_STATUS, s, status(s, "hold", tick.case, tick.phi_g, math.nan, hold, hold), 400_000)
             put(EFFORT_COMMAND, s, command(s, hold), 400_000)
@@ -473,3 +475,12 @@ def test_report_writes_plots_and_json(tmp_path: Path, model: RobotModel, log: Si
     assert stored["switch_time"] == pytest.approx(summary["switch_time"])
     text = (tmp_path / "out" / "summary.txt").read_text()
     assert text == rp.summary_text(summary) and "processes: controller exit 0" in text
+
+
+def test_max_phi_g_is_the_first_roll_over_s(make: Callable[..., dict[str, Any]], log: SimLog) -> None:
+    """After the landing phi_G is the next case's, about another pivot: a large value there (here the
+    post-landing samples raised by 100 deg) is not the roll-over's maximum."""
+    s = make(after_phi_g_offset_deg=100.0)
+    assert s["landing_time"] is not None and s["landing_time"] < 1.11
+    # the last sample before the landing (the bag's samples at the landing tick are in case B already)
+    assert s["max_phi_g_deg"] == pytest.approx(max(log.phi_g[:-1]) * DEG, abs=ANGLE_TOL)

@@ -423,7 +423,11 @@ def summarize(data: TrialData, offline: bool = True) -> dict[str, Any]:
     name, s = data.phi_g_source
     if s is not None and len(s):
         after = s.t >= 0.0
-        pg = np.where(after, s.values["phi_g"], np.nan)
+        out["landing_time"] = _case_change(s)
+        # the first roll-over's COG angle: up to the first landing (after it, phi_G is the next case's,
+        # measured from another pivot; the offline single-step reference ends there too)
+        first = after & (s.t < out["landing_time"]) if out["landing_time"] is not None else after
+        pg = np.where(first, s.values["phi_g"], np.nan)
         if "valid" in s.values:
             pg = np.where(s.values["valid"].astype(bool), pg, np.nan)
         mx = float(np.nanmax(pg)) if np.isfinite(pg).any() else float("nan")
@@ -431,7 +435,6 @@ def summarize(data: TrialData, offline: bool = True) -> dict[str, Any]:
         out["max_phi_g_deg"] = mx * DEG
         out["passed_90"] = bool(mx > switch_phi_g)
         out["t_passed_90"] = _first(s.t, np.nan_to_num(pg, nan=-1.0) > switch_phi_g)
-        out["landing_time"] = _case_change(s)
         if "phi" in s.values:
             phi = s.values["phi"]
             end = out["landing_time"] if out["landing_time"] is not None else np.inf
