@@ -640,17 +640,26 @@ def wait_until(cond: Callable[[], bool], timeout: float, what: str, procs: list[
 #: rolling, the robot fell back onto its floor link
 ROLLING_PHI = 1e-6
 FELL_PHI = 1e-9
+#: touchdowns a step that started from a landing may make before the next one ends it: the offline
+#: runner's fivebar_ros.sim.multistep.MAX_TOUCHDOWNS (not imported: this process records the trial
+#: and does not load the simulator until the report; test_trial_runner.py checks the two agree)
+MAX_TOUCHDOWNS = 3
 
 
 class EndWatch:
     """When to stop recording: after ``steps`` landings (contact-case changes) or a fall-back (phi back
-    to 0 in a case after it had rolled there; lying on the new floor link after a landing is not one)."""
+    to 0 in a case after it had rolled there; lying on the new floor link after a landing is not one).
+
+    In a step that started from a landing the robot may rock, as the offline multi-step runner and the
+    mock's plant model it (fivebar_ros.sim.multistep.MAX_TOUCHDOWNS): its first MAX_TOUCHDOWNS
+    touchdowns are not the end, the one after them is. The first step's fall-back (from the push) is."""
 
     def __init__(self, steps: int = 1) -> None:
         self.steps = steps
         self.case: str | None = None
         self.rolled = False
         self.landings = 0
+        self.touchdowns = 0  # in the current step
 
     def update(self, case: str, phi: float, t: float) -> str:
         """One state at t s after t = 0; returns '' or why the trial is over (``landed``, ``fell back``)."""
@@ -659,11 +668,15 @@ class EndWatch:
         if self.case is None or case != self.case:
             if self.case is not None:
                 self.landings += 1
-            self.case, self.rolled = case, phi > ROLLING_PHI
+            self.case, self.rolled, self.touchdowns = case, phi > ROLLING_PHI, 0
             return "landed" if self.landings >= self.steps else ""
         if phi > ROLLING_PHI:
             self.rolled = True
         elif self.rolled and t > 0.05 and phi <= FELL_PHI:
+            if self.landings >= 1 and self.touchdowns < MAX_TOUCHDOWNS:  # rocking on the new floor link
+                self.touchdowns += 1
+                self.rolled = False
+                return ""
             return "fell back"
         return ""
 
