@@ -600,3 +600,37 @@ def replace_margins(ev: Any, **margins: float) -> Any:
     from dataclasses import replace
 
     return replace(ev, margins={**ev.margins, **margins})
+
+
+def test_profile_cma_stops_at_a_warm_start_that_is_feasible_and_reports_the_best_otherwise(model: RobotModel) -> None:
+    """CMA-ES refinement (planner.profile_cma): a warm profile already feasible at the true limits (the
+    stored step-3 plan's own torques, replayed) ends the search at once, unchanged; from a profile
+    that does nothing (zeros, lying in E) a small budget returns its best, evaluated at the true limits,
+    not feasible, and the entry names the method; bad settings are refused."""
+    import math
+
+    from fivebar_ros.control.plans import params_from_dict
+    from fivebar_ros.planning.planner import profile_cma
+
+    entry = yaml.safe_load(default_plans_path().read_text())["sequences"]["A"]["steps"][2]
+    st = entry["start"]
+    start = StepStart(case=st["case"], q=tuple(st["q"]), qd=tuple(st["qd"]), resting=st["resting"],
+                      released=st["released"], t=st["t"])
+    _ev, res = evaluate_step(model, start, params_from_dict(entry["params"]), LIMITS, strict=True)
+    assert res is not None
+    log = res.segments[0].log
+    n = int(np.argmax(np.asarray(log.phi_g) > math.pi / 2)) + 1
+    replay = TorqueProfile(knots=tuple(float(v) for v in np.asarray(log.t)[:n] - log.t[0]),
+                           values=tuple((float(a), float(b)) for a, b in np.asarray(log.torque)[:n]))
+    out = profile_cma(model, start, LIMITS, replay, budget=50)
+    assert out.feasible and out.evaluations == 1 and out.profile == replay and out.method == "cma"
+    lying = _lying_start()
+    zeros = TorqueProfile(knots=(0.0, 0.1, 0.2, 0.3), values=((0.0, 0.0),) * 4)
+    small = profile_cma(model, lying, LIMITS, zeros, budget=5)
+    assert not small.feasible and small.evaluations >= 5
+    again, _ = evaluate_step(model, lying, PROFILE_LAW, LIMITS, strict=False, profile=small.profile)
+    assert again.margins == pytest.approx(small.evaluation.margins, abs=1e-12)
+    assert np.abs(np.asarray(small.profile.values)).max() <= 0.99 * LIMITS.torque_limit
+    assert small.as_dict()["method"].startswith("CMA-ES")
+    with pytest.raises(ConfigError, match="mu_margin"):
+        profile_cma(model, lying, LIMITS, zeros, mu_margin=LIMITS.mu)

@@ -84,7 +84,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "landing impact, J; 0: off (default %(default)s)")
     p.add_argument("--profile-budget", type=int, default=0,
                    help="with --steps: where a step has no plan, also search open-loop torque profiles within the "
-                        "limit for this many simulations (evidence beyond the law family); 0: off (default %(default)s)")
+                        "limit, differential evolution and then CMA-ES from its best, for this many simulations each; "
+                        "a feasible profile is stored as the step's plan (the law's profile mode), else the search is "
+                        "the step's evidence; 0: off (default %(default)s)")
     p.add_argument("--from-step", type=_positive_int, default=1,
                    help="with --steps: keep the stored steps before this one (step 1: the case's plan if no "
                         "sequence is stored) and plan from here (default %(default)s)")

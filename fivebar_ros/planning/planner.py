@@ -959,7 +959,12 @@ def plan_sequence(robot_model: RobotModel, first_case: str, steps: int, limits: 
                 prof = profile_lift(robot_model, start, limits, budget=profile_budget, progress=progress,
                                     warm=prev_profile)
                 extra["profile_lift"] = prof.as_dict()
-                found = _profile_plan(robot_model, start, limits, result, prof, tol, cond, energy, say)
+                if not prof.feasible:  # differential evolution got close: CMA-ES from its best
+                    prof = profile_cma(robot_model, start, limits, prof.profile, budget=profile_budget,
+                                       progress=progress)
+                    extra["profile_cma"] = prof.as_dict()
+                found = _profile_plan(robot_model, start, limits, result, prof, tol, cond, energy, say,
+                                      before={k: v for k, v in extra.items() if k != "profile_cma"})
                 if found is not None:  # a torque profile carries the step: that is the plan
                     result, ev, res = found
                     landing, extra = landing_summary(res), None
@@ -977,8 +982,8 @@ def plan_sequence(robot_model: RobotModel, first_case: str, steps: int, limits: 
 
 
 def _profile_plan(robot_model: RobotModel, start: StepStart, limits: Limits, family: PlanResult, prof: ProfileLift,
-                  tol: float | None, cond: float | None, energy: float | None, say: Callable[[str], None]
-                  ) -> tuple[PlanResult, Evaluation, MultiStepResult] | None:
+                  tol: float | None, cond: float | None, energy: float | None, say: Callable[[str], None],
+                  before: dict[str, Any] | None = None) -> tuple[PlanResult, Evaluation, MultiStepResult] | None:
     """The plan of a step the law family cannot carry, if :func:`profile_lift` found a profile that
     does: its law (:meth:`TorqueProfile.params`, the limits applied) re-simulated strictly, as
     ``fivebar-sim --steps`` runs it, with the step's landing constraints. None if that run is not
@@ -993,10 +998,12 @@ def _profile_plan(robot_model: RobotModel, start: StepStart, limits: Limits, fam
         f"feasible {ev.feasible} (binding {ev.binding})")
     if res is None or not ev.feasible:
         return None
-    search = {**prof.as_dict(), "method": "scipy.optimize.differential_evolution over an open-loop torque profile "
-              "(the law's profile mode, then shape mode toward the pentagon)",
+    search = {**prof.as_dict(),
               "law_family": {"evaluations": family.evaluations, "best_violation": round(family.evaluation.violation, 5),
                              "binding": family.evaluation.binding}}
+    if before:  # the searches before this one (the static bound, differential evolution): their summaries
+        search["before"] = {k: {kk: vv for kk, vv in v.items() if kk != "best_profile"} if isinstance(v, dict) else v
+                            for k, v in before.items()}
     plan = replace(family, feasible=True, params=law, evaluation=prof.evaluation, strict_evaluation=ev,
                    evaluations=family.evaluations + prof.evaluations, seconds=family.seconds + prof.seconds,
                    profile_search=search)
@@ -1109,6 +1116,8 @@ class ProfileLift:
     evaluation: Evaluation
     evaluations: int
     seconds: float
+    #: "de": :func:`profile_lift`; "cma": :func:`profile_cma`
+    method: str = "de"
 
     @property
     def feasible(self) -> bool:
@@ -1118,8 +1127,10 @@ class ProfileLift:
     def as_dict(self) -> dict[str, Any]:
         """Plain YAML types (the evidence entry)."""
         ev = self.evaluation
-        return {"method": "scipy.optimize.differential_evolution over an open-loop torque profile (evidence only)",
-                "seed": SEED, "knots_s": [round(k, 4) for k in self.profile.knots],
+        method = ({"method": "CMA-ES (planner.profile_cma) over an open-loop torque profile", "seed": CMA_SEED,
+                   "sigma": CMA_SIGMA, "mu_margin": CMA_MU_MARGIN} if self.method == "cma" else
+                  {"method": "scipy.optimize.differential_evolution over an open-loop torque profile", "seed": SEED})
+        return {**method, "knots_s": [round(k, 4) for k in self.profile.knots],
                 "torque_bound": round(PROFILE_TORQUE_FRACTION * self.limits.torque_limit, 4),
                 "after_profile": "shape mode toward the pentagon (kp 100, kd 20)",
                 "evaluations": self.evaluations, "seconds": round(self.seconds, 1), "feasible": self.feasible,
@@ -1198,3 +1209,112 @@ def profile_lift(robot_model: RobotModel, start: StepStart, limits: Limits, *, b
         f"peak {ev.peak_torque:.2f} N m, friction used {ev.friction_used:.3f}, violation {ev.violation:.4f}, "
         f"binding {ev.binding}")
     return out
+
+
+#: CMA-ES refinement of a torque profile (:func:`profile_cma`): initial step size (N m), seed, and the
+#: friction coefficient margin the search works with (it searches at mu - this, so that what it finds
+#: keeps some slack at mu; each candidate that passes there is checked at the true limits)
+CMA_SIGMA = 0.3
+CMA_SEED = 1
+CMA_MU_MARGIN = 0.05
+#: a candidate within this violation at the search's limits is checked at the true ones
+CMA_CHECK_VIOLATION = 0.05
+
+
+def profile_cma(robot_model: RobotModel, start: StepStart, limits: Limits, warm: TorqueProfile, *,
+                budget: int = PROFILE_BUDGET, sigma: float = CMA_SIGMA, seed: int = CMA_SEED,
+                mu_margin: float = CMA_MU_MARGIN, progress: Callable[[str], None] | None = None) -> ProfileLift:
+    """Refine the torque profile ``warm`` (its knots kept) by CMA-ES (a plain numpy implementation of
+    Hansen's (mu/mu_w, lambda)-CMA-ES with rank-one and rank-mu updates and cumulative step-size
+    adaptation) on the summed violation of :func:`evaluate_step` at the limits with ``mu -
+    mu_margin`` (torques clipped to :data:`PROFILE_TORQUE_FRACTION` of the limit, the excess
+    penalised). Each candidate feasible there (or passing, landing and within
+    :data:`CMA_CHECK_VIOLATION`) is re-evaluated at the true ``limits``, measured through slips and
+    strictly; the first feasible in both ends the search. Where differential evolution
+    (:func:`profile_lift`) gets close and stalls, this local search with a learnt covariance is what
+    found step 5's plan (docs/planner.md). Returns the feasible profile, else the best (at the true
+    limits)."""
+    limits = limits.validate()
+    if budget < 1 or not (math.isfinite(sigma) and sigma > 0) or not (0.0 <= mu_margin < limits.mu):
+        raise ConfigError(f"profile_cma: budget={budget!r} (>= 1), sigma={sigma!r} N m (> 0), "
+                          f"mu_margin={mu_margin!r} (in [0, mu={limits.mu!r}))")
+    say = progress or (lambda _msg: None)
+    search = replace(limits, mu=limits.mu - mu_margin)
+    bound = PROFILE_TORQUE_FRACTION * limits.torque_limit
+    knots = tuple(float(k) for k in warm.knots)
+    nk = len(knots)
+    x0 = np.clip(np.asarray(warm.values, dtype=float).reshape(-1), -bound, bound)
+    t0 = time.monotonic()
+    count = 0
+    best: dict[str, Any] = {"f": math.inf}
+    found: dict[str, Any] = {}
+
+    def to_profile(x: np.ndarray) -> TorqueProfile:
+        return TorqueProfile(knots=knots, values=tuple((float(a), float(b)) for a, b in x.reshape(nk, 2)))
+
+    def score(x: np.ndarray) -> float:
+        nonlocal count
+        count += 1
+        xc = np.clip(x, -bound, bound)
+        prof = to_profile(xc)
+        ev, _res = evaluate_step(robot_model, start, PROFILE_LAW, search, strict=False, profile=prof)
+        f = ev.violation + float(np.sum((x - xc) ** 2))
+        if f < best["f"]:
+            best.update(f=f, profile=prof)
+            say(f"  [{count:4d} sims, {time.monotonic() - t0:6.1f} s] CMA-ES at mu {search.mu:g}: violation "
+                f"{ev.violation:.4f}, max phi_G {math.degrees(ev.max_phi_g):.2f} deg ({ev.end} at {ev.t_end:.3f} s, "
+                f"binding {ev.binding})")
+        if ev.violation <= 0.0 or (ev.passed and ev.landed and ev.violation < CMA_CHECK_VIOLATION):
+            true, _ = evaluate_step(robot_model, start, PROFILE_LAW, limits, strict=False, profile=prof)
+            strict, _ = evaluate_step(robot_model, start, PROFILE_LAW, limits, strict=True, profile=prof)
+            say(f"  [{count:4d} sims] checked at mu {limits.mu:g}: measured through {true.violation:.5f}, strict "
+                f"{strict.violation:.5f} ({strict.end}, max phi_G {math.degrees(strict.max_phi_g):.2f} deg)")
+            if true.feasible and strict.feasible:
+                found.update(profile=prof, ev=true)
+                return -1.0
+        return f
+
+    n = x0.size
+    rng = np.random.default_rng(seed)
+    lam = 4 + int(3 * math.log(n)) + 4
+    mu = lam // 2
+    wts = np.log(mu + 0.5) - np.log(np.arange(1, mu + 1))
+    wts /= wts.sum()
+    mueff = 1.0 / float(np.sum(wts ** 2))
+    cc = (4 + mueff / n) / (n + 4 + 2 * mueff / n)
+    cs = (mueff + 2) / (n + mueff + 5)
+    c1 = 2 / ((n + 1.3) ** 2 + mueff)
+    cmu = min(1 - c1, 2 * (mueff - 2 + 1 / mueff) / ((n + 2) ** 2 + mueff))
+    damps = 1 + 2 * max(0.0, math.sqrt((mueff - 1) / (n + 1)) - 1) + cs
+    chi_n = math.sqrt(n) * (1 - 1 / (4 * n) + 1 / (21 * n * n))
+    m, sig = x0.copy(), float(sigma)
+    pc, ps, C = np.zeros(n), np.zeros(n), np.eye(n)
+    say(f"{start.case} from t {start.t:.3f} s: CMA-ES over a torque profile ({nk} knots), lambda {lam}, sigma "
+        f"{sigma:g} N m, seed {seed}, at mu {search.mu:g}, {budget} simulations")
+    if score(m) >= 0.0:
+        while count < budget and not found:
+            d2, basis = np.linalg.eigh(C)
+            d = np.sqrt(np.maximum(d2, 1e-20))
+            y = rng.standard_normal((lam, n)) * d @ basis.T
+            scores = np.array([score(x) for x in m + sig * y])
+            if found:
+                break
+            idx = np.argsort(scores)[:mu]
+            yw = wts @ y[idx]
+            m = m + sig * yw
+            ps = (1 - cs) * ps + math.sqrt(cs * (2 - cs) * mueff) * (basis @ np.diag(1 / d) @ basis.T) @ yw
+            hs = (np.linalg.norm(ps) / math.sqrt(1 - (1 - cs) ** (2 * count / lam)) / chi_n) < 1.4 + 2 / (n + 1)
+            pc = (1 - cc) * pc + hs * math.sqrt(cc * (2 - cc) * mueff) * yw
+            C = ((1 - c1 - cmu) * C + c1 * (np.outer(pc, pc) + (1 - hs) * cc * (2 - cc) * C)
+                 + cmu * (y[idx].T * wts) @ y[idx])
+            sig = min(sig * math.exp((cs / damps) * (np.linalg.norm(ps) / chi_n - 1)), 3.0)
+    prof = found.get("profile", best["profile"])
+    ev = found.get("ev") or evaluate_step(robot_model, start, PROFILE_LAW, limits, strict=False, profile=prof)[0]
+    out = ProfileLift(case=start.case, limits=limits, profile=prof, evaluation=ev, evaluations=count,
+                      seconds=time.monotonic() - t0, method="cma")
+    say(f"{start.case} from t {start.t:.3f} s: CMA-ES: {'FEASIBLE' if out.feasible else 'none feasible'} after {count} "
+        f"simulations, {out.seconds:.0f} s: max phi_G {math.degrees(ev.max_phi_g):.2f} deg, {ev.end} at "
+        f"{ev.t_end:.3f} s, peak {ev.peak_torque:.2f} N m, friction used {ev.friction_used:.3f}, violation "
+        f"{ev.violation:.4f}")
+    return out
+
