@@ -1861,7 +1861,7 @@ sequences:
         resting: true
         released: false
         t: 4.126482504175398
-      feasible: false
+      feasible: true
       limits:
         mu: 0.6
         torque_limit: 6.0
@@ -1872,184 +1872,141 @@ sequences:
       crest_rate_min: 0.3
       objective: actuator energy, J (int sum |tau_i omega_i| dt)
       params:
-        strategy: switching
-        kappa: 1.481258
-        kappa_phi_g:
-        - 0.5242787573034556
-        - 1.0475375420491762
-        - 1.5707963267948966
-        kappa_values:
-        - 0.769167
-        - 1.264031
-        - 1.481258
-        kp: 200.0
-        kd: 40.55054270335306
+        strategy: shape
+        kappa: 0.8
+        kappa_phi_g: []
+        kappa_values: []
+        kp: 100.0
+        kd: 20.0
         theta_ref:
-        - 4.959618743882718
+        - 5.026548245743669
         - 1.8849555921538759
-        - 2.303834577830801
         - 1.2566370614359172
-        switch_phi_g: 0.5235987755982988
+        - 1.2566370614359172
+        switch_phi_g: 1.5707963267948966
         switch_delay: 0.0
         cog_joint: 2
-        cog_kp: 187.283229
-        cog_kd: 5.77311
-        cog_ref: 2.2389721562424865
-        kappa_ramp: 0.180946
-      vector:
-        kappa_0: 0.769167
-        kappa_1: 1.264031
-        kappa_2: 1.481258
-        switch_phi_g_deg: 30.0
-        switch_delay: 0.0
-        ref_a_deg: -3.834778
-        ref_b_deg: 59.999998
-        shape_kp: 200.0
-        cog_kp: 187.283229
-        cog_kd: 5.77311
-        cog_ref_deg: 20.283655
-        kappa_ramp: 0.180946
-        shape_damping: 1.433678
+        cog_kp: 0.0
+        cog_kd: 0.0
+        cog_ref: 1.8849555921538759
+        kappa_ramp: 0.0
+        profile_t:
+        - 0.0
+        - 0.06666666666666667
+        - 0.13333333333333333
+        - 0.2
+        - 0.26666666666666666
+        - 0.3333333333333333
+        - 0.4
+        - 0.4666666666666667
+        - 0.5333333333333333
+        - 0.6
+        profile_torque:
+        - - 1.1281708138944917
+          - 4.977319261373681
+        - - -1.628157541850452
+          - 5.9399999999999995
+        - - -0.5595179709755115
+          - 4.591298041978122
+        - - -3.306472595675186
+          - 4.837288797314561
+        - - -2.276198306799493
+          - 1.0665614052711763
+        - - -0.7902293275707813
+          - -3.8630943903978032
+        - - -3.867139430187576
+          - -1.4035772316934478
+        - - -3.5765651263928158
+          - -2.921863631128046
+        - - -5.9399999999999995
+          - -1.4773236448905906
+        - - -3.740591110147158
+          - -5.1915579616622365
       result:
-        end: fell_back
-        t_end: 0.5
-        passed_90deg: false
-        max_phi_g_deg: 68.96
-        peak_torque_commanded: 6.6586
-        min_normal_force: 49.6047
-        friction_used: 0.1469
-        max_cond: 14.93
-        energy: 7.0998
-        saturated_steps: 97
+        end: landed
+        t_end: 0.4338
+        passed_90deg: true
+        max_phi_g_deg: 90.225
+        peak_torque_commanded: 5.9333
+        min_normal_force: 16.9915
+        friction_used: 0.5858
+        max_cond: 25.31
+        energy: 9.5917
+        saturated_steps: 0
         singular_steps: 0
         margins:
-          goal: -2.10404
-          crest_rate: -1.0
-          torque: -0.10977
-          normal_force: 0.85736
-          friction: 0.43634
-          cond: 0.92536
-        binding: torque
+          goal: 0.02253
+          crest_rate: 1.0
+          torque: 0.01112
+          normal_force: 0.27
+          friction: 0.0045
+          cond: 0.87346
+          impact_friction: 0.7117
+        binding: friction
       search:
-        method: 'scipy.optimize: differential_evolution, then Nelder-Mead polish'
-        seed: 12
-        warm_start: true
-        evaluations: 1164
-        seconds: 122.1
-        cog_joints:
-        - 2
-        - 1
-        - 3
-        - 4
-        region:
-          kappa_0:
-          - -1.5
-          - 1.5
-          kappa_1:
-          - -1.5
-          - 1.5
-          kappa_2:
-          - -1.5
-          - 1.5
-          switch_phi_g_deg:
-          - 30.0
-          - 120.0
-          switch_delay:
-          - 0.0
-          - 0.3
-          ref_a_deg:
-          - -60.0
-          - 60.0
-          ref_b_deg:
-          - -60.0
-          - 60.0
-          shape_kp:
-          - 5.0
-          - 200.0
-          cog_kp:
-          - 0.0
-          - 200.0
-          cog_kd:
-          - 0.0
-          - 30.0
-          cog_ref_deg:
-          - -40.0
-          - 40.0
-          kappa_ramp:
-          - 0.0
-          - 0.2
-          shape_damping:
-          - 0.0
-          - 3.0
-      evidence:
-        goal_reached: false
-        best_max_phi_g_deg: 68.96
-        best_violation: 3.21381
+        method: CMA-ES (planner.profile_cma) over an open-loop torque profile
+        seed: 1
+        sigma: 0.3
+        mu_margin: 0.05
+        knots_s:
+        - 0.0
+        - 0.0667
+        - 0.1333
+        - 0.2
+        - 0.2667
+        - 0.3333
+        - 0.4
+        - 0.4667
+        - 0.5333
+        - 0.6
+        torque_bound: 5.94
+        after_profile: shape mode toward the pentagon (kp 100, kd 20)
+        evaluations: 817
+        seconds: 151.2
+        feasible: true
+        best_max_phi_g_deg: 90.225
+        best_end: landed
+        best_violation: 0.0
+        binding: friction
         best_margins:
-          goal: -2.10404
-          crest_rate: -1.0
-          torque: -0.10977
-          normal_force: 0.85736
-          friction: 0.43634
-          cond: 0.92536
-        binding: torque
-        static_lift:
-          case: E
-          torque_limit: 6.0
-          max_phi_g_deg: 78.0
-          torque_to_tip: 9.475
-          shapes: 5426
-        profile_lift:
-          method: scipy.optimize.differential_evolution over an open-loop torque profile (evidence only)
-          seed: 12
-          knots_s:
-          - 0.0
-          - 0.0667
-          - 0.1333
-          - 0.2
-          - 0.2667
-          - 0.3333
-          - 0.4
-          - 0.4667
-          - 0.5333
-          - 0.6
-          torque_bound: 5.94
-          after_profile: shape mode toward the pentagon (kp 100, kd 20)
-          evaluations: 2500
-          seconds: 316.5
-          feasible: false
-          best_max_phi_g_deg: 89.283
-          best_end: landed
-          best_violation: 1.07166
-          binding: friction
-          best_margins:
-            goal: -0.07166
-            crest_rate: -1.0
-            torque: 0.07534
-            normal_force: 0.32447
-            friction: 0.04527
-            cond: 1.0
-            impact_friction: 0.70094
-          best_profile:
-          - - -0.6556
-            - 4.095
-          - - -0.9123
-            - 5.4132
-          - - -0.6135
-            - 5.5486
-          - - -2.9091
-            - 4.8772
-          - - -2.1623
-            - 0.949
-          - - -0.3256
-            - -4.6411
-          - - -4.819
-            - -1.2891
-          - - -4.1176
-            - -2.9947
-          - - -5.7549
-            - -1.1981
-          - - -3.4684
-            - -5.1046
+          goal: 0.02253
+          crest_rate: 1.0
+          torque: 0.01112
+          normal_force: 0.27
+          friction: 0.0045
+          cond: 0.87346
+          impact_friction: 0.7117
+        best_profile:
+        - - 1.1282
+          - 4.9773
+        - - -1.6282
+          - 5.94
+        - - -0.5595
+          - 4.5913
+        - - -3.3065
+          - 4.8373
+        - - -2.2762
+          - 1.0666
+        - - -0.7902
+          - -3.8631
+        - - -3.8671
+          - -1.4036
+        - - -3.5766
+          - -2.9219
+        - - -5.94
+          - -1.4773
+        - - -3.7406
+          - -5.1916
+        law_family:
+          evaluations: 1176
+          best_violation: 3.21381
+          binding: torque
       landing:
-        end: fell_back
+        end: landed
+        impact_mode: release
+        kinetic_before: 5.79069
+        kinetic_after: 4.35854
+        impulse_ratio: 0.17298
+        phi_dot_after: 0.37154
+        distance: 0.25
+        next_case: A
