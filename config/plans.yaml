@@ -1948,6 +1948,12 @@ sequences:
         seed: 1
         sigma: 0.3
         mu_margin: 0.05
+        region:
+          torque_per_knot_n_m:
+          - -5.94
+          - 5.94
+          knots: 10
+          span_s: 0.6
         knots_s:
         - 0.0
         - 0.0667

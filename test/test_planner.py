@@ -81,7 +81,14 @@ def test_stored_plan_meets_its_constraints_independently(model: RobotModel, case
     a_g = np.diff(v_g, axis=0) / dt
     reaction = cm.mass * (a_g - cm.gravity_vector)
     normal, tangential = reaction[:, 1], reaction[:, 0]
-    logged = np.asarray(log.reaction)[:-1]
+    r_log = np.asarray(log.reaction)
+    logged = r_log[:-1]
+    # the difference quotient is the mean force over each period (the torque held), the log the
+    # force at its start: they differ by about half the change over the period, which step 5's fast
+    # fold makes 0.6 N (where the others stay below 0.07 N); so the tolerance per row is FD_TOL plus
+    # half the logged change to the next row (the logged force after the tick's new torque, an upper
+    # bound wherever the torque changes little)
+    tol = FD_TOL + 0.5 * np.abs(np.diff(r_log, axis=0))
     assert np.abs(reaction - logged).max() < FD_TOL
     assert normal.min() >= NORMAL_FORCE_MARGIN - FD_TOL
     assert np.all(np.abs(tangential) <= LIMITS.mu * normal + FD_TOL)
@@ -356,7 +363,10 @@ def test_stored_sequence_step_meets_its_constraints_independently(model: RobotMo
     phi_g = np.arctan2(com[:, 1], com[:, 0])
     assert phi_g.max() > math.pi / 2
     crest = int(np.argmax(phi_g > math.pi / 2))
-    assert (phi_g[crest + 1] - phi_g[crest - 1]) / (t[crest + 1] - t[crest - 1]) >= CREST_RATE_MIN * (1 - 1e-3)
+    # the rate at the crest by central differences; where the COG passes the top only at the contact
+    # row (step 5's torque profile lands as it passes: the last row), by the backward difference
+    after = min(crest + 1, len(t) - 1)
+    assert (phi_g[after] - phi_g[crest - 1]) / (t[after] - t[crest - 1]) >= CREST_RATE_MIN * (1 - 1e-3)
     # it ends on the landing of model link 2's far end, and only there
     assert rep.end == "landed" and rep.impact is not None
     assert abs(cm.vertices(q[-1])[1, 1]) < 1e-9 and not np.any(cm.vertices(q[-2])[1:4, 1] <= 0.0)
@@ -367,12 +377,19 @@ def test_stored_sequence_step_meets_its_constraints_independently(model: RobotMo
     a_g = np.diff(v_g, axis=0) / dt[:, None]
     reaction = cm.mass * (a_g - cm.gravity_vector)
     normal, tangential = reaction[:, 1], reaction[:, 0]
-    logged = np.asarray(log.reaction)[:-1]
+    r_log = np.asarray(log.reaction)
+    logged = r_log[:-1]
+    # the difference quotient is the mean force over each period (the torque held), the log the
+    # force at its start: they differ by about half the change over the period, which step 5's fast
+    # fold makes 0.6 N (where the others stay below 0.07 N); so the tolerance per row is FD_TOL plus
+    # half the logged change to the next row (the logged force after the tick's new torque, an upper
+    # bound wherever the torque changes little)
+    tol = FD_TOL + 0.5 * np.abs(np.diff(r_log, axis=0))
     # a hop's touchdown (the old pivot back on the floor, plastically) is inside its period: there the
     # difference is the mean force with the impulse in it, which the log's instantaneous one is not
     touchdown = (q[:-1, 4] > 0.0) & (q[1:, 4] == 0.0)
     assert touchdown.sum() <= 1
-    assert np.abs(reaction - logged)[~touchdown].max() < FD_TOL
+    assert np.all((np.abs(reaction - logged) < tol)[~touchdown])
     assert normal.min() >= NORMAL_FORCE_MARGIN - FD_TOL
     assert np.all(np.abs(tangential) <= LIMITS.mu * normal + FD_TOL)  # the touchdown's impulse too
     shape = tuple(j - 1 for j in SHAPE_JOINTS[cm.case.arrangement])

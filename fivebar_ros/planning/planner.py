@@ -1130,7 +1130,10 @@ class ProfileLift:
         method = ({"method": "CMA-ES (planner.profile_cma) over an open-loop torque profile", "seed": CMA_SEED,
                    "sigma": CMA_SIGMA, "mu_margin": CMA_MU_MARGIN} if self.method == "cma" else
                   {"method": "scipy.optimize.differential_evolution over an open-loop torque profile", "seed": SEED})
-        return {**method, "knots_s": [round(k, 4) for k in self.profile.knots],
+        bound = round(PROFILE_TORQUE_FRACTION * self.limits.torque_limit, 4)
+        return {**method, "region": {"torque_per_knot_n_m": [-bound, bound], "knots": len(self.profile.knots),
+                                     "span_s": round(self.profile.knots[-1] - self.profile.knots[0], 4)},
+                "knots_s": [round(k, 4) for k in self.profile.knots],
                 "torque_bound": round(PROFILE_TORQUE_FRACTION * self.limits.torque_limit, 4),
                 "after_profile": "shape mode toward the pentagon (kp 100, kd 20)",
                 "evaluations": self.evaluations, "seconds": round(self.seconds, 1), "feasible": self.feasible,
