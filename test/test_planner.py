@@ -81,14 +81,7 @@ def test_stored_plan_meets_its_constraints_independently(model: RobotModel, case
     a_g = np.diff(v_g, axis=0) / dt
     reaction = cm.mass * (a_g - cm.gravity_vector)
     normal, tangential = reaction[:, 1], reaction[:, 0]
-    r_log = np.asarray(log.reaction)
-    logged = r_log[:-1]
-    # the difference quotient is the mean force over each period (the torque held), the log the
-    # force at its start: they differ by about half the change over the period, which step 5's fast
-    # fold makes 0.6 N (where the others stay below 0.07 N); so the tolerance per row is FD_TOL plus
-    # half the logged change to the next row (the logged force after the tick's new torque, an upper
-    # bound wherever the torque changes little)
-    tol = FD_TOL + 0.5 * np.abs(np.diff(r_log, axis=0))
+    logged = np.asarray(log.reaction)[:-1]
     assert np.abs(reaction - logged).max() < FD_TOL
     assert normal.min() >= NORMAL_FORCE_MARGIN - FD_TOL
     assert np.all(np.abs(tangential) <= LIMITS.mu * normal + FD_TOL)
