@@ -75,6 +75,10 @@ PERIOD = 1.0 / 500.0  # s, the control and sensor period of config/params.yaml (
 EVENT_TOL_S = 2 * PERIOD
 #: s of wall time a silent lockstep tick waits in these tests (the default 0.5 s is for trials)
 LOCKSTEP_TIMEOUT = 0.02
+#: s: the lockstep timeout while this test answers every sample (the scripted commands): a stall of the
+#: answering process shorter than this cannot change what the mock applies (with 0.02 s a 60 ms stall
+#: under load let the watchdog zero three ticks that had answers in flight: seen once in CI's clone run)
+SCRIPT_LOCKSTEP_TIMEOUT = 10.0
 NS = 1_000_000_000
 ACTUATED = ("left_motor_joint", "right_motor_joint")
 ENCODERS = ("left_base_joint", "left_motor_joint", "right_base_joint", "right_motor_joint")
@@ -151,11 +155,12 @@ def test_mock_driver_interface_parameters_commands_watchdog(tmp_path: Path, para
     domain = _domain()
     proc = NodeProcess("mock_driver", "mock_driver", params_file,
                        {"start_delay": 60.0, "lockstep": True, "use_sim_time": True,
-                        "lockstep_timeout": LOCKSTEP_TIMEOUT, "diagnostics_period": 0.05}, suite_env(domain),
+                        "lockstep_timeout": SCRIPT_LOCKSTEP_TIMEOUT, "diagnostics_period": 0.05}, suite_env(domain),
                        tmp_path / "logs")
     rec = Recorder({t: SUITE_TOPICS[t] for t in (JOINT_STATES, IMU, GROUND_TRUTH, DIAGNOSTICS)}, domain)
     answers: list[tuple[int, tuple[str, ...], tuple[float, float]]] = []
     first: list[int] = []
+    silent: list[int] = []  # the stamp of the first sample the script leaves unanswered
     qos = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
     pub = rec.node.create_publisher(JointState, "effort_command", qos)
 
@@ -169,6 +174,7 @@ def test_mock_driver_interface_parameters_commands_watchdog(tmp_path: Path, para
         else:
             got = _script((st - first[0]) / NS)
         if got is None:
+            silent[:] = silent or [st]
             return
         m = JointState()
         m.header.stamp = msg.header.stamp
@@ -205,9 +211,13 @@ def test_mock_driver_interface_parameters_commands_watchdog(tmp_path: Path, para
         assert now["slope"] == mock_cfg["slope"] and now["publish_rate_hz"] == mock_cfg["publish_rate_hz"]
         assert np.allclose(now["initial_theta"], mock_cfg["initial_theta"]) and now["contact_case"] == "A"
         assert now["torque_limit"] == [6.0, 6.0] and now["gyro_bias"] == 0.02
-        assert now["lockstep_timeout"] == LOCKSTEP_TIMEOUT
-        # the script runs to its silence; then LOCKSTEP_TIMEOUT per tick until 0.1 s later
-        wait_until(lambda: sim_now() > 1.4, 120.0, "the scripted commands and the silence after them", [proc])
+        assert now["lockstep_timeout"] == SCRIPT_LOCKSTEP_TIMEOUT
+        # the script runs to its silence (no answer can be late: each tick waits up to 10 s for it); in
+        # the silence nothing is answered, so the ticks may advance after LOCKSTEP_TIMEOUT of wall time
+        # each (the first silent tick still waits its 10 s) until 0.1 s of simulated time later
+        wait_until(lambda: bool(silent), 300.0, "the scripted commands", [proc])
+        assert rec.set_parameters("mock_driver", {"lockstep_timeout": LOCKSTEP_TIMEOUT}) == [(True, "")]
+        wait_until(lambda: sim_now() > 1.4, 120.0, "the silence after the scripted commands", [proc])
         assert rec.lifecycle("mock_driver", "deactivate")
         time.sleep(0.2)
         n_deact = rec.counts[JOINT_STATES]
