@@ -360,6 +360,9 @@ class SwitchingController:
     def _set_limit(self) -> None:
         self._limit = np.asarray(self.params.torque_limit, dtype=float)
         self._limit_f = (float(self._limit[0]), float(self._limit[1]))
+        # the profile's knots and each actuator's torques as arrays, once per parameter set (not per step)
+        v = np.asarray(self.params.profile_torque, dtype=float).reshape(-1, 2)
+        self._profile = (np.asarray(self.params.profile_t, dtype=float), v[:, 0].copy(), v[:, 1].copy())
 
     def reset(self) -> None:
         """Forget the switch: the next step starts in the strategy's first mode (and the profile, if
@@ -387,9 +390,8 @@ class SwitchingController:
         if t_rel > p.profile_t[-1] + PROFILE_TIME_TOL or phi_g - self.model.slope > PROFILE_END_PHI_G:
             self._profile_done = True
             return None
-        v = p.profile_torque
-        return np.array([np.interp(t_rel, p.profile_t, [a for a, _ in v]),
-                         np.interp(t_rel, p.profile_t, [b for _, b in v])])
+        knots, left, right = self._profile
+        return np.array([np.interp(t_rel, knots, left), np.interp(t_rel, knots, right)])
 
     def choose_mode(self, t: float, phi_g: float) -> str:
         """Sec. 3.4: COG mode while phi_G <= switch_phi_g, shape mode after (+ switch_delay).
