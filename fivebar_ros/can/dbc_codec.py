@@ -427,13 +427,18 @@ class DbcCodec:
         Raises :class:`CanFrameError` as :meth:`decode` does (enum values are not checked here)."""
         if msg.is_error_frame or msg.is_remote_frame or msg.is_extended_id or msg.is_fd:
             self.decode(msg)  # raises the error that names the frame's kind
+        message, data = self._message_of(msg)
+        return self._values(msg, message, data)
+
+    def _message_of(self, msg: can.Message) -> tuple[Message, bytes]:
+        """The DBC message of a data frame's id and its payload, whose length fits it."""
         message = self._messages.get(msg.arbitration_id)
         if message is None:
             raise frame_error(msg, "id not in the DBC")
         data = bytes(msg.data)
         if len(data) != message.length or msg.dlc != message.length:
             raise frame_error(msg, f"{message.name} needs DLC {message.length}")
-        return self._values(msg, message, data)
+        return message, data
 
     def _values(self, msg: can.Message, message: Message, data: bytes) -> tuple[str, dict[str, float]]:
         """(kind, physical values) of ``data``, whose length fits ``message``."""
@@ -462,12 +467,7 @@ class DbcCodec:
             raise frame_error(msg, "extended (29-bit) id; the fivebar protocol uses 11-bit ids")
         if msg.is_fd:
             raise frame_error(msg, "CAN FD frame; the fivebar protocol is classic CAN")
-        message = self._messages.get(msg.arbitration_id)
-        if message is None:
-            raise frame_error(msg, "id not in the DBC")
-        data = bytes(msg.data)
-        if len(data) != message.length or msg.dlc != message.length:
-            raise frame_error(msg, f"{message.name} needs DLC {message.length}")
+        message, data = self._message_of(msg)
         kind, values = self._values(msg, message, data)
 
         def enum(cls: type[IntEnum], name: str) -> IntEnum:

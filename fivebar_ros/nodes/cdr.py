@@ -208,6 +208,37 @@ _PRIMITIVE_SIZES = {"boolean": 1, "octet": 1, "char": 1, "uint8": 1, "int8": 1, 
                     "uint32": 4, "int32": 4, "float": 4, "uint64": 8, "int64": 8, "double": 8}
 
 
+#: the doubles of a RollingState, in message order (the slots of its templates: estimator, mock driver)
+ROLLING_STATE_SLOTS = ("phi", "phi_dot", "phi_g", "phi_g_dot", "cog_x", "cog_y", "cog_x_dot", "cog_y_dot", "theta",
+                       "theta_dot", "closure_residual")
+
+
+class TemplateCache:
+    """Templates of one message type by the key of their unpatched fields (strings, flags).
+
+    A template is made only for a key seen twice in a row: a text that changes every message (a
+    count in a reason, a number in a fault text) would otherwise cost a template (about 0.1 ms) per
+    message; :meth:`get` returns None for it and the caller publishes the message. At most ``limit``
+    templates are kept (then all are dropped and made again as needed)."""
+
+    def __init__(self, msg_type: Any, slots: Sequence[str], limit: int = 32) -> None:
+        self.msg_type, self.slots, self.limit = msg_type, tuple(slots), limit
+        self._templates: dict[Any, Template] = {}
+        self._last: Any = None
+
+    def get(self, key: Any, fill: Callable[[Any, Any], None]) -> Template | None:
+        """The template of ``key`` (made with ``fill(msg, key)`` the second time in a row), or None."""
+        tpl = self._templates.get(key)
+        if tpl is None:
+            repeated, self._last = key == self._last, key
+            if not repeated:
+                return None
+            if len(self._templates) >= self.limit:
+                self._templates.clear()
+            tpl = self._templates[key] = Template(self.msg_type, lambda m: fill(m, key), self.slots)
+        return tpl
+
+
 def _cdr_length(msg: Any, off: int) -> int:
     """Offset (after the encapsulation header) where ``msg``, serialized at ``off``, ends (XCDR1)."""
     from rosidl_parser.definition import AbstractSequence, AbstractString, Array, BasicType, NamespacedType

@@ -227,8 +227,7 @@ class ControllerNode(LifecycleNode):
         self._cdr = cdr.ENABLED
         self._cmd_tpl = (cdr.Template(JointState, self._fill_command, ["effort"]) if self._cdr else None)
         self._cmd_last: JointState | bytes = self._cmd_msg  # what a re-sent input is answered with
-        self._status_tpls: dict[tuple[Any, ...], cdr.Template] = {}
-        self._status_key: tuple[Any, ...] | None = None  # the previous status' strings and flags
+        self._status_tpls = cdr.TemplateCache(CS, self.STATUS_SLOTS, self.STATUS_TEMPLATES_MAX)
         self._last_report: tuple[int, str] = (-1, "")
         # /diagnostics from construction on (inactive too): ``controller: control`` (the newest cycle's
         # mode and fault, the cycle rate) and ``controller: rolling_state`` (the input's rate and age)
@@ -501,27 +500,21 @@ class ControllerNode(LifecycleNode):
         msg.name = self.joint_names
         msg.effort = [0.0] * len(self.joint_names)
 
+    def _fill_status(self, m: ControllerStatus, key: tuple[Any, ...]) -> None:
+        """A status template's unpatched fields: the key's strings and flags, the joint names."""
+        m.mode, m.mode_name, m.strategy, m.contact_case, m.saturated, m.fault_code, m.fault_text = key
+        m.joint_names = list(self.joint_names)
+        m.torque_commanded = m.torque_saturated = [0.0] * len(self.joint_names)
+
     def _status_bytes(self, st: ControllerStatus) -> bytes | None:
         """The refilled status as bytes from the template of its strings and flags, or None: publish
         the message. A template is made for strings and flags that repeat (two cycles in a row): a
         fault text with a number in it changes every cycle and would cost a template (about 0.1 ms)
         per cycle."""
         key = (st.mode, st.mode_name, st.strategy, st.contact_case, st.saturated, st.fault_code, st.fault_text)
-        tpl = self._status_tpls.get(key)
+        tpl = self._status_tpls.get(key, self._fill_status)
         if tpl is None:
-            repeated, self._status_key = key == self._status_key, key
-            if not repeated:
-                return None
-            if len(self._status_tpls) >= self.STATUS_TEMPLATES_MAX:
-                self._status_tpls.clear()
-            names = list(self.joint_names)
-
-            def fill(m: ControllerStatus) -> None:
-                m.mode, m.mode_name, m.strategy, m.contact_case, m.saturated, m.fault_code, m.fault_text = key
-                m.joint_names = names
-                m.torque_commanded = m.torque_saturated = [0.0] * len(names)
-
-            tpl = self._status_tpls[key] = cdr.Template(CS, fill, self.STATUS_SLOTS)
+            return None
         stamp = st.header.stamp
         return tpl.pack(stamp.sec, stamp.nanosec, (
             st.kappa, st.phi_g, st.phi_g_ddot_desired, st.phi_g_ddot_achieved, st.phi_grav, st.condition_number,

@@ -130,6 +130,12 @@ def transform_stamped(tf: Transform, stamp: Any) -> TransformStamped:
     return msg
 
 
+def _fill_state(m: RollingState, key: tuple[Any, ...]) -> None:
+    """A rolling_state template's unpatched fields: frame ``floor``, validity and the case's strings."""
+    m.header.frame_id = "floor"
+    m.valid, m.reason, m.contact_case, m.floor_link, m.pivot_joint = key
+
+
 class EstimatorNode(Node):
     """The estimator as a ROS 2 node (module docstring). ``kwargs`` go to :class:`rclpy.node.Node`."""
 
@@ -148,8 +154,7 @@ class EstimatorNode(Node):
         self._state_msg = RollingState()
         # rolling_state as bytes patched into a template rclpy serialized, one per set of its strings
         # and validity (fivebar_ros/nodes/cdr.py: about 5 us against 25 us to fill and convert the message)
-        self._state_tpls: dict[tuple[Any, ...], cdr.Template] = {}
-        self._state_key: tuple[Any, ...] | None = None  # the previous estimate's strings and validity
+        self._state_tpls = cdr.TemplateCache(RollingState, cdr.ROLLING_STATE_SLOTS, self.STATE_TEMPLATES_MAX)
         self.pair_counts = {"pairs": 0, "repeated": 0, "unmatched_dropped": 0}
         qos = PAIRED_SENSOR_QOS if self.pair_by_stamp else SENSOR_QOS
         self._pub = self.create_publisher(RollingState, "rolling_state", STATE_QOS,
@@ -314,9 +319,6 @@ class EstimatorNode(Node):
             self._diag_key = key
             self.publish_diagnostics()
 
-    #: the doubles of a RollingState in message order (a template's slots)
-    STATE_SLOTS = ("phi", "phi_dot", "phi_g", "phi_g_dot", "cog_x", "cog_y", "cog_x_dot", "cog_y_dot", "theta",
-                   "theta_dot", "closure_residual")
     #: at most this many rolling_state templates (then they are all dropped and made again as needed)
     STATE_TEMPLATES_MAX = 32
 
@@ -326,19 +328,9 @@ class EstimatorNode(Node):
         estimates in a row): a reason that changes every sample (the bias window's count) would
         cost a template (about 0.1 ms) per message."""
         key = (bool(est.valid), est.reason, est.contact_case, est.floor_link, est.pivot_joint)
-        tpl = self._state_tpls.get(key)
+        tpl = self._state_tpls.get(key, _fill_state)
         if tpl is None:
-            repeated, self._state_key = key == self._state_key, key
-            if not repeated:
-                return None
-            if len(self._state_tpls) >= self.STATE_TEMPLATES_MAX:
-                self._state_tpls.clear()
-
-            def fill(m: RollingState) -> None:
-                m.header.frame_id = "floor"
-                m.valid, m.reason, m.contact_case, m.floor_link, m.pivot_joint = key
-
-            tpl = self._state_tpls[key] = cdr.Template(RollingState, fill, self.STATE_SLOTS)
+            return None
         cog, cog_dot = est.cog, est.cog_dot
         try:
             return tpl.pack(sec, nsec, (float(est.phi), float(est.phi_dot), float(est.phi_g), float(est.phi_g_dot),

@@ -774,10 +774,6 @@ class MockDriverNode(LifecycleNode):
             self.counters["imu_published"] += 1
         self.pub_truth.publish(self._truth_bytes(truth, stamp) if self._cdr else self._truth_msg(truth, stamp))
 
-    #: the doubles of a RollingState, in message order (a template's slots)
-    STATE_SLOTS = ("phi", "phi_dot", "phi_g", "phi_g_dot", "cog_x", "cog_y", "cog_x_dot", "cog_y_dot", "theta",
-                   "theta_dot", "closure_residual")
-
     def _joint_template(self, n_pos: int, n_vel: int, n_eff: int) -> cdr.Template:
         """The joint_states template: the encoder names, ``n_*`` positions, velocities, efforts."""
         key = ("joint_states", n_pos, n_vel, n_eff)
@@ -815,7 +811,7 @@ class MockDriverNode(LifecycleNode):
                 m.header.frame_id, m.valid = "floor", True
                 m.contact_case, m.floor_link, m.pivot_joint = key[1:]
 
-            tpl = self._tpl[key] = cdr.Template(RollingState, fill, self.STATE_SLOTS)
+            tpl = self._tpl[key] = cdr.Template(RollingState, fill, cdr.ROLLING_STATE_SLOTS)
         q, qd, com, com_dot = truth["q"], truth["qd"], truth["com"], truth["com_dot"]
         return tpl.pack(stamp.sec, stamp.nanosec, (
             float(q[4]), float(qd[4]), float(truth["phi_g"]), float(truth["phi_g_dot"]), float(com[0]), float(com[1]),
