@@ -54,6 +54,7 @@ import pytest
 rclpy = pytest.importorskip("rclpy")
 
 from fivebar_ros.trial.bag import read_bag  # noqa: E402
+from fivebar_ros.trial.report import REPLAY_TOL_DEG  # noqa: E402
 from fivebar_ros.trial.runner import NodeProcess, Recorder, Trial, load_params, suite_env, wait_until  # noqa: E402
 from fivebar_ros.topics import (  # noqa: E402
     CONTROLLER_STATUS,
@@ -329,6 +330,7 @@ def test_fig6_kappa_1_does_not_reach_90_deg(fig6_trials: dict[str, Path]) -> Non
     assert o["max_abs_deg"] < PHI_G_TOL_DEG, o
     assert abs(s["fell_back_time"] - o["offline_end_time"]) <= EVENT_TOL_S
     assert s["reproduced"], s["reproduced_reason"]
+    assert s["replay"]["exact"], s["replay"]  # the same components without ROS: tick by tick, with the noise
     assert s["fault_steps"] == 0, s["faults"]
     assert s["processes"] == {"mock_driver": 0, "estimator": 0, "controller": 0}
 
@@ -344,6 +346,7 @@ def test_fig6_kappa_0_8_passes_90_deg_and_lands(fig6_trials: dict[str, Path]) ->
     assert s["reproduced"], s["reproduced_reason"]
     assert s["min_cond_margin"] > 0 and s["peak_torque"] <= 6.0 + 1e-9
     assert s["estimate_phi_g_error_deg"]["max_abs"] < ESTIMATE_TOL_DEG
+    assert s["replay"]["exact"], s["replay"]
     assert s["fault_steps"] == 0, s["faults"]
     assert s["processes"] == {"mock_driver": 0, "estimator": 0, "controller": 0}
 
@@ -395,6 +398,7 @@ def test_multi_step_through_the_suite_matches_the_offline_run(tmp_path: Path) ->
     assert st["matched"], st
     assert len(st["rows"]) >= 2 and all(r["max_abs_deg"] < 0.5 for r in st["rows"]), st["rows"]
     assert [r["case"] for r in st["rows"][:2]] == ["A", "B"] and st["rows"][0]["offline_end"] == "landed"
+    assert s["replay"]["exact"] and s["replay"]["rows"][1]["case"] == "B", s["replay"]  # with the noise
     # the trial itself went on in case B after the landing (no HOLD): the controller's modes there
     status = read_bag(tmp_path / "bag")[CONTROLLER_STATUS]
     in_b = [m for m, c in zip(status["mode_name"], status["contact_case"], strict=True) if c == "B"]
@@ -403,38 +407,43 @@ def test_multi_step_through_the_suite_matches_the_offline_run(tmp_path: Path) ->
 
 def test_stored_plans_through_the_suite_match_the_offline_run(tmp_path: Path) -> None:
     """``fivebar-trial --plan --steps 5`` (sim clock, 1 kHz): the controller loads config/plans.yaml (the
-    plan made offline is what runs), the per-step plans of the sequence carry the trial through the
-    same landings in the same cases as the offline multi-step run, and phi_G matches it within 0.5 deg
-    in every step (issue 12). The offline reference models the suite's control grid: one tick grid for
-    the whole run, the landing learnt from the estimate (landing_tolerance), the command held across
-    the contact (fivebar_ros.trial.report.offline_steps; test_multistep.py checks it against the plant
-    and the supervisor to 1e-3 deg).
+    plan made offline is what runs) and the per-step plans of the sequence carry the trial through the
+    full turn, five landings, in the same cases as offline (issue 12).
 
-    The sensors are noise-free here (no encoder quantisation, no gyro noise; the gyro bias stays and
-    is estimated): the sequence's per-step plans pass their crests slowly (~0.3 rad/s), where a
-    perturbation grows about 40-fold per step, so the mock's default sensor noise alone moves steps
-    2-3 by 0.8-1.1 deg (measured; issue 12's note). The paper-law multi-step test above keeps the noise."""
+    Two offline references. (1) The replay (fivebar_ros.sim.lockstep: the mock's plant and sensors,
+    the estimator and the supervisor called without ROS in the lockstep order): the trial is it, tick
+    by tick, in every step, to REPLAY_TOL_DEG (observed: bit for bit). (2) The multi-step runner on the
+    true state (fivebar-sim --plan --steps on the suite's grid, fivebar_ros.trial.report.offline_steps):
+    within 0.5 deg in steps 1-3. Not in steps 4-5 (1.1 and 6.8 deg): the law there runs on the
+    estimate, whose phi (integrated gyro) is 2e-4 deg off, and the sequence's slow crests (~0.3 rad/s)
+    grow that by about 40-fold per step; step 3's lift comes one tick later, step 4's touchdown one
+    earlier (issue 12's note). The sensors are noise-free here so that (2) can be checked through
+    step 3 (the default noise moves steps 2-3 by 0.8-1.1 deg); the replay is exact with the noise
+    too (the Fig. 6 and paper-law multi-step trials)."""
     from fivebar_ros.trial.report import STEPS_PHI_G_TOL_DEG
 
     cmd = [sys.executable, "-m", "fivebar_ros.cli.trial", "--clock", "sim", "--plan", "--steps", "5", "--duration",
-           "3", "--out", str(tmp_path), "--no-plots", "--quiet", "--domain-id", str(_domain()),
+           "5.5", "--out", str(tmp_path), "--no-plots", "--quiet", "--domain-id", str(_domain()),
            "--param", "mock_driver:encoder_counts:=0", "--param", "mock_driver:gyro_noise_density:=0.0"]
     res = subprocess.run(cmd, capture_output=True, text=True, timeout=900)
     assert res.returncode == 0, f"fivebar-trial failed:\n{res.stdout}\n{res.stderr}"
     s = _summary(tmp_path)
     assert s["reproduced"], s["reproduced_reason"]
     assert s["passed_90"] and s["landing_time"] is not None
+    # (1) the replay: every tick of the trial, the same contact case and phi_G, in each of the five steps
+    rp = s["replay"]
+    assert rp["exact"] and rp["case_differs"] == 0 and rp["max_abs_deg"] <= REPLAY_TOL_DEG, rp
+    assert rp["ticks"] == rp["ticks_replayed"] > 4000, rp
+    assert [r["case"] for r in rp["rows"]][:5] == ["A", "B", "C", "D", "E"], rp["rows"]
+    # the trial's own landings (the mock's plant): five, the full turn, in the offline run's cases
     st = s["steps"]
     rows = st["rows"]
-    landed = [r for r in rows if r["offline_end"] == "landed"]
-    assert len(landed) >= 3, rows  # A, B and C land within the 3 s (the sequence's steps 1-3)
-    # every step of the offline run (the sequence's steps 1-3 and the start of 4) within 0.5 deg
-    assert st["matched"] and all(r["max_abs_deg"] <= STEPS_PHI_G_TOL_DEG for r in rows), rows
-    # the trial's own landings (the mock's plant): the same cases, in the same order, as offline
+    assert [r["case"] for r in rows] == ["A", "B", "C", "D", "E"] and all(r["offline_end"] == "landed" for r in rows), rows
     truth = read_bag(tmp_path / "bag")[GROUND_TRUTH]
     cases = [c for i, c in enumerate(truth["contact_case"]) if i == 0 or c != truth["contact_case"][i - 1]]
-    offline_cases = [r["case"] for r in rows]
-    assert cases[:len(landed) + 1] == offline_cases[:len(landed) + 1], (cases, offline_cases)
+    assert cases[:6] == ["A", "B", "C", "D", "E", "A"], cases
+    # (2) the true-state runner, steps 1-3
+    assert all(r["max_abs_deg"] <= STEPS_PHI_G_TOL_DEG for r in rows[:3]), rows
 
 
 #: deg, issue 13: the MuJoCo plant's phi_G against the pinned-pivot offline run up to the first event

@@ -669,3 +669,17 @@ def synthesize(t: np.ndarray, x: np.ndarray, x_dot: np.ndarray, sensor: SensorMo
             acc = acc + rng.normal(0.0, sensor.accel_noise, 2)
         out.append((float(t[k]), enc, vel, rate, acc))
     return out
+
+
+def settings_from_values(values: dict[str, Any], model: RobotModel) -> EstimatorSettings:
+    """The estimator node's parameter values (also a trial's recorded ``estimator`` settings) ->
+    validated :class:`EstimatorSettings` (raises FivebarError/TypeError)."""
+    bias = BiasSettings(samples=int(values["bias_samples"]), fixed=float(values["gyro_bias"]))
+    return EstimatorSettings(
+        initial_case=str(values["contact_case"]), phi0=float(values["phi0"]), bias=bias,
+        encoder_weights=tuple(float(v) for v in values["encoder_weights"]),  # type: ignore[arg-type]
+        closure_tolerance=float(values["closure_tolerance"]), max_sample_gap=float(values["max_sample_gap"]),
+        gyro_saturation=float(values["gyro_saturation"]), accel_gain=float(values["accel_gain"]),
+        accel_gate=float(values["accel_gate"]), future_tolerance=float(values["future_tolerance"]),
+        landing_tolerance=float(values["landing_tolerance"]), velocity_window=int(values["velocity_window"]),
+    ).validate(model)

@@ -10,6 +10,9 @@ The mock driver's gyro, the estimator's synthetic inputs and the CAN robot emula
 from __future__ import annotations
 
 import math
+from typing import Any
+
+import numpy as np
 
 from fivebar_ros.errors import ConfigError
 
@@ -28,3 +31,25 @@ def white_noise_sigma(density: float, rate_hz: float) -> float:
 def white_noise_variance(density: float, rate_hz: float) -> float:
     """Per-sample variance ((rad/s)^2) of :func:`white_noise_sigma` (the Imu message's covariance)."""
     return white_noise_sigma(density, rate_hz) ** 2
+
+
+def measure(position: np.ndarray, velocity: np.ndarray, gyro_rate: float, *, frozen: bool, encoder_counts: int,
+            gyro_bias: float, gyro_sigma: float, gyro_range: float, rng: Any) -> tuple[np.ndarray, np.ndarray, float]:
+    """What the simulated robot's sensors read, from the plant's noise-free view (the mock driver's
+    measurement; :mod:`fivebar_ros.sim.lockstep` replays it): encoder angles (rad, quantised to
+    ``encoder_counts`` per turn when > 0, wrapped to (-pi, pi]), their rates (rad/s) and the gyro rate
+    (rad/s) + ``gyro_bias`` + white noise of ``gyro_sigma`` (one ``rng.standard_normal()`` draw per
+    call when > 0), clipped at +-``gyro_range``. ``frozen`` (the robot held still before its release):
+    zero rates, the gyro reads bias and noise only."""
+    from fivebar_ros.model import kinematics as kin
+
+    pos, vel, gyro = position, velocity, gyro_rate
+    if frozen:
+        vel = np.zeros_like(vel)
+        gyro = 0.0
+    if encoder_counts > 0:
+        res = 2.0 * math.pi / encoder_counts
+        pos = np.round(pos / res) * res
+    pos = np.asarray(kin.wrap_angle(pos))
+    gyro = gyro + gyro_bias + (gyro_sigma * float(rng.standard_normal()) if gyro_sigma > 0 else 0.0)
+    return pos, vel, min(max(gyro, -gyro_range), gyro_range)

@@ -73,7 +73,7 @@ except ImportError:  # pragma: no cover - depends on the install
     TFMessage = None
 from fivebar_ros.model.dynamics import RobotModel
 from fivebar_ros import parameters
-from fivebar_ros.estimation.estimator import BiasSettings, Estimate, Estimator, EstimatorSettings
+from fivebar_ros.estimation.estimator import Estimate, Estimator, settings_from_values
 from fivebar_ros.msg import RollingState
 from fivebar_ros.nodes.params import add_on_set_check, declare
 from fivebar_ros.nodes.convert import (
@@ -104,19 +104,6 @@ SCHEMA = parameters.load("estimator")
 NODE_PARAMETERS = ("pair_by_stamp",)
 #: unmatched samples kept per input while waiting for the other input of the same stamp
 PAIR_PENDING_MAX = 50
-
-
-def settings_from_values(values: dict[str, Any], model: RobotModel) -> EstimatorSettings:
-    """Node parameter values -> validated :class:`EstimatorSettings` (raises FivebarError/TypeError)."""
-    bias = BiasSettings(samples=int(values["bias_samples"]), fixed=float(values["gyro_bias"]))
-    return EstimatorSettings(
-        initial_case=str(values["contact_case"]), phi0=float(values["phi0"]), bias=bias,
-        encoder_weights=tuple(float(v) for v in values["encoder_weights"]),  # type: ignore[arg-type]
-        closure_tolerance=float(values["closure_tolerance"]), max_sample_gap=float(values["max_sample_gap"]),
-        gyro_saturation=float(values["gyro_saturation"]), accel_gain=float(values["accel_gain"]),
-        accel_gate=float(values["accel_gate"]), future_tolerance=float(values["future_tolerance"]),
-        landing_tolerance=float(values["landing_tolerance"]), velocity_window=int(values["velocity_window"]),
-    ).validate(model)
 
 
 def transform_stamped(tf: Transform, stamp: Any) -> TransformStamped:

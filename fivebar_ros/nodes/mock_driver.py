@@ -115,7 +115,7 @@ from fivebar_ros.nodes import cdr
 from fivebar_ros.nodes import qos as roles
 from fivebar_ros.nodes.run import run_node
 from fivebar_ros.model import kinematics as kin
-from fivebar_ros.model.sensors import white_noise_sigma, white_noise_variance
+from fivebar_ros.model.sensors import measure, white_noise_sigma, white_noise_variance
 from fivebar_ros.model.dynamics import RobotModel
 from fivebar_ros import parameters
 from fivebar_ros.errors import ConfigError, FivebarError
@@ -711,21 +711,14 @@ class MockDriverNode(LifecycleNode):
         assert self.plant is not None
         s = self.plant.sensors()
         truth = self.plant.ground_truth()
-        pos, vel, gyro = s.position, s.velocity, s.gyro_rate
         if self.frozen:
-            vel = np.zeros_like(vel)
-            gyro = 0.0
             truth["qd"] = np.zeros(5)
             truth["phi_g_dot"] = 0.0
             truth["com_dot"] = np.zeros(2)
         c = self.cfg
-        if c.encoder_counts > 0:
-            res = 2.0 * math.pi / c.encoder_counts
-            pos = np.round(pos / res) * res
-        pos = np.asarray(kin.wrap_angle(pos))
-        sigma = white_noise_sigma(c.gyro_noise_density, self.plant_cfg.publish_rate_hz)
-        gyro = gyro + c.gyro_bias + (sigma * float(self.rng.standard_normal()) if sigma > 0 else 0.0)
-        gyro = min(max(gyro, -c.gyro_range), c.gyro_range)
+        pos, vel, gyro = measure(s.position, s.velocity, s.gyro_rate, frozen=self.frozen, encoder_counts=c.encoder_counts,
+                                 gyro_bias=c.gyro_bias, gyro_range=c.gyro_range, rng=self.rng,
+                                 gyro_sigma=white_noise_sigma(c.gyro_noise_density, self.plant_cfg.publish_rate_hz))
         return pos, vel, gyro, truth
 
     def _publish_tick(self) -> None:

@@ -303,6 +303,54 @@ def compare_steps(data: TrialData, result: Any) -> list[dict[str, Any]]:
     return rows
 
 
+#: deg: a sim-clock trial is its replay (fivebar_ros.sim.lockstep: the same components without ROS)
+#: when phi_G agrees within this at every tick; observed: 0 (bit for bit, with seeded sensor noise
+#: too), so anything above floating-point noise is something the suite lost or changed
+REPLAY_TOL_DEG = 1e-6
+
+
+def replay_trial(trial: dict[str, Any], data: TrialData) -> Any:  # noqa: ANN401 - LockstepLog
+    """The replay of a sim-clock mock trial (:func:`fivebar_ros.sim.lockstep.replay`) up to its last
+    ground-truth sample, or None when it is not one (robot, wall clock, a multi-step trial only)."""
+    from fivebar_ros.sim.lockstep import replay
+
+    if trial.get("clock") != "sim" or trial.get("robot") or data.truth is None or not len(data.truth):
+        return None
+    return replay(trial, duration=float(data.truth.t[-1]) + 1e-9)
+
+
+def compare_replay(data: TrialData, log: Any) -> dict[str, Any]:
+    """The trial's ground truth against its replay, tick by tick (matched on the stamp): the ticks
+    compared, the ticks where the contact case differs, and per contact-case segment of the replay
+    (its steps, a rocking touchdown included) the largest |d phi_G| (deg). ``matched``: the same case
+    at every tick and phi_G within :data:`STEPS_PHI_G_TOL_DEG`; ``exact``: within :data:`REPLAY_TOL_DEG`."""
+    truth = data.truth
+    a = log.arrays()
+    if truth is None or not len(truth) or not len(a["t"]):
+        return {}
+    us = np.round(np.asarray(truth.t) * 1e6).astype(np.int64)
+    index = {int(k): i for i, k in enumerate(us)}
+    pairs = [(j, index[int(k)]) for j, k in enumerate(np.round(a["t"] * 1e6).astype(np.int64)) if int(k) in index]
+    if not pairs:
+        return {"ticks": 0}
+    j = np.array([p[0] for p in pairs])
+    i = np.array([p[1] for p in pairs])
+    err = np.abs(np.asarray(truth.values["phi_g"])[i] - a["phi_g"][j]) * DEG
+    case_diff = int(np.sum(np.asarray(truth.values["contact_case"])[i] != a["case"][j]))
+    rows: list[dict[str, Any]] = []
+    cases = a["case"][j]
+    start = 0
+    for k in range(1, len(j) + 1):
+        if k == len(j) or cases[k] != cases[start]:
+            rows.append({"segment": len(rows) + 1, "case": str(cases[start]), "t_start": float(a["t"][j[start]]),
+                         "t_end": float(a["t"][j[k - 1]]), "max_abs_deg": float(np.max(err[start:k]))})
+            start = k
+    worst = float(np.max(err))
+    return {"ticks": len(j), "ticks_replayed": len(a["t"]), "case_differs": case_diff, "max_abs_deg": worst,
+            "rows": rows, "matched": case_diff == 0 and worst <= STEPS_PHI_G_TOL_DEG,
+            "exact": case_diff == 0 and worst <= REPLAY_TOL_DEG}
+
+
 #: s before the first end event (landing, fall-back) of either run where the phi_G comparison stops:
 #: near an impact phi_G moves fast and a few ms of event timing dominate; the event times are
 #: compared instead (``offline_end_time``)
@@ -516,6 +564,13 @@ def summarize(data: TrialData, offline: bool = True) -> dict[str, Any]:
                                                  + (f"phi_G differs by up to {r['max_abs_deg']:.3f} deg"
                                                     if "max_abs_deg" in r else "no trial samples to compare")
                                                  for r in bad)}
+        try:
+            log = replay_trial(trial, data)
+        except Exception as err:  # noqa: BLE001 - the comparison is an extra: report, don't fail
+            out["replay"] = {"error": str(err)}
+        else:
+            if log is not None:
+                out["replay"] = compare_replay(data, log)
     return out
 
 
@@ -581,12 +636,22 @@ def summary_text(summary: dict[str, Any]) -> str:
                      f"{f(lp.get('input_age_median_s'), '{:.4f}', ' s')}, max {f(lp.get('input_age_max_s'), '{:.4f}', ' s')}")
     if isinstance(s.get("steps"), dict) and "rows" in s["steps"]:
         st = s["steps"]
-        lines.append(f"multi-step vs offline (fivebar-sim --steps): offline {st['offline_landings']} landing(s), "
+        lines.append(f"multi-step vs offline on the true state (fivebar-sim --steps): offline {st['offline_landings']} landing(s), "
                      f"ends {st['offline_end']}; " + ("MATCHED" if st["matched"] else f"NOT MATCHED: {st['why']}"))
         for r in st["rows"]:
             lines.append(f"  step {r['step']} case {r['case']}: offline {r['offline_t_start']:.3f}-"
                          f"{r['offline_t_end']:.3f} s, ends {r['offline_end']}; max |d phi_G| "
                          f"{f(r.get('max_abs_deg'), '{:.3f}', ' deg')}")
+    if isinstance(s.get("replay"), dict) and s["replay"].get("ticks"):
+        rp = s["replay"]
+        lines.append(f"replay (fivebar_ros.sim.lockstep: the same plant, sensors, estimator and supervisor without ROS): "
+                     f"{rp['ticks']} of {rp['ticks_replayed']} ticks, contact case differs at {rp['case_differs']}, max |d phi_G| "
+                     f"{rp['max_abs_deg']:.3g} deg; " + ("EXACT" if rp["exact"] else "MATCHED" if rp["matched"] else "NOT MATCHED"))
+        for r in rp["rows"]:
+            lines.append(f"  segment {r['segment']} case {r['case']}: {r['t_start']:.3f}-{r['t_end']:.3f} s; max |d phi_G| "
+                         f"{r['max_abs_deg']:.3g} deg")
+    elif isinstance(s.get("replay"), dict) and s["replay"].get("error"):
+        lines.append(f"replay: not run ({s['replay']['error']})")
     if "reproduced" in s:
         lines.append(("REPRODUCED" if s["reproduced"] else "NOT REPRODUCED") + f": {s['reproduced_reason']}")
     if s.get("faults"):

@@ -1,0 +1,161 @@
+"""The sim-clock suite without ROS: the mock driver's plant and sensors, the estimator and the
+controller's supervisor, called in the order the lockstep suite calls them (issue 12).
+
+In a sim-clock trial (``fivebar-trial --clock sim``) every tick is deterministic: the mock driver
+measures its plant at simulated time t (:func:`fivebar_ros.model.sensors.measure`: the same
+quantisation, bias, seeded noise and clip), the estimator pairs the tick's gyro and joint samples
+(gyro first) into one estimate, the controller's supervisor cycles on it at t, the mock's command gate
+takes the command (checks, clamp, watchdog) and the plant steps one period with the applied torque;
+the release comes half a tick after the sample of the release tick. Every value crosses the topics as
+float64 and every stamp as integer ns, so this replay of the same components gives what the suite
+gives, up to floating-point noise, and any difference is the suite's (a lost or late message, a
+message conversion, a node's state).
+
+:func:`fivebar_ros.sim.multistep.roll` is the other offline reference: it runs the law on the true
+state. The difference between the two is the estimator's: the estimate's phi comes from integrating
+the gyro (about 2e-4 deg noise-free), and the stored multi-step plans pass their crests slowly, where
+that grows by orders of magnitude over a step (docs/planner.md).
+
+Not modelled (a trial that needs them is not replayed exactly): sensor latency and dropouts (the
+mock's default is neither), ticks advanced by the lockstep timeout (the trial's ``lockstep_timeouts``
+counter), a parameter changed during the trial, and the MuJoCo plant.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from fivebar_ros.command_gate import CommandGate
+from fivebar_ros.control.supervisor import ControllerInput, ControllerSettings, Supervisor, settings_from_values, settings_values
+from fivebar_ros.errors import ConfigError
+from fivebar_ros.estimation.estimator import Estimator
+from fivebar_ros.estimation.estimator import settings_from_values as estimator_settings
+from fivebar_ros.model.dynamics import RobotModel
+from fivebar_ros.model.sensors import measure, white_noise_sigma
+from fivebar_ros.sim.plant import RollingPlant
+
+NANO = 1_000_000_000
+#: ns, simulated time of the mock driver's first lockstep tick (fivebar_ros.nodes.mock_driver)
+LOCKSTEP_T0_NS = 1_000_000_000
+#: mock driver settings the replay does not model: a trial with other values is refused
+UNMODELLED = {"sensor_latency": 0.0, "dropout_probability": 0.0, "plant": "pinocchio"}
+
+
+@dataclass
+class LockstepLog:
+    """One row per tick after the release: ``t`` (s from the release), the plant's ``case`` and
+    ``phi_g`` (rad, the ground truth the mock publishes at that tick, before the step), the estimate's
+    ``case_est`` and ``phi_g_est`` (rad, NaN when invalid), the controller's ``mode`` and the applied ``torque`` (N m,
+    actuated joints' order)."""
+
+    t: list[float] = field(default_factory=list)
+    stamp_ns: list[int] = field(default_factory=list)
+    case: list[str] = field(default_factory=list)
+    phi_g: list[float] = field(default_factory=list)
+    case_est: list[str] = field(default_factory=list)
+    phi_g_est: list[float] = field(default_factory=list)
+    mode: list[str] = field(default_factory=list)
+    torque: list[tuple[float, float]] = field(default_factory=list)
+    events: list[tuple[float, str]] = field(default_factory=list)
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The columns as numpy arrays."""
+        return {"t": np.asarray(self.t), "stamp_ns": np.asarray(self.stamp_ns, dtype=np.int64),
+                "case": np.asarray(self.case), "phi_g": np.asarray(self.phi_g), "case_est": np.asarray(self.case_est),
+                "phi_g_est": np.asarray(self.phi_g_est),
+                "mode": np.asarray(self.mode), "torque": np.asarray(self.torque, dtype=float).reshape(-1, 2)}
+
+
+def _controller_settings(values: Mapping[str, Any], model: RobotModel) -> ControllerSettings:
+    known = settings_values(ControllerSettings())
+    return settings_from_values({**known, **{k: v for k, v in values.items() if k in known}}, model.cases)
+
+
+def replay(trial: Mapping[str, Any], duration: float | None = None, model: RobotModel | None = None) -> LockstepLog:
+    """Replay a sim-clock mock trial from its recorded settings (the bag's trial metadata: the
+    ``mock_driver``, ``estimator`` and ``controller`` parameter values, ``release_stamp_ns``) up to
+    ``duration`` s after the release (default: the trial's ``duration``). Raises :class:`ConfigError`
+    for a trial it cannot replay (not sim clock, not lockstep, a setting of :data:`UNMODELLED`)."""
+    if trial.get("clock") != "sim" or trial.get("robot"):
+        raise ConfigError(f"replay needs a sim-clock mock trial, got clock={trial.get('clock')!r} robot={trial.get('robot')!r}")
+    mock = dict(trial.get("mock_driver", {}))
+    if not mock.get("lockstep", True):
+        raise ConfigError("replay needs the mock driver's lockstep (lockstep=False)")
+    for key, value in UNMODELLED.items():
+        if mock.get(key, value) != value:
+            raise ConfigError(f"replay does not model mock_driver {key}={mock[key]!r} (only {value!r})")
+    model = model if model is not None else RobotModel.load()
+    duration = float(trial.get("duration", 1.5) if duration is None else duration)
+    period_ns = int(round(NANO / float(mock["publish_rate_hz"])))
+    physics_dt = 1.0 / float(mock["physics_rate_hz"])
+    case, slope = str(mock["contact_case"]), float(mock["slope"])
+    q0 = np.array([*mock["initial_theta"], mock["initial_phi"]], dtype=float)
+    qd0 = np.array([*mock["initial_theta_dot"], mock["initial_phi_dot"]], dtype=float)
+    actuated = tuple(model.robot.actuated_joints)
+    encoders = tuple(model.robot.encoder_joints)
+    limits = tuple(float(v) for v in mock["torque_limit"])
+    gate = CommandGate(actuated, float(mock["command_timeout"]), limits=limits,
+                       allow_zero_stamp=bool(mock.get("allow_unstamped_commands", False)))
+    rng = np.random.default_rng(int(mock["seed"]))
+    sigma = white_noise_sigma(float(mock["gyro_noise_density"]), float(mock["publish_rate_hz"]))
+    estimator = Estimator(model, estimator_settings(dict(trial["estimator"]), model))
+    supervisor = Supervisor(model, _controller_settings(dict(trial["controller"]), model))
+    # the release: half a tick after the sample of the tick it is due at (the recorded stamp when the
+    # trial has one: a ~/release request lands at a tick the wall clock chose)
+    release_ns = trial.get("release_stamp_ns")
+    if release_ns is None:
+        if mock.get("wait_for_release", False):
+            raise ConfigError("the trial waited for ~/release and has no release_stamp_ns")
+        first = LOCKSTEP_T0_NS + int(math.ceil(float(mock["start_delay"]) * NANO / period_ns - 1e-9)) * period_ns
+        release_ns = first + period_ns // 2
+    release_ns = int(release_ns)
+    release_tick = release_ns - period_ns // 2
+    if (release_tick - LOCKSTEP_T0_NS) % period_ns:
+        raise ConfigError(f"release_stamp_ns={release_ns} is not half a tick after a tick of {period_ns} ns")
+    plant = RollingPlant(model, case, slope, q0, np.zeros(5), physics_dt)
+    frozen = True
+    log = LockstepLog()
+    now_ns = LOCKSTEP_T0_NS
+    end_ns = release_ns + int(round(duration * NANO))
+    while now_ns <= end_ns:
+        s = plant.sensors()
+        truth = plant.ground_truth()
+        pos, vel, gyro = measure(s.position, s.velocity, s.gyro_rate, frozen=frozen,
+                                 encoder_counts=int(mock["encoder_counts"]), gyro_bias=float(mock["gyro_bias"]),
+                                 gyro_sigma=sigma, gyro_range=float(mock["gyro_range"]), rng=rng)
+        sec, nsec = divmod(now_ns, NANO)
+        stamp = float(sec) + nsec * 1e-9  # the estimator node's epoch: 0 on the sim clock
+        estimator.on_gyro(stamp, gyro, None, now=stamp)
+        est = estimator.on_joints(stamp, encoders, pos, vel, now=stamp)
+        inp = ControllerInput(stamp_ns=now_ns, valid=bool(est.valid), reason=est.reason, contact_case=est.contact_case,
+                              q=np.array([*est.theta, est.phi], dtype=float),
+                              qd=np.array([*est.theta_dot, est.phi_dot], dtype=float), phi_g=float(est.phi_g))
+        out = supervisor.cycle(now_ns, inp)
+        cmd = [float(v) if math.isfinite(float(v)) else 0.0 for v in out.torque]  # the node's final guard
+        gate.offer(actuated, cmd, now_ns, now_ns)
+        applied = np.array(gate.applied(now_ns))
+        if not frozen:
+            t = (now_ns - release_ns) * 1e-9
+            log.t.append(t)
+            log.stamp_ns.append(now_ns)
+            log.case.append(str(truth["case"]))
+            log.phi_g.append(float(truth["phi_g"]))  # type: ignore[arg-type]
+            log.case_est.append(est.contact_case)
+            log.phi_g_est.append(float(est.phi_g) if est.valid else math.nan)
+            log.mode.append(out.mode)
+            log.torque.append((float(applied[0]), float(applied[1])))
+        step_ns = period_ns
+        if frozen and now_ns == release_tick:
+            plant = RollingPlant(model, case, slope, q0, qd0, physics_dt)
+            frozen = False
+            step_ns = period_ns - period_ns // 2
+        if not frozen:
+            for ev in plant.step(applied, step_ns * 1e-9):
+                log.events.append((plant.t, ev))
+        now_ns += period_ns
+    return log

@@ -1,0 +1,118 @@
+"""fivebar_ros.sim.lockstep: the sim-clock suite's components replayed without ROS (issue 12).
+
+The replay against the suite itself is test_integration.py's (the trials' ground truth, tick by tick);
+here, without ROS: its settings are checked, its seeded noise is deterministic, and it is cross-checked
+against the other offline reference, the fixed-grid multi-step runner on the true state
+(fivebar_ros.sim.multistep.roll with tick_phase), which it must follow within the estimator's error.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pytest
+
+from fivebar_ros import parameters
+from fivebar_ros.control.plans import default_plans_path
+from fivebar_ros.errors import ConfigError
+from fivebar_ros.model.dynamics import RobotModel
+from fivebar_ros.sim.lockstep import LOCKSTEP_T0_NS, replay
+from fivebar_ros.trial.runner import SIM_OVERRIDES, load_params
+
+ROOT = Path(__file__).resolve().parents[1]
+#: deg: the replay (the law on the estimate) against the fixed-grid runner (the law on the true state)
+#: in the sequence's steps 1-3, noise-free: the estimator's phi from the gyro is about 2e-4 deg off, and
+#: the slow crests grow that to 0.012-0.016 deg by step 3 (the suite's figures, issue 12's note)
+ESTIMATE_TOL_DEG = 0.05
+#: deg: the estimate's own error (noise-free) in step 1
+STEP1_ESTIMATE_TOL_DEG = 1e-3
+
+
+def _trial(duration: float = 1.0, noise: bool = False, **mock: Any) -> dict[str, Any]:
+    """A sim-clock trial's recorded settings as fivebar-trial records them: the node schemas'
+    defaults, config/params.yaml on top, the sim-clock overrides, the multi-step plan at 1 kHz;
+    noise-free sensors unless ``noise`` (then the mock's default noise and quantisation)."""
+    file_params = load_params(ROOT / "config" / "params.yaml")
+    nodes: dict[str, dict[str, Any]] = {}
+    for node in ("mock_driver", "estimator", "controller"):
+        nodes[node] = {**parameters.load(node).defaults(), **file_params.get(node, {}), **SIM_OVERRIDES.get(node, {})}
+    nodes["mock_driver"].update({"publish_rate_hz": 1000.0, "physics_rate_hz": 1000.0})
+    if not noise:
+        nodes["mock_driver"].update({"encoder_counts": 0, "gyro_noise_density": 0.0})
+    nodes["mock_driver"].update(mock)
+    nodes["estimator"].update({"phi0": nodes["mock_driver"]["initial_phi"],
+                               "contact_case": nodes["mock_driver"]["contact_case"]})
+    nodes["controller"].update({"rate_hz": 1000.0, "steps": 5, "plan_file": str(default_plans_path())})
+    return {"clock": "sim", "robot": False, "duration": duration, **nodes}
+
+
+@pytest.fixture(scope="module")
+def model() -> RobotModel:
+    return RobotModel.load()
+
+
+def test_replay_refuses_what_it_does_not_model(model: RobotModel) -> None:
+    with pytest.raises(ConfigError, match="sim-clock"):
+        replay({**_trial(), "clock": "wall"}, model=model)
+    with pytest.raises(ConfigError, match="sensor_latency"):
+        replay(_trial(sensor_latency=0.002), model=model)
+    with pytest.raises(ConfigError, match="dropout_probability"):
+        replay(_trial(dropout_probability=0.1), model=model)
+    with pytest.raises(ConfigError, match="plant"):
+        replay(_trial(plant="mujoco"), model=model)
+    with pytest.raises(ConfigError, match="release_stamp_ns=2500000000"):
+        replay({**_trial(), "release_stamp_ns": 2_500_000_000}, model=model)  # on a tick, not half a tick after
+
+
+def test_release_from_start_delay_or_the_recorded_stamp(model: RobotModel) -> None:
+    """Without a recorded stamp the release is the mock's rule: start_delay after the first tick, half
+    a tick after that tick's sample; with the recorded stamp the same run."""
+    trial = _trial(duration=0.05)
+    a = replay(trial, model=model)
+    release = LOCKSTEP_T0_NS + int(round(float(trial["mock_driver"]["start_delay"]) * 1e9)) + 500_000
+    b = replay({**trial, "release_stamp_ns": release}, model=model)
+    assert a.stamp_ns[0] == release + 500_000 and a.t[0] == pytest.approx(0.0005)
+    assert a.phi_g == b.phi_g and len(a.t) == 50
+
+
+def test_seeded_noise_is_replayed_and_the_seed_matters(model: RobotModel) -> None:
+    """The mock's default sensor noise (white gyro noise from its seeded generator, encoder
+    quantisation): the same seed gives the same run bit for bit, another seed another estimate."""
+    a = replay(_trial(duration=0.3, noise=True, seed=3), model=model).arrays()
+    b = replay(_trial(duration=0.3, noise=True, seed=3), model=model).arrays()
+    c = replay(_trial(duration=0.3, noise=True, seed=4), model=model).arrays()
+    assert _trial(noise=True)["mock_driver"]["gyro_noise_density"] > 0.0
+    assert np.all(np.isfinite(a["phi_g_est"])) and np.array_equal(a["phi_g_est"], b["phi_g_est"])
+    assert np.array_equal(a["phi_g"], b["phi_g"])
+    assert np.max(np.abs(a["phi_g_est"] - c["phi_g_est"])) > 1e-6
+
+
+def test_replay_follows_the_fixed_grid_runner_within_the_estimators_error(model: RobotModel) -> None:
+    """Steps 1-3 of config/plans.yaml's sequence: the same cases in the same order, phi_G within
+    ESTIMATE_TOL_DEG of roll(tick_phase=...) (the law on the true state); not identical (the law runs
+    on the estimate here)."""
+    from fivebar_ros.trial.report import offline_steps
+
+    trial = _trial(duration=2.8)
+    trial.update({"case": "A", "q0": [*trial["mock_driver"]["initial_theta"], trial["mock_driver"]["initial_phi"]],
+                  "qd0": [*trial["mock_driver"]["initial_theta_dot"], trial["mock_driver"]["initial_phi_dot"]]})
+    log = replay(trial, model=model)
+    a = log.arrays()
+    ref = offline_steps(trial, None)
+    assert ref is not None and ref.landings >= 3
+    cases = [c for i, c in enumerate(a["case"]) if i == 0 or c != a["case"][i - 1]]
+    assert cases[:3] == [s.case for s in ref.segments[:3]] == ["A", "B", "C"]
+    a1 = (a["case"] == "A") & (a["case_est"] == "A")  # (the estimate hands over to B a tick early)
+    step1 = np.degrees(np.abs(a["phi_g_est"][a1] - a["phi_g"][a1]))
+    assert 0.0 < np.nanmax(step1) < STEP1_ESTIMATE_TOL_DEG
+    for seg, rep in zip(ref.segments[:3], ref.steps[:3], strict=True):
+        ts, pg = np.asarray(seg.log.t), np.asarray(seg.log.phi_g)
+        m = (a["case"] == seg.case) & (a["t"] >= rep.t_start) & (a["t"] <= rep.t_end - 0.05)
+        err = np.degrees(np.abs(np.interp(a["t"][m], ts, pg) - a["phi_g"][m]))
+        assert m.sum() > 300 and err.max() < ESTIMATE_TOL_DEG, (seg.step, err.max())
+    landed = [t for t, e in log.events if e == "landed"]
+    for t_replay, rep in zip(landed[:3], ref.steps[:3], strict=True):
+        assert math.isclose(t_replay, rep.t_end, abs_tol=2e-3), (t_replay, rep.t_end)  # a tick (plus the contact)
