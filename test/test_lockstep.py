@@ -9,20 +9,17 @@ against the other offline reference, the fixed-grid multi-step runner on the tru
 from __future__ import annotations
 
 import math
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import pytest
 
-from fivebar_ros import parameters
 from fivebar_ros.control.plans import default_plans_path
 from fivebar_ros.errors import ConfigError
 from fivebar_ros.model.dynamics import RobotModel
 from fivebar_ros.sim.lockstep import LOCKSTEP_T0_NS, replay
-from fivebar_ros.trial.runner import SIM_OVERRIDES, load_params
+from fivebar_ros.trial.runner import sim_trial_settings
 
-ROOT = Path(__file__).resolve().parents[1]
 #: deg: the replay (the law on the estimate) against the fixed-grid runner (the law on the true state)
 #: in the sequence's steps 1-3, noise-free: the estimator's phi from the gyro is about 2e-4 deg off, and
 #: the slow crests grow that to 0.012-0.016 deg by step 3 (the suite's figures, issue 12's note)
@@ -32,21 +29,10 @@ STEP1_ESTIMATE_TOL_DEG = 1e-3
 
 
 def _trial(duration: float = 1.0, noise: bool = False, **mock: Any) -> dict[str, Any]:
-    """A sim-clock trial's recorded settings as fivebar-trial records them: the node schemas'
-    defaults, config/params.yaml on top, the sim-clock overrides, the multi-step plan at 1 kHz;
-    noise-free sensors unless ``noise`` (then the mock's default noise and quantisation)."""
-    file_params = load_params(ROOT / "config" / "params.yaml")
-    nodes: dict[str, dict[str, Any]] = {}
-    for node in ("mock_driver", "estimator", "controller"):
-        nodes[node] = {**parameters.load(node).defaults(), **file_params.get(node, {}), **SIM_OVERRIDES.get(node, {})}
-    nodes["mock_driver"].update({"publish_rate_hz": 1000.0, "physics_rate_hz": 1000.0})
-    if not noise:
-        nodes["mock_driver"].update({"encoder_counts": 0, "gyro_noise_density": 0.0})
-    nodes["mock_driver"].update(mock)
-    nodes["estimator"].update({"phi0": nodes["mock_driver"]["initial_phi"],
-                               "contact_case": nodes["mock_driver"]["contact_case"]})
-    nodes["controller"].update({"rate_hz": 1000.0, "steps": 5, "plan_file": str(default_plans_path())})
-    return {"clock": "sim", "robot": False, "duration": duration, **nodes}
+    """The suite's settings (config/params.yaml, sim clock) with the multi-step plan at 1 kHz;
+    noise-free sensors unless ``noise``; ``mock`` mock driver parameters on top."""
+    return sim_trial_settings(duration, noise, mock_driver={"publish_rate_hz": 1000.0, "physics_rate_hz": 1000.0, **mock},
+                          controller={"rate_hz": 1000.0, "steps": 5, "plan_file": str(default_plans_path())})
 
 
 @pytest.fixture(scope="module")
@@ -97,8 +83,6 @@ def test_replay_follows_the_fixed_grid_runner_within_the_estimators_error(model:
     from fivebar_ros.trial.report import offline_steps
 
     trial = _trial(duration=2.8)
-    trial.update({"case": "A", "q0": [*trial["mock_driver"]["initial_theta"], trial["mock_driver"]["initial_phi"]],
-                  "qd0": [*trial["mock_driver"]["initial_theta_dot"], trial["mock_driver"]["initial_phi_dot"]]})
     log = replay(trial, model=model)
     a = log.arrays()
     ref = offline_steps(trial, None)
@@ -116,3 +100,26 @@ def test_replay_follows_the_fixed_grid_runner_within_the_estimators_error(model:
     landed = [t for t, e in log.events if e == "landed"]
     for t_replay, rep in zip(landed[:3], ref.steps[:3], strict=True):
         assert math.isclose(t_replay, rep.t_end, abs_tol=2e-3), (t_replay, rep.t_end)  # a tick (plus the contact)
+
+
+def test_plant_reaction_is_the_momentum_rate_of_the_com(model: RobotModel) -> None:
+    """RollingPlant.reaction (the replay's friction and normal force) against m (a_G - g) with a_G from
+    central differences of the plant's own COM velocity, rolling (case A, the Sec. 4.1 start) under a
+    held torque; 5 seeded torques, relative tolerance 1e-4 (the difference's O(h^2) error)."""
+    from fivebar_ros.sim.plant import RollingPlant
+    from fivebar_ros.sim.simulator import PAPER_Q0, PAPER_QD0
+
+    rng = np.random.default_rng(12)
+    h = 1e-4
+    for _ in range(5):
+        tau = rng.uniform(-3.0, 3.0, 2)
+        plant = RollingPlant(model, "A", 0.0, PAPER_Q0, PAPER_QD0, h / 4)
+        plant.step(tau, 0.05)
+        before = np.asarray(plant.ground_truth()["com_dot"], dtype=float)
+        plant.step(tau, h)
+        r = plant.reaction(tau)
+        plant.step(tau, h)
+        after = np.asarray(plant.ground_truth()["com_dot"], dtype=float)
+        cm = plant.case_model  # (mass and gravity of the case: the floor frame's)
+        fd = cm.mass * ((after - before) / (2 * h) - np.asarray(cm.gravity_vector, dtype=float))
+        assert np.allclose(r, fd, rtol=1e-4, atol=1e-3), (tau, r, fd)  # (lift-off too: N < 0 is reported)

@@ -6,7 +6,7 @@ import importlib
 import sys
 
 MODULES = ("core_bench", "estimator_bench", "controller_bench", "executor_bench", "driver_bench", "mock_bench", "reaction_bench",
-           "trial_bench", "mujoco_bench", "robustness_bench")
+           "trial_bench", "mujoco_bench", "robustness_bench", "replay_bench")
 
 
 def main() -> int:

@@ -50,8 +50,10 @@ UNMODELLED = {"sensor_latency": 0.0, "dropout_probability": 0.0, "plant": "pinoc
 class LockstepLog:
     """One row per tick after the release: ``t`` (s from the release), the plant's ``case`` and
     ``phi_g`` (rad, the ground truth the mock publishes at that tick, before the step), the estimate's
-    ``case_est`` and ``phi_g_est`` (rad, NaN when invalid), the controller's ``mode`` and the applied ``torque`` (N m,
-    actuated joints' order)."""
+    ``case_est`` and ``phi_g_est`` (rad, NaN when invalid), the controller's ``mode``, the applied ``torque`` (N m,
+    actuated joints' order) and the floor's ``reaction`` under it at the tick (N, floor frame: x along
+    the floor, y up; :meth:`RollingPlant.reaction`, NaN once the plant is blocked). ``events``: the
+    plant's contact events (s after the release, name)."""
 
     t: list[float] = field(default_factory=list)
     stamp_ns: list[int] = field(default_factory=list)
@@ -61,6 +63,7 @@ class LockstepLog:
     phi_g_est: list[float] = field(default_factory=list)
     mode: list[str] = field(default_factory=list)
     torque: list[tuple[float, float]] = field(default_factory=list)
+    reaction: list[tuple[float, float]] = field(default_factory=list)
     events: list[tuple[float, str]] = field(default_factory=list)
 
     def arrays(self) -> dict[str, np.ndarray]:
@@ -68,7 +71,8 @@ class LockstepLog:
         return {"t": np.asarray(self.t), "stamp_ns": np.asarray(self.stamp_ns, dtype=np.int64),
                 "case": np.asarray(self.case), "phi_g": np.asarray(self.phi_g), "case_est": np.asarray(self.case_est),
                 "phi_g_est": np.asarray(self.phi_g_est),
-                "mode": np.asarray(self.mode), "torque": np.asarray(self.torque, dtype=float).reshape(-1, 2)}
+                "mode": np.asarray(self.mode), "torque": np.asarray(self.torque, dtype=float).reshape(-1, 2),
+                "reaction": np.asarray(self.reaction, dtype=float).reshape(-1, 2)}
 
 
 def _controller_settings(values: Mapping[str, Any], model: RobotModel) -> ControllerSettings:
@@ -149,13 +153,16 @@ def replay(trial: Mapping[str, Any], duration: float | None = None, model: Robot
             log.phi_g_est.append(float(est.phi_g) if est.valid else math.nan)
             log.mode.append(out.mode)
             log.torque.append((float(applied[0]), float(applied[1])))
+            r = plant.reaction(applied) if not plant.blocked else (math.nan, math.nan)
+            log.reaction.append((float(r[0]), float(r[1])))
         step_ns = period_ns
         if frozen and now_ns == release_tick:
             plant = RollingPlant(model, case, slope, q0, qd0, physics_dt)
             frozen = False
             step_ns = period_ns - period_ns // 2
         if not frozen:
+            t_step = plant.t
             for ev in plant.step(applied, step_ns * 1e-9):
-                log.events.append((plant.t, ev))
+                log.events.append((t_step, ev))  # (at the tick it happened after: the step's start)
         now_ns += period_ns
     return log

@@ -500,7 +500,7 @@ def _in_case(robot_model: RobotModel, old: CaseModel, new_case: str, slope: floa
     return qn, new.to_model_rate(old.case.to_physical_rate(qd))
 
 
-def _reaction(sim: RollingSimulator, q: np.ndarray, qd: np.ndarray, tau_model: np.ndarray, lying: bool
+def floor_reaction(sim: RollingSimulator, q: np.ndarray, qd: np.ndarray, tau_model: np.ndarray, lying: bool
               ) -> np.ndarray:
     """The floor's total reaction m (a_G - g) (N, floor frame) rolling or lying on the floor link."""
     model = sim.model
@@ -633,7 +633,7 @@ def roll(robot_model: RobotModel, case: str, q0: np.ndarray, qd0: np.ndarray, st
                 tau_model = model.torque_columns @ held.torque
                 head = SimLog()
                 _append_row(head, t0, model, model.terms(q, qd), _Hold(held.mode, held.torque, held.commanded),
-                            tau_model, q, qd, _reaction(sim, q, qd, tau_model, lying), "")
+                            tau_model, q, qd, floor_reaction(sim, q, qd, tau_model, lying), "")
                 parts.append(head)
                 q, qd, lying = _bridge(sim, q, qd, lying, tau_model, t0, tick, period / n_sub, phase)
                 if lying:
@@ -780,7 +780,7 @@ def _fixed_grid_landing(robot_model: RobotModel, sim: RollingSimulator, controll
         else:
             step = _Hold()
         tau_model = model.torque_columns @ step.torque
-        reaction = _reaction(sim, q, qd, tau_model, False)
+        reaction = floor_reaction(sim, q, qd, tau_model, False)
         # phi back to 0 ends the step; the reaction is recorded (the step's friction use and normal
         # force show it) but does not: the new law's first commands meet the old pivot a tick or two
         # before the impact, and the plant the trial runs holds its pivot (a pinned pivot, no slip)

@@ -203,6 +203,15 @@ class RollingPlant:
         self.landings += 1
         return t_contact
 
+    def reaction(self, torque: np.ndarray) -> np.ndarray:
+        """The floor's total reaction m (a_G - g) (N; the case's floor frame: x along the floor, y up)
+        under ``torque`` (2,, N m) now, rolling about the pivot or lying on the floor link: what the
+        multi-step runner logs per row (its friction use is |x| / (mu y))."""
+        from fivebar_ros.sim.multistep import floor_reaction
+
+        tau_model = self.case_model.torque_columns @ np.asarray(torque, dtype=float)
+        return floor_reaction(self._sim, self.q, self.qd, tau_model, self.resting)
+
     def physical(self) -> tuple[np.ndarray, np.ndarray]:
         """Physical coordinates and rates: (encoder joints..., base_link angle), front view, rad."""
         return self._a_inv @ (self.q - self._b), self._a_inv @ self.qd

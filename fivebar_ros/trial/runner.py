@@ -48,7 +48,7 @@ import subprocess
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -100,6 +100,33 @@ SIM_OVERRIDES: dict[str, dict[str, Any]] = {
     NODE_ESTIMATOR: {"use_sim_time": True, "pair_by_stamp": True},
     NODE_CONTROLLER: {"use_sim_time": True, "trigger": "input"},
 }
+
+
+def sim_trial_settings(duration: float = 1.5, noise: bool = True, params_file: str | Path | None = None,
+                       **overrides: Mapping[str, Any]) -> dict[str, Any]:
+    """A sim-clock mock trial's settings as ``fivebar-trial --clock sim`` records them, without running
+    it: the params file (default: the package's config/params.yaml, which sets every parameter), the
+    sim-clock overrides (:data:`SIM_OVERRIDES`), then ``overrides`` (node -> {parameter: value}), the
+    estimator started in the mock's case at its phi as :meth:`Trial.start` does; noise-free sensors
+    unless ``noise``. What :func:`fivebar_ros.sim.lockstep.replay` takes."""
+    from fivebar_ros.resources import config_dir
+
+    path = Path(params_file) if params_file is not None else Path(config_dir()) / "params.yaml"
+    file_params = load_params(path)
+    nodes: dict[str, dict[str, Any]] = {}
+    for node in (NODE_MOCK_DRIVER, NODE_ESTIMATOR, NODE_CONTROLLER):
+        nodes[node] = {**file_params.get(node, {}), **SIM_OVERRIDES.get(node, {})}
+    if not noise:
+        nodes[NODE_MOCK_DRIVER].update({"encoder_counts": 0, "gyro_noise_density": 0.0})
+    for node, values in overrides.items():
+        nodes[node].update(values)
+    mock, est = nodes[NODE_MOCK_DRIVER], dict(overrides.get(NODE_ESTIMATOR, {}))
+    # as fivebar-trial does: the estimator starts where the mock's robot starts, unless told otherwise
+    nodes[NODE_ESTIMATOR].update({"phi0": est.get("phi0", mock["initial_phi"]),
+                                  "contact_case": est.get("contact_case", mock["contact_case"])})
+    return {"clock": "sim", "robot": False, "duration": float(duration), "case": mock["contact_case"],
+            "q0": [*mock["initial_theta"], mock["initial_phi"]], "qd0": [*mock["initial_theta_dot"], mock["initial_phi_dot"]],
+            **nodes}
 
 
 def realtime_available() -> bool:
