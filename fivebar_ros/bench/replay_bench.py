@@ -6,10 +6,11 @@ the mock's default sensor noise from that seed, the estimator, the controller's 
 prints per seed the landings, the contact cases rolled through and the time of the last landing, then
 how many seeds complete the full turn (five landings), and the floor's reaction each tick under the
 applied torque (the mock's plant does not slip; this is the friction it would need): the largest
-friction use |F_t| / (mu N) and the smallest normal force before the tick of the fifth landing, at mu
-= the controller's ``plan_mu``, and the friction use at that tick apart. There the sequence is done:
-the estimate hands over (``landing_tolerance``) a tick before the contact, and the controller's HOLD
-(zero torque) acts on the robot still on its old pivot for that tick.
+friction use |F_t| / (mu N) and the smallest normal force up to the fifth landing, at mu = the
+controller's ``plan_mu``: over the ticks where the estimate's contact case is the plant's, and apart
+over the hand-over ticks, where the estimate already reports the next case (``landing_tolerance``: the
+landing vertex within 1 mm of the floor) while the robot is still on its old pivot, so that the next
+step's law (after the fifth landing: HOLD, zero torque) acts on it for a tick or two.
 """
 
 from __future__ import annotations
@@ -32,9 +33,10 @@ FULL_TURN = 5
 @dataclass
 class SeedRun:
     """One replay: landings (up to :data:`FULL_TURN`), the contact cases in order, the time of the
-    last landing (s), and before its tick the largest friction use (at the tick ``t_friction`` s, in
-    ``case_friction``), the smallest normal force (N) and the peak applied torque (N m); the friction
-    use at the last landing's tick (``friction_last``)."""
+    last landing (s), and up to its tick, over the ticks where the estimate's case is the plant's, the
+    largest friction use (at ``t_friction`` s, in ``case_friction``), the smallest normal force (N)
+    and the peak applied torque (N m); the largest friction use over the hand-over ticks
+    (``friction_handover``, with ``handover_ticks`` of them)."""
 
     landings: int
     cases: list[str]
@@ -44,7 +46,8 @@ class SeedRun:
     case_friction: str
     min_normal: float
     peak_torque: float
-    friction_last: float
+    friction_handover: float
+    handover_ticks: int
 
 
 def run_seed(seed: int | None, duration: float, noise_scale: float) -> SeedRun:
@@ -63,20 +66,22 @@ def run_seed(seed: int | None, duration: float, noise_scale: float) -> SeedRun:
     mu = float(trial["controller"]["plan_mu"])
     with np.errstate(divide="ignore", invalid="ignore"):
         use_all = np.where(a["reaction"][:, 1] > 0, np.abs(a["reaction"][:, 0]) / (mu * a["reaction"][:, 1]), math.inf)
-    before = a["t"] < t_end - 1e-9
-    at = np.isclose(a["t"], t_end, atol=1e-9, rtol=0.0)
-    use = use_all[before]
+    upto = a["t"] <= t_end
+    handover = upto & (a["case_est"] != a["case"])
+    own = upto & ~handover
+    use = use_all[own]
     k = int(np.nanargmax(use))
     return SeedRun(len(landed), cases[:FULL_TURN + 1], landed[-1] if landed else None, float(use[k]),
-                   float(a["t"][before][k]), str(a["case"][before][k]), float(np.nanmin(a["reaction"][before, 1])),
-                   float(np.max(np.abs(a["torque"][before]))), float(use_all[at][0]) if at.any() else math.nan)
+                   float(a["t"][own][k]), str(a["case"][own][k]), float(np.nanmin(a["reaction"][own, 1])),
+                   float(np.max(np.abs(a["torque"][own]))),
+                   float(np.nanmax(use_all[handover])) if handover.any() else math.nan, int(handover.sum()))
 
 
 def _line(name: str, r: SeedRun) -> str:
     last = f"{r.t_last:.3f} s" if r.t_last is not None else "-"
     return (f"{name}: {r.landings} landing(s), cases {'-'.join(r.cases)}, last landing {last}; friction use "
             f"{r.friction_use:.3f} (t {r.t_friction:.4f} s, case {r.case_friction}), min N {r.min_normal:.1f} N, "
-            f"peak {r.peak_torque:.2f} N m; at the last landing's tick {r.friction_last:.3f}")
+            f"peak {r.peak_torque:.2f} N m; hand-over ticks {r.handover_ticks}, friction use there {r.friction_handover:.3f}")
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -95,7 +100,7 @@ def main(argv: list[str] | None = None) -> int:
         within += r.landings >= FULL_TURN and r.friction_use <= 1.0 and r.min_normal > 0.0
         print(_line(f"seed {seed:3d}", r), flush=True)
     print(f"full turn ({FULL_TURN} landings) in {full} of {args.seeds} seeds, {within} of them with friction use <= 1 "
-          f"and N > 0 at every tick before the last landing's (gyro noise x{args.noise_scale:g}, encoder quantisation as configured); "
+          f"and N > 0 at every tick but the hand-overs (gyro noise x{args.noise_scale:g}, encoder quantisation as configured); "
           f"{time.perf_counter() - t0:.0f} s")
     return 0
 

@@ -161,8 +161,8 @@ def replay(trial: Mapping[str, Any], duration: float | None = None, model: Robot
             frozen = False
             step_ns = period_ns - period_ns // 2
         if not frozen:
-            t_step = plant.t
             for ev in plant.step(applied, step_ns * 1e-9):
-                log.events.append((t_step, ev))  # (at the tick it happened after: the step's start)
+                # at the tick whose step it happened in (its ``t``: the same float as the log's row)
+                log.events.append(((now_ns - release_ns) * 1e-9, ev))
         now_ns += period_ns
     return log
