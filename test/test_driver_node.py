@@ -704,8 +704,16 @@ def test_dropped_frames_are_counted_and_reported(rig_factory: Callable[..., Rig]
     assert int(st["values"]["counter_gaps"]) >= 20
 
 
+#: s: the device timeout of the latch test: a device must be silent this long on the driver's clock. Not
+#: the 0.1 s it was: a stall of the test process (the emulator's thread) that long silenced every device
+#: under `under-load 2` with a planner running (the fault latched again right after the clear)
+SILENT_DEVICE_TIMEOUT = 0.5
+#: clear_faults calls the latch test allows when a stall re-latches every device after the clear
+CLEAR_ATTEMPTS = 3
+
+
 def test_a_silent_device_is_a_latched_fault_until_cleared(rig_factory: Callable[..., Rig]) -> None:
-    rig = rig_factory("dbc", params={"device_timeout": 0.1})
+    rig = rig_factory("dbc", params={"device_timeout": SILENT_DEVICE_TIMEOUT})
     rig.start()
     rig.stream(2.0, 2.0, 0.1)
     rig.emu.silence("right_base_encoder")
@@ -729,13 +737,23 @@ def test_a_silent_device_is_a_latched_fault_until_cleared(rig_factory: Callable[
         # never early: when the fault is reported the device has been silent for at least device_timeout
         # on the driver's clock (not from the test's silence() call: on a loaded machine a stall of the
         # emulator thread can silence the device earlier, and the driver then rightly faults earlier)
-        assert float(dev["values"]["last_seen_age_s"]) >= 0.1, dev
+        assert float(dev["values"]["last_seen_age_s"]) >= SILENT_DEVICE_TIMEOUT, dev
         rig.emu.silence("right_base_encoder", False)
         time.sleep(0.3)
         assert all(a.applied_torque == 0.0 for a in rig.emu.truth().actuators.values())  # still latched
         response = rig.call("clear_faults")
         assert response.success and "right_base_encoder: timeout" in response.message
-        rig.wait_status("commands", lambda s: s["level"] == 0 and s["message"] == "commands fresh", 3.0)
+        for attempt in range(CLEAR_ATTEMPTS):
+            try:
+                rig.wait_status("commands", lambda s: s["level"] == 0 and s["message"] == "commands fresh", 3.0)
+                break
+            except AssertionError:
+                # a stall of this process (the emulator's thread) longer than device_timeout silences every
+                # device at once and the driver rightly latches again (seen under load): clear once more;
+                # a clear that does not clear fails every attempt
+                if attempt == CLEAR_ATTEMPTS - 1:
+                    raise
+                assert rig.call("clear_faults").success
         truth = rig.emu.wait_until(lambda t: all(a.applied_torque > 1.9 for a in t.actuators.values()), 1.0)
         assert all(a.applied_torque == pytest.approx(2.0, abs=1e-3) for a in truth.actuators.values())
     finally:

@@ -122,6 +122,7 @@ from fivebar_ros.errors import ConfigError, FivebarError
 from fivebar_ros.nodes.params import add_on_set_check, declare
 from fivebar_ros.msg import RollingState
 from fivebar_ros.sim.realtime import RealtimeStepper
+from fivebar_ros.sim.lockstep import LOCKSTEP_T0_NS
 from fivebar_ros.sim.plant import RollingPlant
 
 #: at most this many physics steps per physics tick: a deficit is caught up over several ticks, so
@@ -135,8 +136,6 @@ GIL_SWITCH_INTERVAL = 2e-4
 CLOCKS = ("thread", "timers")
 #: values of the ``plant`` parameter: the pinned-pivot model, or MuJoCo with floor contact
 PLANTS = ("pinocchio", "mujoco")
-#: ns, simulated time of the first lockstep tick (not 0: a zero stamp means "unstamped" to the drivers)
-LOCKSTEP_T0_NS = 1_000_000_000
 NANO = 1_000_000_000
 #: s, a lockstep wait polls the stop flag at least this often
 LOCKSTEP_POLL = 0.05

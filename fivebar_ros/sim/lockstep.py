@@ -40,7 +40,8 @@ from fivebar_ros.model.sensors import measure, white_noise_sigma
 from fivebar_ros.sim.plant import RollingPlant
 
 NANO = 1_000_000_000
-#: ns, simulated time of the mock driver's first lockstep tick (fivebar_ros.nodes.mock_driver)
+#: ns, simulated time of the mock driver's first lockstep tick (fivebar_ros.nodes.mock_driver's; not 0:
+#: a zero stamp means "unstamped" to the drivers)
 LOCKSTEP_T0_NS = 1_000_000_000
 #: mock driver settings the replay does not model: a trial with other values is refused
 UNMODELLED = {"sensor_latency": 0.0, "dropout_probability": 0.0, "plant": "pinocchio"}
