@@ -433,8 +433,11 @@ def test_stored_plans_through_the_suite_match_the_offline_run(tmp_path: Path) ->
     # (1) the replay: every tick of the trial, the same contact case and phi_G, in each of the five steps
     rp = s["replay"]
     assert rp["exact"] and rp["case_differs"] == 0 and rp["max_abs_deg"] <= REPLAY_TOL_DEG, rp
-    assert rp["ticks"] == rp["ticks_replayed"] > 4000, rp
-    assert [r["case"] for r in rp["rows"]][:5] == ["A", "B", "C", "D", "E"], rp["rows"]
+    assert [r["case"] for r in rp["rows"]][:6] == ["A", "B", "C", "D", "E", "A"], rp["rows"]
+    # every tick up to the fifth landing is in the bag and compared (after the trial's end the recorder
+    # may miss some while the nodes stop: seen once under load, 27 ticks 70 ms after the end)
+    after_turn = rp["rows"][5]["t_start"]
+    assert rp["ticks"] > 4000 and (rp["first_missing_t"] is None or rp["first_missing_t"] > after_turn), rp
     # the trial's own landings (the mock's plant): five, the full turn, in the offline run's cases
     st = s["steps"]
     rows = st["rows"]

@@ -346,7 +346,13 @@ def compare_replay(data: TrialData, log: Any) -> dict[str, Any]:
                          "t_end": float(a["t"][j[k - 1]]), "max_abs_deg": float(np.max(err[start:k]))})
             start = k
     worst = float(np.max(err))
-    return {"ticks": len(j), "ticks_replayed": len(a["t"]), "case_differs": case_diff, "max_abs_deg": worst,
+    # replayed ticks the bag has no ground truth for (the recorder's loss; after the trial's end the
+    # nodes stop one by one): how many, and the first
+    have = np.zeros(len(a["t"]), dtype=bool)
+    have[j] = True
+    first_missing = float(a["t"][~have][0]) if (~have).any() else None
+    return {"ticks": len(j), "ticks_replayed": len(a["t"]), "ticks_missing": int((~have).sum()),
+            "first_missing_t": first_missing, "case_differs": case_diff, "max_abs_deg": worst,
             "rows": rows, "matched": case_diff == 0 and worst <= STEPS_PHI_G_TOL_DEG,
             "exact": case_diff == 0 and worst <= REPLAY_TOL_DEG}
 
@@ -645,7 +651,8 @@ def summary_text(summary: dict[str, Any]) -> str:
     if isinstance(s.get("replay"), dict) and s["replay"].get("ticks"):
         rp = s["replay"]
         lines.append(f"replay (fivebar_ros.sim.lockstep: the same plant, sensors, estimator and supervisor without ROS): "
-                     f"{rp['ticks']} of {rp['ticks_replayed']} ticks, contact case differs at {rp['case_differs']}, max |d phi_G| "
+                     f"{rp['ticks']} of {rp['ticks_replayed']} ticks (first missing: {f(rp.get('first_missing_t'), '{:.4f}', ' s')}), "
+                     f"contact case differs at {rp['case_differs']}, max |d phi_G| "
                      f"{rp['max_abs_deg']:.3g} deg; " + ("EXACT" if rp["exact"] else "MATCHED" if rp["matched"] else "NOT MATCHED"))
         for r in rp["rows"]:
             lines.append(f"  segment {r['segment']} case {r['case']}: {r['t_start']:.3f}-{r['t_end']:.3f} s; max |d phi_G| "
