@@ -643,7 +643,9 @@ def summary_text(summary: dict[str, Any]) -> str:
     if isinstance(s.get("steps"), dict) and "rows" in s["steps"]:
         st = s["steps"]
         lines.append(f"multi-step vs offline on the true state (fivebar-sim --steps): offline {st['offline_landings']} landing(s), "
-                     f"ends {st['offline_end']}; " + ("MATCHED" if st["matched"] else f"NOT MATCHED: {st['why']}"))
+                     f"ends {st['offline_end']}; " + ("MATCHED" if st["matched"] else
+                                                     f"NOT MATCHED: {st['why']} (the trial's law runs on the estimate, the offline one on the true state; "
+                                                     "the replay line below is the suite's own check)"))
         for r in st["rows"]:
             lines.append(f"  step {r['step']} case {r['case']}: offline {r['offline_t_start']:.3f}-"
                          f"{r['offline_t_end']:.3f} s, ends {r['offline_end']}; max |d phi_G| "
