@@ -550,34 +550,42 @@ def summarize(data: TrialData, offline: bool = True) -> dict[str, Any]:
     if loop:
         out["loop"] = loop
     if offline and trial and not trial.get("robot", False):
-        try:
-            out["offline"] = compare_offline(data, offline_reference(trial))
-        except Exception as err:  # noqa: BLE001 - the comparison is an extra: report, don't fail
-            out["offline"] = {"error": str(err)}
+        _extra(out, "offline", lambda: compare_offline(data, offline_reference(trial)))
         out["end_event"] = trial_end(out)
         out["reproduced"], out["reproduced_reason"] = reproduction(out, 1.0 / float(ctrl.get("rate_hz", 500.0)))
-        try:
-            result = offline_steps(trial, data)
-        except Exception as err:  # noqa: BLE001 - the comparison is an extra: report, don't fail
-            out["steps"] = {"error": str(err)}
-        else:
-            if result is not None:
-                rows = compare_steps(data, result)
-                bad = [r for r in rows if r.get("max_abs_deg", math.inf) > STEPS_PHI_G_TOL_DEG]
-                out["steps"] = {"offline_end": result.end, "offline_landings": result.landings, "rows": rows,
-                                "matched": not bad,
-                                "why": "; ".join(f"step {r['step']} ({r['case']}): "
-                                                 + (f"phi_G differs by up to {r['max_abs_deg']:.3f} deg"
-                                                    if "max_abs_deg" in r else "no trial samples to compare")
-                                                 for r in bad)}
-        try:
-            log = replay_trial(trial, data)
-        except Exception as err:  # noqa: BLE001 - the comparison is an extra: report, don't fail
-            out["replay"] = {"error": str(err)}
-        else:
-            if log is not None:
-                out["replay"] = compare_replay(data, log)
+        _extra(out, "steps", lambda: _steps_summary(data, offline_steps(trial, data)))
+        _extra(out, "replay", lambda: _replay_summary(data, replay_trial(trial, data)))
     return out
+
+
+def _extra(out: dict[str, Any], key: str, make: Callable[[], dict[str, Any] | None]) -> None:
+    """``out[key] = make()`` for one of the summary's extra comparisons: an error is reported as
+    ``{"error": ...}``, not raised (the comparison is an extra: report, don't fail); None leaves no key."""
+    try:
+        value = make()
+    except Exception as err:  # noqa: BLE001 - see the docstring
+        out[key] = {"error": str(err)}
+        return
+    if value is not None:
+        out[key] = value
+
+
+def _steps_summary(data: TrialData, result: Any) -> dict[str, Any] | None:
+    """The multi-step comparison's summary entry (``steps``), None without a multi-step run."""
+    if result is None:
+        return None
+    rows = compare_steps(data, result)
+    bad = [r for r in rows if r.get("max_abs_deg", math.inf) > STEPS_PHI_G_TOL_DEG]
+    return {"offline_end": result.end, "offline_landings": result.landings, "rows": rows, "matched": not bad,
+            "why": "; ".join(f"step {r['step']} ({r['case']}): "
+                             + (f"phi_G differs by up to {r['max_abs_deg']:.3f} deg"
+                                if "max_abs_deg" in r else "no trial samples to compare")
+                             for r in bad)}
+
+
+def _replay_summary(data: TrialData, log: Any) -> dict[str, Any] | None:
+    """The replay comparison's summary entry (``replay``), None when the trial has no replay."""
+    return compare_replay(data, log) if log is not None else None
 
 
 def loop_health(data: TrialData, t_end: float, period: float) -> dict[str, Any]:
