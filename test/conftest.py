@@ -65,6 +65,12 @@ SLOW_TESTS: dict[str, frozenset[str]] = {
     "test_bench_harness": frozenset({
         "test_every_bench_module_is_in_the_catalog_and_takes_the_shared_flags",
     }),
+    "test_ensemble": frozenset({
+        "test_nominal_member_is_the_planners_own_evaluation_bit_for_bit",
+        "test_ensemble_plan_is_stored_with_its_ensemble",
+        "test_executor_path_equals_in_process_path",
+        "test_sampled_plant_differs_and_is_judged_with_its_own_floor",
+    }),
     "test_calibration": frozenset({
         "test_a_narrow_sweep_reports_its_weak_combination_and_a_jig_fixes_it",
         "test_a_reversed_encoder_is_found",

@@ -17,16 +17,22 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from collections.abc import Iterator
+from contextlib import contextmanager
 from typing import Any
 
 from fivebar_ros.cli.common import load_model, positive_float, run_cli
 from fivebar_ros.control.law import DEFAULT_COND_LIMIT
+from fivebar_ros.control.plans import read_plans
 from fivebar_ros.errors import ConfigError
+from fivebar_ros.planning.ensemble import ENSEMBLE_SEED, EnsembleJudge, EnsembleSpec, command_limit
 from fivebar_ros.planning.planner import (DEFAULT_BUDGET, DEFAULT_DURATION, DEFAULT_MAXITER, DEFAULT_MU, DEFAULT_RATE_HZ,
                                  DEFAULT_TORQUE_LIMIT, LANDING_COND_FRACTION, LANDING_SHAPE_TOL_DEG,
                                  NORMAL_FORCE_MARGIN, Limits,
                                  plan_case, plan_sequence,
-                                 warm_start, write_plan)
+                                 stored_vector, warm_start, write_plan)
+from fivebar_ros.planning.robustness import open_executor
+from fivebar_ros.resources import config_dir
 
 
 def _positive_int(text: str) -> int:
@@ -90,6 +96,25 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--from-step", type=_positive_int, default=1,
                    help="with --steps: keep the stored steps before this one (step 1: the case's plan if no "
                         "sequence is stored) and plan from here (default %(default)s)")
+    g = p.add_argument_group(
+        "plans made for many robots",
+        "--ensemble N judges every candidate on the nominal plant and on N plants drawn from --uncertainty\n"
+        "(the controller on the nominal model; each plant with its own floor mu, torque gains and joint\n"
+        "friction): feasible only when feasible on each. Single steps from the Sec. 4.1 start.")
+    g.add_argument("--ensemble", type=_positive_int, default=None,
+                   help="plants drawn from the set besides the nominal one (default: the nominal plant only)")
+    g.add_argument("--uncertainty", default=None,
+                   help="uncertainty set file (default: the package's config/uncertainty.yaml)")
+    g.add_argument("--set", default="realistic", help="set of the file (default %(default)s)")
+    g.add_argument("--ensemble-seed", type=int, default=ENSEMBLE_SEED,
+                   help="seed of the ensemble's draws; the set measurements use seed 0, so the default keeps "
+                        "the plants planned for apart from the plants measured on (default %(default)s)")
+    g.add_argument("--workers", type=_positive_int, default=None,
+                   help="local processes running the ensemble's plants (default: in this process)")
+    g.add_argument("--cluster", default=None, help="Dask scheduler address tcp://host:port for the plants")
+    g.add_argument("--warm-from", default=None,
+                   help="also start from the plan of the case stored in this plans file, whatever limits it "
+                        "was made for (default: none)")
     return p
 
 
@@ -114,28 +139,67 @@ def main(argv: list[str] | None = None) -> int:
               f"{limits.duration:g} s; budget {args.budget} simulations / {args.maxiter} generations per case",
               flush=True)
         status = 0
-        for case in args.case:
-            warm = warm_start(args.out, case, limits) if args.warm else None
-            result = plan_case(model.case_model(case), limits, budget=args.budget, maxiter=args.maxiter,
-                               progress=None if args.quiet else (lambda msg: print(msg, flush=True)), warm=warm)
-            write_plan(args.out, result)
-            ev = result.strict_evaluation
-            verdict = "plan found" if result.feasible else "NO feasible plan found"
-            print(f"case {case}: {verdict}: {ev.end} at {ev.t_end:.3f} s, max phi_G "
-                  f"{math.degrees(ev.max_phi_g):.2f} deg, peak |tau| {ev.peak_torque:.2f} N m, min N "
-                  f"{ev.min_normal:.2f} N, friction used {ev.friction_used:.3f}, energy {ev.energy:.3f} J"
-                  + ("" if result.feasible else f"; binding {result.evaluation.binding}, margins "
-                     + ", ".join(f"{k} {v:+.3f}" for k, v in result.evaluation.margins.items()))
-                  + f" -> {args.out}", flush=True)
-            if not result.feasible:
-                status = 1
+        if args.ensemble is None and (args.workers is not None or args.cluster is not None):
+            raise ConfigError("--workers / --cluster run an ensemble's plants: give --ensemble N")
+        with _executor(args) as executor:
+            for case in args.case:
+                result = _plan_one(args, model, case, limits, executor)
+                if not result.feasible:
+                    status = 1
         return status
 
     return run_cli(run)
 
 
+@contextmanager
+def _executor(args: argparse.Namespace) -> Iterator[Any]:
+    """The futures executor of the ensemble's plants (None: in this process)."""
+    if args.ensemble is None or (args.workers is None and args.cluster is None):
+        yield None
+        return
+    with open_executor(args.cluster, args.workers) as executor:
+        yield executor
+
+
+def _plan_one(args: argparse.Namespace, model: Any, case: str, limits: Limits, executor: Any) -> Any:
+    """Plan ``case`` (over the ensemble when asked), write it to ``--out`` and say it in one line."""
+    warms = [w for w in (warm_start(args.out, case, limits) if args.warm else None,
+                         stored_vector(read_plans(args.warm_from).get(case)) if args.warm_from else None)
+             if w is not None]
+    judge = None
+    if args.ensemble is not None:
+        spec = EnsembleSpec(uncertainty=args.uncertainty or str(config_dir() / "uncertainty.yaml"),
+                            set_name=args.set, seed=args.ensemble_seed, samples=args.ensemble, config=args.config)
+        judge = EnsembleJudge(spec, case, executor)
+        cap = command_limit(spec.uncertainty, spec.set_name, config=args.config)
+        print(f"case {case}: ensemble of the nominal plant and {spec.samples} plants of set {spec.set_name!r} "
+              f"(seed {spec.seed}); a motor of the set applies up to 6 N m at a sent {cap:.3f} N m"
+              + ("" if limits.torque_limit <= cap + 1e-9 else
+                 f" (note: --torque-limit {limits.torque_limit:g} is above it)"), flush=True)
+    result = plan_case(model.case_model(case), limits, budget=args.budget, maxiter=args.maxiter,
+                       progress=None if args.quiet else (lambda msg: print(msg, flush=True)), warm=warms or None,
+                       ensemble=judge)
+    write_plan(args.out, result)
+    ev = result.strict_evaluation
+    verdict = "plan found" if result.feasible else "NO feasible plan found"
+    over = ""
+    if result.ensemble is not None:
+        er = result.ensemble["result"]
+        over = (f"; over the ensemble: feasible on {er['ensemble_feasible']} of {er['ensemble_plants']} plants, "
+                f"worst friction used {er['friction_used']:.3f}, worst peak {er['peak_torque_commanded']:.2f} N m")
+    print(f"case {case}: {verdict}: {ev.end} at {ev.t_end:.3f} s, max phi_G "
+          f"{math.degrees(ev.max_phi_g):.2f} deg, peak |tau| {ev.peak_torque:.2f} N m, min N "
+          f"{ev.min_normal:.2f} N, friction used {ev.friction_used:.3f}, energy {ev.energy:.3f} J" + over
+          + ("" if result.feasible else f"; binding {result.evaluation.binding}, margins "
+             + ", ".join(f"{k} {v:+.3f}" for k, v in result.evaluation.margins.items()))
+          + f" -> {args.out}", flush=True)
+    return result
+
+
 def _run_steps(args: argparse.Namespace, model: Any, limits: Limits) -> int:
     """``--steps N``: the sequence planner; exit 0 when every step has a feasible plan, 1 otherwise."""
+    if args.ensemble is not None:
+        raise ConfigError("--ensemble plans single steps from the Sec. 4.1 start; it does not take --steps")
     if len(args.case) != 1:
         raise ConfigError(f"--steps plans one sequence: give one --case, got {args.case}")
     if args.from_step > args.steps:

@@ -12,7 +12,7 @@ import math
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -22,6 +22,9 @@ from fivebar_ros.errors import ConfigError
 from fivebar_ros.model.dynamics import CaseModel, RobotModel
 from fivebar_ros.planning.evaluation import (COG_JOINTS, CREST_RATE_MIN, NORMAL_FORCE_MARGIN, SEED, BudgetSpent,
                                              Evaluation, evaluate, evaluate_step, start_phi_g, start_phi_g_of)
+
+if TYPE_CHECKING:
+    from fivebar_ros.planning.ensemble import EnsembleJudge
 
 #: default bounds on the search: simulations per case and differential-evolution generations
 DEFAULT_BUDGET = 600
@@ -107,6 +110,9 @@ class PlanResult:
     #: the torque-profile search that made this plan (:func:`profile_lift`'s summary), when the law
     #: family had none and a profile is the plan (its params carry ``profile_t``/``profile_torque``)
     profile_search: dict[str, Any] | None = None
+    #: the ensemble the plan was judged on (:class:`~fivebar_ros.planning.ensemble.EnsembleSpec` as a
+    #: dict, with the strict run's figures over it), when it was made for many robots
+    ensemble: dict[str, Any] | None = None
 
     def entry(self) -> dict[str, Any]:
         """The plans.yaml entry."""
@@ -129,6 +135,8 @@ class PlanResult:
         if self.profile_search is not None:  # the plan is a torque profile: its search, not the family's
             out.pop("vector")
             out["search"] = dict(self.profile_search)
+        if self.ensemble is not None:
+            out["ensemble"] = dict(self.ensemble)
         if self.start is not None:
             out = {"step": self.step, "case": self.case, "start": self.start.as_dict(), **out}
         if not self.feasible:
@@ -199,8 +207,10 @@ class _LawSearch:
 
     def __init__(self, model: CaseModel, limits: Limits, budget: int, progress: Callable[[str], None] | None,
                  start: StepStart | None, robot_model: RobotModel | None, step: int | None,
-                 landing: tuple[float | None, float | None, float | None]) -> None:
+                 landing: tuple[float | None, float | None, float | None],
+                 ensemble: EnsembleJudge | None = None) -> None:
         self.model, self.limits, self.budget = model, limits, budget
+        self.ensemble = ensemble
         self.start, self.robot_model = start, robot_model
         self.landing_shape_tol, self.landing_cond_limit, self.landing_energy_min = landing
         self.phi0 = None if start is None else start_phi_g_of(model, start)
@@ -219,6 +229,8 @@ class _LawSearch:
         return math.degrees(self.phi0 if self.phi0 is not None else start_phi_g(self.model))
 
     def judge(self, params: ControlParams, strict: bool) -> Evaluation:
+        if self.ensemble is not None:
+            return self.ensemble(params, self.limits, strict)
         if self.start is None:
             return evaluate(self.model, params, self.limits, strict=strict)
         assert self.robot_model is not None
@@ -313,6 +325,10 @@ class _LawSearch:
         params = params_from_vector(self.model, self.best["x"], int(self.best["joint"]), phi_g0=self.phi0)
         strict = self.judge(params, True)
         feasible = ev.feasible and strict.feasible
+        ensemble = None
+        if self.ensemble is not None:
+            ensemble = {**self.ensemble.spec.as_dict(), "result": strict.as_dict()}
+            strict = evaluate(self.model, params, self.limits, strict=True)  # the nominal run, as fivebar-sim's
         seconds = time.monotonic() - self.t0
         self.say(f"{self.label}: {'FEASIBLE' if feasible else 'NO PLAN FOUND'} after {self.count} simulations, "
                  f"{seconds:.0f} s: {strict.end} at {strict.t_end:.3f} s, max phi_G "
@@ -324,7 +340,8 @@ class _LawSearch:
         return PlanResult(case=self.model.case.name, limits=self.limits, feasible=feasible, params=params,
                           vector=tuple(float(v) for v in self.best["x"]), cog_joint=int(self.best["joint"]),
                           evaluation=ev, strict_evaluation=strict, evaluations=self.count, seconds=seconds,
-                          history=self.history, warm_started=warm_started, start=self.start, step=step)
+                          history=self.history, warm_started=warm_started, start=self.start, step=step,
+                          ensemble=ensemble)
 
 
 def _warm_list(warm: tuple[Sequence[float], int] | Sequence[tuple[Sequence[float], int]] | None
@@ -342,7 +359,8 @@ def plan_case(model: CaseModel, limits: Limits, *, budget: int = DEFAULT_BUDGET,
               warm: tuple[Sequence[float], int] | Sequence[tuple[Sequence[float], int]] | None = None,
               start: StepStart | None = None, robot_model: RobotModel | None = None,
               step: int | None = None, landing_shape_tol: float | None = None,
-              landing_cond_limit: float | None = None, landing_energy_min: float | None = None) -> PlanResult:
+              landing_cond_limit: float | None = None, landing_energy_min: float | None = None,
+              ensemble: EnsembleJudge | None = None) -> PlanResult:
     """Search the parameters of :data:`PARAMETERS` (and the COG joint) for the case of ``model``.
 
     Stage 1 scores the paper's law, a few constant kappas and shape mode alone for every COG joint
@@ -357,16 +375,20 @@ def plan_case(model: CaseModel, limits: Limits, *, budget: int = DEFAULT_BUDGET,
     and its landing impact; the kappa schedule's first knot at the start's phi_G);
     ``landing_shape_tol`` (rad), ``landing_cond_limit``, ``landing_energy_min`` (J): the landing
     constraints of a step with a step after it (``evaluate_step``). ``warm``: one (vector, COG
-    joint) or a list of them.
+    joint) or a list of them. ``ensemble``: judge every candidate on its plants instead of the
+    nominal one (:mod:`fivebar_ros.planning.ensemble`; single steps from the Sec. 4.1 start only).
     """
     limits = limits.validate()
     if start is not None and robot_model is None:
         raise ConfigError("plan_case(start=...) needs the robot_model to roll the step")
     if start is not None and start.case != model.case.name:
         raise ConfigError(f"plan_case: start.case={start.case!r} is not the model's case {model.case.name!r}")
+    if ensemble is not None and (start is not None or ensemble.case != model.case.name):
+        raise ConfigError(f"plan_case(ensemble=...): an ensemble of case {ensemble.case!r} plans one step of that "
+                          f"case from the Sec. 4.1 start (case {model.case.name!r}, start {start!r})")
     warms = _warm_list(warm)
     search = _LawSearch(model, limits, budget, progress, start, robot_model, step,
-                        (landing_shape_tol, landing_cond_limit, landing_energy_min))
+                        (landing_shape_tol, landing_cond_limit, landing_energy_min), ensemble)
     phi0 = search.phi0
     search.say(f"{search.label}: stage 1, the paper's law and constant kappas for COG joints {COG_JOINTS}"
                + (f", from t {start.t:.3f} s, phi_G {math.degrees(phi0 or 0.0):.2f} deg"
