@@ -178,6 +178,7 @@ SLOW_TESTS: dict[str, frozenset[str]] = {
         "test_the_repository_speaks_of_the_product_alone",
     }),
     "test_robustness": frozenset({
+        "test_set_runs_take_a_plans_file_with_its_own_limits",
         "test_a_run_around_a_stored_plan",
         "test_a_set_run_is_classified_as_the_success_rule_says",
         "test_cli_set_writes_the_summary",

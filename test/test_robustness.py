@@ -204,3 +204,24 @@ def test_cli_set_writes_the_summary(tmp_path: Path, capsys: pytest.CaptureFixtur
     again = [rb.run_sample(rb.SampleRun(SET_FILE, "realistic", 4, k, "plans", "B")) for k in range(2)]
     assert sorted(r.run.k for r in again if not r.success) == b["failed_samples"]
     capsys.readouterr()
+
+
+def test_set_runs_take_a_plans_file_with_its_own_limits(tmp_path: Path) -> None:
+    """``plans_file``: the plan laws read that file, each plan with the limits it was made for. A copy of
+    the stored B plan declared for a 3 N m clamp runs clamped there (its peak sent torque 4.5 N m at
+    6 N m), and a missing file is refused before any run."""
+    import yaml
+
+    from fivebar_ros.control import plans as store
+    from fivebar_ros.errors import ConfigError
+
+    doc = store.load_document(store.default_plans_path())
+    entry = doc["plans"]["B"]
+    entry["limits"]["torque_limit"] = 3.0
+    path = tmp_path / "plans.yaml"
+    path.write_text(yaml.safe_dump({"version": doc["version"], "plans": {"B": entry}}))
+    ours = rb.run_sample(rb.SampleRun(SET_FILE, "realistic", 0, 1, "plans", "B", plans_file=str(path)))
+    base = rb.run_sample(rb.SampleRun(SET_FILE, "realistic", 0, 1, "plans", "B"))
+    assert base.peak_sent > 4.0 and ours.peak_sent <= 3.0 + 1e-12
+    with pytest.raises(ConfigError, match="does not exist"):
+        rb.sample_runs(SET_FILE, "realistic", 1, 0, ["plans"], ["B"], plans_file=str(tmp_path / "none.yaml"))

@@ -107,6 +107,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--cases", default=",".join(rb.SET_CASES), help="comma-separated cases (default %(default)s)")
     g.add_argument("--plant", choices=rb.PLANTS, default="pinocchio",
                    help="pinocchio: the pinned pivot (slip flagged); mujoco: floor contact (default %(default)s)")
+    g.add_argument("--plans-file", default="",
+                   help="plans file of the plan laws, each plan run with the limits it was made for, e.g. the "
+                        "plans made for the set (fivebar-plan --ensemble) (default: the package's plans.yaml)")
     return p
 
 
@@ -123,7 +126,7 @@ def run_set(args: argparse.Namespace) -> int:
     """``--uncertainty``: the success measurement over the set (see the flag group's help)."""
     cases = [c.strip() for c in args.cases.split(",") if c.strip()]
     runs = rb.sample_runs(str(args.uncertainty), args.set, args.samples, args.seed, _set_laws(args.laws), cases,
-                          args.plant)  # a bad file or flag fails here, before anything is written
+                          args.plant, args.plans_file)  # a bad file or flag fails here, before anything is written
     out = Path(args.out)
     t0 = time.perf_counter()
     where = args.cluster or f"local process pool ({args.workers} workers)"

@@ -50,6 +50,7 @@ from collections.abc import Callable, Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 from functools import lru_cache
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -627,6 +628,9 @@ class SampleRun:
     law: str
     case: str
     plant: str = "pinocchio"
+    #: the plans file of the plan laws ("": the package's config/plans.yaml); a given file's plans run
+    #: with the limits each was made for (a plan made for a torque margin keeps its own clamp)
+    plans_file: str = ""
 
 
 @dataclass(frozen=True)
@@ -659,14 +663,16 @@ def _uncertainty_set(path: str, name: str) -> Any:
 
 
 def sample_runs(uncertainty: str, set_name: str, samples: int, seed: int, laws: Sequence[str] = SET_LAWS[:2],
-                cases: Sequence[str] = SET_CASES, plant: str = "pinocchio") -> list[SampleRun]:
+                cases: Sequence[str] = SET_CASES, plant: str = "pinocchio", plans_file: str = "") -> list[SampleRun]:
     """Every (sample, law, case) run, samples outermost; the set is read once here so that a bad file
     fails before any run starts (:class:`ConfigError`)."""
     _uncertainty_set(uncertainty, set_name)
     bad = [x for x in laws if x not in SET_LAWS] + [c for c in cases if c not in SET_CASES]
     if bad or plant not in PLANTS:
         raise ConfigError(f"unknown law/case/plant {bad or plant!r}; laws {SET_LAWS}, cases {SET_CASES}, plants {PLANTS}")
-    return [SampleRun(uncertainty, set_name, seed, k, law, case, plant)
+    if plans_file and not Path(plans_file).is_file():
+        raise ConfigError(f"plans file {plans_file!r} does not exist")
+    return [SampleRun(uncertainty, set_name, seed, k, law, case, plant, plans_file)
             for k in range(samples) for law in laws for case in cases]
 
 
@@ -681,8 +687,8 @@ def _set_law(run: SampleRun) -> tuple[Any, SimConfig, int]:
     limits = store.Limits()
     config = SimConfig(rate_hz=limits.rate_hz, duration=limits.duration * steps, mu=limits.mu)
     first = "A" if run.case == "turn" else run.case
-    sequence = list(_stored_sequence(run.law, first)) if steps > 1 else []
-    return store.sequence_law(sequence, lambda case: _stored_plan(run.law, case)), config, steps
+    sequence = list(_stored_sequence(run.law, first, run.plans_file)) if steps > 1 else []
+    return store.sequence_law(sequence, lambda case: _stored_plan(run.law, case, run.plans_file)), config, steps
 
 
 def _plans_options(law: str) -> dict[str, Any]:
@@ -695,21 +701,21 @@ def _plans_options(law: str) -> dict[str, Any]:
 
 
 @lru_cache(maxsize=16)
-def _stored_plan(law: str, case: str) -> ControlParams:
+def _stored_plan(law: str, case: str, plans_file: str = "") -> ControlParams:
     """The stored plan of ``case`` for ``law``, read once per process (the plans file is large)."""
     from fivebar_ros.control import plans as store
 
-    return store.load_plan(store.default_plans_path(), case, store.Limits(), allow_infeasible=True,
-                           **_plans_options(law))
+    path, limits = (Path(plans_file), None) if plans_file else (store.default_plans_path(), store.Limits())
+    return store.load_plan(path, case, limits, allow_infeasible=True, **_plans_options(law))
 
 
 @lru_cache(maxsize=8)
-def _stored_sequence(law: str, first: str) -> tuple[Any, ...]:
+def _stored_sequence(law: str, first: str, plans_file: str = "") -> tuple[Any, ...]:
     """The stored per-step plans from ``first`` for ``law``, read once per process."""
     from fivebar_ros.control import plans as store
 
-    return tuple(store.load_step_plans(store.default_plans_path(), first, store.Limits(), allow_infeasible=True,
-                                       **_plans_options(law)))
+    path, limits = (Path(plans_file), None) if plans_file else (store.default_plans_path(), store.Limits())
+    return tuple(store.load_step_plans(path, first, limits, allow_infeasible=True, **_plans_options(law)))
 
 
 def tracking_available() -> bool:

@@ -198,30 +198,43 @@ def load_sequence(tracking: bool, limits: plan_io.Limits | None = None) -> list[
     return plan_io.load_step_plans(None, "A", limits or plan_io.Limits(), tracking=tracking)
 
 
-def single_step(case: str, tracking: bool, limits: plan_io.Limits | None = None) -> list[plan_io.StepPlan]:
-    """The stored single-step plan of ``case`` from the Sec. 4.1 start, as a one-step sequence."""
+def single_step(case: str, tracking: bool, limits: plan_io.Limits | None = None,
+                path: str | None = None) -> list[plan_io.StepPlan]:
+    """The stored single-step plan of ``case`` from the Sec. 4.1 start (in the plans file ``path``,
+    default the package's), as a one-step sequence."""
     limits = limits or plan_io.Limits()
-    params = plan_io.load_plan(None, case, limits, tracking=tracking)
+    params = plan_io.load_plan(path, case, limits, tracking=tracking)
     start = plan_io.StepStart(case=case, q=tuple(float(v) for v in PAPER_Q0), qd=tuple(float(v) for v in PAPER_QD0))
     return [plan_io.StepPlan(step=1, case=case, start=start, feasible=True, params=params)]
 
 
 # -- the command line ------------------------------------------------------------------------
+def _entry_limits(path: str | None, case: str) -> plan_io.Limits:
+    """The limits the plan of ``case`` in ``path`` was made for (the default limits if it has none)."""
+    entry = plan_io.read_plans(path or plan_io.default_plans_path()).get(case, {})
+    stored = entry.get("limits") if isinstance(entry, dict) else None
+    return plan_io.Limits(**stored).validate() if isinstance(stored, dict) else plan_io.Limits()
+
+
 def _design(args: argparse.Namespace) -> int:
     rm = RobotModel.load()
     limits = plan_io.Limits()
-    config = td.sequence_config(limits)
     t0 = time.perf_counter()
-    seq = load_sequence(False, limits)
-    trs = td.design(rm, td.nominal_run(rm, seq, config), config)
-    path = td.store(args.plans_file, "A", trs)
-    print(f"sequence A: {len(trs)} steps, knots {[len(t.phase) for t in trs]}, {time.perf_counter() - t0:.1f} s")
+    path = args.plans_file
+    if not args.no_sequence:
+        config = td.sequence_config(limits)
+        seq = plan_io.load_step_plans(path, "A", limits)
+        trs = td.design(rm, td.nominal_run(rm, seq, config), config)
+        path = str(td.store(path, "A", trs))
+        print(f"sequence A: {len(trs)} steps, knots {[len(t.phase) for t in trs]}, {time.perf_counter() - t0:.1f} s")
     singles: dict[str, Tracking] = {}
-    for case in SINGLE_CASES:
-        one = single_step(case, False, limits)
+    for case in args.cases:
+        case_limits = _entry_limits(path, case)  # each plan with the limits it was made for
+        config = td.sequence_config(case_limits)
+        one = single_step(case, False, case_limits, path)
         singles[case] = td.design(rm, td.nominal_run(rm, one, config), config)[0]
         print(f"plan {case}: knots {len(singles[case].phase)}")
-    td.store_case_plans(path, singles)
+    path = str(td.store_case_plans(path, singles))
     print(f"written to {path} ({time.perf_counter() - t0:.1f} s)")
     return 0
 
@@ -325,7 +338,9 @@ def main(argv: list[str] | None = None) -> int:
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     sub = p.add_subparsers(dest="what", required=True)
     d = sub.add_parser("design", help="the gains of the stored full turn and plans A-D, into the plans file")
-    d.add_argument("--plans-file", default=None)
+    d.add_argument("--plans-file", default=None, help="read and write this plans file (default: the package's)")
+    d.add_argument("--cases", nargs="*", default=list(SINGLE_CASES), help="single-step plans to design for")
+    d.add_argument("--no-sequence", action="store_true", help="leave the stored sequence's gains as they are")
     g = sub.add_parser("growth", help="deviation growth from landing to landing, with and without feedback")
     g.add_argument("--size", type=float, nargs="+", default=[1e-4, 1e-3],
                    help="largest start deviation (rad; rates 10x in rad/s)")
