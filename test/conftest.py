@@ -70,6 +70,7 @@ SLOW_TESTS: dict[str, frozenset[str]] = {
         "test_ensemble_plan_is_stored_with_its_ensemble",
         "test_executor_path_equals_in_process_path",
         "test_sampled_plant_differs_and_is_judged_with_its_own_floor",
+        "test_a_plan_made_for_the_set_holds_on_its_ensemble_again",
     }),
     "test_calibration": frozenset({
         "test_a_narrow_sweep_reports_its_weak_combination_and_a_jig_fixes_it",

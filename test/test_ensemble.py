@@ -128,3 +128,42 @@ def test_ensemble_plan_is_stored_with_its_ensemble(tmp_path: Path) -> None:
 def test_cli_refuses_ensemble_flags_out_of_place(argv: list[str], tmp_path: Path) -> None:
     assert plan_cli.main([*argv, "--out", str(tmp_path / "p.yaml")]) == 2
     assert not (tmp_path / "p.yaml").exists()
+
+
+def _stored_spec(entry: dict[str, object]) -> ens.EnsembleSpec:
+    e = entry["ensemble"]
+    assert isinstance(e, dict)
+    return ens.EnsembleSpec(str(config_dir() / e["uncertainty"]), e["set"], int(e["seed"]), int(e["samples"]),
+                            bool(e["nominal_included"]))
+
+
+def test_plans_made_for_the_set_are_made_for_it() -> None:
+    """config/plans_realistic.yaml: every plan names the ensemble it was judged on, keeps the motors of
+    the set within their rating (its torque limit at most the set's command limit) and has its feedback."""
+    from fivebar_ros.control.plans import read_plans
+
+    plans = read_plans(config_dir() / "plans_realistic.yaml")
+    cap = ens.command_limit(UNCERTAINTY, "realistic")
+    assert set(plans) >= {"A", "B", "C"}
+    for case, entry in plans.items():
+        assert entry["ensemble"]["set"] == "realistic" and entry["ensemble"]["seed"] == ens.ENSEMBLE_SEED, case
+        assert entry["limits"]["torque_limit"] <= cap + 1e-9, case
+        if entry["feasible"]:
+            assert entry["ensemble"]["result"]["ensemble_feasible"] == entry["ensemble"]["result"]["ensemble_plants"]
+            assert "tracking" in entry, case
+
+
+def test_a_plan_made_for_the_set_holds_on_its_ensemble_again() -> None:
+    """Re-judging the stored B plan on its stored ensemble (strict, as fivebar-sim runs) gives the stored
+    figures: feasible on every plant, the worst margins equal to their stored 5 digits."""
+    from fivebar_ros.control.plans import read_plans
+
+    path = config_dir() / "plans_realistic.yaml"
+    entry = read_plans(path)["B"]
+    limits = Limits(**entry["limits"])
+    params = load_plan(path, "B", limits)
+    again = ens.EnsembleJudge(_stored_spec(entry), "B")(params, limits, True)
+    stored = entry["ensemble"]["result"]
+    assert (again.plants, again.feasible_plants) == (stored["ensemble_plants"], stored["ensemble_feasible"])
+    for key, value in stored["margins"].items():
+        assert again.margins[key] == pytest.approx(value, abs=1e-5), key

@@ -137,6 +137,7 @@ def run_set(args: argparse.Namespace) -> int:
         "command": "fivebar-robustness " + " ".join(sys.argv[1:]) if sys.argv[1:] else "fivebar-robustness",
         "uncertainty": str(args.uncertainty), "set": args.set, "seed": args.seed, "samples": args.samples,
         "plant": args.plant, "controller_model": "nominal (config/robot.yaml)",
+        "plans_file": args.plans_file or "config/plans.yaml (the package's)",
         "success": "every step landed on the next case's pivot (no slip, lift-off, fall-back, other vertex, "
                    f"impact slip), no singular step, applied motor torque (sent x gain) <= {rb.SET_TORQUE_LIMIT} "
                    "N m at every tick; clamping allowed",
