@@ -58,6 +58,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plan", action="store_true",
                    help="run the stored plan of --case (fivebar-plan), made for --mu/--torque-limit/--rate")
     p.add_argument("--plans-file", default=None, help="with --plan: the plans file (default: config/plans.yaml)")
+    p.add_argument("--tracking", action="store_true",
+                   help="with --plan: run the feedback along the plans stored with them (time-varying LQR, "
+                        "control/tracking.py); default: the plans' laws alone")
     p.add_argument("--steps", type=int, default=None,
                    help="roll up to N steps through the cases' next, with the landing impact map "
                         "(default: one step, today's run)")
@@ -126,6 +129,8 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
 
     def run() -> int:
+        if args.tracking and not args.plan:
+            raise ConfigError("--tracking runs the feedback stored with the plans: it needs --plan")
         plant = plant_of(args)
         model = controller_model(args)
         slope = math.radians(args.slope_deg)

@@ -21,18 +21,22 @@ from fivebar_ros.sim.simulator import SimConfig, plant_config
 def _stored_plans(args: argparse.Namespace, params: ControlParams) -> StepLawFactory:
     """``--plan --steps``: per step, the stored per-step plan of the sequence that starts in ``--case``
     (``fivebar-plan --steps N``, made from the state the step before delivers), if the file has one for
-    this step and case; else the case's stored plan (made from the Sec. 4.1 start: off its design
-    point after a landing); a case the plans file lacks runs the command line's law. Plans must have
+    this step and case (a gait's steps over and over after its last); else the case's stored plan (made
+    from the Sec. 4.1 start: off its design point after a landing); a case the plans file lacks runs the
+    command line's law. ``--tracking``: each plan with the feedback stored with it. Plans must have
     been made for the run's mu, torque limit and rate. Each choice is said once per step."""
     from fivebar_ros.control import plans as planner
 
     path = Path(args.plans_file) if getattr(args, "plans_file", None) else planner.default_plans_path()
     limits = planner.Limits(mu=float(args.mu), torque_limit=float(args.torque_limit), rate_hz=float(args.rate))
+    tracking = bool(getattr(args, "tracking", False))
     stored = planner.read_plans(path)
     sequence: list[planner.StepPlan] = []
+    repeat_from: int | None = None
     if not getattr(args, "init_deg", None) and abs(float(args.phi_dot0_deg) - 68.0) < 1e-12 and not args.slope_deg:
         # the stored sequence starts from the Sec. 4.1 start on a flat floor, so only such a run can follow it
-        sequence = planner.load_step_plans(path, args.case, limits, allow_infeasible=True)
+        loaded = planner.load_gait(path, args.case, limits, allow_infeasible=True, tracking=tracking)
+        sequence, repeat_from = list(loaded.steps), loaded.repeat_from
         for sp in sequence:
             if not sp.feasible:
                 print(f"note: {path}: step {sp.step} ({sp.case}) of the sequence has no feasible plan; it runs the "
@@ -43,15 +47,18 @@ def _stored_plans(args: argparse.Namespace, params: ControlParams) -> StepLawFac
         if case in stored:
             if sequence:
                 print(f"{case}: no stored step plan for this step; the case's plan, made from the Sec. 4.1 start")
-            return planner.load_plan(path, case, limits, allow_infeasible=True)
+            return planner.load_plan(path, case, limits, allow_infeasible=True, tracking=tracking)
         if case not in noted:
             noted.add(case)
             print(f"note: {path} has no plan for case {case}: it runs the command line's law")
         return params
 
     if sequence:
-        print(f"{path}: a sequence of {len(sequence)} per-step plan(s) from case {args.case}")
-    return planner.sequence_law(sequence, fallback, say=print)
+        gait = (f"; a gait: after step {len(sequence)} it repeats steps {repeat_from}..{len(sequence)}"
+                if repeat_from is not None else "")
+        print(f"{path}: a sequence of {len(sequence)} per-step plan(s) from case {args.case}{gait}"
+              + (", with the feedback stored with them" if tracking else ""))
+    return planner.sequence_law(sequence, fallback, say=print, repeat_from=repeat_from)
 
 
 def _roll_on_mujoco(args: argparse.Namespace, model: RobotModel, params: ControlParams, q0: np.ndarray,

@@ -372,6 +372,70 @@ def load_step_plans(path: str | Path | None, first_case: str, limits: Limits | N
     return out
 
 
+#: the key of a sequence entry that makes it a gait: after its last stored step, rolling goes on with
+#: stored step ``repeat_from`` (the step whose start the last step was planned to land in), and so on
+REPEAT_KEY = "repeat_from"
+
+
+def gait_index(step: int, stored: int, repeat_from: int | None) -> int:
+    """The stored step (1-based) that rolling step ``step`` runs in a sequence of ``stored`` steps: itself
+    up to the last stored one; after that, with a gait (``repeat_from`` R), steps R..``stored`` over
+    and over (period ``stored`` - R + 1); without one, ``step`` (beyond the sequence: no stored step)."""
+    if repeat_from is None or step <= stored:
+        return step
+    period = stored - repeat_from + 1
+    return repeat_from + (step - repeat_from) % period
+
+
+def check_gait(seq: dict[str, Any], steps: list[StepPlan], where: str) -> int | None:
+    """The validated ``repeat_from`` of sequence entry ``seq`` (None: the sequence is not a gait).
+
+    It must be an integer 2..N (N the stored steps, all feasible: a gait runs each of them again), and
+    the last step's stored landing must be a landing into the case of step ``repeat_from``, the case the
+    gait goes on in. :class:`ConfigError` names the bad value."""
+    raw = seq.get(REPEAT_KEY)
+    if raw is None:
+        return None
+    n = len(seq.get("steps") or [])
+    if isinstance(raw, bool) or not isinstance(raw, int) or not 2 <= raw <= n:
+        raise ConfigError(f"{where}: {REPEAT_KEY}={raw!r} must be an integer step 2..{n} (the stored steps)")
+    if len(steps) != n or not all(sp.feasible for sp in steps):
+        bad = next((i for i, sp in enumerate(steps, start=1) if not sp.feasible), len(steps) + 1)
+        raise ConfigError(f"{where}: {REPEAT_KEY}={raw}: step {bad} of {n} is not a feasible plan; a gait repeats "
+                          "every step")
+    landing = seq["steps"][-1].get("landing")
+    nxt = landing.get("next_case") if isinstance(landing, dict) else None
+    if not isinstance(landing, dict) or landing.get("end") != "landed" or nxt != steps[raw - 1].case:
+        raise ConfigError(f"{where}: {REPEAT_KEY}={raw}: step {n}'s stored landing {landing!r:.120} must be a landing "
+                          f"into case {steps[raw - 1].case!r} (step {raw}'s)")
+    return raw
+
+
+@dataclass(frozen=True)
+class Gait:
+    """A stored sequence as it rolls: its per-step plans and, if it is a gait, the step it repeats from."""
+
+    steps: tuple[StepPlan, ...]
+    repeat_from: int | None = None
+
+    def plan_of(self, step: int) -> StepPlan | None:
+        """The stored plan rolling step ``step`` (1-based) runs, or None beyond a sequence that is no gait."""
+        k = gait_index(step, len(self.steps), self.repeat_from)
+        return self.steps[k - 1] if 1 <= k <= len(self.steps) else None
+
+
+def load_gait(path: str | Path | None, first_case: str, limits: Limits | None = None, *,
+              allow_infeasible: bool = False, tracking: bool = False) -> Gait:
+    """:func:`load_step_plans` and the sequence's validated ``repeat_from`` (:func:`check_gait`)."""
+    path = Path(path) if path is not None else default_plans_path()
+    steps = load_step_plans(path, first_case, limits, allow_infeasible=True, tracking=tracking)
+    seq = read_sequences(path).get(first_case)
+    repeat = check_gait(seq, steps, f"{path}: sequence {first_case}") if isinstance(seq, dict) and steps else None
+    if not allow_infeasible:
+        steps = [sp for sp in steps if sp.feasible]
+    return Gait(steps=tuple(steps), repeat_from=repeat)
+
+
 def load_all_step_plans(path: str | Path, limits: Limits | None = None, *, tracking: bool = False
                         ) -> dict[str, list[StepPlan]]:
     """Every stored sequence's feasible per-step plans (:func:`load_step_plans`), by first case."""
@@ -379,16 +443,19 @@ def load_all_step_plans(path: str | Path, limits: Limits | None = None, *, track
 
 
 def sequence_law(sequence: list[StepPlan], fallback: Callable[[str], ControlParams],
-                 say: Callable[[str], None] | None = None) -> Callable[[int, str, Any, Any, bool], ControlParams]:
+                 say: Callable[[str], None] | None = None, repeat_from: int | None = None
+                 ) -> Callable[[int, str, Any, Any, bool], ControlParams]:
     """``params_for_step(step, case, q, qd, resting)`` for the multi-step runner: step k's stored plan of
-    ``sequence`` when its case is the step's (said, with how far the actual start is from the plan's
-    when beyond :data:`START_TOL`), else ``fallback(case)``."""
+    ``sequence`` (with a gait's ``repeat_from``, the stored step :func:`gait_index` names) when its case
+    is the step's (said, with how far the actual start is from the plan's when beyond
+    :data:`START_TOL`), else ``fallback(case)``."""
     def params_for_step(step: int, case: str, q: Any, qd: Any, resting: bool) -> ControlParams:
-        if step <= len(sequence) and sequence[step - 1].case == case:
-            sp = sequence[step - 1]
+        k = gait_index(step, len(sequence), repeat_from)
+        if k <= len(sequence) and sequence[k - 1].case == case:
+            sp = sequence[k - 1]
             off = sp.start.distance(case, q, qd, resting)
             if say is not None:
-                say(f"step {step} ({case}): the sequence's plan of step {step}"
+                say(f"step {step} ({case}): the sequence's plan of step {k}"
                     + (f" (its start differs by {off:.3g} rad or rad/s: off its design point)"
                        if off > START_TOL else ""))
             return sp.params

@@ -136,12 +136,16 @@ class ControllerSettings:
     #: first case -> (case, law settings) of each step of plan_file's multi-step sequence from that case
     #: (``fivebar-plan --steps N``: step k planned from the state step k-1 delivers)
     sequences: Mapping[str, tuple[tuple[str, ControlParams], ...]] = field(default_factory=dict, compare=False)
+    #: first case -> the stored step a gait repeats from after its last (``repeat_from``; sequences that
+    #: are no gait are not in it)
+    gaits: Mapping[str, int] = field(default_factory=dict, compare=False)
 
     def control_for(self, case: str, step: int = 1, first_case: str | None = None) -> ControlParams:
         """The law's settings in ``case`` at rolling step ``step`` (1-based) of a sequence that started in
-        ``first_case``: the sequence's plan of that step if it is in this case, else the case's stored
-        plan, else the parameters' ``control``."""
-        return law_for(case, step, self.sequences.get(first_case or "", ()), self.plans, self.control)
+        ``first_case``: the sequence's plan of that step (of a gait: the stored step it repeats) if it is
+        in this case, else the case's stored plan, else the parameters' ``control``."""
+        first = first_case or ""
+        return law_for(case, step, self.sequences.get(first, ()), self.plans, self.control, self.gaits.get(first))
 
     @property
     def period(self) -> float:
@@ -200,8 +204,10 @@ def settings_from_values(values: Mapping[str, Any], cases: Mapping[str, Any] | l
         raise ConfigError("tracking=true needs a plan_file (the feedback's gains are stored with the plans)")
     plans = load_plans(plan_file, cases, control, plan_mu, rate_hz, tracking) if plan_file else {}
     sequences = load_sequences(plan_file, cases, control, plan_mu, rate_hz, tracking) if plan_file else {}
+    gaits = load_gaits(plan_file, control, plan_mu, rate_hz) if plan_file else {}
     return ControllerSettings(
         sequences=sequences,
+        gaits=gaits,
         tracking=tracking,
         trigger=trigger,
         steps=steps,
@@ -252,12 +258,17 @@ def load_plans(path: str, cases: Mapping[str, Any] | list[str], control: Control
 
 
 def law_for(case: str, step: int, sequence: Sequence[tuple[str, ControlParams]],
-            plans: Mapping[str, ControlParams], control: ControlParams) -> ControlParams:
-    """The law of rolling step ``step`` (1-based) in ``case``: ``sequence``'s plan of that step if it is
-    in this case, else the case's stored plan, else ``control``. The controller and the trial report's
-    offline reference both choose with it."""
-    if 1 <= step <= len(sequence) and sequence[step - 1][0] == case:
-        return sequence[step - 1][1]
+            plans: Mapping[str, ControlParams], control: ControlParams,
+            repeat_from: int | None = None) -> ControlParams:
+    """The law of rolling step ``step`` (1-based) in ``case``: ``sequence``'s plan of that step (with a
+    gait's ``repeat_from``, of the stored step :func:`fivebar_ros.control.plans.gait_index` names) if it
+    is in this case, else the case's stored plan, else ``control``. The controller and the trial
+    report's offline reference both choose with it."""
+    from fivebar_ros.control.plans import gait_index
+
+    k = gait_index(step, len(sequence), repeat_from)
+    if 1 <= k <= len(sequence) and sequence[k - 1][0] == case:
+        return sequence[k - 1][1]
     return plans.get(case, control)
 
 
@@ -277,6 +288,22 @@ def load_sequences(path: str, cases: Mapping[str, Any] | list[str], control: Con
                 raise ConfigError(f"plan_file={path!r}: sequence {first} step {sp.step} is in case {sp.case!r}, "
                                   f"not one of {sorted(cases)}")
         out[first] = tuple((sp.case, sp.params) for sp in steps)
+    return out
+
+
+def load_gaits(path: str, control: ControlParams, mu: float, rate_hz: float) -> dict[str, int]:
+    """First case -> ``repeat_from`` of every sequence of the plans file ``path`` that is a gait,
+    validated (:func:`fivebar_ros.control.plans.check_gait`, the same limits as :func:`load_sequences`);
+    :class:`ConfigError` names a bad one."""
+    from fivebar_ros.control.plans import Limits, load_gait, read_sequences
+
+    lim = control.torque_limit
+    limits = Limits(mu=mu, torque_limit=float(lim[0]), cond_limit=float(control.cond_limit), rate_hz=rate_hz)
+    out: dict[str, int] = {}
+    for first in read_sequences(path):
+        repeat = load_gait(path, first, limits).repeat_from
+        if repeat is not None:
+            out[first] = repeat
     return out
 
 

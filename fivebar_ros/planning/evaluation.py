@@ -276,7 +276,8 @@ def simulate_step(robot_model: RobotModel, start: StepStart, params: ControlPara
 def evaluate_step(robot_model: RobotModel, start: StepStart, params: ControlParams, limits: Limits, *,
                   strict: bool = False, landing_shape_tol: float | None = None,
                   landing_cond_limit: float | None = None, landing_energy_min: float | None = None,
-                  profile: TorqueProfile | None = None) -> tuple[Evaluation, MultiStepResult | None]:
+                  profile: TorqueProfile | None = None, landing_target: LandingTarget | None = None
+                  ) -> tuple[Evaluation, MultiStepResult | None]:
     """Simulate one step from ``start`` and measure it (rest phase, roll and the landing impact's
     friction); a run that breaks the numerics scores as an infeasible failure (result None).
 
@@ -285,7 +286,9 @@ def evaluate_step(robot_model: RobotModel, start: StepStart, params: ControlPara
     ``landing_cond_limit``: adds ``landing_cond = (limit - c) / limit`` with c the smallest COG-mode
     condition number over the COG joints of the next case at the post-impact state;
     ``landing_energy_min`` (J): adds ``landing_energy = (KE+ - min) / min``, KE+ the post-impact kinetic
-    energy (what the next step starts with)."""
+    energy (what the next step starts with). ``landing_target``: adds ``landing_target = (tol - d) / tol``
+    with d the :func:`gait_distance` of the next step's start from the target's (a gait's closing step:
+    it must land where an earlier step of the sequence was planned from)."""
     try:
         res = simulate_step(robot_model, start, params, limits, strict=strict, profile=profile)
     except (FivebarError, np.linalg.LinAlgError, FloatingPointError, ValueError) as exc:
@@ -310,7 +313,41 @@ def evaluate_step(robot_model: RobotModel, start: StepStart, params: ControlPara
     if landing_energy_min is not None and landing_energy_min > 0:
         ke = rep.impact.kinetic_after if rep.impact is not None else 0.0
         ev.margins["landing_energy"] = min((ke - landing_energy_min) / landing_energy_min, 1.0)
+    if landing_target is not None:
+        ev.margins["landing_target"] = landing_target.margin(next_start(start, res))
     return ev, res
+
+
+#: s: rates are compared with angles at this scale in :func:`gait_distance` (0.01 rad ~ 0.1 rad/s, the
+#: proportion of the deviations the feedback's growth measurement uses)
+GAIT_RATE_SCALE = 10.0
+#: the landing target's violation is clipped here (a search far from the target still sees its slope)
+TARGET_VIOLATION_MAX = 10.0
+
+
+def gait_distance(a: StepStart, b: StepStart) -> float:
+    """How far two step starts are apart: the largest of |q_a - q_b| (rad, angles wrapped) and
+    |qd_a - qd_b| / :data:`GAIT_RATE_SCALE` over the five coordinates, plus 1 when their case or their
+    kind (lying / released / rolling) differ."""
+    dq = max(abs(math.remainder(x - y, 2 * math.pi)) for x, y in zip(a.q, b.q, strict=True))
+    dqd = max(abs(x - y) for x, y in zip(a.qd, b.qd, strict=True)) / GAIT_RATE_SCALE
+    kind = 0.0 if (a.case, a.resting, a.released) == (b.case, b.resting, b.released) else 1.0
+    return float(max(dq, dqd) + kind)
+
+
+@dataclass(frozen=True)
+class LandingTarget:
+    """A landing a step must reach: the start ``target`` of the step the gait goes on with, within
+    ``tol`` (:func:`gait_distance` units: rad, and rad/s over :data:`GAIT_RATE_SCALE`)."""
+
+    target: StepStart
+    tol: float
+
+    def margin(self, start: StepStart | None) -> float:
+        """Normalised margin of the step start ``start`` (None: the step did not land): >= 0 within ``tol``."""
+        if start is None:
+            return -TARGET_VIOLATION_MAX
+        return max((self.tol - gait_distance(start, self.target)) / self.tol, -TARGET_VIOLATION_MAX)
 
 
 def next_cog_cond(robot_model: RobotModel, start: StepStart) -> float:

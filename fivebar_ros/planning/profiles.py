@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, replace
 from typing import Any
 
@@ -80,15 +80,17 @@ class ProfileLift:
 
 def profile_lift(robot_model: RobotModel, start: StepStart, limits: Limits, *, budget: int = PROFILE_BUDGET,
                  knots: int = PROFILE_KNOTS, horizon: float = PROFILE_HORIZON,
-                 progress: Callable[[str], None] | None = None, warm: TorqueProfile | None = None) -> ProfileLift:
+                 progress: Callable[[str], None] | None = None, warm: TorqueProfile | None = None,
+                 landing: Mapping[str, Any] | None = None) -> ProfileLift:
     """Search open-loop torque profiles (:class:`TorqueProfile`, ``knots`` knots over ``horizon`` s,
     each torque within :data:`PROFILE_TORQUE_FRACTION` of the limit) for step ``start`` of a sequence:
     differential evolution (seed :data:`SEED`, ``budget`` simulations) on the plan's own objective
     (:meth:`Evaluation.objective` of :func:`evaluate_step`: rest phase, roll, landing impact, every
     constraint of a plan). A bound beyond the law family: it asks whether any torques within the
     limit, not only the law's settings, carry the step over the top. ``warm``: an earlier best profile
-    (resampled at these knots) joins the initial population, with six perturbations of it. Returns the
-    best profile.
+    (resampled at these knots) joins the initial population, with six perturbations of it. ``landing``:
+    the landing constraints of :func:`evaluate_step` (``landing_shape_tol``, ``landing_cond_limit``,
+    ``landing_energy_min``, ``landing_target``) for a step with a step after it. Returns the best profile.
     """
     from scipy.optimize import differential_evolution
 
@@ -113,7 +115,7 @@ def profile_lift(robot_model: RobotModel, start: StepStart, limits: Limits, *, b
             raise BudgetSpent
         count += 1
         prof = to_profile(x)
-        ev, _res = evaluate_step(robot_model, start, PROFILE_LAW, limits, strict=False, profile=prof)
+        ev, _res = evaluate_step(robot_model, start, PROFILE_LAW, limits, strict=False, profile=prof, **(landing or {}))
         f = ev.objective()
         if f < best["f"]:
             best.update(f=f, profile=prof, ev=ev)
@@ -171,8 +173,10 @@ class _CmaObjective:
     limits, measured through slips and strictly; the first feasible in both is ``found`` (score -1)."""
 
     def __init__(self, robot_model: RobotModel, start: StepStart, limits: Limits, search: Limits,
-                 knots: tuple[float, ...], bound: float, say: Callable[[str], None]) -> None:
+                 knots: tuple[float, ...], bound: float, say: Callable[[str], None],
+                 landing: Mapping[str, Any] | None = None) -> None:
         self.robot_model, self.start, self.limits, self.search = robot_model, start, limits, search
+        self.landing: dict[str, Any] = dict(landing or {})
         self.knots, self.bound, self.say = knots, bound, say
         self.t0 = time.monotonic()
         self.count = 0
@@ -188,7 +192,8 @@ class _CmaObjective:
         count, t0 = self.count, self.t0
         xc = np.clip(x, -self.bound, self.bound)
         prof = self.profile(xc)
-        ev, _res = evaluate_step(self.robot_model, self.start, PROFILE_LAW, self.search, strict=False, profile=prof)
+        ev, _res = evaluate_step(self.robot_model, self.start, PROFILE_LAW, self.search, strict=False, profile=prof,
+                                 **self.landing)
         f = ev.violation + float(np.sum((x - xc) ** 2))
         if f < self.best["f"]:
             self.best.update(f=f, profile=prof)
@@ -196,8 +201,10 @@ class _CmaObjective:
                      f"{ev.violation:.4f}, max phi_G {math.degrees(ev.max_phi_g):.2f} deg ({ev.end} at "
                      f"{ev.t_end:.3f} s, binding {ev.binding})")
         if ev.violation <= 0.0 or (ev.passed and ev.landed and ev.violation < CMA_CHECK_VIOLATION):
-            true, _ = evaluate_step(self.robot_model, self.start, PROFILE_LAW, self.limits, strict=False, profile=prof)
-            strict, _ = evaluate_step(self.robot_model, self.start, PROFILE_LAW, self.limits, strict=True, profile=prof)
+            true, _ = evaluate_step(self.robot_model, self.start, PROFILE_LAW, self.limits, strict=False, profile=prof,
+                                    **self.landing)
+            strict, _ = evaluate_step(self.robot_model, self.start, PROFILE_LAW, self.limits, strict=True, profile=prof,
+                                      **self.landing)
             self.say(f"  [{count:4d} sims] checked at mu {self.limits.mu:g}: measured through {true.violation:.5f}, "
                      f"strict {strict.violation:.5f} ({strict.end}, max phi_G {math.degrees(strict.max_phi_g):.2f} deg)")
             if true.feasible and strict.feasible:
@@ -247,7 +254,8 @@ def _cma_es(objective: _CmaObjective, x0: np.ndarray, sigma: float, seed: int, b
 
 def profile_cma(robot_model: RobotModel, start: StepStart, limits: Limits, warm: TorqueProfile, *,
                 budget: int = PROFILE_BUDGET, sigma: float = CMA_SIGMA, seed: int = CMA_SEED,
-                mu_margin: float = CMA_MU_MARGIN, progress: Callable[[str], None] | None = None) -> ProfileLift:
+                mu_margin: float = CMA_MU_MARGIN, progress: Callable[[str], None] | None = None,
+                landing: Mapping[str, Any] | None = None) -> ProfileLift:
     """Refine the torque profile ``warm`` (its knots kept) by CMA-ES (:func:`_cma_es`, a plain numpy
     implementation) on the summed violation of :func:`evaluate_step` at the limits with ``mu -
     mu_margin`` (torques clipped to :data:`PROFILE_TORQUE_FRACTION` of the limit, the excess
@@ -255,8 +263,8 @@ def profile_cma(robot_model: RobotModel, start: StepStart, limits: Limits, warm:
     :data:`CMA_CHECK_VIOLATION`) is re-evaluated at the true ``limits``, measured through slips and
     strictly; the first feasible in both ends the search. Where differential evolution
     (:func:`profile_lift`) gets close and stalls, this local search with a learnt covariance is what
-    found step 5's plan (docs/planner.md). Returns the feasible profile, else the best (at the true
-    limits)."""
+    found step 5's plan (docs/planner.md). ``landing``: as for :func:`profile_lift`. Returns the feasible
+    profile, else the best (at the true limits)."""
     limits = limits.validate()
     if budget < 1 or not (math.isfinite(sigma) and sigma > 0) or not (0.0 <= mu_margin < limits.mu):
         raise ConfigError(f"profile_cma: budget={budget!r} (>= 1), sigma={sigma!r} N m (> 0), "
@@ -266,13 +274,14 @@ def profile_cma(robot_model: RobotModel, start: StepStart, limits: Limits, warm:
     bound = PROFILE_TORQUE_FRACTION * limits.torque_limit
     knots = tuple(float(k) for k in warm.knots)
     x0 = np.clip(np.asarray(warm.values, dtype=float).reshape(-1), -bound, bound)
-    objective = _CmaObjective(robot_model, start, limits, search, knots, bound, say)
+    objective = _CmaObjective(robot_model, start, limits, search, knots, bound, say, landing)
     say(f"{start.case} from t {start.t:.3f} s: CMA-ES over a torque profile ({len(knots)} knots), lambda "
         f"{_cma_lambda(x0.size)}, sigma {sigma:g} N m, seed {seed}, at mu {search.mu:g}, {budget} simulations")
     _cma_es(objective, x0, sigma, seed, budget)
     found, count = objective.found, objective.count
     prof = found.get("profile", objective.best["profile"])
-    ev = found.get("ev") or evaluate_step(robot_model, start, PROFILE_LAW, limits, strict=False, profile=prof)[0]
+    ev = found.get("ev") or evaluate_step(robot_model, start, PROFILE_LAW, limits, strict=False, profile=prof,
+                                          **(landing or {}))[0]
     out = ProfileLift(case=start.case, limits=limits, profile=prof, evaluation=ev, evaluations=count,
                       seconds=time.monotonic() - objective.t0, method="cma")
     say(f"{start.case} from t {start.t:.3f} s: CMA-ES: {'FEASIBLE' if out.feasible else 'none feasible'} after {count} "

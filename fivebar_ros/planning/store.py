@@ -42,7 +42,7 @@ def plan_for_sim(args: Any) -> ControlParams:
     stored as infeasible runs too (it is the planner's best candidate) after a note saying so."""
     path = Path(args.plans_file) if getattr(args, "plans_file", None) else default_plans_path()
     limits = Limits(mu=float(args.mu), torque_limit=float(args.torque_limit), rate_hz=float(args.rate))
-    params = load_plan(path, args.case, limits, allow_infeasible=True)
+    params = load_plan(path, args.case, limits, allow_infeasible=True, tracking=bool(getattr(args, "tracking", False)))
     entry = read_plans(path)[args.case]
     if not entry["feasible"]:
         ev = entry.get("evidence", {})
