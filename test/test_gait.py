@@ -133,3 +133,25 @@ def test_sim_tracking_needs_plan(capsys: pytest.CaptureFixture[str]) -> None:
 
     assert main(["--tracking", "--steps", "2"]) == 2
     assert "--tracking" in capsys.readouterr().err
+
+
+def test_write_gait_stores_a_valid_gait_and_keeps_the_rest(tmp_path: Path) -> None:
+    """The planner's store function makes a stored sequence a gait: it reloads with its
+    ``repeat_from`` and closure note, the text before the sequences (the per-case plans) is kept byte
+    for byte, and a gait that would not validate is refused with the file unchanged."""
+    from fivebar_ros.planning.store import write_gait
+
+    path = _write(tmp_path, _doc(None))
+    head = path.read_text(encoding="utf-8").partition("\nsequences:\n")[0]
+    with pytest.raises(ConfigError, match=r"repeat_from=1 must be an integer step 2\.\.3"):
+        write_gait(path, "A", LIMITS, 1)
+    with pytest.raises(ConfigError, match="made for mu"):
+        write_gait(path, "A", Limits(mu=0.9, rate_hz=1000.0), 2)
+    before = path.read_bytes()
+    assert load_gait(path, "A", LIMITS).repeat_from is None and path.read_bytes() == before
+    write_gait(path, "A", LIMITS, 2, {"distance": 0.004, "tol": 0.01})
+    gait = load_gait(path, "A", LIMITS)
+    assert gait.repeat_from == 2 and [sp.case for sp in gait.steps] == ["A", "B", "C"]
+    text = path.read_text(encoding="utf-8")
+    assert text.partition("\nsequences:\n")[0] == head
+    assert yaml.safe_load(text)["sequences"]["A"]["gait"] == {"distance": 0.004, "tol": 0.01}

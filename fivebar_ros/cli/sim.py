@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import math
 import sys
+from typing import Any
 
 import numpy as np
 
@@ -85,6 +86,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="uncertainty file (config/uncertainty.yaml format); with --sample K the plant is its sample K")
     g.add_argument("--set", default="realistic", help="with --uncertainty: the set (default %(default)s)")
     g.add_argument("--sample", type=int, default=None, help="with --uncertainty: the sample index K >= 0")
+    g.add_argument("--samples", type=int, default=None,
+                   help="with --uncertainty and --steps: run samples 0..M-1 in one process and print, per sample, "
+                        "the landings and how it ended, then the fraction that made --steps landings (instead "
+                        "of --sample K)")
     g.add_argument("--seed", type=int, default=0, help="with --uncertainty: the seed (default %(default)s)")
     g.add_argument("--write-plant", default=None,
                    help="write the plant (robot.yaml + plant.yaml) to this directory, to re-run it with "
@@ -100,7 +105,7 @@ def plant_of(args: argparse.Namespace) -> PlantDescription | None:
     if args.plant_config is not None and args.uncertainty is not None:
         raise ConfigError("--plant-config and --uncertainty both give the plant: use one")
     if (args.uncertainty is None) != (args.sample is None):
-        raise ConfigError("--uncertainty FILE and --sample K go together")
+        raise ConfigError("--uncertainty FILE and --sample K (or --samples M) go together")
     if args.plant_config is not None:
         return PlantDescription.from_dir(args.plant_config)
     if args.uncertainty is not None:
@@ -124,6 +129,39 @@ def start_on(plant_cm: CaseModel, q0: np.ndarray) -> np.ndarray:
     return q
 
 
+def _run_samples(args: argparse.Namespace) -> int:
+    """``--samples M``: the multi-step run on each of the uncertainty set's samples 0..M-1 (the
+    controller on its model, as ``--sample K`` runs one), in this process."""
+    from fivebar_ros.cli.steps import roll_steps, run_samples_cli
+
+    if args.uncertainty is None or args.sample is not None or args.steps is None:
+        raise ConfigError("--samples M needs --uncertainty FILE and --steps N, and replaces --sample K")
+    if args.samples < 1 or args.plant != "pinocchio" or args.write_plant or args.csv or args.plot:
+        raise ConfigError(f"--samples={args.samples!r} must be >= 1, on the pinned plant, without --write-plant, "
+                          "--csv or --plot (re-run one sample with --sample K for those)")
+    model = controller_model(args)
+    uset = UncertaintySet.from_yaml(args.uncertainty, args.set)
+    slope = math.radians(args.slope_deg)
+    args.quiet = True
+    params = ControlParams(strategy=args.strategy, kappa=args.kappa, kp=args.kp, kd=args.kd,
+                           switch_delay=args.switch_delay,
+                           torque_limit=(args.torque_limit, args.torque_limit)).validate()
+    if args.plan:
+        from fivebar_ros.planning.planner import plan_for_sim
+
+        params = plan_for_sim(args)
+    q0 = np.array(args.init_deg) if args.init_deg is not None else PAPER_Q0.copy()
+    qd0 = np.zeros(5)
+    qd0[4] = math.radians(args.phi_dot0_deg)
+
+    def roll_sample(k: int) -> Any:
+        plant = uset.sample(k, args.seed)
+        q = start_on(plant.robot_model().case_model(args.case, slope), q0)
+        return roll_steps(args, model, params, q, qd0, plant=plant)[0]
+
+    return run_samples_cli(args, roll_sample)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point; returns the exit code (2 on a bad flag or configuration)."""
     args = build_parser().parse_args(argv)
@@ -131,6 +169,8 @@ def main(argv: list[str] | None = None) -> int:
     def run() -> int:
         if args.tracking and not args.plan:
             raise ConfigError("--tracking runs the feedback stored with the plans: it needs --plan")
+        if args.samples is not None:
+            return _run_samples(args)
         plant = plant_of(args)
         model = controller_model(args)
         slope = math.radians(args.slope_deg)

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from fivebar_ros.control.law import ControlParams
-from fivebar_ros.errors import ConfigError
+from fivebar_ros.errors import ConfigError, FivebarError
 from fivebar_ros.model.dynamics import RobotModel
 from fivebar_ros.model.plant_description import PlantDescription
 from fivebar_ros.sim.multistep import MultiStepResult, StepLawFactory, roll, write_multistep_csv
@@ -30,6 +30,7 @@ def _stored_plans(args: argparse.Namespace, params: ControlParams) -> StepLawFac
     path = Path(args.plans_file) if getattr(args, "plans_file", None) else planner.default_plans_path()
     limits = planner.Limits(mu=float(args.mu), torque_limit=float(args.torque_limit), rate_hz=float(args.rate))
     tracking = bool(getattr(args, "tracking", False))
+    say: Callable[[str], None] = (lambda _msg: None) if getattr(args, "quiet", False) else print
     stored = planner.read_plans(path)
     sequence: list[planner.StepPlan] = []
     repeat_from: int | None = None
@@ -39,26 +40,26 @@ def _stored_plans(args: argparse.Namespace, params: ControlParams) -> StepLawFac
         sequence, repeat_from = list(loaded.steps), loaded.repeat_from
         for sp in sequence:
             if not sp.feasible:
-                print(f"note: {path}: step {sp.step} ({sp.case}) of the sequence has no feasible plan; it runs the "
-                      "planner's best candidate")
+                say(f"note: {path}: step {sp.step} ({sp.case}) of the sequence has no feasible plan; it runs the "
+                    "planner's best candidate")
     noted: set[str] = set()
 
     def fallback(case: str) -> ControlParams:
         if case in stored:
             if sequence:
-                print(f"{case}: no stored step plan for this step; the case's plan, made from the Sec. 4.1 start")
+                say(f"{case}: no stored step plan for this step; the case's plan, made from the Sec. 4.1 start")
             return planner.load_plan(path, case, limits, allow_infeasible=True, tracking=tracking)
         if case not in noted:
             noted.add(case)
-            print(f"note: {path} has no plan for case {case}: it runs the command line's law")
+            say(f"note: {path} has no plan for case {case}: it runs the command line's law")
         return params
 
     if sequence:
         gait = (f"; a gait: after step {len(sequence)} it repeats steps {repeat_from}..{len(sequence)}"
                 if repeat_from is not None else "")
-        print(f"{path}: a sequence of {len(sequence)} per-step plan(s) from case {args.case}{gait}"
-              + (", with the feedback stored with them" if tracking else ""))
-    return planner.sequence_law(sequence, fallback, say=print, repeat_from=repeat_from)
+        say(f"{path}: a sequence of {len(sequence)} per-step plan(s) from case {args.case}{gait}"
+            + (", with the feedback stored with them" if tracking else ""))
+    return planner.sequence_law(sequence, fallback, say=say, repeat_from=repeat_from)
 
 
 def _roll_on_mujoco(args: argparse.Namespace, model: RobotModel, params: ControlParams, q0: np.ndarray,
@@ -76,10 +77,10 @@ def _roll_on_mujoco(args: argparse.Namespace, model: RobotModel, params: Control
     return roll_mujoco(mp, model, int(args.steps), float(args.rate), float(args.duration), law)
 
 
-def run_steps_cli(args: argparse.Namespace, model: RobotModel, params: ControlParams, q0: np.ndarray,
-                  qd0: np.ndarray, params_for: Callable[[str], ControlParams] | None = None,
-                  plant: PlantDescription | None = None) -> int:
-    """``fivebar-sim --steps N``: roll, print the per-step table, write the CSV and the plots.
+def roll_steps(args: argparse.Namespace, model: RobotModel, params: ControlParams, q0: np.ndarray,
+               qd0: np.ndarray, params_for: Callable[[str], ControlParams] | None = None,
+               plant: PlantDescription | None = None) -> tuple[MultiStepResult, SimConfig]:
+    """``fivebar-sim --steps N``'s run, without output: the result and the simulation it ran with.
 
     ``params`` is the law the command line describes; it serves every case unless ``params_for``
     is given (e.g. stored per-case plans). The laws run on ``model``; the plant is ``plant``'s
@@ -102,6 +103,15 @@ def run_steps_cli(args: argparse.Namespace, model: RobotModel, params: ControlPa
                       slope, params_for_step=per_step, tick_phase=phase,
                       landing_tolerance=float(getattr(args, "landing_tolerance", None) or 0.0),
                       plant_model=plant.robot_model() if plant is not None else None)
+    return result, config
+
+
+def run_steps_cli(args: argparse.Namespace, model: RobotModel, params: ControlParams, q0: np.ndarray,
+                  qd0: np.ndarray, params_for: Callable[[str], ControlParams] | None = None,
+                  plant: PlantDescription | None = None) -> int:
+    """``fivebar-sim --steps N``: roll (:func:`roll_steps`), print the per-step table, write the CSV and
+    the plots."""
+    result, config = roll_steps(args, model, params, q0, qd0, params_for, plant)
     if args.csv:
         write_multistep_csv(result, args.csv, torque_gain=config.torque_gain)
     if args.plot:
@@ -120,4 +130,41 @@ def run_steps_cli(args: argparse.Namespace, model: RobotModel, params: ControlPa
     print(f"case {args.case} strategy {args.strategy} kappa {args.kappa:g}, up to {args.steps} steps: "
           f"{result.summary()}")
     print(result.table())
+    return 0
+
+
+def first_failure(result: MultiStepResult) -> str:
+    """How a multi-step run ended: ``"steps"`` when every asked-for step landed, else the first step that
+    did not land, as ``"step K (CASE): END"`` (e.g. ``"step 6 (A): slip"``)."""
+    for rep in result.steps:
+        if rep.end != "landed":
+            return f"step {rep.step} ({rep.case}): {rep.end}"
+    return result.end
+
+
+def run_samples_cli(args: argparse.Namespace, roll_sample: Callable[[int], MultiStepResult]) -> int:
+    """``fivebar-sim --steps N --uncertainty FILE --samples M``: the run of samples 0..M-1 in this
+    process (``roll_sample(k)``), one line each (landings, how it ended), then the fraction that made
+    all N landings and the others' ends by reason (the reason without its step and by step)."""
+    from collections import Counter
+
+    made, reasons, where = 0, Counter[str](), Counter[str]()
+    for k in range(int(args.samples)):
+        try:
+            result = roll_sample(k)
+        except FivebarError as exc:  # a run the simulator cannot continue: counted, named, and on to the next
+            reasons["error"] += 1
+            where[f"error: {type(exc).__name__}"] += 1
+            print(f"sample {k}: error: {exc}", flush=True)
+            continue
+        end = first_failure(result)
+        ok = result.landings >= int(args.steps)
+        made += ok
+        if not ok:
+            reasons[end.split(": ", 1)[-1]] += 1
+            where[end] += 1
+        print(f"sample {k}: {result.landings} landing(s), {'all' if ok else 'ended ' + end}", flush=True)
+    n = int(args.samples)
+    print(f"{made} / {n} samples made {args.steps} landings ({made / n:.3f}); the others ended by reason: "
+          f"{dict(reasons.most_common())}; by step: {dict(where.most_common())}")
     return 0

@@ -276,8 +276,8 @@ def simulate_step(robot_model: RobotModel, start: StepStart, params: ControlPara
 def evaluate_step(robot_model: RobotModel, start: StepStart, params: ControlParams, limits: Limits, *,
                   strict: bool = False, landing_shape_tol: float | None = None,
                   landing_cond_limit: float | None = None, landing_energy_min: float | None = None,
-                  profile: TorqueProfile | None = None, landing_target: LandingTarget | None = None
-                  ) -> tuple[Evaluation, MultiStepResult | None]:
+                  profile: TorqueProfile | None = None, landing_target: LandingTarget | None = None,
+                  landing_clearance: bool = False) -> tuple[Evaluation, MultiStepResult | None]:
     """Simulate one step from ``start`` and measure it (rest phase, roll and the landing impact's
     friction); a run that breaks the numerics scores as an infeasible failure (result None).
 
@@ -288,7 +288,9 @@ def evaluate_step(robot_model: RobotModel, start: StepStart, params: ControlPara
     ``landing_energy_min`` (J): adds ``landing_energy = (KE+ - min) / min``, KE+ the post-impact kinetic
     energy (what the next step starts with). ``landing_target``: adds ``landing_target = (tol - d) / tol``
     with d the :func:`gait_distance` of the next step's start from the target's (a gait's closing step:
-    it must land where an earlier step of the sequence was planned from)."""
+    it must land where an earlier step of the sequence was planned from). ``landing_clearance``: adds
+    ``landing_clearance`` on :func:`next_clearance` (no vertex but the next step's floor link's falls
+    onto the floor right after the landing)."""
     try:
         res = simulate_step(robot_model, start, params, limits, strict=strict, profile=profile)
     except (FivebarError, np.linalg.LinAlgError, FloatingPointError, ValueError) as exc:
@@ -315,7 +317,33 @@ def evaluate_step(robot_model: RobotModel, start: StepStart, params: ControlPara
         ev.margins["landing_energy"] = min((ke - landing_energy_min) / landing_energy_min, 1.0)
     if landing_target is not None:
         ev.margins["landing_target"] = landing_target.margin(next_start(start, res))
+    if landing_clearance:
+        nxt = next_start(start, res)
+        c = next_clearance(robot_model, nxt) if nxt is not None else -CLEARANCE_SCALE
+        ev.margins["landing_clearance"] = max(min((c - CLEARANCE_MIN) / CLEARANCE_SCALE, 1.0), -ABORT_VIOLATION)
     return ev, res
+
+
+#: s, m: :func:`next_clearance` predicts each free vertex's height this long after the next step's start
+#: (falling at its post-impact rate); a landing with ``landing_clearance`` keeps it above
+#: ``CLEARANCE_MIN`` (the violation normalised by ``CLEARANCE_SCALE``). A step that crawls over its
+#: pivot (the floor link down all along, the next vertex brought to the floor by the shape) lands on
+#: three collinear vertices, and the old floor link's far vertex falls back onto the floor at once
+CLEARANCE_HORIZON = 0.05
+CLEARANCE_MIN = 0.005
+CLEARANCE_SCALE = 0.01
+
+
+def next_clearance(robot_model: RobotModel, start: StepStart) -> float:
+    """m: the lowest predicted height over :data:`CLEARANCE_HORIZON` of the vertices of ``start`` that
+    are neither its pivot nor its floor link's far end (a vertex falling at its post-impact rate)."""
+    cm = robot_model.case_model(start.case)
+    q, qd = np.array(start.q, dtype=float), np.array(start.qd, dtype=float)
+    dt = 1e-6
+    v0, v1 = cm.vertices(q), cm.vertices(q + dt * qd)
+    h = v0[1:4, 1]
+    vel = (v1[1:4, 1] - h) / dt
+    return float(np.min(h + np.minimum(vel, 0.0) * CLEARANCE_HORIZON))
 
 
 #: s: rates are compared with angles at this scale in :func:`gait_distance` (0.01 rad ~ 0.1 rad/s, the

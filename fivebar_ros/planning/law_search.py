@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -203,6 +203,8 @@ class _LawSearch:
         self.model, self.limits, self.budget = model, limits, budget
         self.start, self.robot_model = start, robot_model
         self.landing_shape_tol, self.landing_cond_limit, self.landing_energy_min = landing
+        #: further landing constraints of evaluate_step (a gait's ``landing_target``, ``landing_clearance``)
+        self.landing_extra: dict[str, Any] = {}
         self.phi0 = None if start is None else start_phi_g_of(model, start)
         self.label = model.case.name if step is None else f"step {step} ({model.case.name})"
         self.say = progress or (lambda _msg: None)
@@ -224,7 +226,7 @@ class _LawSearch:
         assert self.robot_model is not None
         return evaluate_step(self.robot_model, self.start, params, self.limits, strict=strict,
                              landing_shape_tol=self.landing_shape_tol, landing_cond_limit=self.landing_cond_limit,
-                             landing_energy_min=self.landing_energy_min)[0]
+                             landing_energy_min=self.landing_energy_min, **self.landing_extra)[0]
 
     def score(self, x: np.ndarray, joint: int) -> float:
         """The objective of vector ``x`` with COG joint ``joint`` (counted; the best is kept and said)."""
@@ -342,7 +344,8 @@ def plan_case(model: CaseModel, limits: Limits, *, budget: int = DEFAULT_BUDGET,
               warm: tuple[Sequence[float], int] | Sequence[tuple[Sequence[float], int]] | None = None,
               start: StepStart | None = None, robot_model: RobotModel | None = None,
               step: int | None = None, landing_shape_tol: float | None = None,
-              landing_cond_limit: float | None = None, landing_energy_min: float | None = None) -> PlanResult:
+              landing_cond_limit: float | None = None, landing_energy_min: float | None = None,
+              landing_extra: Mapping[str, Any] | None = None) -> PlanResult:
     """Search the parameters of :data:`PARAMETERS` (and the COG joint) for the case of ``model``.
 
     Stage 1 scores the paper's law, a few constant kappas and shape mode alone for every COG joint
@@ -356,8 +359,9 @@ def plan_case(model: CaseModel, limits: Limits, *, budget: int = DEFAULT_BUDGET,
     Sec. 4.1 start (:func:`~fivebar_ros.planning.evaluation.evaluate_step`: its rest phase, its roll
     and its landing impact; the kappa schedule's first knot at the start's phi_G);
     ``landing_shape_tol`` (rad), ``landing_cond_limit``, ``landing_energy_min`` (J): the landing
-    constraints of a step with a step after it (``evaluate_step``). ``warm``: one (vector, COG
-    joint) or a list of them.
+    constraints of a step with a step after it (``evaluate_step``); ``landing_extra``: more of
+    ``evaluate_step``'s landing constraints by name (a gait's ``landing_target``, ``landing_clearance``).
+    ``warm``: one (vector, COG joint) or a list of them.
     """
     limits = limits.validate()
     if start is not None and robot_model is None:
@@ -367,6 +371,7 @@ def plan_case(model: CaseModel, limits: Limits, *, budget: int = DEFAULT_BUDGET,
     warms = _warm_list(warm)
     search = _LawSearch(model, limits, budget, progress, start, robot_model, step,
                         (landing_shape_tol, landing_cond_limit, landing_energy_min))
+    search.landing_extra = dict(landing_extra or {})
     phi0 = search.phi0
     search.say(f"{search.label}: stage 1, the paper's law and constant kappas for COG joints {COG_JOINTS}"
                + (f", from t {start.t:.3f} s, phi_G {math.degrees(phi0 or 0.0):.2f} deg"

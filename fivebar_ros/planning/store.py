@@ -119,6 +119,31 @@ def write_sequence_step(path: str | Path, first_case: str, limits: Limits, resul
     path.write_text(yaml.safe_dump(doc, sort_keys=False, width=110), encoding="utf-8")
 
 
+def write_gait(path: str | Path, first_case: str, limits: Limits, repeat_from: int,
+               closure: dict[str, Any] | None = None) -> None:
+    """Make the stored sequence starting in ``first_case`` a gait: after its last step rolling goes on
+    with step ``repeat_from`` (key ``repeat_from``), with ``closure`` (how close the last step lands to
+    that step's start, and the tolerance) stored under ``gait``. Validated as the loaders validate it
+    (:func:`fivebar_ros.control.plans.check_gait`) before anything is written; the steps, their feedback
+    and the per-case plans are kept byte for byte (:func:`~fivebar_ros.planning.tracking_design.write_sequences`)."""
+    from fivebar_ros.control.plans import REPEAT_KEY, check_gait, load_step_plans
+    from fivebar_ros.planning.tracking_design import write_sequences
+
+    path = Path(path)
+    seq = read_sequences(path).get(first_case)
+    where = f"{path}: sequence {first_case}"
+    if not isinstance(seq, dict):
+        raise ConfigError(f"{where}: no stored sequence to make a gait of")
+    check_limits(seq.get("limits"), limits, where)
+    steps = load_step_plans(path, first_case, limits, allow_infeasible=True)
+    check_gait({**seq, REPEAT_KEY: repeat_from}, steps, where)
+    seqs = read_sequences(path)
+    seqs[first_case][REPEAT_KEY] = int(repeat_from)
+    if closure is not None:
+        seqs[first_case]["gait"] = closure
+    write_sequences(path, seqs)
+
+
 _ABOUT = ("fivebar-plan output: per contact case, the controller settings (SI, rad) for one roll-over "
           "from the Sec. 4.1 start, the limits they were made for, the result of re-simulating them, and where "
           "infeasible the evidence; under sequences, per-step plans of multi-step rolling. See docs/planner.md.")

@@ -398,6 +398,25 @@ def _write(path: Path, doc: dict[str, Any]) -> None:
     path.write_text(yaml.dump(doc, Dumper=_Dumper, sort_keys=False, width=110), encoding="utf-8")
 
 
+
+def write_sequences(path: str | Path, sequences: dict[str, Any]) -> None:
+    """Replace the ``sequences`` block of the plans file ``path`` by ``sequences``, leaving the text
+    before it (version, about, the per-case plans) byte for byte as it is, so that a change to the
+    sequences is a change to them only. The block is written as this module writes the file (a stored
+    block reads back and writes out unchanged); a file whose ``sequences`` is not its last top-level
+    key is rewritten whole."""
+    path = Path(path)
+    text = path.read_text(encoding="utf-8")
+    block = yaml.dump({"sequences": sequences}, Dumper=_Dumper, sort_keys=False, width=110)
+    head, sep, tail = text.partition("\nsequences:\n")
+    if sep and not any(line[:1].isalpha() for line in tail.splitlines()):
+        path.write_text(head + "\n" + block, encoding="utf-8")
+        return
+    doc = load_document(path)
+    doc["sequences"] = sequences
+    _write(path, doc)
+
+
 def store(path: str | Path | None, first_case: str, trackings: list[Tracking]) -> Path:
     """Write each step's gains into its stored entry of ``sequences.<first_case>.steps`` (key
     ``tracking``); the rest of the file is rewritten as loaded (the planner's layout)."""
