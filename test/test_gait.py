@@ -155,3 +155,30 @@ def test_write_gait_stores_a_valid_gait_and_keeps_the_rest(tmp_path: Path) -> No
     text = path.read_text(encoding="utf-8")
     assert text.partition("\nsequences:\n")[0] == head
     assert yaml.safe_load(text)["sequences"]["A"]["gait"] == {"distance": 0.004, "tol": 0.01}
+
+
+def test_stored_full_turn_ends_where_no_step_can_begin() -> None:
+    """What stops the gait today, on the stored turn: steps 1-4 land with every free vertex of the next
+    start well clear of the floor (> 0.1 m), step 5's crawl over E lands on three collinear vertices,
+    its old floor link's far vertex on the floor and falling (clearance below the limit), and from that
+    start every law slips or lifts off at its first control period."""
+    from fivebar_ros.cli.common import load_model
+    from fivebar_ros.planning.evaluation import CLEARANCE_MIN, evaluate_step, next_clearance, next_start
+
+    model, limits = load_model(None), Limits()
+    gait = load_gait(None, "A", limits)
+    start: StepStart | None = sec41_start("A")
+    clearances = []
+    for sp in gait.steps[:5]:
+        assert start is not None
+        _ev, res = evaluate_step(model, start, sp.params, limits, strict=True)
+        assert res is not None
+        start = next_start(start, res)
+        assert start is not None
+        clearances.append(next_clearance(model, start))
+    assert min(clearances[:4]) > 0.1
+    assert clearances[4] < CLEARANCE_MIN
+    assert start is not None and start.case == "A"
+    for law in (ControlParams(strategy="passive"), ControlParams(strategy="shape"), gait.steps[0].params):
+        ev, _res = evaluate_step(model, start, law, limits, strict=True)
+        assert ev.end in ("slip", "lift_off", "landed_other_vertex") and ev.t_end <= 2.0 / limits.rate_hz
