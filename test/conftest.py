@@ -108,6 +108,8 @@ SLOW_TESTS: dict[str, frozenset[str]] = {
     "test_gait": frozenset({
         "test_stored_plans_file_loads_as_a_gait_or_a_sequence",
         "test_stored_full_turn_ends_where_no_step_can_begin",
+        "test_sim_tracking_loads_the_stored_feedback_per_step",
+        "test_sim_samples_runs_each_sample_and_counts_the_ends",
     }),
     "test_identification": frozenset({
         "test_cli_identifies_from_bags_and_writes_a_description",

@@ -182,3 +182,39 @@ def test_stored_full_turn_ends_where_no_step_can_begin() -> None:
     for law in (ControlParams(strategy="passive"), ControlParams(strategy="shape"), gait.steps[0].params):
         ev, _res = evaluate_step(model, start, law, limits, strict=True)
         assert ev.end in ("slip", "lift_off", "landed_other_vertex") and ev.t_end <= 2.0 / limits.rate_hz
+
+
+def test_sim_tracking_loads_the_stored_feedback_per_step() -> None:
+    """``fivebar-sim --plan --steps N --tracking``: every stored step runs with its stored feedback,
+    and the fall-back (a step the sequence has no plan for) with its case plan's; without the flag,
+    the plans' laws alone."""
+    from fivebar_ros.cli.sim import build_parser
+    from fivebar_ros.cli.steps import _stored_plans
+
+    zeros = (0.0,) * 5
+    for tracking in (False, True):
+        argv = ["--plan", "--steps", "7", "--mu", "0.6", "--rate", "1000"] + (["--tracking"] if tracking else [])
+        args = build_parser().parse_args(argv)
+        args.quiet = True
+        law = _stored_plans(args, ControlParams())
+        gains = [law(k, c, zeros, zeros, k > 1).tracking_gains for k, c in enumerate("ABCDEA", start=1)]
+        assert all((g is not None) == tracking for g in gains)
+
+
+def test_sim_samples_runs_each_sample_and_counts_the_ends(capsys: pytest.CaptureFixture[str]) -> None:
+    """``fivebar-sim --steps N --uncertainty FILE --samples M``: one line per sample and the fraction
+    that made N landings, in one process; the flag needs --uncertainty and --steps and excludes
+    --sample (a usage error, nothing run)."""
+    from fivebar_ros.cli.sim import main
+
+    base = ["--plan", "--mu", "0.6", "--rate", "1000", "--duration", "3", "--uncertainty",
+            str(Path(__file__).resolve().parents[1] / "config" / "uncertainty.yaml")]
+    assert main([*base, "--steps", "1", "--samples", "2"]) == 0
+    out = capsys.readouterr().out
+    lines = [line for line in out.splitlines() if line.startswith("sample ")]
+    assert [line.split(":")[0] for line in lines] == ["sample 0", "sample 1"]
+    made = sum(", all" in line for line in lines)
+    assert f"{made} / 2 samples made 1 landings" in out
+    assert main([*base, "--steps", "1", "--samples", "2", "--sample", "0"]) == 2
+    assert main(["--plan", "--steps", "1", "--samples", "2"]) == 2
+    assert "--samples" in capsys.readouterr().err
