@@ -65,6 +65,12 @@ SLOW_TESTS: dict[str, frozenset[str]] = {
     "test_bench_harness": frozenset({
         "test_every_bench_module_is_in_the_catalog_and_takes_the_shared_flags",
     }),
+    "test_ensemble": frozenset({
+        "test_nominal_member_is_the_planners_own_evaluation_bit_for_bit",
+        "test_ensemble_plan_is_stored_with_its_ensemble",
+        "test_executor_path_equals_in_process_path",
+        "test_sampled_plant_differs_and_is_judged_with_its_own_floor",
+    }),
     "test_calibration": frozenset({
         "test_a_narrow_sweep_reports_its_weak_combination_and_a_jig_fixes_it",
         "test_a_reversed_encoder_is_found",
@@ -178,6 +184,7 @@ SLOW_TESTS: dict[str, frozenset[str]] = {
         "test_the_repository_speaks_of_the_product_alone",
     }),
     "test_robustness": frozenset({
+        "test_set_runs_take_a_plans_file_with_its_own_limits",
         "test_a_run_around_a_stored_plan",
         "test_a_set_run_is_classified_as_the_success_rule_says",
         "test_cli_set_writes_the_summary",
