@@ -88,6 +88,10 @@ SLOW_TESTS: dict[str, frozenset[str]] = {
     "test_control": frozenset({
         "test_singular_configuration_is_flagged_and_bounded",
     }),
+    "test_control_loop": frozenset({
+        "test_the_can_backend_drives_the_emulator",
+        "test_the_loop_on_the_simulated_robot_is_the_lockstep_replay",
+    }),
     "test_estimation": frozenset({
         "test_accelerometer_corrects_a_wrong_bias",
         "test_bias_estimated_at_rest",

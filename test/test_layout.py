@@ -28,10 +28,12 @@ ALLOWED: dict[str, set[str]] = {
     "sim": {"model", "control", "estimation", "can"},
     "planning": {"model", "control", "sim"},
     "identification": {"model", "sim"},
+    "realtime": {"model", "control", "estimation", "can", "sim"},  # the one-thread loop over the cores
     "trial": {"model", "control", "estimation", "sim", "msg", "nodes"},  # nodes.qos: the publishers' QoS
-    "nodes": {"model", "control", "estimation", "can", "sim", "msg", "parameters"},
+    "nodes": {"model", "control", "estimation", "can", "sim", "msg", "parameters", "realtime"},
     "cli": {"model", "control", "estimation", "can", "sim", "planning", "trial", "identification"},
-    "bench": {"model", "control", "estimation", "can", "sim", "planning", "trial", "nodes", "msg", "cli", "identification"},
+    "bench": {"model", "control", "estimation", "can", "sim", "planning", "trial", "nodes", "msg", "cli", "identification",
+              "realtime"},
 }
 #: ROS-only modules: imported only by the layers that run ROS
 ROS_MODULES = ("rclpy", "rosidl_runtime_py", "launch", "launch_ros", "fivebar_ros.msg")

@@ -284,6 +284,11 @@ class DriverCore:
                 frames.append(self._torque_frame(rt, rt.last_effort, zero=faulted))
             return frames
 
+    def sent_efforts(self) -> dict[str, float]:
+        """The effort of the newest torque frame per actuated joint (N m; 0 while faulted or zeroed)."""
+        with self._lock:
+            return {joint: rt.last_effort for joint, rt in self._actuator_by_joint.items()}
+
     def tick(self, now_ns: int) -> list[can.Message]:
         """Once per control period: device timeouts, watchdog, fault zeroing.
 
