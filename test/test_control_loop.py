@@ -190,3 +190,41 @@ def test_the_can_backend_drives_the_emulator(model: RobotModel, device_data: dic
     finally:
         close_bus(bus)
         emu.stop()
+
+
+def test_not_commanding_writes_one_zero_then_nothing(model: RobotModel) -> None:
+    clock = SimulatedClock(T0)
+    backend = FakeBackend(clock)
+    loop = _loop(model, clock, backend, supervisor=NanSupervisor())
+    loop.run(cycles=3)
+    n = len(backend.writes)
+    loop.set_commanding(False)
+    loop.run(cycles=4, start_ns=clock.now_ns() + PERIOD)
+    # one zero at the boundary, then only the stop's zero: the law's cycles write nothing
+    assert backend.writes[n:] == [(ACT, (0.0, 0.0), backend.writes[n][2]), (ACT, (0.0, 0.0), backend.writes[-1][2])]
+    assert len(backend.reads) == 7  # it still reads and estimates
+
+
+def test_rt_setup_reports_what_it_did_and_refuses_bad_values() -> None:
+    import gc
+    import os
+
+    from fivebar_ros.realtime.rt_setup import RtSettings, apply
+
+    assert apply(RtSettings()) == (True, "real-time setup: none asked for (normal scheduling)")
+    with pytest.raises(ConfigError, match="priority"):
+        apply(RtSettings(priority=100))
+    with pytest.raises(ConfigError, match="gc='off'"):
+        apply(RtSettings(gc="off"))
+    before = os.sched_getaffinity(0)
+    threshold = gc.get_threshold()
+    try:
+        ok, line = apply(RtSettings(cpus=(min(before),), gc="freeze"))
+        assert ok and f"on CPUs [{min(before)}]" in line and "gc frozen" in line
+        assert os.sched_getaffinity(0) == {min(before)}
+        ok, line = apply(RtSettings(cpus=(4096,)))
+        assert not ok and "affinity [4096] refused" in line  # one clear line, no exception
+    finally:
+        os.sched_setaffinity(0, before)
+        gc.unfreeze()
+        gc.set_threshold(*threshold)

@@ -10,7 +10,8 @@ supervisor directly. One period at loop time t (integer ns of the loop's clock):
 2. the estimator: the gyro sample first, then the joint sample -> one estimate (none: no new joints);
 3. ``Supervisor.cycle(t, input)`` on the newest estimate (the input checks, the law, saturation),
    then the final guard: a non-finite torque is sent as 0 N m and counted (``nonfinite_torques``);
-4. ``backend.write(actuated, torque, t, now)``: the command through the backend's gate;
+4. ``backend.write(actuated, torque, t, now)``: the command through the backend's gate (only while
+   :attr:`ControlLoop.commanding`: the controller active; stopping writes one zero command);
 5. ``backend.step(t)``: the period's end (watchdog frames, the simulated robot's integration).
 
 Pacing: the k-th period's deadline is ``start + k * period`` on the clock (:class:`LoopClock`,
@@ -198,6 +199,21 @@ class ControlLoop:
         self._boundary: deque[Callable[[], None]] = deque()
         self._stop = threading.Event()
         self._zero = (0.0,) * len(self.actuated)
+        #: whether the law's torques are written (the controller active); while False the cycle still
+        #: reads, estimates and decides, and writes nothing (the backend's watchdog holds zero)
+        self.commanding = True
+
+    def set_commanding(self, on: bool) -> None:
+        """Start or stop writing the law's torques at the next cycle boundary; stopping writes one
+        zero command at once there (thread-safe)."""
+
+        def apply() -> None:
+            if self.commanding and not on:
+                now = self.clock.now_ns()
+                self.backend.write(self.actuated, self._zero, now, now)
+            self.commanding = bool(on)
+
+        self.at_boundary(apply)
 
     def at_boundary(self, fn: Callable[[], None]) -> None:
         """Run ``fn`` on the loop thread before the next cycle's read (thread-safe; parameter
@@ -236,12 +252,14 @@ class ControlLoop:
                 self.stats.nonfinite_torques += 1
                 f = 0.0
             torque.append(f)
-        accepted = self.backend.write(self.actuated, torque, now_ns, self.clock.now_ns())
-        written_ns = self.clock.now_ns()
-        if accepted is None:
-            self.stats.rejected += 1
-        if smp.joints is not None:
-            self.stats.latency_ns.append(written_ns - smp.joints.stamp_ns)
+        accepted: dict[str, float] | None = None
+        if self.commanding:
+            accepted = self.backend.write(self.actuated, torque, now_ns, self.clock.now_ns())
+            written_ns = self.clock.now_ns()
+            if accepted is None:
+                self.stats.rejected += 1
+            if smp.joints is not None:
+                self.stats.latency_ns.append(written_ns - smp.joints.stamp_ns)
         events = self.backend.step(now_ns)
         self.stats.cycles += 1
         rec = CycleRecord(now_ns, smp, est, out, tuple(torque), accepted, events)
