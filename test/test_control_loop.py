@@ -228,3 +228,33 @@ def test_rt_setup_reports_what_it_did_and_refuses_bad_values() -> None:
         os.sched_setaffinity(0, before)
         gc.unfreeze()
         gc.set_threshold(*threshold)
+
+
+def test_telemetry_keeps_the_latest_never_blocks_and_decimates() -> None:
+    import threading
+
+    from fivebar_ros.realtime.telemetry import Telemetry
+
+    got: list[int] = []
+    gate = threading.Event()
+    first = threading.Event()
+
+    def publish(v: int) -> None:
+        got.append(v)
+        first.set()
+        assert gate.wait(30.0)  # the publisher is slow until the test lets it go
+
+    tel: Telemetry[int] = Telemetry(publish, every=1).start()
+    try:
+        tel.offer(1)
+        assert first.wait(30.0)  # the thread is inside publish(1), the slot is free
+        for v in range(2, 10):
+            assert tel.offer(v)  # never waits for the slow publisher
+        assert tel.dropped == 7  # 2..8 overwritten before the thread took them
+        gate.set()
+    finally:
+        tel.stop()
+    assert got == [1, 9]  # the first and the latest
+    dec: Telemetry[int] = Telemetry(lambda v: None, every=5)
+    kept = [dec.offer(v) for v in range(10)]
+    assert kept == [False, False, False, False, True, False, False, False, False, True]
