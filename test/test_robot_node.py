@@ -192,15 +192,12 @@ def test_parameters_are_checked_and_reach_the_loop_and_the_lifecycle_stops_the_c
     assert probe.set_double("controller", "kappa", 0.5).successful
     probe.wait(lambda: probe.msgs["controller/status"][-1].kappa == 0.5, "kappa 0.5 at a cycle boundary")
     assert probe.transition("controller", Transition.TRANSITION_DEACTIVATE)
-
-    def commanding(value: str) -> Any:
-        loops = [st for arr in probe.msgs["/diagnostics"] for st in arr.status if st.name == "robot: loop"]
-        return loops and {kv.key: kv.value for kv in loops[-1].values}.get("commanding") == value
-
-    probe.wait(lambda: commanding("false"), "the loop not commanding")
+    # simulated time goes on as the lockstep suite's does without answers (a period per lockstep_timeout)
+    n_clock = len(probe.msgs["/clock"])
+    probe.wait(lambda: len(probe.msgs["/clock"]) >= n_clock + 2, "the loop past the deactivation's boundary")
     with probe.lock:
-        n_cmd, n_diag = len(probe.msgs["effort_command"]), len(probe.msgs["/diagnostics"])
-    probe.wait(lambda: len(probe.msgs["/diagnostics"]) >= n_diag + 2, "two more diagnostics (2 s of loop time)")
+        n_cmd, n_clock = len(probe.msgs["effort_command"]), len(probe.msgs["/clock"])
+    probe.wait(lambda: len(probe.msgs["/clock"]) >= n_clock + 3, "three more periods")
     assert len(probe.msgs["effort_command"]) == n_cmd  # inactive: no command published
     assert probe.transition("controller", Transition.TRANSITION_ACTIVATE)
     probe.wait(lambda: len(probe.msgs["effort_command"]) > n_cmd, "commands again after activation")

@@ -16,6 +16,7 @@ from typing import Any
 from fivebar_ros.control.law import STRATEGIES
 from fivebar_ros.topics import NODE_CONTROLLER, NODE_DRIVER, NODE_ESTIMATOR, NODE_MOCK_DRIVER
 from fivebar_ros.trial.runner import CLOCKS, Trial, default_domain_id, log
+from fivebar_ros.trial.settings import SUITES
 
 
 def trial_settings(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
@@ -80,6 +81,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--clock", choices=CLOCKS, default="sim",
                    help="sim: simulated time in lockstep, deterministic (mock only); wall: the wall clock, as on "
                         "the robot (default %(default)s; --robot implies wall)")
+    p.add_argument("--suite", choices=SUITES, default="separate",
+                   help="separate: a process per node (default); composed: driver, estimator and controller on one "
+                        "real-time loop in the robot executable (docs/realtime.md)")
     p.add_argument("--domain-id", type=int, default=None,
                    help="ROS_DOMAIN_ID (default: $ROS_DOMAIN_ID if set, else one from the pid)")
     p.add_argument("--ready-timeout", type=float, default=60.0, help="s of wall time to wait for the suite to come up (default %(default)s)")
@@ -108,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
     clock = "wall" if args.robot else args.clock
     trial = Trial(out, robot=args.robot, params_file=Path(args.params_file) if args.params_file else None,
                   overrides=overrides, domain_id=args.domain_id if args.domain_id is not None else default_domain_id(),
-                  quiet=args.quiet, realtime=not args.no_realtime, clock=clock)
+                  quiet=args.quiet, realtime=not args.no_realtime, clock=clock, suite=args.suite)
     code = 0
     bag = None
     try:

@@ -39,6 +39,7 @@ from __future__ import annotations
 
 import math
 import threading
+import time
 from collections.abc import Callable
 from dataclasses import replace
 from typing import Any
@@ -98,6 +99,34 @@ ROBOT_PARAMETERS: dict[str, tuple[Any, str]] = {
 }
 
 
+class LockstepClock(SimulatedClock):
+    """Simulated time that waits for the controller as the lockstep suite's mock driver does: no
+    period passes before the controller's first command; while it is inactive afterwards each
+    period waits ``timeout`` s of wall time (the mock's ``lockstep_timeout``: a tick the chain does
+    not answer). So a composed trial's simulated time after the controller's deactivation is the
+    separate suite's, not a fast run on zero torque."""
+
+    def __init__(self, commanding: threading.Event, stopping: threading.Event, t0_ns: int = LOCKSTEP_T0_NS) -> None:
+        super().__init__(t0_ns)
+        self.commanding = commanding
+        self.stopping = stopping
+        self.timeout = 0.1
+        self.answered = False
+
+    def sleep_until(self, deadline_ns: int) -> None:
+        """Wait for the controller (above), then jump to ``deadline_ns``."""
+        if self.commanding.is_set():
+            self.answered = True
+        elif not self.answered:
+            while not self.commanding.wait(0.05):
+                if self.stopping.is_set():
+                    return
+            self.answered = True
+        else:
+            self.stopping.wait(self.timeout)
+        super().sleep_until(deadline_ns)
+
+
 class RobotHost(Node):
     """The ``robot`` node: the loop's thread and parameters, the telemetry, ``/diagnostics``, ``/clock``."""
 
@@ -122,7 +151,11 @@ class RobotHost(Node):
         cpus = tuple(int(c) for c in p["cpu_affinity"] if int(c) >= 0)
         self.rt = RtSettings(int(p["realtime_priority"]), cpus, bool(p["lock_memory"]), str(p["gc"])).checked()
         self.rt_line = ""
-        self.clock: LoopClock = SimulatedClock(LOCKSTEP_T0_NS) if self.sim_clock else MonotonicClock()
+        self._commanding_event = threading.Event()
+        self._stopping = threading.Event()
+        self.lockstep: LockstepClock | None = (LockstepClock(self._commanding_event, self._stopping)
+                                               if self.sim_clock else None)
+        self.clock: LoopClock = self.lockstep if self.lockstep is not None else MonotonicClock()
         #: ns added to a loop time to stamp a message: the loop runs on the monotonic clock, the
         #: topics carry ROS time as the separate nodes stamp them (0 on simulated time: /clock is the loop's)
         self.stamp_offset_ns = 0 if self.sim_clock else self.get_clock().now().nanoseconds - self.clock.now_ns()
@@ -173,6 +206,10 @@ class RobotHost(Node):
         with self._lock:
             self.commanding = bool(on)
             loop, running = self.loop, self._thread is not None
+        if on:
+            self._commanding_event.set()
+        else:
+            self._commanding_event.clear()
         if loop is not None:
             if running:
                 loop.set_commanding(on)
@@ -203,7 +240,8 @@ class RobotHost(Node):
         if loop is None or tel is None or self._thread is not None:
             return
         tel.start()
-        loop._stop.clear()
+        self._stopping.clear()
+        loop.restart()
         self._next_diag_ns = 0
         thread = threading.Thread(target=self._run, name="robot-loop", daemon=True)
         with self._lock:
@@ -226,6 +264,7 @@ class RobotHost(Node):
         with self._lock:
             thread, self._thread = self._thread, None
         loop, tel = self.loop, self.telemetry
+        self._stopping.set()
         if loop is not None:
             loop.stop()
         if tel is not None:
@@ -498,6 +537,8 @@ class SimDriverPart(LifecycleNode):
         self.pub_truth = self.create_lifecycle_publisher(RollingState, "~/ground_truth", qos)
         self._pubs = [self.pub_joints, self.pub_imu, self.pub_truth]
         self._srv = self.create_service(Trigger, "~/release", self._on_release)
+        if self.host.lockstep is not None:
+            self.host.lockstep.timeout = float(self.cfg.lockstep_timeout)
         self.host.build(self.robot, self.robot.settings.period_ns)
         return super().on_configure(state)
 
@@ -568,7 +609,12 @@ class SimDriverPart(LifecycleNode):
         if robot is None:
             return []
         gate = robot.command_status(now_ns)
-        return [{"name": status_name("mock_driver", "commands"), "hardware_id": SIMULATED_HARDWARE_ID,
+        level, message, values = robot.plant_status(time.perf_counter(), now_ns if self.host.sim_clock else None)
+        if robot.release_stamp_ns:  # on the topics' clock, as the messages are stamped
+            values["release_stamp"] = str(robot.release_stamp_ns + self.host.stamp_offset_ns)
+        return [{"name": status_name("mock_driver", "plant"), "hardware_id": SIMULATED_HARDWARE_ID,
+                 "level": level, "message": message, "values": values},
+                {"name": status_name("mock_driver", "commands"), "hardware_id": SIMULATED_HARDWARE_ID,
                  "level": gate[0], "message": gate[1], "values": {k: str(v) for k, v in gate[2].items()}}]
 
 

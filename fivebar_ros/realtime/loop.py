@@ -276,6 +276,10 @@ class ControlLoop:
         """Whether :meth:`stop` was called."""
         return self._stop.is_set()
 
+    def restart(self) -> None:
+        """Let :meth:`run` run again after a :meth:`stop`."""
+        self._stop.clear()
+
     def run(self, cycles: int | None = None, start_ns: int | None = None) -> int:
         """Run periods on absolute deadlines until :meth:`stop` (or ``cycles`` of them), then
         :meth:`stop_safe`. Returns the number of cycles run. ``start_ns``: the first deadline

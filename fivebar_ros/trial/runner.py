@@ -85,23 +85,25 @@ class Trial:
     (:class:`Recorder`, from :meth:`start` to :meth:`close`). ``executables`` maps a node name to
     another executable path (tests). ``composed``: the estimator and the controller in one process
     (``estimator_controller``; a ``-p`` override then applies to its own node only). ``prefixes`` maps
-    a process name to a command prefix (``taskset -c 1``, ``chrt -f 20``: docs/realtime.md)."""
+    a process name to a command prefix (``taskset -c 1``, ``chrt -f 20``: docs/realtime.md). ``suite``:
+    ``separate`` (the default) or ``composed``: driver, estimator and controller on one loop in the
+    ``robot`` executable (docs/realtime.md)."""
 
     def __init__(self, out: Path, robot: bool = False, params_file: Path | None = None,
                  overrides: dict[str, dict[str, Any]] | None = None, domain_id: int | None = None,
                  quiet: bool = False, executables: dict[str, str] | None = None, nice: bool = True,
                  realtime: bool = True, clock: str = "wall", composed: bool = False,
-                 prefixes: dict[str, list[str]] | None = None) -> None:
+                 prefixes: dict[str, list[str]] | None = None, suite: str = "separate") -> None:
         self.settings = TrialSettings(robot=robot, params_file=params_file, overrides=overrides, domain_id=domain_id,
                                       executables=executables, realtime=realtime, clock=clock, composed=composed,
-                                      prefixes=prefixes)
+                                      prefixes=prefixes, suite=suite)
         self.out = Path(out)
         self.nice = nice
         self.quiet = quiet
         self.processes = SuiteProcesses()
         self.recorder: Recorder | None = None
         self.meta: dict[str, Any] = {"robot": robot, "domain_id": self.domain_id, "params_file": str(self.params_file),
-                                     "clock": clock, "composed": composed}
+                                     "clock": clock, "composed": composed, "suite": suite}
         self.t_release: float | None = None  # monotonic
         self.release_ns: int | None = None  # sim: the release stamp (simulated ns)
         self.bringup: SuiteBringUp | None = None  # from start()

@@ -35,6 +35,12 @@ COMPOSED_EXECUTABLE = "estimator_controller"
 #: values of ``--clock``
 CLOCKS = ("sim", "wall")
 #: sim clock: the settings that make the suite a lockstep simulation (per node, ``-p`` overrides)
+#: the one-process suite (``suite: composed``): driver, estimator and controller on one loop
+ROBOT_EXECUTABLE = "robot"
+#: its own node (the loop's parameters and diagnostics)
+ROBOT_NODE = "robot"
+#: values of ``suite``
+SUITES = ("separate", "composed")
 SIM_OVERRIDES: dict[str, dict[str, Any]] = {
     NODE_MOCK_DRIVER: {"use_sim_time": True, "lockstep": True, "wait_for_release": False, "clock": "thread"},
     NODE_ESTIMATOR: {"use_sim_time": True, "pair_by_stamp": True},
@@ -109,7 +115,8 @@ class TrialSettings:
     def __init__(self, robot: bool = False, params_file: Path | None = None,
                  overrides: Mapping[str, Mapping[str, Any]] | None = None, domain_id: int | None = None,
                  executables: Mapping[str, str] | None = None, realtime: bool = True, clock: str = "wall",
-                 composed: bool = False, prefixes: Mapping[str, list[str]] | None = None) -> None:
+                 composed: bool = False, prefixes: Mapping[str, list[str]] | None = None,
+                 suite: str = "separate") -> None:
         if clock not in CLOCKS:
             raise ValueError(f"clock={clock!r} is not one of {CLOCKS}")
         if clock == "sim" and robot:
@@ -125,6 +132,11 @@ class TrialSettings:
         self.driver_name = NODE_DRIVER if robot else NODE_MOCK_DRIVER
         self.file_params = load_params(self.params_file) if self.params_file.is_file() else {}
         self.composed = composed
+        if suite not in SUITES:
+            raise ValueError(f"suite={suite!r} is not one of {SUITES}")
+        #: ``separate`` (a process per node, or ``composed`` estimator + controller) or ``composed``:
+        #: driver, estimator and controller on one loop in the robot executable (ROBOT_EXECUTABLE)
+        self.suite = suite
         self.prefixes = {k: list(v) for k, v in (prefixes or {}).items()}  # process name -> command prefix
         self.steps = int(self.node_params(NODE_CONTROLLER).get("steps", 1))  # the controller's: when to stop
 
@@ -158,6 +170,8 @@ class TrialSettings:
     def process_groups(self) -> list[tuple[str, tuple[str, ...]]]:
         """(process name, the nodes it runs): the driver, then the estimator and the controller (one
         process each, or composed in :data:`COMPOSED_EXECUTABLE`)."""
+        if self.suite == "composed":
+            return [(ROBOT_EXECUTABLE, (ROBOT_NODE, self.driver_name, NODE_ESTIMATOR, NODE_CONTROLLER))]
         groups: list[tuple[str, tuple[str, ...]]] = [(self.driver_name, (self.driver_name,))]
         groups += ([(COMPOSED_EXECUTABLE, (NODE_ESTIMATOR, NODE_CONTROLLER))] if self.composed
                    else [(NODE_ESTIMATOR, (NODE_ESTIMATOR,)), (NODE_CONTROLLER, (NODE_CONTROLLER,))])
@@ -168,7 +182,11 @@ class TrialSettings:
         override applies to its own node only (``-p node:name:=value``)."""
         if len(nodes) == 1:
             return self.overrides.get(name, {})
-        return {f"{n}:{k}": v for n in nodes for k, v in self.overrides.get(n, {}).items()}
+        out = {f"{n}:{k}": v for n in nodes for k, v in self.overrides.get(n, {}).items()}
+        if ROBOT_NODE in nodes:  # the loop's own: the backend and the clock follow the trial's
+            out.setdefault(f"{ROBOT_NODE}:backend", "can" if self.robot else "sim")
+            out.setdefault(f"{ROBOT_NODE}:clock", "sim" if self.sim else "wall")
+        return out
 
     def describe(self) -> str:
         """The clock in words, as the trial's start line says it."""
