@@ -201,3 +201,38 @@ def test_parameters_are_checked_and_reach_the_loop_and_the_lifecycle_stops_the_c
     assert len(probe.msgs["effort_command"]) == n_cmd  # inactive: no command published
     assert probe.transition("controller", Transition.TRANSITION_ACTIVATE)
     probe.wait(lambda: len(probe.msgs["effort_command"]) > n_cmd, "commands again after activation")
+
+
+def _trial(out: Path, suite: str) -> dict[str, Any]:
+    import json
+    import os
+    import sys
+
+    domain = 1 + (os.getpid() + (7 if suite == "composed" else 13)) % 100
+    cmd = [sys.executable, "-m", "fivebar_ros.cli.trial", "--clock", "sim", "--kappa", "0.8", "--suite", suite,
+           "--out", str(out), "--no-plots", "--quiet", "--domain-id", str(domain)]
+    res = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert res.returncode == 0, f"fivebar-trial failed:\n{res.stdout}\n{res.stderr}"
+    return dict(json.loads((out / "summary.json").read_text()))
+
+
+def test_a_composed_trial_is_a_separate_trial(tmp_path: Path) -> None:
+    """fivebar-trial --suite composed against --suite separate, the same settings: the same topics in
+    the bag, the same ground truth at every tick both recorded, both their replay exactly."""
+    from fivebar_ros.trial.bag import read_bag
+    from fivebar_ros.topics import GROUND_TRUTH
+
+    runs = {suite: _trial(tmp_path / suite, suite) for suite in ("separate", "composed")}
+    for suite, s in runs.items():
+        assert s["reproduced"], (suite, s["reproduced_reason"])
+        assert s["replay"]["exact"], (suite, s["replay"])
+        assert s["passed_90"] and s["landing_time"] is not None
+    assert runs["composed"]["processes"] == {"robot": 0}
+    assert runs["composed"]["landing_time"] == runs["separate"]["landing_time"]
+    bags = {suite: read_bag(tmp_path / suite / "bag") for suite in runs}
+    assert set(bags["composed"].topics) == set(bags["separate"].topics)
+    a, b = bags["separate"][GROUND_TRUTH], bags["composed"][GROUND_TRUTH]
+    sa, sb = np.round(a.stamp * NANO).astype(np.int64), np.round(b.stamp * NANO).astype(np.int64)
+    common, ia, ib = np.intersect1d(sa, sb, return_indices=True)
+    assert len(common) > 500
+    np.testing.assert_array_equal(a["phi_g"][ia], b["phi_g"][ib])

@@ -602,7 +602,9 @@ class SimDriverPart(LifecycleNode):
             self.pub_imu.publish(self._msgs.imu(smp.gyro, sec, nsec))
             robot.counters["imu_published"] += 1
         if smp.truth is not None:
-            self.pub_truth.publish(self._msgs.ground_truth(smp.truth, robot.plant.case, sec, nsec))
+            # the case of the sample's tick (the plant may have moved on since: this is another thread)
+            case = robot.plant_model.case(str(smp.truth["case"]))
+            self.pub_truth.publish(self._msgs.ground_truth(smp.truth, case, sec, nsec))
 
     def _status(self, now_ns: int) -> list[dict[str, Any]]:
         robot = self.robot
