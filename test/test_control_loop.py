@@ -258,3 +258,32 @@ def test_telemetry_keeps_the_latest_never_blocks_and_decimates() -> None:
     dec: Telemetry[int] = Telemetry(lambda v: None, every=5)
     kept = [dec.offer(v) for v in range(10)]
     assert kept == [False, False, False, False, True, False, False, False, False, True]
+
+
+class StreamingBackend(FakeBackend):
+    """Samples that arrive on their own schedule: at ``phase`` + k * period (ns)."""
+
+    def __init__(self, clock: SimulatedClock, phase: int) -> None:
+        super().__init__(clock)
+        self.phase = phase
+
+    def sample_arrival_ns(self) -> int | None:
+        now = self.reads[-1]
+        return now - (now - self.phase) % PERIOD  # the newest arrival at or before the read
+
+
+def test_the_phase_lock_puts_the_deadline_its_lead_before_the_samples(model: RobotModel) -> None:
+    from fivebar_ros.realtime.loop import PhaseLock
+
+    clock = SimulatedClock(T0)
+    phase = T0 + 1_300_000  # the samples arrive 1.3 ms into the loop's first period
+    backend = StreamingBackend(clock, phase)
+    loop = _loop(model, clock, backend)
+    loop.phase_lock = PhaseLock(lead_ns=200_000, gain=0.2, max_step_ns=100_000)
+    loop.run(cycles=200)
+    offsets = [(t - (phase - 200_000)) % PERIOD for t in backend.reads[-20:]]
+    # converged: within the rounding of gain * error (a move rounds to 0 ns below 2.5 ns of error)
+    assert all(min(o, PERIOD - o) <= 2 for o in offsets), offsets
+    assert loop.stats.overruns == 0
+    with pytest.raises(ConfigError, match="phase lock"):
+        PhaseLock(lead_ns=-1)

@@ -79,6 +79,8 @@ CATALOG: tuple[Bench, ...] = (
     Bench("reaction_bench", True, (), "the colcon build (rclpy)"),
     Bench("trial_bench", False, (), "the colcon build (whole-suite trials)",
           "about 40 wall-clock and sim-clock trials of the whole suite, 10 min and more"),
+    Bench("loop_bench", False, (), "the colcon build (the robot executable, whole-suite trials)",
+          "about 1 min: two 8 s runs of the composed loop on the CAN emulator, three wall-clock trials"),
     Bench("mujoco_bench", True, (), "mujoco (pip install .[mujoco])"),
     Bench("robustness_bench", True, (), "dask distributed (pip install .[cluster])"),
     Bench("replay_bench", False, (), "", "11 replays of the 5.5 s full turn at 1 kHz, several minutes"),

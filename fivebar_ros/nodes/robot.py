@@ -32,12 +32,15 @@ messages go out, in order, before the next cycle), so that topic-level tests run
 ``robot`` parameters: ``backend`` (sim|can), ``clock`` (wall|sim), ``telemetry_rate_hz`` (Hz, 0 = full
 rate), ``diagnostics_period`` (s of loop time), ``realtime_priority`` (0 or 1-99, SCHED_FIFO),
 ``cpu_affinity`` (CPU numbers), ``lock_memory`` (mlockall), ``gc`` (auto|freeze), ``read_wait`` (s,
-CAN: how long a read may wait for the period's missing replies). All read once, at start.
+CAN: how long a read may wait for the period's missing replies), ``phase_lead`` (s, CAN: the
+deadlines kept this long before the sensor frames' arrival, :class:`~fivebar_ros.realtime.loop.PhaseLock`),
+``switch_interval`` (s, the process' GIL switch interval). All read once, at start.
 """
 
 from __future__ import annotations
 
 import math
+import sys
 import threading
 import time
 from collections.abc import Callable
@@ -76,7 +79,7 @@ from fivebar_ros.nodes.mock_messages import SimulatedRobotMessages
 from fivebar_ros.nodes.params import add_on_set_check, declare
 from fivebar_ros.nodes.run import run_node
 from fivebar_ros.realtime.backends import CanBackend
-from fivebar_ros.realtime.loop import ControlLoop, CycleRecord, LoopClock, MonotonicClock, SimulatedClock
+from fivebar_ros.realtime.loop import ControlLoop, CycleRecord, LoopClock, MonotonicClock, PhaseLock, SimulatedClock
 from fivebar_ros.realtime.rt_setup import GC_MODES, RtSettings, apply
 from fivebar_ros.realtime.telemetry import Telemetry
 from fivebar_ros.sim.lockstep import LOCKSTEP_T0_NS
@@ -96,6 +99,10 @@ ROBOT_PARAMETERS: dict[str, tuple[Any, str]] = {
     "lock_memory": (False, "mlockall the process' memory"),
     "gc": ("auto", f"one of {list(GC_MODES)}: Python's collector as is, or frozen after start-up"),
     "read_wait": (0.0, "s, CAN: how long a read may wait for the period's missing replies"),
+    "phase_lead": (0.0, "s, CAN: keep each deadline this long before the sensor frames' arrival (0: off; "
+                        "with read_wait above it)"),
+    "switch_interval": (0.0005, "s, sys.setswitchinterval of the process: how long a thread waiting for "
+                                "the GIL (the loop woken at its deadline) may wait (CPython's default 0.005)"),
 }
 
 
@@ -140,7 +147,7 @@ class RobotHost(Node):
             raise ConfigError(f"backend={p['backend']!r} is not one of {list(BACKENDS)}")
         if p["clock"] not in CLOCKS:
             raise ConfigError(f"clock={p['clock']!r} is not one of {list(CLOCKS)}")
-        for name in ("telemetry_rate_hz", "diagnostics_period", "read_wait"):
+        for name in ("telemetry_rate_hz", "diagnostics_period", "read_wait", "phase_lead", "switch_interval"):
             if not (math.isfinite(float(p[name])) and float(p[name]) >= 0.0):
                 raise ConfigError(f"{name}={p[name]!r} must be a finite number >= 0")
         self.backend_kind = str(p["backend"])
@@ -148,6 +155,9 @@ class RobotHost(Node):
         self.telemetry_rate_hz = float(p["telemetry_rate_hz"])
         self.diagnostics_period = float(p["diagnostics_period"]) or 1.0
         self.read_wait = float(p["read_wait"])
+        self.phase_lead = float(p["phase_lead"])
+        if float(p["switch_interval"]) > 0.0:
+            sys.setswitchinterval(float(p["switch_interval"]))
         cpus = tuple(int(c) for c in p["cpu_affinity"] if int(c) >= 0)
         self.rt = RtSettings(int(p["realtime_priority"]), cpus, bool(p["lock_memory"]), str(p["gc"])).checked()
         self.rt_line = ""
@@ -220,8 +230,10 @@ class RobotHost(Node):
     def build(self, backend: RobotBackend, period_ns: int) -> ControlLoop:
         """The loop over ``backend`` (the driver node's configure), not commanding until the controller is active."""
         assert self.estimator is not None and self.supervisor is not None
+        lock = PhaseLock(int(self.phase_lead * NANO)) if self.phase_lead > 0.0 and not self.sim_clock else None
         loop = ControlLoop(backend, self.estimator, self.supervisor, self.model.robot.actuated_joints,
-                           self.model.robot.encoder_joints, period_ns, clock=self.clock, on_cycle=self._on_cycle)
+                           self.model.robot.encoder_joints, period_ns, clock=self.clock, on_cycle=self._on_cycle,
+                           phase_lock=lock)
         loop.commanding = self.commanding
         every = 1 if self.telemetry_rate_hz <= 0.0 else max(1, round(NANO / period_ns / self.telemetry_rate_hz))
         with self._lock:

@@ -50,6 +50,10 @@ class CanBackend:
         self.wait_ns = int(wait_ns)
         self.before_read = before_read
         self.frames_sent = 0
+        #: s (the frames' own clock: python-can's receive or send timestamp), the newest frame taken by
+        #: the latest read (0.0: none): where a benchmark measures sample-to-command latency from
+        self.wire_s = 0.0
+        self._arrival_ns: int | None = None
 
     def _send(self, frames: list[can.Message], now_ns: int) -> None:
         def failed(msg: can.Message, exc: BaseException) -> None:
@@ -69,6 +73,8 @@ class CanBackend:
         msg = self.bus.recv(timeout=timeout)
         if msg is None:
             return False
+        if msg.timestamp > self.wire_s:
+            self.wire_s = msg.timestamp
         self.core.on_frame(msg, self._now())
         return True
 
@@ -77,6 +83,7 @@ class CanBackend:
         if self.before_read is not None:
             self.before_read(now_ns)
         core = self.core
+        self.wire_s = 0.0
         while self._take(0.0):
             pass
         joints = core.complete_sample()
@@ -89,7 +96,16 @@ class CanBackend:
                     break
                 joints = core.complete_sample()
             gyro = core.gyro_sample() or gyro
+        self._arrival_ns = None
+        if joints is not None and self.wire_s > 0.0:
+            # the newest frame's arrival on the loop clock (its timestamp is the wall clock's)
+            self._arrival_ns = self._now() - int((time.time() - self.wire_s) * 1e9)
         return Samples(joints, gyro)
+
+    def sample_arrival_ns(self) -> int | None:
+        """When the newest frame of the latest read's joint sample arrived (ns of the loop clock,
+        from the frame's wall-clock timestamp), or None: no sample (:class:`PhaseLock`)."""
+        return self._arrival_ns
 
     def write(self, names: Sequence[str], efforts: Sequence[float], stamp_ns: int,
               now_ns: int) -> dict[str, float] | None:

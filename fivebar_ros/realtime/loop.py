@@ -19,7 +19,9 @@ monotonic by default, a simulated one in the tests), never "now + period", so th
 drift with the work. A period whose work ends after the next deadline is an overrun: the deadlines
 missed are counted (``overruns``) and skipped (the loop re-anchors on the next deadline still ahead,
 so it never runs a burst of late periods). Work staged from other threads (parameter changes, a
-reset) runs at a cycle boundary, before the read (:meth:`ControlLoop.at_boundary`).
+reset) runs at a cycle boundary, before the read (:meth:`ControlLoop.at_boundary`). With a
+:class:`PhaseLock` the grid follows the sensor samples' arrival (a backend that streams on its own
+clock): the deadline a little before the sample, so the law runs on it as it arrives.
 
 Stop: :meth:`ControlLoop.stop_safe` writes a zero command and steps once, so that the actuators hold
 zero torque whatever the last cycle sent.
@@ -105,6 +107,34 @@ class SimulatedClock:
 
 
 @dataclass
+class PhaseLock:
+    """Keep the loop's deadlines ``lead_ns`` before the sensor samples' arrival (a backend whose
+    samples come on their own schedule, the CAN devices streaming at their period): after each
+    cycle the deadline grid moves by ``gain`` times its phase error, at most ``max_step_ns`` a cycle,
+    so that the read finds the sample just arrived (with the backend's read wait covering ``lead_ns``)
+    instead of up to a period old. The backend tells the arrival by ``sample_arrival_ns()`` (ns of
+    the loop clock, None: no new sample)."""
+
+    def __init__(self, lead_ns: int, gain: float = 0.2, max_step_ns: int = 100_000) -> None:
+        if int(lead_ns) < 0 or not 0.0 < float(gain) <= 1.0 or int(max_step_ns) <= 0:
+            raise ConfigError(f"phase lock needs lead_ns >= 0, 0 < gain <= 1, max_step_ns > 0; got "
+                              f"{lead_ns!r}, {gain!r}, {max_step_ns!r}")
+        self.lead_ns = int(lead_ns)
+        self.gain = float(gain)
+        self.max_step_ns = int(max_step_ns)
+        self.error_ns = 0
+
+    def step(self, next_deadline: int, arrival_ns: int, period_ns: int) -> int:
+        """The next deadline moved towards the arrival's phase (``arrival_ns`` of the sample just
+        used, ns): its error wrapped into half a period either side, then scaled and bounded."""
+        target = arrival_ns + period_ns - self.lead_ns
+        err = (target - next_deadline + period_ns // 2) % period_ns - period_ns // 2
+        self.error_ns = int(err)
+        move = int(max(-self.max_step_ns, min(self.max_step_ns, round(self.gain * err))))
+        return next_deadline + move
+
+
+@dataclass
 class LoopStats:
     """The loop's counters and timing. ``cycles``: periods run; ``overruns``: deadlines missed (the
     period's work ended after the next deadline; each skipped deadline counts); ``no_joints``:
@@ -183,7 +213,8 @@ class ControlLoop:
     def __init__(self, backend: RobotBackend, estimator: Estimator, supervisor: Supervisor,
                  actuated: Sequence[str], encoders: Sequence[str], period_ns: int, *,
                  clock: LoopClock | None = None,
-                 on_cycle: Callable[[CycleRecord], None] | None = None) -> None:
+                 on_cycle: Callable[[CycleRecord], None] | None = None,
+                 phase_lock: PhaseLock | None = None) -> None:
         if int(period_ns) <= 0:
             raise ConfigError(f"period_ns must be > 0, got {period_ns!r}")
         self.backend = backend
@@ -194,6 +225,7 @@ class ControlLoop:
         self.period_ns = int(period_ns)
         self.clock: LoopClock = clock if clock is not None else MonotonicClock()
         self.on_cycle = on_cycle
+        self.phase_lock = phase_lock
         self.stats = LoopStats()
         self.latest_input: ControllerInput | None = None
         self._boundary: deque[Callable[[], None]] = deque()
@@ -297,6 +329,11 @@ class ControlLoop:
                 end = clock.now_ns()
                 self.stats.work_ns.append(end - woke)
                 deadline = self._next_deadline(deadline, end)
+                lock, arrival = self.phase_lock, getattr(self.backend, "sample_arrival_ns", None)
+                if lock is not None and arrival is not None:
+                    t = arrival()
+                    if t is not None:
+                        deadline = max(lock.step(deadline, t, self.period_ns), end)
         finally:
             self.stop_safe(clock.now_ns())
         return done
