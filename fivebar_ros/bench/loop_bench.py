@@ -191,9 +191,9 @@ def trial_cpu(suite: str, telemetry_hz: float | None, domain_id: int, duration: 
         if err or bag is None:
             return {"suite": suite, "error": err or "no bag"}
         s = report(bag, Path(d), extra={"processes": tr.exit_codes}, plots=False)
-    cpu = s.get("cpu", {})
+        cpu = dict(tr.meta.get("cpu") or s.get("cpu") or {})
     wall = float(cpu.get("wall_s") or float("nan"))
-    per = {k: float(v) / wall for k, v in dict(cpu.get("cpu_s", {})).items() if k != "recorder"}
+    per = {k: float(v) / wall for k, v in dict(cpu.get("cpu_s", {})).items() if k != "recorder" and v is not None}
     return {"suite": suite, "telemetry_hz": telemetry_hz, "cpu": per, "nodes_total": sum(per.values()),
             "reproduced": bool(s.get("reproduced")), "loop": s.get("loop", {})}
 
