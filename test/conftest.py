@@ -43,6 +43,7 @@ INTEGRATION_MODULES = frozenset({
     "test_estimator_node",   # EstimatorNode in process, over DDS
     "test_integration",      # whole-suite trials
     "test_robot_node",       # the robot executable (one process, the loop) over DDS
+    "test_robot_parts",      # the robot's nodes beside the separate ones, in process (rclpy)
     "test_signals_events",   # node processes and their signal handling
 })
 #: tests, by module and function name, that start nodes on DDS in a module that is otherwise ROS-free

@@ -412,7 +412,11 @@ class ControllerPart(LifecycleNode):
 
     def _apply(self, values: dict[str, Any], changes: dict[str, Any]) -> None:
         settings = controller_settings(values, self.model.cases)  # raises: refused, nothing changes
-        self.host.at_boundary(lambda: self.supervisor.stage(settings))
+        # a new slope's case models are built here, so that one that cannot be built refuses the set
+        # (as the separate node's stage_values does) and the loop's boundary only swaps
+        models = (self.supervisor.build_models(settings.slope) if settings.slope != self.supervisor.settings.slope
+                  else None)
+        self.host.at_boundary(lambda: self.supervisor.stage(settings, models))
 
     def on_configure(self, state: LifecycleState) -> TransitionCallbackReturn:
         self.pub_cmd = self.create_lifecycle_publisher(JointState, "effort_command", controller_node.COMMAND_QOS)
