@@ -287,3 +287,16 @@ def test_the_phase_lock_puts_the_deadline_its_lead_before_the_samples(model: Rob
     assert loop.stats.overruns == 0
     with pytest.raises(ConfigError, match="phase lock"):
         PhaseLock(lead_ns=-1)
+
+
+def test_catch_up_steps_the_backend_through_the_deadlines_skipped(model: RobotModel) -> None:
+    clock = SimulatedClock(T0)
+    backend = FakeBackend(clock)
+    backend.work_ns = {2: 2 * PERIOD + 1}  # cycle 2 ends after two more deadlines
+    loop = _loop(model, clock, backend)
+    loop.catch_up = True
+    loop.run(cycles=4)
+    assert loop.stats.overruns == 2
+    assert backend.reads == [T0, T0 + PERIOD, T0 + 2 * PERIOD, T0 + 5 * PERIOD]
+    # every period stepped once, the skipped ones too (then the stop's step)
+    assert backend.steps[:-1] == [T0 + k * PERIOD for k in range(6)]

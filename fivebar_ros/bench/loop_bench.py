@@ -14,13 +14,16 @@ Two parts (``--only can,trials``):
   loop's overruns, and the latency from the newest sensor frame of a cycle on the bus (its python-can
   timestamp) to the command's frames written, median and p99, in periods. Then ``--idle`` s with the
   plant held: the overruns idle.
-- ``trials``: one wall-clock ``fivebar-trial`` (kappa 0.8, the simulated robot) per suite, separate and
-  composed (full-rate telemetry, and 100 Hz), with the CPU per process from the trial's summary
+- ``trials``: ``--trials`` K wall-clock ``fivebar-trial`` runs (kappa 0.8, the simulated robot) per suite,
+  separate and composed (full-rate telemetry; then one composed at 100 Hz), with the strict
+  reproduction (phi_G within 0.3 deg of the offline run) and the offline outcome (the pass of 90 deg
+  and the landing) counted per suite, and the CPU per process from the trial's summary
   (fraction of one core over the rolling step; the composed loop then also steps the simulated
   plant, which the separate suite's mock_driver process does).
 
 Figures, never assertions. Run: ``python -m fivebar_ros.bench.loop_bench [--only can,trials]
-[--seconds 4] [--rest 1.2] [--idle 3] [--telemetry 0 100] [--json PATH]``; under competing load:
+[--seconds 4] [--rest 1.2] [--idle 3] [--telemetry 0 100] [--phase-lead 0 0.0003] [--trials 1]
+[--json PATH]``; under competing load:
 ``scripts/under-load 1 python -m fivebar_ros.bench.loop_bench`` (label the figures so).
 """
 
@@ -50,6 +53,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--idle", type=harness.positive(float), default=3.0, help="s held idle for the idle overruns")
     p.add_argument("--telemetry", type=float, nargs="+", default=[0.0, 100.0],
                    help="telemetry rates, Hz (0: every cycle; default %(default)s)")
+    p.add_argument("--trials", type=harness.positive(int), default=1,
+                   help="wall-clock trials per suite (kappa 0.8; default %(default)s), then one composed at 100 Hz")
     p.add_argument("--phase-lead", type=float, nargs="+", default=[0.0, 0.0003],
                    help="s, the loop's phase lead on the sensor frames (0: no phase lock; read_wait twice it)")
     return p
@@ -194,8 +199,12 @@ def trial_cpu(suite: str, telemetry_hz: float | None, domain_id: int, duration: 
         cpu = dict(tr.meta.get("cpu") or s.get("cpu") or {})
     wall = float(cpu.get("wall_s") or float("nan"))
     per = {k: float(v) / wall for k, v in dict(cpu.get("cpu_s", {})).items() if k != "recorder" and v is not None}
+    off = s.get("offline", {})
+    same = (bool(s.get("passed_90")) == bool(off.get("offline_passed_90"))
+            and (s.get("landing_time") is not None) == (off.get("offline_end") == "landed"))
     return {"suite": suite, "telemetry_hz": telemetry_hz, "cpu": per, "nodes_total": sum(per.values()),
-            "reproduced": bool(s.get("reproduced")), "loop": s.get("loop", {})}
+            "reproduced": bool(s.get("reproduced")), "reason": s.get("reproduced_reason", ""),
+            "same_outcome": same, "loop": s.get("loop", {})}
 
 
 def measure(args: argparse.Namespace) -> dict[str, Any]:
@@ -220,8 +229,9 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
     if "trials" in parts:
         out["trials"] = []
         base = 40 + (int(time.time()) % 40)
-        for i, (suite, hz) in enumerate((("separate", None), ("composed", 0.0), ("composed", 100.0))):
-            r = trial_cpu(suite, hz, base + i)
+        runs = [("separate", None), ("composed", 0.0)] * args.trials + [("composed", 100.0)]
+        for i, (suite, hz) in enumerate(runs):
+            r = trial_cpu(suite, hz, base + i % 50)
             out["trials"].append(r)
             if "error" in r:
                 print(f"  trial {suite}: failed: {r['error']}")
@@ -229,7 +239,12 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
             per = ", ".join(f"{k} {v:.2f}" for k, v in r["cpu"].items())
             label = "" if hz is None else (" telemetry every cycle" if hz <= 0 else f" telemetry {hz:g} Hz")
             print(f"  wall-clock trial {suite}{label}: {per}; nodes total {r['nodes_total']:.2f} core; "
-                  f"reproduced {r['reproduced']}; loop {r['loop']}")
+                  f"reproduced {r['reproduced']} ({r['reason']}); loop {r['loop']}")
+        for suite in ("separate", "composed"):
+            rs = [r for r in out["trials"] if r["suite"] == suite and r.get("telemetry_hz") in (None, 0.0)]
+            ok = sum(bool(r.get("reproduced")) for r in rs)
+            outcome = sum(bool(r.get("same_outcome")) for r in rs)
+            print(f"  {suite}: strict (phi_G within 0.3 deg) {ok} of {len(rs)}, the offline outcome {outcome} of {len(rs)}")
     return out
 
 

@@ -555,7 +555,8 @@ class SimDriverPart(LifecycleNode):
         self._srv = self.create_service(Trigger, "~/release", self._on_release)
         if self.host.lockstep is not None:
             self.host.lockstep.timeout = float(self.cfg.lockstep_timeout)
-        self.host.build(self.robot, self.robot.settings.period_ns)
+        loop = self.host.build(self.robot, self.robot.settings.period_ns)
+        loop.catch_up = True  # the plant keeps the stamps' time through an overrun
         return super().on_configure(state)
 
     def on_activate(self, state: LifecycleState) -> TransitionCallbackReturn:

@@ -18,7 +18,8 @@ Pacing: the k-th period's deadline is ``start + k * period`` on the clock (:clas
 monotonic by default, a simulated one in the tests), never "now + period", so the rate does not
 drift with the work. A period whose work ends after the next deadline is an overrun: the deadlines
 missed are counted (``overruns``) and skipped (the loop re-anchors on the next deadline still ahead,
-so it never runs a burst of late periods). Work staged from other threads (parameter changes, a
+so it never runs a burst of late periods; with ``catch_up`` the backend steps through them, the
+command held, so that a simulated robot keeps the stamps' time). Work staged from other threads (parameter changes, a
 reset) runs at a cycle boundary, before the read (:meth:`ControlLoop.at_boundary`). With a
 :class:`PhaseLock` the grid follows the sensor samples' arrival (a backend that streams on its own
 clock): the deadline a little before the sample, so the law runs on it as it arrives.
@@ -226,6 +227,9 @@ class ControlLoop:
         self.clock: LoopClock = clock if clock is not None else MonotonicClock()
         self.on_cycle = on_cycle
         self.phase_lock = phase_lock
+        #: after an overrun, step the backend through the deadlines skipped (each with the command held):
+        #: a simulated robot then keeps the time of the stamps (its plant does not fall behind)
+        self.catch_up = False
         self.stats = LoopStats()
         self.latest_input: ControllerInput | None = None
         self._boundary: deque[Callable[[], None]] = deque()
@@ -328,7 +332,11 @@ class ControlLoop:
                 done += 1
                 end = clock.now_ns()
                 self.stats.work_ns.append(end - woke)
+                previous = deadline
                 deadline = self._next_deadline(deadline, end)
+                if self.catch_up:
+                    for t in range(previous + self.period_ns, deadline, self.period_ns):
+                        self.backend.step(t)
                 lock, arrival = self.phase_lock, getattr(self.backend, "sample_arrival_ns", None)
                 if lock is not None and arrival is not None:
                     t = arrival()
