@@ -191,6 +191,17 @@ def test_parameters_are_checked_and_reach_the_loop_and_the_lifecycle_stops_the_c
     assert all(m.kappa == 0.8 for m in probe.msgs["controller/status"])  # the refused set changed nothing
     assert probe.set_double("controller", "kappa", 0.5).successful
     probe.wait(lambda: probe.msgs["controller/status"][-1].kappa == 0.5, "kappa 0.5 at a cycle boundary")
+    # the estimator re-initialised (a new phi0): its estimate is invalid while it estimates the bias,
+    # the controller faults on it and commands zero torque, as in the separate suite
+    assert probe.set_double("estimator", "phi0", 0.35).successful
+    probe.wait(lambda: probe.msgs["controller/status"][-1].fault_code == ControllerStatus.FAULT_INPUT_INVALID,
+               "the controller's fault on the invalid estimate")
+    with probe.lock:
+        faulted = {_stamp(m) for m in probe.msgs["controller/status"] if m.fault_code == ControllerStatus.FAULT_INPUT_INVALID}
+        zero = [list(m.effort) for m in probe.msgs["effort_command"] if _stamp(m) in faulted]
+        invalid = [m for m in probe.msgs["rolling_state"] if _stamp(m) in faulted]
+    assert zero and all(e == [0.0, 0.0] for e in zero)
+    assert invalid and not any(m.valid for m in invalid)
     assert probe.transition("controller", Transition.TRANSITION_DEACTIVATE)
     # simulated time goes on as the lockstep suite's does without answers (a period per lockstep_timeout)
     n_clock = len(probe.msgs["/clock"])
