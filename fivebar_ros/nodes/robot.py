@@ -652,6 +652,7 @@ class CanDriverPart(LifecycleNode):
         self._srvs: list[Any] = []
         self._msgs = SensorMessages()
         self._publishing = False
+        self._faults: tuple[str, ...] = ()
         host.add_publisher(self._publish)
         host.add_status(self._status)
 
@@ -756,7 +757,14 @@ class CanDriverPart(LifecycleNode):
 
     def _status(self, now_ns: int) -> list[dict[str, Any]]:
         core = self.core
-        return [] if core is None else core.diagnostics(now_ns)
+        if core is None:
+            return []
+        faults = tuple(core.fault_reasons())
+        if faults != self._faults:  # a latched fault zeroes the torque: say so, not only on /diagnostics
+            self._faults = faults
+            if faults:
+                self.get_logger().error(f"fault latched, zero torque until ~/clear_faults: {'; '.join(faults)}")
+        return core.diagnostics(now_ns)
 
 
 def parts(args: list[str] | None = None) -> list[Callable[[], Node]]:
