@@ -173,7 +173,9 @@ def test_every_topic_and_the_trajectory_of_the_separate_suite(robot: tuple[Probe
     assert len(common) > 100
     # the command of a cycle is what the status says was sent, and what the robot applied
     status = {_stamp(m): m for m in msgs["controller/status"]}
-    for cmd in msgs["effort_command"][-50:]:
+    both = [cmd for cmd in msgs["effort_command"] if _stamp(cmd) in status]  # (two topics: either may lag)
+    assert len(both) > 100
+    for cmd in both:
         assert list(cmd.effort) == list(status[_stamp(cmd)].torque_saturated)
         assert all(math.isfinite(v) for v in cmd.effort)
     loop = [st for arr in msgs["/diagnostics"] for st in arr.status if st.name == "robot: loop"]
@@ -203,13 +205,17 @@ def test_parameters_are_checked_and_reach_the_loop_and_the_lifecycle_stops_the_c
     assert zero and all(e == [0.0, 0.0] for e in zero)
     assert invalid and not any(m.valid for m in invalid)
     assert probe.transition("controller", Transition.TRANSITION_DEACTIVATE)
-    # simulated time goes on as the lockstep suite's does without answers (a period per lockstep_timeout)
+    # simulated time goes on as the lockstep suite's does without answers (a period per lockstep_timeout);
+    # messages of two topics have no order between them, so the check is on the stamps: once /clock is
+    # four periods past the deactivation, no command is stamped within the last two
     n_clock = len(probe.msgs["/clock"])
-    probe.wait(lambda: len(probe.msgs["/clock"]) >= n_clock + 2, "the loop past the deactivation's boundary")
+    probe.wait(lambda: len(probe.msgs["/clock"]) >= n_clock + 4, "four periods past the deactivation")
     with probe.lock:
-        n_cmd, n_clock = len(probe.msgs["effort_command"]), len(probe.msgs["/clock"])
-    probe.wait(lambda: len(probe.msgs["/clock"]) >= n_clock + 3, "three more periods")
-    assert len(probe.msgs["effort_command"]) == n_cmd  # inactive: no command published
+        n_cmd = len(probe.msgs["effort_command"])
+        latest = _stamp(probe.msgs["/clock"][-1])
+        newest_cmd = max(_stamp(m) for m in probe.msgs["effort_command"])
+    period = latest - _stamp(probe.msgs["/clock"][-2])
+    assert newest_cmd <= latest - 2 * period  # inactive: no command published
     assert probe.transition("controller", Transition.TRANSITION_ACTIVATE)
     probe.wait(lambda: len(probe.msgs["effort_command"]) > n_cmd, "commands again after activation")
 
