@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-NODES = ("driver", "estimator", "controller", "mock_driver")
+NODES = ("driver", "estimator", "controller", "mock_driver", "robot")
 TOOLS = {
     "fivebar-sim": "fivebar_ros.cli.sim",
     "fivebar-singularity-map": "fivebar_ros.cli.singularity_map",
