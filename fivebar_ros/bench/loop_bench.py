@@ -96,6 +96,14 @@ def _cpu(t0: dict[int, Any], t1: dict[int, Any], skip: set[int], wall: float) ->
     return out
 
 
+def _window(loop: Any, seconds: float, skip: set[int]) -> tuple[float, dict[str, float], int, int]:
+    """``seconds`` of the running loop: (wall s, CPU by thread group, overruns, cycles)."""
+    o0, c0, t0, w0 = loop.stats.overruns, loop.stats.cycles, harness.thread_cpu(), time.perf_counter()
+    time.sleep(seconds)
+    wall = time.perf_counter() - w0
+    return wall, _cpu(t0, harness.thread_cpu(), skip, wall), loop.stats.overruns - o0, loop.stats.cycles - c0
+
+
 def can_run(seconds: float, rest: float, idle: float, telemetry_hz: float, phase_lead: float = 0.0,
             read_wait: float = 0.0) -> dict[str, Any]:
     """One run of the ``can`` part at one telemetry rate (module docstring)."""
@@ -129,21 +137,13 @@ def can_run(seconds: float, rest: float, idle: float, telemetry_hz: float, phase
                 lat.append(time.time() - backend.wire_s)
 
         loop.on_cycle = on_cycle
-        skip = {t for t in (threading.main_thread().native_id,) if t is not None}
         time.sleep(rest)
-        # idle: held, the estimator at rest, the law commanding
-        o0, c0, t0, w0 = loop.stats.overruns, loop.stats.cycles, harness.thread_cpu(), time.perf_counter()
-        time.sleep(idle)
-        emu_ids = {t.native_id for t in threading.enumerate() if t.name.startswith("emulator") and t.native_id is not None}
-        idle_cpu = _cpu(t0, harness.thread_cpu(), skip | emu_ids, time.perf_counter() - w0)
-        idle_over, idle_cycles = loop.stats.overruns - o0, loop.stats.cycles - c0
+        skip = {t.native_id for t in threading.enumerate()
+                if (t.name.startswith("emulator") or t is threading.main_thread()) and t.native_id is not None}
+        _, idle_cpu, idle_over, idle_cycles = _window(loop, idle, skip)  # held at rest, the law commanding
         emu.set_hold(False)  # the rolling step from rest
         lat.clear()
-        o0, c0, t0, w0 = loop.stats.overruns, loop.stats.cycles, harness.thread_cpu(), time.perf_counter()
-        time.sleep(seconds)
-        wall = time.perf_counter() - w0
-        cpu = _cpu(t0, harness.thread_cpu(), skip | emu_ids, wall)
-        over, cycles = loop.stats.overruns - o0, loop.stats.cycles - c0
+        wall, cpu, over, cycles = _window(loop, seconds, skip)
         tel = host.telemetry.counters() if host.telemetry is not None else {}
         valid = host.estimator is not None and host.estimator.status().phase == "tracking"
     finally:
