@@ -129,7 +129,7 @@ def test_stop_writes_zero_and_steps_and_boundary_work_runs_between_cycles(model:
     trial = sim_trial_settings(0.2, noise=False)
     loop, robot = sim_loop(trial, model, clock=clock)
     seen: list[int] = []
-    loop.at_boundary(lambda: seen.append(len(robot.gate.counters) and loop.stats.cycles))
+    loop.at_boundary(lambda: seen.append(loop.stats.cycles))
     loop.run(cycles=300)  # 0.6 s: released at start_delay and rolling under the law
     assert seen == [0]  # before the first cycle
     assert loop.stats.cycles == 300
