@@ -225,3 +225,11 @@ def test_set_runs_take_a_plans_file_with_its_own_limits(tmp_path: Path) -> None:
     assert base.peak_sent > 4.0 and ours.peak_sent <= 3.0 + 1e-12
     with pytest.raises(ConfigError, match="does not exist"):
         rb.sample_runs(SET_FILE, "realistic", 1, 0, ["plans"], ["B"], plans_file=str(tmp_path / "none.yaml"))
+
+
+def test_the_feedback_law_is_measured_with_its_gains() -> None:
+    """``plans_feedback`` is offered (the control layer has the feedback) and its plans carry the stored
+    gains, where ``plans`` has none: the two laws measured are not the same law."""
+    assert rb.tracking_available()
+    assert rb._stored_plan("plans_feedback", "B").tracking_gains is not None
+    assert rb._stored_plan("plans", "B").tracking_gains is None

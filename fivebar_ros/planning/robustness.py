@@ -725,7 +725,7 @@ def tracking_available() -> bool:
 
     from fivebar_ros.control import plans as store
 
-    return ("tracking" in getattr(ControlParams, "__dataclass_fields__", {})
+    return ("tracking_gains" in getattr(ControlParams, "__dataclass_fields__", {})
             and "tracking" in inspect.signature(store.load_plan).parameters)
 
 
