@@ -54,6 +54,7 @@ install(PROGRAMS
   scripts/nodes/controller
   scripts/nodes/mock_driver
   scripts/nodes/estimator_controller
+  scripts/nodes/excitation
   DESTINATION lib/${PROJECT_NAME}
 )
 

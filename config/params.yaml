@@ -88,6 +88,12 @@ mock_driver:
     # torque gains and the command latency, the plant's joints have its friction, the MuJoCo floor
     # takes mu. A path relative to the node's working directory, or absolute. At configure.
     plant_config: ""
+    # what joint_states' effort of a motor reports: joint (the torque on the joint, the
+    # plant_config's torque gain applied) or motor (the motor's own torque estimate, its current
+    # times the nominal torque constant: the commanded torque after the command latency, before the
+    # gain; a torque gain then stays hidden from the readings, as on the robot, and identification
+    # can find it). At configure.
+    effort_feedback: "joint"
     # rclpy executor of the process, read at start (fivebar_ros/nodes/run.py): events (rclpy's
     # experimental EventsExecutor, the default: about half the CPU per message; safe on a signal's
     # shutdown since the nodes handle SIGINT/SIGTERM themselves) or single (SingleThreadedExecutor);

@@ -42,6 +42,7 @@ INTEGRATION_MODULES = frozenset({
     "test_driver_node",      # DriverNode against the CAN emulator, over DDS
     "test_estimator_node",   # EstimatorNode in process, over DDS
     "test_integration",      # whole-suite trials
+    "test_bringup_mock",     # calibration and identification through the mock driver and the excitation node
     "test_signals_events",   # node processes and their signal handling
 })
 #: tests, by module and function name, that start nodes on DDS in a module that is otherwise ROS-free

@@ -29,7 +29,8 @@ ALLOWED: dict[str, set[str]] = {
     "planning": {"model", "control", "sim"},
     "identification": {"model", "sim"},
     "trial": {"model", "control", "estimation", "sim", "msg", "nodes"},  # nodes.qos: the publishers' QoS
-    "nodes": {"model", "control", "estimation", "can", "sim", "msg", "parameters"},
+    # identification: the excitation node plays the bring-up layer's excitation player
+    "nodes": {"model", "control", "estimation", "can", "sim", "msg", "parameters", "identification"},
     "cli": {"model", "control", "estimation", "can", "sim", "planning", "trial", "identification"},
     "bench": {"model", "control", "estimation", "can", "sim", "planning", "trial", "nodes", "msg", "cli", "identification"},
 }

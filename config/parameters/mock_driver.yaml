@@ -168,6 +168,12 @@ mock_driver:
     type: string
     default_value: ""
     description: "a plant directory (fivebar_ros.model.plant_description: robot.yaml for the plant's rigid-body parameters, plant.yaml for its actuator, joint, sensor, floor and latency errors; entries left out are nominal) for a simulated robot that differs from the controller's model; empty: the nominal robot of config/robot.yaml. The sensors add the encoder offsets and the gyro scale and bias (on top of gyro_bias) and the latency (on top of sensor_latency), the motors apply the torque gains and the command latency, the plant's joints have its friction, the MuJoCo floor takes mu. A path relative to the node's working directory, or absolute. At configure."
+  effort_feedback:
+    type: string
+    default_value: joint
+    description: "what joint_states' effort of a motor reports: joint (the torque on the joint, the plant_config's torque gain applied) or motor (the motor's own torque estimate, its current times the nominal torque constant: the commanded torque after the command latency, before the gain; a torque gain then stays hidden from the readings, as on the robot, and identification can find it). At configure."
+    validation:
+      one_of<>: [[joint, motor]]
   executor:
     type: string
     default_value: events

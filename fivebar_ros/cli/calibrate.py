@@ -3,8 +3,8 @@
 Inputs are bags of the driver (joint_states, imu/data_raw) or .npz recordings, made with the device
 table given by ``--devices`` (its offsets, directions and bias are what the readings went through):
 
-- ``--sweep BAG``: the robot moved through many shapes (by hand or by the motors): encoder offsets
-  and directions from the loop closure; ``--jig-deg A B C D --jig BAG``: a known pose (encoder order,
+- ``--sweep BAG...``: the robot moved through many shapes (by hand or by the motors; several
+  recordings are pooled): encoder offsets and directions from the loop closure; ``--jig-deg A B C D --jig BAG``: a known pose (encoder order,
   deg) and a recording on it, to fix what the sweep leaves weak;
 - ``--jog BAG``: small torques on each motor in turn: the torque signs checked against the encoders;
 - ``--gyro BAG``: the robot lying still, then (with ``--roll-cases C1 C2``, the floor links' cases
@@ -51,6 +51,8 @@ class Calibration:
 
     changes: list[Change] = field(default_factory=list)
     report: list[str] = field(default_factory=list)
+    #: m, the link lengths the sweep fitted (the floor link's held at the model's), empty without a sweep
+    lengths: dict[str, float] = field(default_factory=dict)
 
 
 def check_joints(table: DeviceTable, rec: Recording, robot_joints: tuple[str, ...]) -> None:
@@ -59,6 +61,20 @@ def check_joints(table: DeviceTable, rec: Recording, robot_joints: tuple[str, ..
     if set(rec.joints) != table_joints or table_joints != set(robot_joints):
         raise InputError(f"{rec.source}: recorded joints {list(rec.joints)} are not the device table's encoder "
                          f"joints {sorted(table_joints)} (a log of another device table?)")
+
+
+def pooled(recs: list[Recording], joints: tuple[str, ...]) -> Recording:
+    """The joint streams of ``recs`` one after the other (each shifted to start after the previous
+    one's end): the shapes of several sweeps for one closure fit."""
+    if len(recs) == 1:
+        return recs[0]
+    parts = [r.select(joints) for r in recs]
+    t, start = [], 0.0
+    for r in parts:
+        t.append(r.joint_t - (r.joint_t[0] if len(r.joint_t) else 0.0) + start)
+        start = float(t[-1][-1]) + 1.0 if len(t[-1]) else start
+    pos, vel, eff = (np.vstack([getattr(r, f) for r in parts]) for f in ("position", "velocity", "effort"))
+    return Recording(joints, np.concatenate(t), pos, vel, eff, source=" + ".join(r.source for r in parts))
 
 
 def calibrate_encoders(model: RobotModel, table: DeviceTable, rec: Recording, jig_deg: list[float] | None,
@@ -82,6 +98,10 @@ def calibrate_encoders(model: RobotModel, table: DeviceTable, rec: Recording, ji
         out.report.append("  weakly determined by the sweep alone (use --jig-deg): " + "; ".join(res.weak))
     else:
         out.report.append("  all four offsets are determined by the sweep alone (no jig needed)")
+    out.lengths = dict(res.lengths)
+    nominal = {n: lp.length for n, lp in model.robot.links.items()}
+    out.report.append("  link lengths fitted (m; " + ", ".join(
+        f"{n} {v:.5f} ({(v - nominal[n]) * 1000:+.2f} mm)" for n, v in res.lengths.items()) + ")")
     for d, j, o, s, e in zip(devs, joints, res.offsets, res.directions, res.std, strict=True):
         out.changes.append(Change(d.name, "offset", d.offset, float(o), f"{j}: +- {e * 1000:.3f} mrad"))
         if s < 0:
@@ -162,6 +182,14 @@ def apply_changes(text: str, changes: list[Change]) -> str:
     return "".join(lines)
 
 
+def write_lengths(path: Path, lengths: dict[str, float]) -> None:
+    """The fitted link lengths as YAML (``links: {name: {length: m}}``, robot.yaml's layout)."""
+    doc = {"links": {n: {"length": float(f"{v:.7g}")} for n, v in lengths.items()}}
+    path.write_text("# Link lengths (m) fitted by fivebar-calibrate from the loop closure (the floor link's held at\n"
+                    "# the model's); fivebar-identify --lengths takes them.\n" + yaml.safe_dump(doc, sort_keys=False),
+                    encoding="utf-8")
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The CLI's flags."""
     p = argparse.ArgumentParser(prog="fivebar-calibrate",
@@ -170,7 +198,9 @@ def build_parser() -> argparse.ArgumentParser:
                                             "(a small-torque jog) and the gyro's bias and scale (rests and a roll), and "
                                             "write them into the device table with a before/after report.")
     p.add_argument("--devices", default=None, help="device table the recordings were made with (default: config/devices.yaml)")
-    p.add_argument("--sweep", default=None, help="bag or .npz of the robot moved through many shapes")
+    p.add_argument("--sweep", nargs="+", default=None,
+                   help="bag(s) or .npz of the robot moved through many shapes (several recordings, lying on any "
+                        "links, are pooled: the loop closes the same way in each)")
     p.add_argument("--jig", default=None, help="bag or .npz of the robot held on the jig (with --jig-deg)")
     p.add_argument("--jig-deg", type=float, nargs=4, default=None, metavar=("LB", "LM", "RB", "RM"),
                    help="the jig's true encoder angles, deg, encoder order (left_base, left_motor, right_base, right_motor)")
@@ -183,6 +213,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--config", default=None, help="config directory with the robot (default: the package's)")
     p.add_argument("--out", default="devices_calibrated.yaml", help="where to write the new table (default %(default)s)")
     p.add_argument("--write", action="store_true", help="write the new table over --devices instead of --out")
+    p.add_argument("--lengths-out", default=None,
+                   help="with --sweep: write the fitted link lengths (YAML, m) here, for fivebar-identify --lengths")
     return p
 
 
@@ -203,8 +235,10 @@ def main(argv: list[str] | None = None) -> int:
         fix = (np.array([table.by_joint(j).offset for j in joints]), np.ones(4),
                np.array([table.by_joint(j).offset for j in joints]))
         if args.sweep:
-            rec = read_recording(args.sweep)
-            check_joints(table, rec, joints)
+            sweeps = [read_recording(p) for p in args.sweep]
+            for r in sweeps:
+                check_joints(table, r, joints)
+            rec = pooled(sweeps, joints)
             jig = read_recording(args.jig) if args.jig else None
             fix = calibrate_encoders(model, table, rec, args.jig_deg, jig, cal)
         if args.jog:
@@ -225,8 +259,13 @@ def main(argv: list[str] | None = None) -> int:
         print("device table changes (before -> after):")
         for c in cal.changes:
             print(f"  {c.device}.{c.key}: {c.old:.6g} -> {c.new:.6g}  ({c.note})")
+        if args.lengths_out and not cal.lengths:
+            raise InputError("--lengths-out needs --sweep (the lengths come from the loop closure); nothing written")
         target.write_text(new_text, encoding="utf-8")
         print(f"written to {target}")
+        if args.lengths_out:
+            write_lengths(Path(args.lengths_out), cal.lengths)
+            print(f"fitted link lengths written to {args.lengths_out}")
         return 0
 
     return run_cli(run)

@@ -27,7 +27,7 @@ import yaml
 
 from fivebar_ros.cli.common import load_model, positive_float, run_cli
 from fivebar_ros.errors import InputError
-from fivebar_ros.identification.excitation import Fourier, Limits, design
+from fivebar_ros.identification.excitation import Fourier, Limits, design, load_excitation
 from fivebar_ros.identification.identify import Result, Settings, identify
 from fivebar_ros.identification.loop import FixedLoop, robot_from_inertial
 from fivebar_ros.identification.recording import Payload, Recording
@@ -67,13 +67,35 @@ def read_recording(path: str | Path, case: str | None = None, payload: Payload |
         gt, gz = (np.asarray(bag.topics[imu[0]].stamp), np.asarray(bag.topics[imu[0]]["angular_velocity.z"])) \
             if imu else (np.zeros(0), np.zeros(0))
         meta = json.loads(bag.custom_data.get(BAG_KEY, "{}") or "{}")
-        rec = Recording(tuple(names), np.asarray(j.stamp, dtype=float), pos, vel, eff, gt, gz, str(meta.get("case", "")),
+        jt, keep = _first_of_each_stamp(np.asarray(j.stamp, dtype=float))
+        gt, gkeep = _first_of_each_stamp(gt)
+        rec = Recording(tuple(names), jt, pos[keep], vel[keep], eff[keep], gt, gz[gkeep], str(meta.get("case", "")),
                         Payload.from_dict(meta["payload"]) if meta.get("payload") else None, str(path))
     if case is not None:
         rec.case = case
     if payload is not None:
         rec.payload = payload
     return rec
+
+
+def _first_of_each_stamp(stamps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(increasing stamps, their indices): each stamp's first message only. A driver in lockstep
+    re-sends its first sample until the chain answers; the copies carry the same stamp and data."""
+    t, idx = np.unique(np.asarray(stamps, dtype=float), return_index=True)
+    return t, idx
+
+
+def recalibrated(rec: Recording, encoders: tuple[str, ...], recorded_with: Any, calibrated: Any) -> Recording:
+    """``rec`` (read through the device table ``recorded_with``) as the table ``calibrated`` reads it:
+    each encoder's offset and direction changed (positions, rates, efforts; :class:`DeviceTable` s)."""
+    rec = rec.select(encoders)
+    old = [recorded_with.by_joint(j) for j in encoders]
+    new = [calibrated.by_joint(j) for j in encoders]
+    sign = np.array([float(n.direction * o.direction) for o, n in zip(old, new, strict=True)])
+    off_old = np.array([o.offset for o in old])
+    off_new = np.array([n.offset for n in new])
+    return Recording(rec.joints, rec.joint_t, sign * (rec.position - off_old) + off_new, sign * rec.velocity,
+                     sign * rec.effort, rec.gyro_t, rec.gyro, rec.case, rec.payload, rec.source)
 
 
 def write_recording_bag(rec: Recording, path: str | Path) -> Path:
@@ -120,13 +142,9 @@ def write_excitation(path: str | Path, case: str, theta0: np.ndarray, traj: Four
 
 
 def read_excitation(path: str | Path) -> tuple[str, np.ndarray, Fourier, Payload | None]:
-    """(case, theta0, trajectory, payload) of an excitation file."""
-    try:
-        doc = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
-        payload = Payload.from_dict(doc["payload"]) if doc.get("payload") else None
-        return str(doc["case"]), np.asarray(doc["theta0"], dtype=float), Fourier.from_dict(doc["fourier"]), payload
-    except (OSError, yaml.YAMLError, KeyError, TypeError, AttributeError) as exc:
-        raise InputError(f"{path} is not an excitation file (case, theta0, fourier): {exc}") from exc
+    """(case, theta0, trajectory, payload) of an excitation file
+    (:func:`fivebar_ros.identification.excitation.load_excitation`)."""
+    return load_excitation(path)
 
 
 # -- the robot description ------------------------------------------------------------------
@@ -165,6 +183,32 @@ def write_description(out: Path, model: RobotModel, result: Result, config: Path
     return robot
 
 
+def read_lengths(path: str | Path, robot: RobotParams) -> dict[str, float]:
+    """Link lengths (m) of a fivebar-calibrate --lengths-out file; :class:`InputError` names a bad entry
+    (an unknown link, a length not positive or more than 5 % from the model's)."""
+    try:
+        doc = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+        out = {str(n): float(v["length"]) for n, v in doc["links"].items()}
+    except (OSError, yaml.YAMLError, KeyError, TypeError, AttributeError, ValueError) as exc:
+        raise InputError(f"{path} is not a lengths file (links: {{name: {{length: m}}}}): {exc}") from exc
+    for n, v in out.items():
+        if n not in robot.links:
+            raise InputError(f"{path}: link {n!r} is not one of {sorted(robot.links)}")
+        if not (math.isfinite(v) and abs(v / robot.links[n].length - 1.0) < 0.05):
+            raise InputError(f"{path}: {n} length {v!r} m is not within 5 % of the model's {robot.links[n].length} m")
+    return out
+
+
+def with_lengths(model: RobotModel, lengths: dict[str, float]) -> RobotModel:
+    """``model`` with the link lengths replaced (its cases rebuilt on them)."""
+    from dataclasses import replace
+
+    from fivebar_ros.identification.plant import plant_model
+
+    links = {n: replace(lp, length=lengths.get(n, lp.length)) for n, lp in model.robot.links.items()}
+    return plant_model(replace(model.robot, links=links))
+
+
 def _payload(values: list[str] | None) -> Payload | None:
     if not values:
         return None
@@ -191,11 +235,21 @@ def build_parser() -> argparse.ArgumentParser:
                    help="kg, the robot weighed on a scale (torque data cannot see the total mass; default: Table 1's, "
                         "with a 10 %% prior)")
     p.add_argument("--config", default=None, help="config directory with the nominal robot (default: the package's)")
+    p.add_argument("--devices", default=None,
+                   help="a calibrated device table (fivebar-calibrate --out): the inputs are read as it would have "
+                        "read them (its encoder offsets and directions instead of --recorded-with's)")
+    p.add_argument("--recorded-with", default=None,
+                   help="the device table the inputs were recorded with, for --devices (default: config/devices.yaml)")
+    p.add_argument("--lengths", default=None,
+                   help="link lengths fitted by fivebar-calibrate --lengths-out (YAML, m): the model's lengths for the "
+                        "identification and the written robot.yaml")
     p.add_argument("--out", default="identified", help="directory for the robot description (default %(default)s)")
     p.add_argument("--holdout", type=float, default=Settings.holdout,
                    help="share of each recording's end held out to check the torque prediction (default %(default)s)")
     p.add_argument("--design", default=None, metavar="CASE", help="design an excitation for CASE's floor link instead")
-    p.add_argument("--excitation", nargs="+", default=None, help="excitation file(s): written by --design, read by --simulate")
+    p.add_argument("--excitation", nargs="+", default=None,
+                   help="excitation file(s): written by --design, read by --simulate; with inputs, one per input "
+                        "(its case and payload describe that run, e.g. a bag of ros2 bag record)")
     p.add_argument("--torque-limit", type=positive_float, default=Limits.torque,
                    help="N m, per motor, for --design (default %(default)s)")
     p.add_argument("--speed-limit", type=positive_float, default=Limits.speed,
@@ -257,7 +311,23 @@ def main(argv: list[str] | None = None) -> int:
         if not (0.0 <= args.holdout < 0.9) or not math.isfinite(args.holdout):
             raise InputError(f"--holdout={args.holdout!r} must be in [0, 0.9)")
         payload = _payload(args.payload)
+        if args.lengths:
+            model = with_lengths(model, read_lengths(args.lengths, model.robot))
         recs = [read_recording(p, args.case, payload) for p in args.inputs]
+        if args.excitation:
+            if len(args.excitation) != len(recs):
+                raise InputError(f"{len(args.excitation)} --excitation files for {len(recs)} inputs: give one per "
+                                 "input, in the same order (each says its run's case and payload)")
+            for rec, path in zip(recs, args.excitation, strict=True):
+                case, _, _, pl = read_excitation(path)
+                rec.case, rec.payload = case, pl
+        if args.devices:
+            from fivebar_ros.can.devices import load_device_table
+            from fivebar_ros.resources import config_file
+
+            before = load_device_table(args.recorded_with or config_file("devices.yaml"))
+            after = load_device_table(args.devices)
+            recs = [recalibrated(r, model.robot.encoder_joints, before, after) for r in recs]
         result = identify(model, recs, args.total_mass, Settings(holdout=args.holdout))
         config = Path(args.config) if args.config else None
         from fivebar_ros.resources import config_dir

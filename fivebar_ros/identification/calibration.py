@@ -232,13 +232,19 @@ def _joint_rest(rec: Recording, threshold: float) -> np.ndarray:
 
 def gyro_calibration(robot_model: RobotModel, rec: Recording, cases: tuple[str, str] | None = None,
                      min_rest: float = 2.0, threshold: float = 0.01) -> GyroResult:
-    """Bias from the rests of ``rec``; with ``cases`` (the floor links' cases at the first and the last
+    """Bias from the rests of ``rec`` (all of it when ``rec.case`` lies on the gyro's link); with ``cases`` (the floor links' cases at the first and the last
     rest) the scale from the base_link rotation between them (the first and last rests of at least
     ``min_rest`` s; the rest windows also need a still gyro: |rate - bias| < 20 sigma)."""
     if len(rec.gyro) < 20:
         raise InputError(f"{rec.source}: {len(rec.gyro)} gyro samples (need >= 20)")
     rec = rec.select(robot_model.robot.encoder_joints)
     moving = _joint_rest(rec, threshold)
+    robot = robot_model.robot
+    if cases is None and rec.case and rec.case in robot_model.cases \
+            and robot_model.case(rec.case).floor_link == robot.gyro_link:
+        # lying on the gyro's own link (an excitation on it): that link stays still while the others
+        # move, so every sample is a rest of the gyro (a longer average than the still windows alone)
+        moving = np.zeros(len(rec.gyro), dtype=bool)
     rests = rest_segments(rec.gyro_t, moving, min_rest)
     if not rests:
         raise InputError(f"{rec.source}: no rest of >= {min_rest} s (the encoders never stay still): "

@@ -16,11 +16,15 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from pathlib import Path
+
 import numpy as np
+import yaml
 from scipy import optimize
 
 from fivebar_ros.errors import ClosureError, InputError
 from fivebar_ros.identification.loop import FixedLoop, inertial_vector
+from fivebar_ros.identification.recording import Payload
 from fivebar_ros.model import kinematics as kin
 
 
@@ -263,3 +267,19 @@ def design(loop: FixedLoop, theta0: np.ndarray, lim: Limits | None = None, harmo
             if not chk.violations(lim):
                 break
     return traj, chk
+
+
+def load_excitation(path: str | Path) -> tuple[str, np.ndarray, Fourier, Payload | None]:
+    """(case, theta0 (model angles of the case, rad), trajectory, payload) of an excitation file (the
+    YAML fivebar-identify --design writes: case, theta0, fourier, payload); :class:`InputError` names
+    the file if it is not one."""
+    try:
+        doc = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+        payload = Payload.from_dict(doc["payload"]) if doc.get("payload") else None
+        theta0 = np.asarray(doc["theta0"], dtype=float)
+        out = str(doc["case"]), theta0, Fourier.from_dict(doc["fourier"]), payload
+    except (OSError, yaml.YAMLError, KeyError, TypeError, AttributeError, ValueError) as exc:
+        raise InputError(f"{path} is not an excitation file (case, theta0, fourier): {exc}") from exc
+    if theta0.shape != (4,) or not np.all(np.isfinite(theta0)):
+        raise InputError(f"{path}: theta0 must be 4 finite angles (rad), got {theta0.tolist()}")
+    return out

@@ -38,11 +38,20 @@ class Settings:
 
     cutoff: float = 6.0
     sample_rate: float = 100.0
-    deadband: float = 0.03
+    #: rad/s: the Coulomb regressor is the plants' smoothed sign (tanh over 0.05 rad/s), so samples
+    #: near a reversal carry information; below 0.01 rad/s a joint's motion is within the encoders'
+    #: resolution over the filter's window and its sign is not known (0.03 dropped so many slow
+    #: samples of the mock's excitations that the loop's COM moved by 0.1 mm)
+    deadband: float = 0.01
     holdout: float = 0.2
     edge: float = 0.5
     min_range: float = 0.1
     mass_sigma: float = 0.005
+    #: where the rates and accelerations come from: ``velocity``, the recorded joint rates (filtered,
+    #: their central difference for the accelerations: the drives measure rates finer than a
+    #: difference of 12-bit angles gives them), or ``position``, central differences of the
+    #: filtered angles alone (a recording without rates)
+    rates: str = "velocity"
 
 
 @dataclass
@@ -70,6 +79,18 @@ def _filtered(rec: Recording, s: Settings) -> tuple[np.ndarray, np.ndarray, np.n
     return t, signal.filtfilt(b, a, pos, axis=0), signal.filtfilt(b, a, rec.effort, axis=0)
 
 
+def _rates(loop: FixedLoop, rec: Recording, theta: np.ndarray, dt: float, s: Settings) -> tuple[np.ndarray, np.ndarray]:
+    """Model rates and accelerations (N x 4) of ``rec``: see :attr:`Settings.rates`."""
+    if s.rates not in ("velocity", "position"):
+        raise InputError(f"rates={s.rates!r} must be 'velocity' or 'position'")
+    if s.rates == "position" or not np.any(rec.velocity):
+        thd = np.gradient(theta, dt, axis=0)
+    else:
+        b, a = signal.butter(4, s.cutoff * dt / 0.5)
+        thd = loop.model_rates(signal.filtfilt(b, a, rec.velocity, axis=0))
+    return thd, np.gradient(thd, dt, axis=0)
+
+
 def samples(robot_model: RobotModel, rec: Recording, s: Settings, part: str = "fit") -> Samples:
     """The motor equations of ``rec`` (``part``: 'fit', 'holdout' or 'all' of its time span)."""
     robot = robot_model.robot
@@ -85,8 +106,7 @@ def samples(robot_model: RobotModel, rec: Recording, s: Settings, part: str = "f
         raise InputError(f"{rec.source}: no excitation: the motor angles move over {np.round(span, 4).tolist()} rad "
                          f"(need >= {s.min_range} rad each)")
     dt = float(np.median(np.diff(t)))
-    thd = np.gradient(theta, dt, axis=0)
-    thdd = np.gradient(thd, dt, axis=0)
+    thd, thdd = _rates(loop, rec, theta, dt, s)
     act = [list(robot.encoder_joints).index(j) for j in robot.actuated_joints]
     step = max(1, int(round(1.0 / (s.sample_rate * dt))))
     keep = np.arange(0, len(t), step)

@@ -30,6 +30,7 @@ from fivebar_ros.errors import InputError
 from fivebar_ros.model import kinematics as kin
 from fivebar_ros.model.cases import ContactCase, load_cases
 from fivebar_ros.model.dynamics import PAPER_FROM_PIN, PIN_FROM_PAPER, CaseModel, RobotModel
+from fivebar_ros.model.plant_description import COULOMB_SMOOTHING
 from fivebar_ros.model.robot import RobotParams
 from fivebar_ros.model.urdf import com_in_link_frame
 
@@ -205,9 +206,12 @@ class FixedLoop:
 
     def friction_regressor(self, theta_dot: np.ndarray, deadband: float = 0.0) -> np.ndarray:
         """4 x 10: generalised friction-opposing forces on theta1..4 per (fc, fv) of each loop joint
-        (the torque the motors must add to overcome it); sign(rate) is 0 inside ``deadband`` rad/s."""
+        (the torque the motors must add to overcome it). The Coulomb column is the plants' smoothed sign,
+        ``tanh(rate / COULOMB_SMOOTHING)`` (:data:`fivebar_ros.model.plant_description.COULOMB_SMOOTHING`,
+        the friction law of every plant description and of the rolling simulator), so that a fit near
+        a reversal is not biased by a sharper law than the plant's; it is 0 inside ``deadband`` rad/s."""
         w = self._joint_rates @ np.asarray(theta_dot, dtype=float)
-        s = np.where(np.abs(w) > deadband, np.sign(w), 0.0)
+        s = np.where(np.abs(w) > deadband, np.tanh(w / COULOMB_SMOOTHING), 0.0)
         F = np.zeros((4, 2 * len(w)))
         F[:, 0::2] = self._joint_rates.T * s
         F[:, 1::2] = self._joint_rates.T * w

@@ -30,7 +30,7 @@ from fivebar_ros.identification.recording import Payload, Recording
 from fivebar_ros.model import kinematics as kin
 from fivebar_ros.model.cases import load_cases
 from fivebar_ros.model.dynamics import PIN_FROM_PAPER, RobotModel
-from fivebar_ros.model.plant_description import PlantDescription, UncertaintySet
+from fivebar_ros.model.plant_description import COULOMB_SMOOTHING, PlantDescription, UncertaintySet
 from fivebar_ros.model.robot import RobotParams
 
 
@@ -117,8 +117,9 @@ class SensorNoise:
 class FixedBaseSim:
     """The loop lying on the floor link of ``case``: constrained forward dynamics with friction and gains."""
 
-    #: rad/s: the Coulomb friction's smoothing (tanh) rate; far below the excitation's speeds
-    SMOOTH = 0.01
+    #: rad/s: the Coulomb friction's smoothing (tanh) rate, the plant descriptions' and the rolling
+    #: simulator's (so that this plant and the mock driver's have one friction law)
+    SMOOTH = COULOMB_SMOOTHING
 
     def __init__(self, robot: RobotParams, friction: np.ndarray, gains: np.ndarray, case: str = "A",
                  baumgarte: float = 20.0) -> None:

@@ -66,7 +66,7 @@ descriptions; docs/parameters.md lists them); each is declared with a descriptor
 set is checked against it (fivebar_ros/nodes/params.py) and by :meth:`MockConfig.validate`; a
 rejected set changes nothing. Structural ones (``initial_*``, ``contact_case``, ``slope``,
 ``physics_rate_hz``, ``publish_rate_hz``, ``seed``, ``clock``, ``realtime_priority``,
-``diagnostics_period``, ``lockstep``, ``plant``, ``plant_config``) take effect at the next configure; ``start_delay``
+``diagnostics_period``, ``lockstep``, ``plant``, ``plant_config``, ``effort_feedback``) take effect at the next configure; ``start_delay``
 and ``wait_for_release`` at the next activate; the sensor and command ones (:data:`LIVE_FIELDS`) at
 the next timer tick; ``autostart`` (read-only) once, at start.
 """
@@ -175,6 +175,7 @@ class MockConfig:
     allow_unstamped_commands: bool = _DEFAULT["allow_unstamped_commands"]
     plant: str = _DEFAULT["plant"]
     plant_config: str = _DEFAULT["plant_config"]
+    effort_feedback: str = _DEFAULT["effort_feedback"]
     executor: str = _DEFAULT["executor"]  # read by run_node (fivebar_ros/nodes/run.py)
 
     @classmethod

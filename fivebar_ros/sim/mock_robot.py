@@ -78,6 +78,8 @@ MAX_STEPS_PER_TICK = 4
 MAX_LAG = 0.05
 #: values of the ``plant`` setting: the pinned-pivot model, or MuJoCo with floor contact
 PLANTS = ("pinocchio", "mujoco")
+#: values of the ``effort_feedback`` setting
+EFFORT_FEEDBACK = ("joint", "motor")
 #: the gyro's frame
 GYRO_LINK = "base_link"
 #: the Imu covariance of the gyro (row-major 3x3): x and y not measured (1e3), z the noise variance
@@ -155,6 +157,11 @@ class MockRobotSettings:
     plant: str = "pinocchio"
     #: a plant directory (:func:`load_plant_config`); "" = the nominal robot of the model
     plant_config: str = ""
+    #: what a motor's measured effort is (:data:`EFFORT_FEEDBACK`): ``joint``, the torque on the joint
+    #: (torque gain applied); ``motor``, the motor's own estimate (current times the nominal torque
+    #: constant: the commanded torque after the command latency, before the gain), as a real motor
+    #: reports it, so that a torque gain stays hidden from the readings
+    effort_feedback: str = "joint"
 
     #: the settings that apply at once (:meth:`MockRobot.update`): the sensors' at the next read, the
     #: gate's at the next command and step
@@ -194,6 +201,8 @@ class MockRobotSettings:
             raise ConfigError(f"dropout_probability={self.dropout_probability!r} must be in [0, 1]")
         if self.plant not in PLANTS:
             raise ConfigError(f"plant={self.plant!r} must be one of {list(PLANTS)}")
+        if self.effort_feedback not in EFFORT_FEEDBACK:
+            raise ConfigError(f"effort_feedback={self.effort_feedback!r} must be one of {list(EFFORT_FEEDBACK)}")
         return self
 
     @property
@@ -365,6 +374,8 @@ class MockRobot:
         #: N m, the torques the actuators apply to the joints now (the commanded ones after the
         #: command latency and the torque gains); the measured effort and what the plant integrates
         self.applied = np.zeros(len(self.actuated))
+        #: N m, the motors' own torque estimates now (the applied torques before the torque gains)
+        self.motor_torque = self.applied
         self._plant_torque = self.applied  # N m, what the plant's step is given (see _actuate)
         self.watchdog_active = True
         self.ever_commanded = False
@@ -406,6 +417,7 @@ class MockRobot:
             self.gate.forget()
         self.commanded = np.zeros(len(self.actuated))
         self.applied = np.zeros(len(self.actuated))
+        self.motor_torque = self.applied
         self._plant_torque = self.applied
         self._commands.clear()
 
@@ -455,6 +467,7 @@ class MockRobot:
                 queue.popleft()
             torque = queue[0][1] if queue[0][0] <= due else np.zeros(len(self.actuated))
         on_joints = torque if e.torque_gain is None else torque * e.torque_gain
+        self.motor_torque = torque
         self._plant_torque = torque if self._plant_applies_gain else on_joints
         return on_joints
 
@@ -499,7 +512,7 @@ class MockRobot:
         generator in one order (the gyro noise, then the joint and the gyro dropout)."""
         s = self.settings
         pos, vel, gyro, truth = self._measure()
-        applied = self.applied.tolist()
+        applied = (self.motor_torque if s.effort_feedback == "motor" else self.applied).tolist()
         effort = tuple(applied[i] if i >= 0 else 0.0 for i in self._effort_index)
         now = now_ns * 1e-9
         latency = self._delay(s.sensor_latency + self.errors.sensor_latency)
