@@ -106,6 +106,9 @@ SLOW_TESTS: dict[str, frozenset[str]] = {
     "test_frames": frozenset({
         "test_urdf_tree_and_transform_put_every_joint_on_the_model_vertices",
     }),
+    "test_excitation_player": frozenset({
+        "test_player_tracks_on_the_mock_core_lying_on_the_floor_link",
+    }),
     "test_identification": frozenset({
         "test_cli_identifies_from_bags_and_writes_a_description",
         "test_excitation_motion_closes_and_is_differentiated_consistently",

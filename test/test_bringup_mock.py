@@ -77,26 +77,25 @@ def _run(out: Path, name: str, plant_dir: Path, excitation: Path, model: RobotMo
     rec = Recorder({t: SUITE_TOPICS[t] for t in (JOINT_STATES, IMU)}, domain, name=f"bringup_{name}")
     procs: list[NodeProcess] = []
     try:
-        # the excitation node first, so that it hears the mock's first sample (the mock re-sends it
-        # every lockstep_timeout of wall time until it is answered)
-        procs.append(NodeProcess("excitation", "excitation", None, {
-            "excitation": str(excitation), "mode": "excitation", "duration": DURATION, "hold": hold}, env, logs))
+        # the mock first: in lockstep it re-sends its first sample (every lockstep_timeout of wall time)
+        # until it is answered, so the recorder, subscribed before the excitation node starts, has the
+        # run from its first sample
         procs.append(NodeProcess("mock_driver", "mock_driver", config_file("params.yaml"), {
-            "autostart": True, "lockstep": True, "use_sim_time": True, "lockstep_timeout": 5.0, "start_delay": 0.0,
+            "autostart": True, "lockstep": True, "use_sim_time": True, "lockstep_timeout": 2.0, "start_delay": 0.0,
             "plant_config": str(plant_dir), "effort_feedback": "motor", "contact_case": case,
             "initial_theta": [float(v) for v in start], "initial_theta_dot": [0.0] * 4, "initial_phi": 0.0,
             "initial_phi_dot": 0.0}, env, logs))
-        wait_until(lambda: rec.subscribed([JOINT_STATES, IMU]), START_TIMEOUT, "the recorder's subscriptions", procs)
-        first: list[float] = []
-
+        wait_until(lambda: rec.subscribed([JOINT_STATES, IMU]) and rec.latest_msg(JOINT_STATES) is not None,
+                   START_TIMEOUT, "the recorder's subscriptions", procs)
+        t0 = _stamp(rec.latest_msg(JOINT_STATES))  # the first sample: nobody has answered it yet
+        procs.append(NodeProcess("excitation", "excitation", None, {
+            "excitation": str(excitation), "mode": "excitation", "duration": DURATION, "hold": hold}, env, logs))
         def over() -> bool:
             m = rec.latest_msg(JOINT_STATES)
-            if m is None:
-                return False
-            first[:] = first or [_stamp(m)]
-            return _stamp(m) - first[0] >= hold + DURATION
+            return _stamp(m) - t0 >= hold + DURATION
         wait_until(over, RUN_TIMEOUT, f"{hold + DURATION:g} s of simulated time ({name})", procs, period=0.1)
-        records = rec.stop_recording()
+        # the run's span only (the recorder drains on the wall clock, so it holds a variable tail)
+        records = _within(rec.stop_recording(), t0 + hold + DURATION)
         for p in reversed(procs):
             assert p.stop(10.0) == 0, p.tail()
         meta = {"case": case, "payload": payload.as_dict() if payload else None}
@@ -108,6 +107,15 @@ def _run(out: Path, name: str, plant_dir: Path, excitation: Path, model: RobotMo
             if p.alive():
                 p.stop(5.0)
         rec.close()
+
+
+def _within(records: list[tuple[str, int, bytes]], end: float) -> list[tuple[str, int, bytes]]:
+    """The records whose header stamp is at most ``end`` (s of simulated time)."""
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import Imu, JointState
+
+    types = {JOINT_STATES: JointState, IMU: Imu}
+    return [r for r in records if _stamp(deserialize_message(r[2], types[r[0]])) <= end + 1e-9]
 
 
 def _com_error(truth_robot: object, identified: RobotModel, nominal: RobotModel) -> float:
@@ -181,8 +189,7 @@ def test_identification_through_the_mock_meets_the_targets(bringup: dict[str, ob
         cal = bringup["calibrated"]
     bags = [str(b) for b in bringup["bags"].values()]  # type: ignore[attr-defined]
     recs = [identify_cli.read_recording(b) for b in bags]
-    # 60 s of excitation, the 3 s rest, and what the recorder drained after the end (a few samples)
-    assert sum(r.duration for r in recs) <= 60.0 + GYRO_REST + 0.2
+    assert sum(r.duration for r in recs) <= 60.0 + GYRO_REST + 1e-6  # 60 s of excitation and the 3 s rest
     ident = out / "identified"
     scale = truth.robot.total_mass + 0.002  # type: ignore[attr-defined]  # a kitchen scale, 2 g off
     assert identify_cli.main([*bags, "--devices", str(cal), "--total-mass", f"{scale:.4f}", "--out", str(ident)]) == 0

@@ -48,10 +48,11 @@ class Settings:
     min_range: float = 0.1
     mass_sigma: float = 0.005
     #: where the rates and accelerations come from: ``velocity``, the recorded joint rates (filtered,
-    #: their central difference for the accelerations: the drives measure rates finer than a
-    #: difference of 12-bit angles gives them), or ``position``, central differences of the
-    #: filtered angles alone (a recording without rates)
-    rates: str = "velocity"
+    #: their central difference for the accelerations), ``position``, central differences of the
+    #: filtered angles alone, or ``auto``: whichever stream is the quieter in the filter's band
+    #: (:func:`_quieter_rates`). A drive that measures rates finely beats 12-bit angles differenced;
+    #: 14-bit angles beat rates with 0.01 rad/s of noise.
+    rates: str = "auto"
 
 
 @dataclass
@@ -81,14 +82,28 @@ def _filtered(rec: Recording, s: Settings) -> tuple[np.ndarray, np.ndarray, np.n
 
 def _rates(loop: FixedLoop, rec: Recording, theta: np.ndarray, dt: float, s: Settings) -> tuple[np.ndarray, np.ndarray]:
     """Model rates and accelerations (N x 4) of ``rec``: see :attr:`Settings.rates`."""
-    if s.rates not in ("velocity", "position"):
-        raise InputError(f"rates={s.rates!r} must be 'velocity' or 'position'")
-    if s.rates == "position" or not np.any(rec.velocity):
+    if s.rates not in ("velocity", "position", "auto"):
+        raise InputError(f"rates={s.rates!r} must be 'velocity', 'position' or 'auto'")
+    use_velocity = s.rates == "velocity" or (s.rates == "auto" and _quieter_rates(rec, dt, s.cutoff))
+    if not use_velocity or not np.any(rec.velocity):
         thd = np.gradient(theta, dt, axis=0)
     else:
         b, a = signal.butter(4, s.cutoff * dt / 0.5)
         thd = loop.model_rates(signal.filtfilt(b, a, rec.velocity, axis=0))
     return thd, np.gradient(thd, dt, axis=0)
+
+
+def _quieter_rates(rec: Recording, dt: float, cutoff: float) -> bool:
+    """True when the recorded rates are quieter than the angles' differences in the band below
+    ``cutoff`` Hz: each stream's white noise is its residual about a low-pass at four times the
+    cutoff (the motion has no content there), and an angle noise sigma becomes a rate noise of
+    ``2 pi cutoff sigma`` at the band's edge."""
+    wn = min(0.9, 4.0 * cutoff * dt / 0.5)
+    b, a = signal.butter(2, wn)
+    pos = np.unwrap(rec.position, axis=0)
+    noise_pos = np.std(pos - signal.filtfilt(b, a, pos, axis=0), axis=0)
+    noise_vel = np.std(rec.velocity - signal.filtfilt(b, a, rec.velocity, axis=0), axis=0)
+    return bool(np.max(noise_vel) < 2.0 * math.pi * cutoff * np.max(noise_pos))
 
 
 def samples(robot_model: RobotModel, rec: Recording, s: Settings, part: str = "fit") -> Samples:
