@@ -55,6 +55,7 @@ install(PROGRAMS
   scripts/nodes/mock_driver
   scripts/nodes/estimator_controller
   scripts/nodes/robot
+  scripts/nodes/excitation
   DESTINATION lib/${PROJECT_NAME}
 )
 

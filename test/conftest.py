@@ -44,6 +44,7 @@ INTEGRATION_MODULES = frozenset({
     "test_integration",      # whole-suite trials
     "test_robot_node",       # the robot executable (one process, the loop) over DDS
     "test_robot_parts",      # the robot's nodes beside the separate ones, in process (rclpy)
+    "test_bringup_mock",     # calibration and identification through the mock driver and the excitation node
     "test_signals_events",   # node processes and their signal handling
 })
 #: tests, by module and function name, that start nodes on DDS in a module that is otherwise ROS-free
@@ -117,6 +118,9 @@ SLOW_TESTS: dict[str, frozenset[str]] = {
     }),
     "test_frames": frozenset({
         "test_urdf_tree_and_transform_put_every_joint_on_the_model_vertices",
+    }),
+    "test_excitation_player": frozenset({
+        "test_player_tracks_on_the_mock_core_lying_on_the_floor_link",
     }),
     "test_gait": frozenset({
         "test_stored_plans_file_loads_as_a_gait_or_a_sequence",

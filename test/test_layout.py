@@ -30,7 +30,8 @@ ALLOWED: dict[str, set[str]] = {
     "identification": {"model", "sim"},
     "realtime": {"model", "control", "estimation", "can", "sim"},  # the one-thread loop over the cores
     "trial": {"model", "control", "estimation", "sim", "msg", "nodes"},  # nodes.qos: the publishers' QoS
-    "nodes": {"model", "control", "estimation", "can", "sim", "msg", "parameters", "realtime"},
+    # identification: the excitation node plays the bring-up layer's excitation player
+    "nodes": {"model", "control", "estimation", "can", "sim", "msg", "parameters", "realtime", "identification"},
     "cli": {"model", "control", "estimation", "can", "sim", "planning", "trial", "identification"},
     "bench": {"model", "control", "estimation", "can", "sim", "planning", "trial", "nodes", "msg", "cli", "identification",
               "realtime"},
