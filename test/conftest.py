@@ -74,6 +74,8 @@ SLOW_TESTS: dict[str, frozenset[str]] = {
         "test_executor_path_equals_in_process_path",
         "test_sampled_plant_differs_and_is_judged_with_its_own_floor",
         "test_a_plan_made_for_the_set_holds_on_its_ensemble_again",
+        "test_the_controller_runs_the_plans_made_for_the_set_at_their_limits",
+        "test_plans_made_for_the_set_are_made_for_it",
     }),
     "test_calibration": frozenset({
         "test_a_narrow_sweep_reports_its_weak_combination_and_a_jig_fixes_it",

@@ -167,3 +167,17 @@ def test_a_plan_made_for_the_set_holds_on_its_ensemble_again() -> None:
     assert (again.plants, again.feasible_plants) == (stored["ensemble_plants"], stored["ensemble_feasible"])
     for key, value in stored["margins"].items():
         assert again.margins[key] == pytest.approx(value, abs=1e-5), key
+
+
+def test_the_controller_runs_the_plans_made_for_the_set_at_their_limits() -> None:
+    """The controller's plan loading (supervisor.load_plans, what plan_file validates on set) takes the
+    plans for the set at their own limits (torque_limit 5.45, plan_mu 0.45) with their feedback, and
+    refuses them, naming the mismatch, at the nominal plans' 6 N m."""
+    from fivebar_ros.control.supervisor import load_plans
+
+    path = str(config_dir() / "plans_realistic.yaml")
+    plans = load_plans(path, ["A", "B", "C", "D"], ControlParams(torque_limit=(5.45, 5.45)), 0.45, 1000.0, True)
+    assert sorted(plans) == ["A", "B", "C"]
+    assert all(p.tracking_gains is not None and p.torque_limit == (5.45, 5.45) for p in plans.values())
+    with pytest.raises(ConfigError, match="torque_limit"):
+        load_plans(path, ["A"], ControlParams(torque_limit=(6.0, 6.0)), 0.45, 1000.0, True)
