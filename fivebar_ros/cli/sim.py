@@ -143,6 +143,18 @@ def _run_samples(args: argparse.Namespace) -> int:
     uset = UncertaintySet.from_yaml(args.uncertainty, args.set)
     slope = math.radians(args.slope_deg)
     args.quiet = True
+    params, q0, qd0 = _law_and_start(args)
+
+    def roll_sample(k: int) -> Any:
+        plant = uset.sample(k, args.seed)
+        q = start_on(plant.robot_model().case_model(args.case, slope), q0)
+        return roll_steps(args, model, params, q, qd0, plant=plant)[0]
+
+    return run_samples_cli(args, roll_sample)
+
+
+def _law_and_start(args: argparse.Namespace) -> tuple[ControlParams, np.ndarray, np.ndarray]:
+    """The run's law (the flags', or with --plan the stored plan) and its start (q0 rad, qd0 rad/s)."""
     params = ControlParams(strategy=args.strategy, kappa=args.kappa, kp=args.kp, kd=args.kd,
                            switch_delay=args.switch_delay,
                            torque_limit=(args.torque_limit, args.torque_limit)).validate()
@@ -153,13 +165,7 @@ def _run_samples(args: argparse.Namespace) -> int:
     q0 = np.array(args.init_deg) if args.init_deg is not None else PAPER_Q0.copy()
     qd0 = np.zeros(5)
     qd0[4] = math.radians(args.phi_dot0_deg)
-
-    def roll_sample(k: int) -> Any:
-        plant = uset.sample(k, args.seed)
-        q = start_on(plant.robot_model().case_model(args.case, slope), q0)
-        return roll_steps(args, model, params, q, qd0, plant=plant)[0]
-
-    return run_samples_cli(args, roll_sample)
+    return params, q0, qd0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -176,16 +182,7 @@ def main(argv: list[str] | None = None) -> int:
         slope = math.radians(args.slope_deg)
         case_model = model.case_model(args.case, slope)
         plant_rm = plant.robot_model() if plant is not None else model
-        params = ControlParams(strategy="passive" if args.strategy == "passive" else args.strategy,
-                               kappa=args.kappa, kp=args.kp, kd=args.kd, switch_delay=args.switch_delay,
-                               torque_limit=(args.torque_limit, args.torque_limit)).validate()
-        if args.plan:
-            from fivebar_ros.planning.planner import plan_for_sim
-
-            params = plan_for_sim(args)
-        q0 = np.array(args.init_deg) if args.init_deg is not None else PAPER_Q0.copy()
-        qd0 = np.zeros(5)
-        qd0[4] = math.radians(args.phi_dot0_deg)
+        params, q0, qd0 = _law_and_start(args)
         if args.physics_dt > 1.0 / args.rate:
             raise ConfigError(f"--physics-dt {args.physics_dt} s exceeds the control period {1.0 / args.rate} s")
         plant_cm = plant_rm.case_model(args.case, slope)
