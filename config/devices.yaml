@@ -6,6 +6,7 @@
 #   joint velocity = direction * device velocity / gear_ratio                 [rad/s]
 #   joint effort   = direction * device torque * gear_ratio                   [N.m]
 #   device torque  = direction * joint effort / gear_ratio                    [N.m]
+#   gyro rate      = (direction * device rate - bias) / scale                 [rad/s]
 # gear_ratio is an EXTERNAL reduction between the device shaft and the joint (1.0 for actuators
 # whose protocol already reports the output shaft, e.g. T-Motor AK in MIT mode).
 # direction and offset are per-robot calibration: check each joint's sign and zero on the robot
@@ -85,8 +86,9 @@ devices:
     link: base_link
     can_ids: {control: 0x015, rate: 0x125, heartbeat: 0x705}
     direction: 1            # +1: device z = base_link z (counter-clockwise positive, front view)
-    bias: 0.0               # rad/s, subtracted after the direction sign
-    rate_range: 34.9        # rad/s (2000 deg/s); |rate| >= rate_range is flagged as saturated
+    bias: 0.0               # the reading at rest (device units, after the direction sign), subtracted
+    scale: 1.0              # > 0, device units per rad/s (fivebar-calibrate --gyro --roll-cases finds it)
+    rate_range: 34.9        # device units (rad/s at scale 1; 2000 deg/s); |device rate| >= rate_range: saturated
     plausible: {velocity: 34.9, acceleration: 2000.0}  # |rate| rad/s; |rate| grows <= 2000 rad/s^2 (falls: any)
     # sensor_msgs/Imu angular_velocity_covariance, row-major 3x3 (or 3 diagonal values), (rad/s)^2.
     # Only z is measured: x and y are published as 0 with a large variance. orientation_covariance[0]

@@ -85,6 +85,9 @@ SLOW_TESTS: dict[str, frozenset[str]] = {
         "test_offsets_from_a_wide_sweep",
         "test_torque_signs_from_a_jog",
     }),
+    "test_can_gyro_scale": frozenset({
+        "test_calibration_writes_the_scale_and_the_driver_then_reads_si",
+    }),
     "test_can_codecs": frozenset({
         "test_feedback_round_trip",
         "test_layout_matches_cantools_on_every_message",

@@ -8,6 +8,11 @@ joint turn)::
     joint velocity = direction * device velocity / gear_ratio                 rad/s
     joint effort   = direction * device torque * gear_ratio                   N.m
     device torque  = direction * joint effort / gear_ratio                    N.m
+    gyro rate      = (direction * device rate - bias) / scale                 rad/s
+
+A gyro's ``bias`` is what it reads at rest (after the direction sign, device units) and its ``scale``
+(> 0, default 1.0) its sensitivity, device rate units per rad/s of the link, as fivebar-calibrate
+finds it from the known rotation between two rests; the sign of the reading is ``direction``'s.
 
 Every validation error is a :class:`~fivebar_ros.errors.DeviceConfigError` that names the file,
 the key path and the bad value.
@@ -56,7 +61,7 @@ _OPTIONAL_IDS: dict[tuple[str, DeviceKind], tuple[str, ...]] = {
 
 _DEVICE_KEYS = {
     "kind", "protocol", "joint", "link", "can_ids", "direction", "offset", "gear_ratio", "limits",
-    "mit_model", "bias", "rate_range", "angular_velocity_covariance", "plausible",
+    "mit_model", "bias", "scale", "rate_range", "angular_velocity_covariance", "plausible",
 }
 _DRIVER_KEYS = {
     "control_rate", "command_timeout", "device_timeout", "device_command_timeout", "auto_recover",
@@ -135,6 +140,7 @@ class Device:
     limits: Limits | None = None
     mit_model: MitModel | None = None
     bias: float = 0.0
+    scale: float = 1.0
     rate_range: float = math.inf
     angular_velocity_covariance: tuple[float, ...] = (0.0,) * 9
     plausible: Plausibility = field(default_factory=Plausibility)
@@ -154,8 +160,9 @@ class Device:
         return self.direction * device_torque * self.gear_ratio
 
     def gyro_rate(self, device_rate: float) -> float:
-        """Angular rate about the link's z (rad/s) from the device rate: direction * rate - bias."""
-        return self.direction * device_rate - self.bias
+        """Angular rate about the link's z (rad/s) from the device rate: (direction * rate - bias) / scale
+        (scale 1.0 divides exactly: the reading is then bit for bit direction * rate - bias)."""
+        return (self.direction * device_rate - self.bias) / self.scale
 
     # --- joint -> device -------------------------------------------------------------------
 
@@ -173,7 +180,7 @@ class Device:
 
     def device_rate(self, rate: float) -> float:
         """Inverse of :meth:`gyro_rate` (for emulators): device rate for a link rate (rad/s)."""
-        return (rate + self.bias) * self.direction
+        return (rate * self.scale + self.bias) * self.direction
 
     @property
     def is_actuator(self) -> bool:
@@ -395,11 +402,11 @@ def _parse_device(name: str, raw: Any, models: Mapping[str, MitModel], src: str)
     joint, link = _joint_and_link(raw, kind, where)
     limits = _actuator_limits(raw, kind, where)
     model = _mit_model(raw, protocol, limits, gear_ratio, models, where)
-    bias, rate_range, covariance = _gyro_fields(raw, kind, where)
+    bias, scale, rate_range, covariance = _gyro_fields(raw, kind, where)
     plausible = _plausibility(raw, kind, limits, rate_range, where)
     return Device(name=name, kind=kind, protocol=protocol, can_ids=can_ids, joint=joint, link=link,
                   direction=direction, offset=offset, gear_ratio=gear_ratio, limits=limits, mit_model=model,
-                  bias=bias, rate_range=rate_range, angular_velocity_covariance=covariance, plausible=plausible)
+                  bias=bias, scale=scale, rate_range=rate_range, angular_velocity_covariance=covariance, plausible=plausible)
 
 
 def _kind_and_protocol(raw: Mapping[str, Any], where: str) -> tuple[DeviceKind, str]:
@@ -485,21 +492,25 @@ def _mit_model(raw: Mapping[str, Any], protocol: str, limits: Limits | None, gea
     return model
 
 
-def _gyro_fields(raw: Mapping[str, Any], kind: DeviceKind, where: str) -> tuple[float, float, tuple[float, ...]]:
-    """(bias rad/s, rate_range rad/s, angular_velocity_covariance row-major 3x3)."""
-    gyro_keys = {"bias", "rate_range", "angular_velocity_covariance"}
+def _gyro_fields(raw: Mapping[str, Any], kind: DeviceKind, where: str
+                 ) -> tuple[float, float, float, tuple[float, ...]]:
+    """(bias rad/s, scale (device units per rad/s, > 0), rate_range rad/s, angular_velocity_covariance
+    row-major 3x3)."""
+    gyro_keys = {"bias", "scale", "rate_range", "angular_velocity_covariance"}
     if kind is not DeviceKind.GYRO:
         if gyro_keys & set(raw):
             raise DeviceConfigError(f"{where}: {sorted(gyro_keys & set(raw))} are gyro-only keys")
-        return 0.0, math.inf, (0.0,) * 9
+        return 0.0, 1.0, math.inf, (0.0,) * 9
     bias = _number(raw.get("bias", 0.0), f"{where}.bias")
+    # the sign of the reading is the direction's: a scale <= 0 would flip or void it silently
+    scale = _number(raw.get("scale", 1.0), f"{where}.scale", positive=True)
     if "rate_range" not in raw:
         raise DeviceConfigError(f"{where}.rate_range is missing (rad/s)")
     rate_range = _number(raw["rate_range"], f"{where}.rate_range", positive=True)
     if "angular_velocity_covariance" not in raw:
         raise DeviceConfigError(f"{where}.angular_velocity_covariance is missing")
     covariance = _covariance(raw["angular_velocity_covariance"], f"{where}.angular_velocity_covariance")
-    return bias, rate_range, covariance
+    return bias, scale, rate_range, covariance
 
 
 def _plausibility(raw: Mapping[str, Any], kind: DeviceKind, limits: Limits | None, rate_range: float,

@@ -8,7 +8,8 @@ table given by ``--devices`` (its offsets, directions and bias are what the read
   deg) and a recording on it, to fix what the sweep leaves weak;
 - ``--jog BAG``: small torques on each motor in turn: the torque signs checked against the encoders;
 - ``--gyro BAG``: the robot lying still, then (with ``--roll-cases C1 C2``, the floor links' cases
-  before and after) rolled onto the next link and lying still again: gyro bias, and its scale.
+  before and after) rolled onto the next link and lying still again: gyro bias, and its scale
+  (written as the gyro's ``scale``, device units per rad/s, with the bias it implies).
 
 The new table goes to ``--out`` (default devices_calibrated.yaml) or, with ``--write``, over
 ``--devices``; a before/after report is printed. Bad input writes nothing.
@@ -138,22 +139,30 @@ def check_torque_signs(model: RobotModel, rec: Recording, flat: bool, out: Calib
 
 def calibrate_gyro(model: RobotModel, table: DeviceTable, rec: Recording, cases: list[str] | None,
                    out: Calibration) -> None:
-    """Gyro bias (and scale with a roll) as read through the table; the new bias (and direction)."""
+    """Gyro bias (and, with a roll, scale and direction) as read through the table; the new table values.
+
+    The readings went through ``r = (d * raw - b) / s``; at rest they show a residual bias ``beta``
+    (rad/s) and over the roll ``r - beta = k * rate`` (k: the scale :func:`gyro_calibration` finds). So
+    ``rate = (d * raw - b - s * beta) / (s * k)``: the new bias is ``b + s * beta``, the new scale
+    ``s * |k|``, and a negative k reverses the direction (and with it the bias's sign).
+    """
     gyros = table.gyros()
     if len(gyros) != 1:
         raise InputError(f"the device table has {len(gyros)} gyros (need one)")
     g = gyros[0]
     res = gyro_calibration(model, rec, tuple(cases) if cases else None)  # type: ignore[arg-type]
     out.report.append(f"gyro at rest ({res.rest_samples} samples): residual bias {res.bias:.6f} +- {res.bias_std:.1e} rad/s")
-    direction, bias = g.direction, g.bias + res.bias
+    bias = g.bias + g.scale * res.bias
     if res.scale is not None:
-        out.report.append(f"gyro scale {res.scale:.5f} over a base_link rotation of {math.degrees(res.rotation or 0):.2f} deg"
-                          + ("" if abs(abs(res.scale) - 1.0) < 0.01 else
-                             " (more than 1 % from 1: the table has no scale; check the gyro's range setting)"))
-        if res.scale < 0:
-            direction, bias = -g.direction, -bias
-            out.changes.append(Change(g.name, "direction", g.direction, direction, "the gyro turns reversed"))
-    out.changes.append(Change(g.name, "bias", g.bias, bias, f"+- {res.bias_std:.1e} rad/s"))
+        k = res.scale
+        out.report.append(f"gyro scale {k:.5f} (of the readings through the table) over a base_link rotation of "
+                          f"{math.degrees(res.rotation or 0):.2f} deg"
+                          + ("" if abs(abs(k) - 1.0) < 0.01 else " (more than 1 % from 1: written, but check the gyro's range setting too)"))
+        if k < 0:
+            bias = -bias
+            out.changes.append(Change(g.name, "direction", g.direction, -g.direction, "the gyro turns reversed"))
+        out.changes.append(Change(g.name, "scale", g.scale, g.scale * abs(k), "device units per rad/s"))
+    out.changes.append(Change(g.name, "bias", g.bias, bias, f"+- {g.scale * res.bias_std:.1e} (device units)"))
 
 
 def apply_changes(text: str, changes: list[Change]) -> str:
