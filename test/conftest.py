@@ -85,6 +85,10 @@ SLOW_TESTS: dict[str, frozenset[str]] = {
         "test_offsets_from_a_wide_sweep",
         "test_torque_signs_from_a_jog",
     }),
+    "test_can_log_plot": frozenset({
+        "test_a_driver_log_decodes_to_what_the_driver_published",
+        "test_fivebar_plot_takes_a_can_log",
+    }),
     "test_can_gyro_scale": frozenset({
         "test_calibration_writes_the_scale_and_the_driver_then_reads_si",
     }),

@@ -17,6 +17,7 @@ import threading
 from pathlib import Path
 
 import can
+from can.util import channel2int
 
 from fivebar_ros.errors import ConfigError
 
@@ -48,12 +49,19 @@ class FrameLog:
             raise ConfigError(f"cannot open CAN log {str(self.path)!r}: {exc}") from None
         self._lock = threading.Lock()
         self.frames = 0
+        # BLF stores the channel as an unsigned 16-bit number (python-can: the name's trailing digits,
+        # + 1): a name ending in a larger number would make every write raise (and the driver drop the frame)
+        self._blf = self.path.suffix.lower() == ".blf"
 
     def write(self, msg: can.Message, now_ns: int, rx: bool) -> None:
         """Log ``msg`` (received if ``rx``, else sent) at ``now_ns`` of the driver's clock."""
         entry = copy.copy(msg)
         entry.timestamp = now_ns / NS_PER_S
         entry.is_rx = rx
+        if self._blf:
+            number = channel2int(entry.channel)
+            if number is not None and not 0 <= number < 0xFFFF:
+                entry.channel = None  # the writer's default channel
         with self._lock:
             if self._writer is None:
                 return
