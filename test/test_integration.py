@@ -56,6 +56,7 @@ rclpy = pytest.importorskip("rclpy")
 from fivebar_ros.trial.bag import read_bag  # noqa: E402
 from fivebar_ros.trial.report import REPLAY_TOL_DEG  # noqa: E402
 from fivebar_ros.trial.runner import NodeProcess, Recorder, Trial, load_params, suite_env, wait_until  # noqa: E402
+from fivebar_ros.trial.settings import SUITES  # noqa: E402
 from fivebar_ros.topics import (  # noqa: E402
     CONTROLLER_STATUS,
     DIAGNOSTICS,
@@ -516,8 +517,8 @@ def test_trial_bag_decodes_with_rosbags_alone(fig6_trials: dict[str, Path], tmp_
 
 
 # -- mid-trial: parameters, killing the controller ------------------------------------------------
-def _trial(tmp_path: Path, overrides: dict) -> Trial:
-    tr = Trial(tmp_path, overrides=overrides, domain_id=_domain(), quiet=True, nice=False, clock="sim")
+def _trial(tmp_path: Path, overrides: dict, suite: str = "separate") -> Trial:
+    tr = Trial(tmp_path, overrides=overrides, domain_id=_domain(), quiet=True, nice=False, clock="sim", suite=suite)
     try:
         tr.start()
         tr.bring_up(60.0)
@@ -541,9 +542,14 @@ def _wait_sim(tr: Trial, t: float, what: str, stopped: tuple[str, ...] = ()) -> 
     wait_until(lambda: tr.sim_time() >= t, 300.0, what, [p for n, p in tr.procs.items() if n not in stopped])
 
 
-def test_parameters_mid_trial_and_controller_killed(tmp_path: Path, file_params: dict) -> None:
+@pytest.mark.parametrize("suite", SUITES)
+def test_parameters_mid_trial_and_controller_killed(tmp_path: Path, file_params: dict, suite: str) -> None:
+    """The parameter services mid-trial, the separate nodes or the one-process robot (the same nodes'
+    names and services). The controller's SIGKILL and the driver's hold-then-zero after it: separate
+    only (in the robot process the controller cannot die without the driver)."""
     # kappa 1.0: COG mode all along (no landing, the torques stay well away from zero)
-    tr = _trial(tmp_path, {"controller": {"kappa": 1.0}, "mock_driver": {"lockstep_timeout": LOCKSTEP_TIMEOUT}})
+    tr = _trial(tmp_path, {"controller": {"kappa": 1.0}, "mock_driver": {"lockstep_timeout": LOCKSTEP_TIMEOUT}}, suite)
+    separate = suite == "separate"
     rec = tr.recorder
     assert rec is not None
     try:
@@ -567,10 +573,11 @@ def test_parameters_mid_trial_and_controller_killed(tmp_path: Path, file_params:
         t_restore = _newest_ns(rec, JOINT_STATES)
         assert rec.set_parameters("mock_driver", {"torque_limit": [6.0, 6.0]}) == [(True, "")]
         _wait_sim(tr, tr.sim_time() + 0.05, "0.05 s more")
-        tr.procs["controller"].signal(signal.SIGKILL)
-        t_kill = tr.sim_time()
-        # no commands any more: each tick now waits LOCKSTEP_TIMEOUT of wall time
-        _wait_sim(tr, t_kill + 0.1, "0.1 s of simulated time after the kill", stopped=("controller",))
+        if separate:
+            tr.procs["controller"].signal(signal.SIGKILL)
+            t_kill = tr.sim_time()
+            # no commands any more: each tick now waits LOCKSTEP_TIMEOUT of wall time
+            _wait_sim(tr, t_kill + 0.1, "0.1 s of simulated time after the kill", stopped=("controller",))
     finally:
         tr.stop()
         bag = read_bag(tr.write())
@@ -593,6 +600,9 @@ def test_parameters_mid_trial_and_controller_killed(tmp_path: Path, file_params:
     limited = (t >= t[k]) & (t <= t_restore)
     assert limited.sum() > 10 and np.max(np.abs(eff[limited])) <= 2.0 + 1e-12
     assert np.any(np.isclose(np.abs(eff[limited]), 2.0))  # the law wants more: clamped, not unused
+    if not separate:
+        assert tr.exit_codes == {"robot": 0}
+        return
     # the controller is gone: the mock driver holds its last command for exactly command_timeout (the
     # applied torque is measured one sample later), then applies zero
     timeout_ns = round(file_params["mock_driver"]["command_timeout"] * NS)

@@ -38,7 +38,7 @@ from sensor_msgs.msg import Imu, JointState  # noqa: E402
 
 from fivebar_ros.msg import ControllerStatus, RollingState  # noqa: E402
 from fivebar_ros.sim.lockstep import replay  # noqa: E402
-from fivebar_ros.trial.settings import sim_trial_settings  # noqa: E402
+from fivebar_ros.trial.settings import SUITES, sim_trial_settings  # noqa: E402
 
 NANO = 1_000_000_000
 #: s: the longest an awaited event (a DDS message, a service answer) may take; only a failure waits it
@@ -126,28 +126,43 @@ def _params_file(tmp_path: Path, trial: dict[str, Any]) -> Path:
     return path
 
 
-@pytest.fixture
-def robot(tmp_path: Path, node_executable: Callable[[str], Path], rclpy_context: Any) -> Iterator[tuple[Probe, dict[str, Any]]]:
+def _start(suite: str, params: Path, node_executable: Callable[[str], Path]) -> list[subprocess.Popen[str]]:
+    """The suite's processes on one params file: the robot process, or one process per node."""
+    if suite == "composed":
+        cmds = [[str(node_executable("robot")), "--ros-args", "--params-file", str(params), "-p", "robot:clock:=sim"]]
+    else:
+        cmds = [[str(node_executable(node)), "--ros-args", "--params-file", str(params)]
+                for node in ("mock_driver", "estimator", "controller")]
+    return [subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True) for cmd in cmds]
+
+
+@pytest.fixture(params=SUITES)
+def robot(request: pytest.FixtureRequest, tmp_path: Path, node_executable: Callable[[str], Path],
+          rclpy_context: Any) -> Iterator[tuple[Probe, dict[str, Any]]]:
+    """The suite (``separate``: the three node processes; ``composed``: the robot process) on the same
+    settings, the mock driver configured, observed from a probe; yields the probe and the settings."""
     trial = sim_trial_settings(0.4, noise=True)
-    proc = subprocess.Popen([str(node_executable("robot")), "--ros-args", "--params-file", str(_params_file(tmp_path, trial)),
-                             "-p", "robot:clock:=sim"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    trial["suite"] = request.param
+    procs = _start(request.param, _params_file(tmp_path, trial), node_executable)
     probe = Probe(rclpy_context)
     try:
         assert probe.transition("mock_driver", Transition.TRANSITION_CONFIGURE)
-        # every publisher of the process known to the probe before the loop starts: no cycle is missed
+        # every publisher of the suite known to the probe before the loop starts: no cycle is missed
         for topic in ("joint_states", "imu/data_raw", "rolling_state", "effort_command", "controller/status",
                       "mock_driver/ground_truth"):
             probe.wait(lambda t=topic: probe.node.count_publishers(t if t.startswith("/") else "/" + t) >= 1, topic)
         yield probe, trial
     finally:
         probe.close()
-        proc.terminate()
-        try:
-            out, _ = proc.communicate(timeout=20)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            out, _ = proc.communicate()
-        print(out)
+        for proc in procs:
+            proc.terminate()
+        for proc in procs:
+            try:
+                out, _ = proc.communicate(timeout=20)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                out, _ = proc.communicate()
+            print(out)
 
 
 def test_every_topic_and_the_trajectory_of_the_separate_suite(robot: tuple[Probe, dict[str, Any]]) -> None:
@@ -168,6 +183,8 @@ def test_every_topic_and_the_trajectory_of_the_separate_suite(robot: tuple[Probe
     period = int(round(NANO / float(trial["mock_driver"]["publish_rate_hz"])))
     for topic, values in stamps.items():
         assert len(values) > 100, topic
+        if trial["suite"] == "separate":  # the lockstep mock re-sends a sample whose answer is late
+            values = sorted(set(values))
         assert set(np.diff(values)) == {period}, topic  # none lost, none repeated
     common = set(stamps["joint_states"]) & set(stamps["effort_command"]) & set(stamps["rolling_state"])
     assert len(common) > 100
@@ -178,6 +195,8 @@ def test_every_topic_and_the_trajectory_of_the_separate_suite(robot: tuple[Probe
     for cmd in both:
         assert list(cmd.effort) == list(status[_stamp(cmd)].torque_saturated)
         assert all(math.isfinite(v) for v in cmd.effort)
+    if trial["suite"] == "separate":
+        return  # the loop's own status: the robot process only
     loop = [st for arr in msgs["/diagnostics"] for st in arr.status if st.name == "robot: loop"]
     assert loop and {kv.key for kv in loop[-1].values} >= {"overruns", "cycles", "latency_p99_s", "telemetry_dropped"}
 
