@@ -258,3 +258,14 @@ def test_marker_tables_name_tests_and_fixtures_that_exist() -> None:
         assert names <= _test_functions(module), (module, names - _test_functions(module))
     for module, fixtures in conftest.SLOW_FIXTURES.items():
         assert fixtures <= _test_functions(module), (module, fixtures - _test_functions(module))
+
+
+def test_trial_bench_takes_suites_and_refuses_an_unknown_one(capsys: pytest.CaptureFixture[str]) -> None:
+    from fivebar_ros.bench import trial_bench
+
+    parser = trial_bench.build_parser()
+    assert parser.parse_args([]).suite == ["separate"]
+    assert parser.parse_args(["--suite", "composed,separate"]).suite == ["composed", "separate"]
+    with pytest.raises(SystemExit):
+        parser.parse_args(["--suite", "composed,bogus"])
+    assert "bogus" in capsys.readouterr().err

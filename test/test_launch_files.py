@@ -6,6 +6,10 @@
   fivebar-trial's recorder uses) and names no topic literal of its own;
 - the suite's list covers every topic the nodes publish (literal names in fivebar_ros/nodes/*.py,
   ``~/x`` resolved with the node's default name) and every publisher topic is listed;
+- ``suite:=composed``: the robot executable's ``-p node:name:=value`` overrides (the launch file's
+  :func:`robot_overrides`, loaded without launch_ros through stand-in modules) are the ones
+  ``fivebar-trial --suite composed`` gives it (backend, clock, the parts' sim time, the estimator's
+  start), each addressed to one node of the process;
 - with launch_ros importable (a full Jazzy install), the launch description is built and the
   ``ros2 bag record`` command's topics are compared too.
 """
@@ -40,8 +44,12 @@ def test_launch_file_parses_and_names_existing_executables(node_executable) -> N
     tree = _tree()
     value = _constant(tree, "EXECUTABLES")
     assert isinstance(value, ast.Tuple)
-    names = [getattr(T, e.id) for e in value.elts if isinstance(e, ast.Name)]
-    assert sorted(names) == sorted([T.NODE_DRIVER, T.NODE_MOCK_DRIVER, T.NODE_ESTIMATOR, T.NODE_CONTROLLER])
+    from fivebar_ros.trial.settings import ROBOT_EXECUTABLE
+
+    names = [ROBOT_EXECUTABLE if e.id == "ROBOT_EXECUTABLE" else getattr(T, e.id)
+             for e in value.elts if isinstance(e, ast.Name)]
+    assert sorted(names) == sorted([T.NODE_DRIVER, T.NODE_MOCK_DRIVER, T.NODE_ESTIMATOR, T.NODE_CONTROLLER,
+                                    ROBOT_EXECUTABLE])
     for name in names:
         assert (REPO / "scripts" / "nodes" / name).is_file(), name
         assert node_executable(name).is_file()
@@ -124,6 +132,48 @@ def test_suite_topics_cover_what_the_nodes_publish() -> None:
         assert topic in published[T.NODE_MOCK_DRIVER]
     # the robot's list drops only the mock's ground truth
     assert set(T.suite_topics(robot=False)) - set(T.suite_topics(robot=True)) == {T.GROUND_TRUTH}
+
+
+def _launch_module() -> object:
+    """The launch file as a module, launch/launch_ros/ament_index replaced by stand-ins (only its own
+    functions are called)."""
+    import sys
+    from unittest import mock
+
+    stand_ins = {name: mock.MagicMock() for name in (
+        "launch", "launch.actions", "launch.events", "launch.substitutions", "launch_ros", "launch_ros.actions",
+        "launch_ros.event_handlers", "launch_ros.events", "launch_ros.events.lifecycle", "ament_index_python",
+        "ament_index_python.packages", "lifecycle_msgs", "lifecycle_msgs.msg")}
+    with mock.patch.dict(sys.modules, {k: v for k, v in stand_ins.items() if importlib.util.find_spec(k.split(".")[0]) is None}):
+        spec = importlib.util.spec_from_file_location("bringup_offline", LAUNCH)
+        assert spec is not None and spec.loader is not None
+        mod = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.mark.parametrize("sim", [False, True])
+def test_composed_suite_overrides_are_the_trials(sim: bool) -> None:
+    from fivebar_ros.trial.settings import ROBOT_NODE, SUITES, TrialSettings
+
+    mod = _launch_module()
+    assert tuple(mod.SUITES) == SUITES  # type: ignore[attr-defined]
+    trial = TrialSettings(clock="sim" if sim else "wall", suite="composed")
+    trial.apply_trial_defaults()
+    (name, nodes), = trial.process_groups()
+    theirs = trial.process_overrides(name, nodes)
+    mock_params = trial.node_params(T.NODE_MOCK_DRIVER)
+    est = {"phi0": float(mock_params["initial_phi"]), "contact_case": str(mock_params["contact_case"])}
+    ours = mod.robot_overrides(T.NODE_MOCK_DRIVER, est, sim, True, False)  # type: ignore[attr-defined]
+    assert ours[f"{ROBOT_NODE}:backend"] == "sim" and ours[f"{ROBOT_NODE}:clock"] == ("sim" if sim else "wall")
+    assert ours[f"{T.NODE_MOCK_DRIVER}:autostart"] is True and ours[f"{T.NODE_CONTROLLER}:autostart"] is False
+    for key, value in ours.items():
+        node, _, param = key.partition(":")
+        assert node in nodes and param, key  # every override is addressed to one node of the process
+        if param != "autostart":  # (the trial brings the nodes up through their services)
+            assert theirs.get(key) == value, (key, value, theirs.get(key))
+    can = mod.robot_overrides(T.NODE_DRIVER, {}, False, False, False)  # type: ignore[attr-defined]
+    assert can == {f"{ROBOT_NODE}:backend": "can", f"{ROBOT_NODE}:clock": "wall"}
 
 
 @pytest.mark.skipif(importlib.util.find_spec("launch_ros") is None, reason="launch_ros not installed (PyPI wheels)")
