@@ -15,6 +15,13 @@ that should use it. So reaction times are exact in simulated time (zero torque w
 machine. Real-time reaction times are measured by ``python -m fivebar_ros.bench.controller_bench``,
 not asserted. The wall-clock tests left here (parameter services, the executable's SIGINT) assert
 no time bound.
+
+The construction tests (overrides taken, bad ones refused) run against both suites (``suite``): this
+node and the robot process' ``controller`` (fivebar_ros.nodes.robot.ControllerPart on its RobotHost).
+The others stay separate-only: they drive the node through its ``rolling_state`` input on a clock of
+their own, and the robot process' controller has no input topic (the loop hands it the estimate by a
+call); its parameters, lifecycle and faults through topics and services are test_robot_node.py's,
+parametrised over both suites.
 """
 
 from __future__ import annotations
@@ -62,6 +69,7 @@ from fivebar_ros.msg import ControllerStatus as CS  # noqa: E402
 from fivebar_ros.nodes.controller import PARAMETERS, ControllerNode, settings_from_values  # noqa: E402
 from fivebar_ros.nodes.convert import stamp_ns  # noqa: E402
 from fivebar_ros.control.supervisor import ControllerSettings, Fault, Mode  # noqa: E402
+from fivebar_ros.trial.settings import SUITES  # noqa: E402
 
 NANO = 1_000_000_000
 RATE = 200.0  # Hz in the timing tests: a 5 ms period leaves room for a loaded machine
@@ -437,24 +445,47 @@ def test_params_file_holds_the_declared_defaults(rclpy_module_context: Context, 
         node.destroy_node()
 
 
-def test_parameter_overrides(rclpy_module_context: Context) -> None:
-    node = ControllerNode(context=rclpy_module_context, parameter_overrides=[
-        Parameter("kappa", value=0.3), Parameter("rate_hz", value=1000.0), Parameter("strategy", value="shape"),
-        Parameter("torque_limit", value=[2.0, 3.0]), Parameter("contact_case", value="C"),
-        Parameter("cog_joint", value=3)])
+@pytest.fixture
+def suite_controller(rclpy_module_context: Context, model: Any) -> Iterator[Callable[..., Any]]:
+    """``suite_controller(suite, overrides)``: the ``controller`` node of ``suite`` (``separate``:
+    ControllerNode; ``composed``: the robot process' ControllerPart on a RobotHost of its own), in
+    process, destroyed after the test."""
+    from fivebar_ros.nodes.robot import ControllerPart, RobotHost
+
+    made: list[Any] = []
+
+    def make(suite: str, overrides: dict[str, Any]) -> Any:
+        params = [Parameter(k, value=v) for k, v in overrides.items()]
+        if suite == "separate":
+            made.append(ControllerNode(model, context=rclpy_module_context, parameter_overrides=params))
+        else:
+            made.append(RobotHost(model, context=rclpy_module_context))
+            made.append(ControllerPart(made[-1], context=rclpy_module_context, parameter_overrides=params))
+        return made[-1]
+
     try:
-        s = node.settings
-        assert s.control.kappa == 0.3 and s.rate_hz == 1000.0 and s.control.strategy == "shape"
-        assert s.control.torque_limit == (2.0, 3.0) and s.contact_case == "C" and s.control.cog_joint == 3
+        yield make
     finally:
-        node.destroy_node()
+        for node in reversed(made):
+            node.destroy_node()
+
+
+@pytest.mark.parametrize("suite", SUITES)
+def test_parameter_overrides(suite_controller: Callable[..., Any], suite: str) -> None:
+    node = suite_controller(suite, {"kappa": 0.3, "rate_hz": 1000.0, "strategy": "shape", "torque_limit": [2.0, 3.0],
+                                    "contact_case": "C", "cog_joint": 3})
+    s = node.supervisor.settings
+    assert s.control.kappa == 0.3 and s.rate_hz == 1000.0 and s.control.strategy == "shape"
+    assert s.control.torque_limit == (2.0, 3.0) and s.contact_case == "C" and s.control.cog_joint == 3
 
 
 @pytest.mark.parametrize("override", [{"kappa": math.nan}, {"kp": -1.0}, {"rate_hz": 0.0}, {"strategy": "bogus"},
                                       {"contact_case": "Z"}, {"torque_limit": [1.0]}, {"switch_phi_g": 0.0}])
-def test_bad_override_fails_construction(rclpy_module_context: Context, override: dict[str, Any]) -> None:
+@pytest.mark.parametrize("suite", SUITES)
+def test_bad_override_fails_construction(suite_controller: Callable[..., Any], override: dict[str, Any],
+                                         suite: str) -> None:
     with pytest.raises((InvalidParameterValueException, ConfigError)):
-        ControllerNode(context=rclpy_module_context, parameter_overrides=[Parameter(k, value=v) for k, v in override.items()])
+        suite_controller(suite, override)
 
 
 def test_settings_from_values_names_the_bad_value() -> None:

@@ -12,6 +12,11 @@ executable (lib/fivebar_ros/driver, its own threads on the system clock) in a ch
 with the emulator, because the virtual bus only connects buses inside one process: the signal goes
 to the real ``main``, and the child reports what the emulated motors saw on its stdout; they wait for
 events and decide nothing on elapsed time.
+
+Separate suite only: the robot process' ``driver`` (fivebar_ros.nodes.robot.CanDriverPart) runs inside
+the loop on the loop's clock, so this rig cannot step it, and it takes the law's torques by a call,
+not from ``effort_command``; its parameter checks are test_robot_parts.py's (the same sets accepted
+and refused as here), its CAN cycle on the emulator test_control_loop.py's.
 """
 
 from __future__ import annotations

@@ -2,13 +2,19 @@
 
 Each test has its own rclpy Context; test/conftest.py keeps DDS on localhost with a unique
 ROS_DOMAIN_ID. Needs the colcon build (fivebar_ros.msg).
+
+The parameter tests run against both suites (``suite``): the separate node, and the robot process'
+``estimator`` (fivebar_ros.nodes.robot.EstimatorPart on its RobotHost, the loop not running, so a set
+applies at once as at a cycle boundary). The input, diagnostics and DDS tests stay separate-only:
+the robot process' estimator has no input topics (the loop hands it the samples by a call).
 """
 
 from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from typing import Any
 
 import numpy as np
 import pytest
@@ -41,6 +47,7 @@ from fivebar_ros.nodes.convert import (  # noqa: E402
     stamp_to_sec,
 )
 from fivebar_ros.nodes.estimator import STATE_QOS, EstimatorNode, main  # noqa: E402
+from fivebar_ros.trial.settings import SUITES  # noqa: E402
 
 PHI0 = 0.2
 THETA = np.array(PAPER_SHAPE)
@@ -48,6 +55,31 @@ THETA = np.array(PAPER_SHAPE)
 
 def make_node(ctx: Context, **overrides: object) -> EstimatorNode:
     return EstimatorNode(context=ctx, parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
+
+
+def make_suite_node(ctx: Context, suite: str, made: list[Any], model: Any, **overrides: object) -> Any:
+    """The ``estimator`` node of ``suite`` (``separate``: EstimatorNode; ``composed``: the robot
+    process' EstimatorPart on a RobotHost of its own, on ``model``); every node made is appended to ``made``."""
+    if suite == "separate":
+        made.append(make_node(ctx, **overrides))
+        return made[-1]
+    from fivebar_ros.nodes.robot import EstimatorPart, RobotHost
+
+    made.append(RobotHost(model, context=ctx))
+    made.append(EstimatorPart(made[-1], context=ctx,
+                              parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()]))
+    return made[-1]
+
+
+@pytest.fixture
+def suite_node(rclpy_context: Context, model: Any) -> Iterator[Callable[..., Any]]:
+    """``suite_node(suite, **overrides)``: :func:`make_suite_node` in this test's context, destroyed after it."""
+    made: list[Any] = []
+    try:
+        yield lambda suite, **overrides: make_suite_node(rclpy_context, suite, made, model, **overrides)
+    finally:
+        for node in reversed(made):
+            node.destroy_node()
 
 
 def joint_msg(node: EstimatorNode, stamp, positions: np.ndarray | None = None) -> JointState:
@@ -89,28 +121,27 @@ def spin_until(executor: SingleThreadedExecutor, cond: Callable[[], bool], timeo
 
 # -- parameters ------------------------------------------------------------------------------------
 
-def test_parameter_overrides(rclpy_context: Context) -> None:
-    node = make_node(rclpy_context, contact_case="C", phi0=0.1, bias_samples=50, encoder_weights=[1.0, 2.0, 3.0, 4.0],
-                     closure_tolerance=0.002, accel_gain=0.0)
-    try:
-        s = node.estimator.settings
-        assert node.estimator.case.name == "C" and s.phi0 == 0.1 and s.bias.samples == 50
-        assert s.encoder_weights == (1.0, 2.0, 3.0, 4.0) and s.closure_tolerance == 0.002 and s.accel_gain == 0.0
-        for name in ("closure_tolerance", "max_sample_gap", "gyro_saturation", "bias_samples", "accel_gain",
-                     "encoder_weights", "future_tolerance", "phi0", "contact_case"):
-            desc = node.describe_parameter(name)
-            assert desc.description, name
-        assert node.describe_parameter("closure_tolerance").floating_point_range[0].from_value > 0.0
-        assert node.describe_parameter("bias_samples").integer_range[0].from_value == 0
-    finally:
-        node.destroy_node()
+@pytest.mark.parametrize("suite", SUITES)
+def test_parameter_overrides(suite_node: Callable[..., Any], suite: str) -> None:
+    node = suite_node(suite, contact_case="C", phi0=0.1, bias_samples=50, encoder_weights=[1.0, 2.0, 3.0, 4.0],
+                      closure_tolerance=0.002, accel_gain=0.0)
+    s = node.estimator.settings
+    assert node.estimator.case.name == "C" and s.phi0 == 0.1 and s.bias.samples == 50
+    assert s.encoder_weights == (1.0, 2.0, 3.0, 4.0) and s.closure_tolerance == 0.002 and s.accel_gain == 0.0
+    for name in ("closure_tolerance", "max_sample_gap", "gyro_saturation", "bias_samples", "accel_gain",
+                 "encoder_weights", "future_tolerance", "phi0", "contact_case"):
+        desc = node.describe_parameter(name)
+        assert desc.description, name
+    assert node.describe_parameter("closure_tolerance").floating_point_range[0].from_value > 0.0
+    assert node.describe_parameter("bias_samples").integer_range[0].from_value == 0
 
 
 @pytest.mark.parametrize("override", [{"closure_tolerance": -1.0}, {"contact_case": "Z"},
                                       {"encoder_weights": [1.0, 0.0, 1.0, 1.0]}, {"bias_samples": -5}])
-def test_bad_override_fails_construction(rclpy_context: Context, override: dict) -> None:
+@pytest.mark.parametrize("suite", SUITES)
+def test_bad_override_fails_construction(suite_node: Callable[..., Any], override: dict, suite: str) -> None:
     with pytest.raises((InvalidParameterValueException, ConfigError)):
-        make_node(rclpy_context, **override)
+        suite_node(suite, **override)
 
 
 REJECTED = [
@@ -122,34 +153,33 @@ REJECTED = [
 ]
 
 
-def test_rejected_sets_leave_old_values(rclpy_context: Context) -> None:
-    node = make_node(rclpy_context)
-    try:
-        before = {n: node.get_parameter(n).value for n in {n for n, _ in REJECTED}}
-        settings_before = node.estimator.settings
-        for name, value in REJECTED:
-            (result,) = node.set_parameters([Parameter(name, value=value)])
-            assert not result.successful, (name, value)
-            assert result.reason, (name, value)
-            now = node.get_parameter(name).value
-            assert list(now) == list(before[name]) if name == "encoder_weights" else now == before[name]
-        assert node.estimator.settings == settings_before
-        # an atomic set with one bad value changes nothing either
-        result = node.set_parameters_atomically([Parameter("closure_tolerance", value=0.004),
-                                                 Parameter("accel_gain", value=math.nan)])
-        assert not result.successful and node.get_parameter("closure_tolerance").value == before["closure_tolerance"]
-        # accepted sets apply
-        (ok,) = node.set_parameters([Parameter("closure_tolerance", value=0.004)])
-        assert ok.successful and node.estimator.settings.closure_tolerance == 0.004
-        (ok,) = node.set_parameters([Parameter("contact_case", value="B")])
-        assert ok.successful and node.estimator.case.name == "B" and node.estimator.initialising
-    finally:
-        node.destroy_node()
+@pytest.mark.parametrize("suite", SUITES)
+def test_rejected_sets_leave_old_values(suite_node: Callable[..., Any], suite: str) -> None:
+    node = suite_node(suite)
+    before = {n: node.get_parameter(n).value for n in {n for n, _ in REJECTED}}
+    settings_before = node.estimator.settings
+    for name, value in REJECTED:
+        (result,) = node.set_parameters([Parameter(name, value=value)])
+        assert not result.successful, (name, value)
+        assert result.reason, (name, value)
+        now = node.get_parameter(name).value
+        assert list(now) == list(before[name]) if name == "encoder_weights" else now == before[name]
+    assert node.estimator.settings == settings_before
+    # an atomic set with one bad value changes nothing either
+    result = node.set_parameters_atomically([Parameter("closure_tolerance", value=0.004),
+                                             Parameter("accel_gain", value=math.nan)])
+    assert not result.successful and node.get_parameter("closure_tolerance").value == before["closure_tolerance"]
+    # accepted sets apply
+    (ok,) = node.set_parameters([Parameter("closure_tolerance", value=0.004)])
+    assert ok.successful and node.estimator.settings.closure_tolerance == 0.004
+    (ok,) = node.set_parameters([Parameter("contact_case", value="B")])
+    assert ok.successful and node.estimator.case.name == "B" and node.estimator.initialising
 
 
-def test_parameter_services_reject_and_keep(rclpy_context: Context) -> None:
+@pytest.mark.parametrize("suite", SUITES)
+def test_parameter_services_reject_and_keep(rclpy_context: Context, suite_node: Callable[..., Any], suite: str) -> None:
     """What `ros2 param set` does: the parameter services, from another node over DDS."""
-    node = make_node(rclpy_context)
+    node = suite_node(suite)
     other = Node("param_client", context=rclpy_context)
     executor = SingleThreadedExecutor(context=rclpy_context)
     executor.add_node(node)
@@ -175,7 +205,6 @@ def test_parameter_services_reject_and_keep(rclpy_context: Context) -> None:
     finally:
         executor.shutdown()
         other.destroy_node()
-        node.destroy_node()
 
 
 # -- conversions and diagnostics (in process) ------------------------------------------------------

@@ -33,6 +33,13 @@ by ``python -m fivebar_ros.bench.reaction_bench``, not asserted.
   for exactly command_timeout, then apply zero;
 - killing the estimator makes the controller command zero torque within input_timeout + 2 periods of
   simulated time; the survivors exit 0 on SIGINT.
+
+The mid-trial parameter test runs against both suites (``suite``: the separate processes, or the
+robot executable's one loop, the same node names and services). Separate only: the mock driver's
+interface test (this test answers each sample on ``effort_command``; the robot process' driver takes
+the law's torques by a call), the controller's and the estimator's kill (in the robot process neither
+can die without the driver), and the Fig. 6 / plan / bag trials (test_robot_node.py's composed trial
+against a separate one covers the composed suite's trajectory and bag).
 """
 
 from __future__ import annotations

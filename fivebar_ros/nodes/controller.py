@@ -95,7 +95,7 @@ from __future__ import annotations
 import math
 import struct
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -184,6 +184,54 @@ class CycleRecord:
     compute: float
 
 
+#: the doubles of ~/status patched into its template, in order (the other fields are its key)
+STATUS_SLOTS = ("kappa", "phi_g", "phi_g_ddot_desired", "phi_g_ddot_achieved", "phi_grav", "condition_number",
+                "cond_limit", "torque_commanded", "torque_saturated", "compute_time", "input_age")
+#: at most this many status templates (then they are all dropped and made again as needed)
+STATUS_TEMPLATES_MAX = 32
+
+
+def command_template(joint_names: Sequence[str]) -> cdr.Template:
+    """``effort_command`` as bytes: a template patched with the stamp and the efforts (N m, one per
+    joint of ``joint_names``); shared by this node and the robot process' controller."""
+    names = list(joint_names)
+
+    def fill(msg: JointState) -> None:
+        msg.name = names
+        msg.effort = [0.0] * len(names)
+
+    return cdr.Template(JointState, fill, ["effort"])
+
+
+class StatusBytes:
+    """``~/status`` as bytes from a template per set of its strings and flags (mode, fault, ...: they
+    change rarely); shared by this node and the robot process' controller."""
+
+    def __init__(self, joint_names: Sequence[str]) -> None:
+        self.joint_names = list(joint_names)
+        self.templates = cdr.TemplateCache(CS, STATUS_SLOTS, STATUS_TEMPLATES_MAX)
+
+    def _fill(self, m: ControllerStatus, key: tuple[Any, ...]) -> None:
+        """A status template's unpatched fields: the key's strings and flags, the joint names."""
+        m.mode, m.mode_name, m.strategy, m.contact_case, m.saturated, m.fault_code, m.fault_text = key
+        m.joint_names = list(self.joint_names)
+        m.torque_commanded = m.torque_saturated = [0.0] * len(self.joint_names)
+
+    def pack(self, st: ControllerStatus) -> bytes | None:
+        """The filled status ``st`` as bytes from the template of its strings and flags, or None:
+        publish the message. A template is made for strings and flags that repeat (two cycles in a
+        row): a fault text with a number in it changes every cycle and would cost a template (about
+        0.1 ms) per cycle."""
+        key = (st.mode, st.mode_name, st.strategy, st.contact_case, st.saturated, st.fault_code, st.fault_text)
+        tpl = self.templates.get(key, self._fill)
+        if tpl is None:
+            return None
+        stamp = st.header.stamp
+        return tpl.pack(stamp.sec, stamp.nanosec, (
+            st.kappa, st.phi_g, st.phi_g_ddot_desired, st.phi_g_ddot_achieved, st.phi_grav, st.condition_number,
+            st.cond_limit, *st.torque_commanded, *st.torque_saturated, st.compute_time, st.input_age))
+
+
 class ControllerNode(LifecycleNode):
     """The switching controller as a lifecycle node (module docstring). ``kwargs`` go to LifecycleNode.
 
@@ -225,9 +273,9 @@ class ControllerNode(LifecycleNode):
         # templates that rclpy serialized (about 4 us against 11-15 us per message); one status
         # template per set of its strings and flags (mode, fault, ...: they change rarely)
         self._cdr = cdr.ENABLED
-        self._cmd_tpl = (cdr.Template(JointState, self._fill_command, ["effort"]) if self._cdr else None)
+        self._cmd_tpl = command_template(self.joint_names) if self._cdr else None
         self._cmd_last: JointState | bytes = self._cmd_msg  # what a re-sent input is answered with
-        self._status_tpls = cdr.TemplateCache(CS, self.STATUS_SLOTS, self.STATUS_TEMPLATES_MAX)
+        self._status_bytes = StatusBytes(self.joint_names).pack
         self._last_report: tuple[int, str] = (-1, "")
         # /diagnostics from construction on (inactive too): ``controller: control`` (the newest cycle's
         # mode and fault, the cycle rate) and ``controller: rolling_state`` (the input's rate and age)
@@ -491,36 +539,6 @@ class ControllerNode(LifecycleNode):
                 self._status_pub.publish(data or st)
         self._report(out)
         return publish_ns
-
-    #: the doubles of ~/status patched into its template, in order (the other fields are its key)
-    STATUS_SLOTS = ("kappa", "phi_g", "phi_g_ddot_desired", "phi_g_ddot_achieved", "phi_grav", "condition_number",
-                    "cond_limit", "torque_commanded", "torque_saturated", "compute_time", "input_age")
-    #: at most this many status templates (then they are all dropped and made again as needed)
-    STATUS_TEMPLATES_MAX = 32
-
-    def _fill_command(self, msg: JointState) -> None:
-        msg.name = self.joint_names
-        msg.effort = [0.0] * len(self.joint_names)
-
-    def _fill_status(self, m: ControllerStatus, key: tuple[Any, ...]) -> None:
-        """A status template's unpatched fields: the key's strings and flags, the joint names."""
-        m.mode, m.mode_name, m.strategy, m.contact_case, m.saturated, m.fault_code, m.fault_text = key
-        m.joint_names = list(self.joint_names)
-        m.torque_commanded = m.torque_saturated = [0.0] * len(self.joint_names)
-
-    def _status_bytes(self, st: ControllerStatus) -> bytes | None:
-        """The refilled status as bytes from the template of its strings and flags, or None: publish
-        the message. A template is made for strings and flags that repeat (two cycles in a row): a
-        fault text with a number in it changes every cycle and would cost a template (about 0.1 ms)
-        per cycle."""
-        key = (st.mode, st.mode_name, st.strategy, st.contact_case, st.saturated, st.fault_code, st.fault_text)
-        tpl = self._status_tpls.get(key, self._fill_status)
-        if tpl is None:
-            return None
-        stamp = st.header.stamp
-        return tpl.pack(stamp.sec, stamp.nanosec, (
-            st.kappa, st.phi_g, st.phi_g_ddot_desired, st.phi_g_ddot_achieved, st.phi_grav, st.condition_number,
-            st.cond_limit, *st.torque_commanded, *st.torque_saturated, st.compute_time, st.input_age))
 
     def _report(self, out: CycleOutput) -> None:
         """Log fault and mode changes once each (never per cycle)."""

@@ -123,6 +123,36 @@ def _fill_state(m: RollingState, key: tuple[Any, ...]) -> None:
     m.valid, m.reason, m.contact_case, m.floor_link, m.pivot_joint = key
 
 
+#: at most this many rolling_state templates (then they are all dropped and made again as needed)
+STATE_TEMPLATES_MAX = 32
+
+
+class RollingStateBytes:
+    """``rolling_state`` as bytes from a template per set of its strings and validity; shared by this
+    node and the robot process' estimator."""
+
+    def __init__(self) -> None:
+        self.templates = cdr.TemplateCache(RollingState, cdr.ROLLING_STATE_SLOTS, STATE_TEMPLATES_MAX)
+
+    def pack(self, est: Estimate, sec: int, nsec: int) -> bytes | None:
+        """The estimate's rolling_state as bytes (what :func:`estimate_to_rolling_state` fills, frame
+        ``floor``), or None: use the message. A template is made for strings that repeat (two
+        estimates in a row): a reason that changes every sample (the bias window's count) would
+        cost a template (about 0.1 ms) per message."""
+        key = (bool(est.valid), est.reason, est.contact_case, est.floor_link, est.pivot_joint)
+        tpl = self.templates.get(key, _fill_state)
+        if tpl is None:
+            return None
+        cog, cog_dot = est.cog, est.cog_dot
+        try:
+            return tpl.pack(sec, nsec, (float(est.phi), float(est.phi_dot), float(est.phi_g), float(est.phi_g_dot),
+                                        float(cog[0]), float(cog[1]), float(cog_dot[0]), float(cog_dot[1]),
+                                        *map(float, est.theta), *map(float, est.theta_dot),
+                                        float(est.closure_residual)))
+        except (ValueError, struct.error):  # not 4 + 4 angles: the message path says what is wrong
+            return None
+
+
 class EstimatorNode(Node):
     """The estimator as a ROS 2 node (module docstring). ``kwargs`` go to :class:`rclpy.node.Node`."""
 
@@ -141,7 +171,7 @@ class EstimatorNode(Node):
         self._state_msg = RollingState()
         # rolling_state as bytes patched into a template rclpy serialized, one per set of its strings
         # and validity (fivebar_ros/nodes/cdr.py: about 5 us against 25 us to fill and convert the message)
-        self._state_tpls = cdr.TemplateCache(RollingState, cdr.ROLLING_STATE_SLOTS, self.STATE_TEMPLATES_MAX)
+        self._state_bytes = RollingStateBytes().pack
         self.pair_counts = {"pairs": 0, "repeated": 0, "unmatched_dropped": 0}
         qos = PAIRED_SENSOR_QOS if self.pair_by_stamp else SENSOR_QOS
         self._pub = self.create_publisher(RollingState, "rolling_state", STATE_QOS,
@@ -305,27 +335,6 @@ class EstimatorNode(Node):
                 self.get_logger().warn(f"estimate invalid: {est.reason}", throttle_duration_sec=1.0)
             self._diag_key = key
             self.publish_diagnostics()
-
-    #: at most this many rolling_state templates (then they are all dropped and made again as needed)
-    STATE_TEMPLATES_MAX = 32
-
-    def _state_bytes(self, est: Estimate, sec: int, nsec: int) -> bytes | None:
-        """The estimate's rolling_state as bytes (what :func:`estimate_to_rolling_state` fills, frame
-        ``floor``), or None: use the message. A template is made for strings that repeat (two
-        estimates in a row): a reason that changes every sample (the bias window's count) would
-        cost a template (about 0.1 ms) per message."""
-        key = (bool(est.valid), est.reason, est.contact_case, est.floor_link, est.pivot_joint)
-        tpl = self._state_tpls.get(key, _fill_state)
-        if tpl is None:
-            return None
-        cog, cog_dot = est.cog, est.cog_dot
-        try:
-            return tpl.pack(sec, nsec, (float(est.phi), float(est.phi_dot), float(est.phi_g), float(est.phi_g_dot),
-                                        float(cog[0]), float(cog[1]), float(cog_dot[0]), float(cog_dot[1]),
-                                        *map(float, est.theta), *map(float, est.theta_dot),
-                                        float(est.closure_residual)))
-        except (ValueError, struct.error):  # not 4 + 4 angles: the message path says what is wrong
-            return None
 
     # -- diagnostics -------------------------------------------------------------------------------
     def diagnostics(self) -> DiagnosticArray:

@@ -353,6 +353,8 @@ class EstimatorPart(Node):
         add_on_set_check(self, estimator_node.SCHEMA, self._apply, context)
         self.pub = self.create_publisher(RollingState, "rolling_state", estimator_node.STATE_QOS)
         self._msg = RollingState()
+        # the separate node's serialized output (bytes patched into templates, fivebar_ros/nodes/cdr.py)
+        self._bytes = estimator_node.RollingStateBytes().pack if cdr.ENABLED else None
         host.add_publisher(self._publish)
         host.add_status(self._status)
 
@@ -373,8 +375,9 @@ class EstimatorPart(Node):
         est = rec.estimate
         if est is None or rec.samples.joints is None:
             return
-        self.pub.publish(estimate_to_rolling_state(est, stamp_msg(rec.samples.joints.stamp_ns + self.host.stamp_offset_ns),
-                                                   into=self._msg))
+        stamp_ns = rec.samples.joints.stamp_ns + self.host.stamp_offset_ns
+        data = self._bytes(est, *divmod(stamp_ns, NANO)) if self._bytes is not None else None
+        self.pub.publish(data if data is not None else estimate_to_rolling_state(est, stamp_msg(stamp_ns), into=self._msg))
 
     def _status(self, now_ns: int) -> list[dict[str, Any]]:
         st = self.estimator.status()
@@ -406,6 +409,9 @@ class ControllerPart(LifecycleNode):
         self._cmd.name = self.joint_names
         self._st = ControllerStatus()
         self._st.joint_names = self.joint_names
+        # the separate node's serialized output (bytes patched into templates, fivebar_ros/nodes/cdr.py)
+        self._cmd_tpl = controller_node.command_template(self.joint_names) if cdr.ENABLED else None
+        self._status_bytes = controller_node.StatusBytes(self.joint_names).pack if cdr.ENABLED else None
         self.last_output: CycleOutput | None = None
         host.add_publisher(self._publish)
         host.add_status(self._status)
@@ -474,11 +480,19 @@ class ControllerPart(LifecycleNode):
             return
         self.last_output = rec.output
         sec, nsec = self.host.stamp(rec.now_ns)
+        self.pub_cmd.publish(self._command(rec, sec, nsec))
+        st = self._status_msg(rec, sec, nsec)
+        data = self._status_bytes(st) if self._status_bytes is not None else None
+        self.pub_status.publish(data if data is not None else st)
+
+    def _command(self, rec: CycleRecord, sec: int, nsec: int) -> JointState | bytes:
+        """The cycle's effort_command: bytes from the template, or the refilled message."""
+        if self._cmd_tpl is not None and len(rec.torque) == len(self.joint_names):
+            return self._cmd_tpl.pack(sec, nsec, [float(v) for v in rec.torque])
         cmd = self._cmd
         cmd.header.stamp.sec, cmd.header.stamp.nanosec = sec, nsec
         cmd.effort = list(rec.torque)
-        self.pub_cmd.publish(cmd)
-        self.pub_status.publish(self._status_msg(rec, sec, nsec))
+        return cmd
 
     def _status_msg(self, rec: CycleRecord, sec: int, nsec: int) -> ControllerStatus:
         out, s, st = rec.output, self.supervisor.settings, self._st
