@@ -81,3 +81,69 @@ def test_each_part_accepts_and_refuses_as_the_separate_node(rclpy_context: Any, 
             com.destroy_node()
     print(f"{node_name}: {n} sets compared, {refused} refused by both")
     assert n > 20 and refused > 5  # the sequence did try bad values, and some were refused
+
+
+def test_the_parts_telemetry_bytes_are_the_messages_serialization(rclpy_context: Any, model: RobotModel) -> None:
+    """effort_command, ~/status and rolling_state leave the robot process as bytes patched into the
+    separate nodes' templates: for every cycle of a rolling step on the simulated robot (bias window,
+    COG, shape and the landing's hold) the bytes are rclpy's serialization of the message the part
+    would otherwise fill, deserialized to the same message, every field the same float (compared by
+    repr, so that a NaN equals a NaN; the padding bytes of rclpy's own buffer are not initialised, so
+    bytes are not compared)."""
+    from sensor_msgs.msg import JointState
+
+    from fivebar_ros.msg import ControllerStatus, RollingState
+
+    from fivebar_ros.nodes.convert import estimate_to_rolling_state
+    from fivebar_ros.nodes.driver_interface import stamp_msg
+    from fivebar_ros.nodes.robot import ControllerPart, EstimatorPart, RobotHost
+    from fivebar_ros.realtime.loop import SimulatedClock, sim_loop
+    from fivebar_ros.sim.lockstep import LOCKSTEP_T0_NS
+    from fivebar_ros.trial.settings import sim_trial_settings
+
+    trial = sim_trial_settings(0.6, noise=True, controller={"kappa": 0.8})  # kappa 0.8: it switches to the shape
+    loop, _robot = sim_loop(trial, model, clock=SimulatedClock(LOCKSTEP_T0_NS))
+    records: list[Any] = []
+    loop.on_cycle = records.append
+    loop.run(cycles=1000)
+    host = RobotHost(model, context=rclpy_context)
+    est, ctl = EstimatorPart(host, context=rclpy_context), ControllerPart(host, context=rclpy_context)
+    try:
+        n = {"status": 0, "command": 0, "state": 0}
+        for i, rec in enumerate(records):
+            sec, nsec = divmod(LOCKSTEP_T0_NS + i * 2_000_000, 1_000_000_000)
+            data = ctl._status_data(rec, sec, nsec)
+            if data is not None:
+                assert _same(data, ctl._status_msg(rec, sec, nsec), ControllerStatus), i
+                n["status"] += 1
+            assert _same(ctl._command(rec, sec, nsec), _command_msg(ctl, rec, sec, nsec), JointState), i
+            n["command"] += 1
+            if rec.estimate is not None and est._bytes is not None:
+                data = est._bytes(rec.estimate, sec, nsec)
+                if data is not None:
+                    msg = estimate_to_rolling_state(rec.estimate, stamp_msg(sec * 1_000_000_000 + nsec))
+                    assert _same(data, msg, RollingState), i
+                    n["state"] += 1
+        modes = {rec.output.mode for rec in records}
+        print(n, sorted(modes))
+        assert {"cog", "shape"} <= modes and min(n.values()) >= 300  # the templates were used, through the modes
+    finally:
+        for node in (ctl, est, host):
+            node.destroy_node()
+
+
+def _same(data: Any, msg: Any, kind: Any) -> bool:
+    """Template bytes ``data`` deserialize to ``msg`` (a message of type ``kind``), every field alike."""
+    from rclpy.serialization import deserialize_message
+
+    return isinstance(data, bytes) and repr(deserialize_message(data, kind)) == repr(msg)
+
+
+def _command_msg(ctl: Any, rec: Any, sec: int, nsec: int) -> Any:
+    from sensor_msgs.msg import JointState
+
+    msg = JointState()
+    msg.header.stamp.sec, msg.header.stamp.nanosec = sec, nsec
+    msg.name = list(ctl.joint_names)
+    msg.effort = [float(v) for v in rec.torque]
+    return msg

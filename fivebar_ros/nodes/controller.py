@@ -223,13 +223,17 @@ class StatusBytes:
         row): a fault text with a number in it changes every cycle and would cost a template (about
         0.1 ms) per cycle."""
         key = (st.mode, st.mode_name, st.strategy, st.contact_case, st.saturated, st.fault_code, st.fault_text)
-        tpl = self.templates.get(key, self._fill)
-        if tpl is None:
-            return None
         stamp = st.header.stamp
-        return tpl.pack(stamp.sec, stamp.nanosec, (
+        return self.pack_fields(key, stamp.sec, stamp.nanosec, (
             st.kappa, st.phi_g, st.phi_g_ddot_desired, st.phi_g_ddot_achieved, st.phi_grav, st.condition_number,
             st.cond_limit, *st.torque_commanded, *st.torque_saturated, st.compute_time, st.input_age))
+
+    def pack_fields(self, key: tuple[Any, ...], sec: int, nanosec: int, values: Sequence[float]) -> bytes | None:
+        """A status as bytes from its fields without a message: ``key`` (mode, mode_name, strategy,
+        contact_case, saturated, fault_code, fault_text), the stamp, and the doubles of
+        :data:`STATUS_SLOTS` in order, arrays flattened; None: no template (publish the message)."""
+        tpl = self.templates.get(key, self._fill)
+        return None if tpl is None else tpl.pack(sec, nanosec, values)
 
 
 class ControllerNode(LifecycleNode):

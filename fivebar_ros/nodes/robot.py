@@ -411,7 +411,7 @@ class ControllerPart(LifecycleNode):
         self._st.joint_names = self.joint_names
         # the separate node's serialized output (bytes patched into templates, fivebar_ros/nodes/cdr.py)
         self._cmd_tpl = controller_node.command_template(self.joint_names) if cdr.ENABLED else None
-        self._status_bytes = controller_node.StatusBytes(self.joint_names).pack if cdr.ENABLED else None
+        self._status_bytes = controller_node.StatusBytes(self.joint_names) if cdr.ENABLED else None
         self.last_output: CycleOutput | None = None
         host.add_publisher(self._publish)
         host.add_status(self._status)
@@ -481,9 +481,8 @@ class ControllerPart(LifecycleNode):
         self.last_output = rec.output
         sec, nsec = self.host.stamp(rec.now_ns)
         self.pub_cmd.publish(self._command(rec, sec, nsec))
-        st = self._status_msg(rec, sec, nsec)
-        data = self._status_bytes(st) if self._status_bytes is not None else None
-        self.pub_status.publish(data if data is not None else st)
+        data = self._status_data(rec, sec, nsec) if self._status_bytes is not None else None
+        self.pub_status.publish(data if data is not None else self._status_msg(rec, sec, nsec))
 
     def _command(self, rec: CycleRecord, sec: int, nsec: int) -> JointState | bytes:
         """The cycle's effort_command: bytes from the template, or the refilled message."""
@@ -493,6 +492,23 @@ class ControllerPart(LifecycleNode):
         cmd.header.stamp.sec, cmd.header.stamp.nanosec = sec, nsec
         cmd.effort = list(rec.torque)
         return cmd
+
+    def _status_data(self, rec: CycleRecord, sec: int, nsec: int) -> bytes | None:
+        """The cycle's ``~/status`` as bytes from its template, the fields :meth:`_status_msg` fills
+        taken from the record directly (no message filled); None: publish the message."""
+        assert self._status_bytes is not None
+        out, c = rec.output, self.supervisor.settings.control
+        res, nan = out.result, math.nan
+        key = (int(MODE_CODES[out.mode]), "idle" if out.mode == "passive" else out.mode, c.strategy, out.contact_case,
+               bool(out.saturated), int(out.fault_code), out.fault_text)
+        commanded = [float(v) if math.isfinite(float(v)) else 0.0 for v in out.torque_commanded]
+        if len(commanded) != len(self.joint_names) or len(rec.torque) != len(self.joint_names):
+            return None
+        values = (float(c.kappa), float(out.phi_g), float(res.phi_g_ddot_desired) if res is not None else nan,
+                  float(res.phi_g_ddot_achieved) if res is not None else nan,
+                  float(res.phi_grav) if res is not None else nan, float(res.cond) if res is not None else nan,
+                  float(c.cond_limit), *commanded, *map(float, rec.torque), nan, float(out.input_age))
+        return self._status_bytes.pack_fields(key, sec, nsec, values)
 
     def _status_msg(self, rec: CycleRecord, sec: int, nsec: int) -> ControllerStatus:
         out, s, st = rec.output, self.supervisor.settings, self._st
