@@ -25,7 +25,9 @@ and are not used here: the ``robot`` node's ``clock`` and real-time parameters d
 
 Every topic leaves the loop through :class:`fivebar_ros.realtime.telemetry.Telemetry`: the loop thread
 offers each cycle's record without blocking, a thread of its own converts and publishes it at
-``telemetry_rate_hz`` (0: every cycle). ``clock: sim`` runs the loop on simulated time as fast as the
+``telemetry_rate_hz`` (0: every cycle); effort_command, ``~/status`` and rolling_state go out as
+bytes patched into the separate nodes' CDR templates (fivebar_ros/nodes/cdr.py; ``FIVEBAR_CDR=0``:
+the messages). ``clock: sim`` runs the loop on simulated time as fast as the
 machine allows, publishes ``/clock`` per cycle, and makes the telemetry lossless (every cycle's
 messages go out, in order, before the next cycle), so that topic-level tests run in simulated time.
 
