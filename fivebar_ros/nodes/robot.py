@@ -25,7 +25,9 @@ and are not used here: the ``robot`` node's ``clock`` and real-time parameters d
 
 Every topic leaves the loop through :class:`fivebar_ros.realtime.telemetry.Telemetry`: the loop thread
 offers each cycle's record without blocking, a thread of its own converts and publishes it at
-``telemetry_rate_hz`` (0: every cycle). ``clock: sim`` runs the loop on simulated time as fast as the
+``telemetry_rate_hz`` (0: every cycle); effort_command, ``~/status`` and rolling_state go out as
+bytes patched into the separate nodes' CDR templates (fivebar_ros/nodes/cdr.py; ``FIVEBAR_CDR=0``:
+the messages). ``clock: sim`` runs the loop on simulated time as fast as the
 machine allows, publishes ``/clock`` per cycle, and makes the telemetry lossless (every cycle's
 messages go out, in order, before the next cycle), so that topic-level tests run in simulated time.
 
@@ -353,6 +355,8 @@ class EstimatorPart(Node):
         add_on_set_check(self, estimator_node.SCHEMA, self._apply, context)
         self.pub = self.create_publisher(RollingState, "rolling_state", estimator_node.STATE_QOS)
         self._msg = RollingState()
+        # the separate node's serialized output (bytes patched into templates, fivebar_ros/nodes/cdr.py)
+        self._bytes = estimator_node.RollingStateBytes().pack if cdr.ENABLED else None
         host.add_publisher(self._publish)
         host.add_status(self._status)
 
@@ -373,8 +377,9 @@ class EstimatorPart(Node):
         est = rec.estimate
         if est is None or rec.samples.joints is None:
             return
-        self.pub.publish(estimate_to_rolling_state(est, stamp_msg(rec.samples.joints.stamp_ns + self.host.stamp_offset_ns),
-                                                   into=self._msg))
+        stamp_ns = rec.samples.joints.stamp_ns + self.host.stamp_offset_ns
+        data = self._bytes(est, *divmod(stamp_ns, NANO)) if self._bytes is not None else None
+        self.pub.publish(data if data is not None else estimate_to_rolling_state(est, stamp_msg(stamp_ns), into=self._msg))
 
     def _status(self, now_ns: int) -> list[dict[str, Any]]:
         st = self.estimator.status()
@@ -406,6 +411,9 @@ class ControllerPart(LifecycleNode):
         self._cmd.name = self.joint_names
         self._st = ControllerStatus()
         self._st.joint_names = self.joint_names
+        # the separate node's serialized output (bytes patched into templates, fivebar_ros/nodes/cdr.py)
+        self._cmd_tpl = controller_node.command_template(self.joint_names) if cdr.ENABLED else None
+        self._status_bytes = controller_node.StatusBytes(self.joint_names) if cdr.ENABLED else None
         self.last_output: CycleOutput | None = None
         host.add_publisher(self._publish)
         host.add_status(self._status)
@@ -474,11 +482,35 @@ class ControllerPart(LifecycleNode):
             return
         self.last_output = rec.output
         sec, nsec = self.host.stamp(rec.now_ns)
+        self.pub_cmd.publish(self._command(rec, sec, nsec))
+        data = self._status_data(rec, sec, nsec) if self._status_bytes is not None else None
+        self.pub_status.publish(data if data is not None else self._status_msg(rec, sec, nsec))
+
+    def _command(self, rec: CycleRecord, sec: int, nsec: int) -> JointState | bytes:
+        """The cycle's effort_command: bytes from the template, or the refilled message."""
+        if self._cmd_tpl is not None and len(rec.torque) == len(self.joint_names):
+            return self._cmd_tpl.pack(sec, nsec, [float(v) for v in rec.torque])
         cmd = self._cmd
         cmd.header.stamp.sec, cmd.header.stamp.nanosec = sec, nsec
         cmd.effort = list(rec.torque)
-        self.pub_cmd.publish(cmd)
-        self.pub_status.publish(self._status_msg(rec, sec, nsec))
+        return cmd
+
+    def _status_data(self, rec: CycleRecord, sec: int, nsec: int) -> bytes | None:
+        """The cycle's ``~/status`` as bytes from its template, the fields :meth:`_status_msg` fills
+        taken from the record directly (no message filled); None: publish the message."""
+        assert self._status_bytes is not None
+        out, c = rec.output, self.supervisor.settings.control
+        res, nan = out.result, math.nan
+        key = (int(MODE_CODES[out.mode]), "idle" if out.mode == "passive" else out.mode, c.strategy, out.contact_case,
+               bool(out.saturated), int(out.fault_code), out.fault_text)
+        commanded = [float(v) if math.isfinite(float(v)) else 0.0 for v in out.torque_commanded]
+        if len(commanded) != len(self.joint_names) or len(rec.torque) != len(self.joint_names):
+            return None
+        values = (float(c.kappa), float(out.phi_g), float(res.phi_g_ddot_desired) if res is not None else nan,
+                  float(res.phi_g_ddot_achieved) if res is not None else nan,
+                  float(res.phi_grav) if res is not None else nan, float(res.cond) if res is not None else nan,
+                  float(c.cond_limit), *commanded, *map(float, rec.torque), nan, float(out.input_age))
+        return self._status_bytes.pack_fields(key, sec, nsec, values)
 
     def _status_msg(self, rec: CycleRecord, sec: int, nsec: int) -> ControllerStatus:
         out, s, st = rec.output, self.supervisor.settings, self._st
