@@ -95,6 +95,9 @@ SLOW_TESTS: dict[str, frozenset[str]] = {
     "test_control": frozenset({
         "test_singular_configuration_is_flagged_and_bounded",
     }),
+    "test_rest_landing": frozenset({
+        "test_a_vertex_down_while_lying_ends_the_run_at_the_located_contact",
+    }),
     "test_estimation": frozenset({
         "test_accelerometer_corrects_a_wrong_bias",
         "test_bias_estimated_at_rest",

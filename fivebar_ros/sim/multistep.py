@@ -354,14 +354,15 @@ def rest_phase(sim: RollingSimulator, controller: SwitchingController, q: np.nda
         terms = model.terms(q, qd)
         step = controller.step(t - t0, q, qd, terms if controller.model is model else None)
         tau_model = sim.generalized(step.torque)
+        down = _lying_vertex_down(model, q)  # reached the floor before this tick: it ends the phase
         free, _ = sim.accelerations(q, qd, tau_model)
-        if free[4] > 0.0:
+        if free[4] > 0.0 and not down:
             return log, "lifted", t, q, qd
         qdd, _ = rest_accelerations(sim, q, qd, tau_model)
         reaction = model.mass * (terms.jcom @ qdd + terms.com_drift - model.gravity_vector)
         normal, tangential = float(reaction[1]), float(reaction[0])
         event = ""
-        if np.any(model.vertices(q)[1:4, 1] <= 0.0):
+        if down:
             event = "landed"
         elif normal <= 0.0:
             event = "lift_off"
@@ -377,9 +378,38 @@ def rest_phase(sim: RollingSimulator, controller: SwitchingController, q: np.nda
             return log, event, t, q, qd
         if step.singular:
             log.event[-1] = "singular"
-        for _ in range(n_sub):  # RK4 of the resting dynamics, torque held
-            q, qd = rest_step(sim, q, qd, tau_model, dt)
+        for i in range(n_sub):  # RK4 of the resting dynamics, torque held
+            qn, qdn = rest_step(sim, q, qd, tau_model, dt)
+            if _lying_vertex_down(model, qn):
+                # a vertex reached the floor inside this physics step, before the next tick's lift
+                # test: located to the instant, it ends the rest phase there (as the plant blocks)
+                h, q, qd = locate_lying_contact(sim, q, qd, tau_model, dt)
+                t_c = t + i * dt + h
+                _append_row(log, t_c, model, model.terms(q, qd), step, tau_model, q, qd,
+                            floor_reaction(sim, q, qd, tau_model, True), "landed")
+                return log, "landed", t_c, q, qd
+            q, qd = qn, qdn
         k += 1
+
+
+def _lying_vertex_down(model: CaseModel, q: np.ndarray) -> bool:
+    """True if a vertex other than the floor link's ends (model vertices 1-3) is at or below the floor."""
+    return bool(np.any(model.vertices(q)[1:4, 1] <= 0.0))
+
+
+def locate_lying_contact(sim: RollingSimulator, q: np.ndarray, qd: np.ndarray, tau_model: np.ndarray,
+                         dt: float) -> tuple[float, np.ndarray, np.ndarray]:
+    """Lying on the floor link, from (q, qd) above the floor, the instant inside a physics step of
+    ``dt`` s at which the lowest of model vertices 1-3 reaches the floor: (time after q s, q, qd).
+    Brent's method on the length of the resting step (:func:`rest_step`, torque ``tau_model`` held)."""
+    def lowest(h: float) -> float:
+        return float(np.min(sim.model.vertices(rest_step(sim, q, qd, tau_model, h)[0])[1:4, 1]))
+
+    if lowest(0.0) <= 0.0:
+        return 0.0, q, qd
+    h = brentq(lowest, 0.0, dt, xtol=CONTACT_TIME_TOL)
+    qc, qdc = rest_step(sim, q, qd, tau_model, h)
+    return h, qc, qdc
 
 
 def _concat(first: SimLog, second: SimLog) -> SimLog:
