@@ -14,6 +14,7 @@ from pathlib import Path
 from typing import Any
 
 from fivebar_ros.control.law import STRATEGIES
+from fivebar_ros.errors import ConfigError, FivebarError
 from fivebar_ros.topics import NODE_CONTROLLER, NODE_DRIVER, NODE_ESTIMATOR, NODE_MOCK_DRIVER
 from fivebar_ros.trial.runner import CLOCKS, Trial, default_domain_id, log
 
@@ -38,6 +39,8 @@ def trial_settings(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
         ov[NODE_CONTROLLER]["plan_file"] = str(Path(args.plans_file or default_plans_path()).resolve())
         ov[NODE_CONTROLLER]["rate_hz"] = DEFAULT_RATE_HZ
         ov[NODE_MOCK_DRIVER]["publish_rate_hz"] = DEFAULT_RATE_HZ
+    if args.tracking:
+        ov[NODE_CONTROLLER]["tracking"] = True
     if args.slope_deg is not None:
         ov[NODE_MOCK_DRIVER]["slope"] = math.radians(args.slope_deg)
         ov[NODE_CONTROLLER]["slope"] = math.radians(args.slope_deg)  # the law's model of the floor
@@ -51,6 +54,38 @@ def trial_settings(args: argparse.Namespace) -> dict[str, dict[str, Any]]:
 
         ov.setdefault(node, {})[name] = yaml.safe_load(value)
     return ov
+
+
+#: the subdirectory of a trial's output that holds the mock's plant (``--plant-config``, ``--uncertainty``)
+PLANT_SUBDIR = "plant"
+
+
+def mock_plant_dir(args: argparse.Namespace, out: Path) -> Path | None:
+    """The mock's plant of ``--plant-config DIR`` or ``--uncertainty FILE --sample K`` (``--set``,
+    ``--seed``), written into ``out/plant`` (so that the trial can be re-run and checked from its own
+    output), or None (the controller's model is the plant). Creates ``out``. Raises
+    :class:`~fivebar_ros.errors.ConfigError` on a bad combination or file, before anything is written."""
+    from fivebar_ros.model.plant_description import PlantDescription, UncertaintySet, write_plant_dir
+
+    if args.plant_config is not None and args.uncertainty is not None:
+        raise ConfigError("--plant-config and --uncertainty both give the mock's plant: use one")
+    if (args.uncertainty is None) != (args.sample is None):
+        raise ConfigError("--uncertainty FILE and --sample K go together")
+    if args.robot and (args.plant_config is not None or args.uncertainty is not None):
+        raise ConfigError("--plant-config and --uncertainty set the mock's plant (not with --robot)")
+    plant = None
+    if args.plant_config is not None:
+        plant = PlantDescription.from_dir(args.plant_config)
+    elif args.uncertainty is not None:
+        if args.sample < 0:
+            raise ConfigError(f"--sample={args.sample!r} must be >= 0")
+        plant = UncertaintySet.from_yaml(args.uncertainty, args.set).sample(args.sample, args.seed)
+    out.mkdir(parents=True, exist_ok=True)
+    if plant is None:
+        return None
+    path = out / PLANT_SUBDIR
+    write_plant_dir(plant, path)
+    return path
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -67,6 +102,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--plan", action="store_true",
                    help="run the stored plans (fivebar-plan): each planned case's law settings, at 1 kHz")
     p.add_argument("--plans-file", default=None, help="with --plan: the plans file (default: config/plans.yaml)")
+    p.add_argument("--tracking", action="store_true",
+                   help="with --plan: the feedback stored with the plans (the controller's tracking)")
     p.add_argument("--steps", type=int, default=None,
                    help="rolling steps: the controller carries on after each landing, up to N (default: the "
                         "params file's, 1: HOLD after the first landing)")
@@ -75,6 +112,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--robot", action="store_true", help="the real driver, no simulator")
     p.add_argument("--case", default=None, help="initial contact case (default: the params file's, A)")
     p.add_argument("--slope-deg", type=float, default=None, help="floor slope in deg, mock only (default: the params file's)")
+    p.add_argument("--plant-config", default=None,
+                   help="mock only: the mock's plant, a directory (robot.yaml, plant.yaml) that differs from the "
+                        "controller's model (fivebar-sim --write-plant); copied into OUT/plant")
+    p.add_argument("--uncertainty", default=None,
+                   help="mock only: an uncertainty file (config/uncertainty.yaml format); with --sample K the "
+                        "mock's plant is its sample K, written to OUT/plant (re-run: --plant-config OUT/plant)")
+    p.add_argument("--set", default="realistic", help="with --uncertainty: the set (default %(default)s)")
+    p.add_argument("--sample", type=int, default=None, help="with --uncertainty: the sample index K >= 0")
+    p.add_argument("--seed", type=int, default=0, help="with --uncertainty: the seed (default %(default)s)")
     p.add_argument("--params-file", default=None, help="params file (default config/params.yaml)")
     p.add_argument("--param", action="append", metavar="NODE:NAME:=VALUE", help="extra -p override (repeat)")
     p.add_argument("--clock", choices=CLOCKS, default="sim",
@@ -98,9 +144,18 @@ def main(argv: list[str] | None = None) -> int:
     if args.robot and args.slope_deg is not None:
         print("error: --slope-deg is a simulator setting (not with --robot)", file=sys.stderr)
         return 2
+    if args.tracking and not args.plan:
+        print("error: --tracking runs the feedback stored with the plans: it needs --plan", file=sys.stderr)
+        return 2
     out = Path(args.out or f"out/trial_{time.strftime('%Y%m%d_%H%M%S')}")
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        plant_dir = mock_plant_dir(args, out)
+    except FivebarError as err:
+        print(f"error: {err}", file=sys.stderr)
+        return 2
     overrides = trial_settings(args)
+    if plant_dir is not None:
+        overrides[NODE_MOCK_DRIVER]["plant_config"] = str(plant_dir.resolve())
     if args.robot:
         overrides.pop(NODE_MOCK_DRIVER, None)
     else:

@@ -179,9 +179,44 @@ def offline_reference(trial: dict[str, Any], duration: float | None = None):  # 
     if duration is not None:
         cfg["duration"] = float(duration)
     case = str(trial.get("case", "A"))
-    model = robot_model.case_model(case, float(trial.get("slope", 0.0)))
-    sim = RollingSimulator(model, SwitchingController(model, params_for(case)), SimConfig(**cfg))
-    return sim.run(np.asarray(trial["q0"], dtype=float), np.asarray(trial["qd0"], dtype=float))
+    slope = float(trial.get("slope", 0.0))
+    model = robot_model.case_model(case, slope)
+    plant = offline_plant(trial)
+    config = _with_plant_errors(SimConfig(**cfg), plant)
+    plant_cm = plant.robot_model().case_model(case, slope) if plant is not None else model
+    sim = RollingSimulator(plant_cm, SwitchingController(model, params_for(case)), config)
+    return sim.run(*_plant_start(trial, plant_cm, config))
+
+
+def offline_plant(trial: dict[str, Any]):  # noqa: ANN201 - PlantDescription | None
+    """The mock driver's own plant (its ``plant_config`` directory) for the offline references, or
+    None (the controller's model is the plant). The offline runs take its rigid body, motor torque
+    gains and joint friction; not its floor mu (the mock's pinned pivot does not slip: the offline
+    runs keep their mu, as for a nominal trial), sensor errors or latencies (they read the true state)."""
+    from fivebar_ros.model.plant_description import PlantDescription
+
+    path = str(trial.get("mock_driver", {}).get("plant_config", "") or "")
+    return PlantDescription.from_dir(path) if path else None
+
+
+def _with_plant_errors(config: Any, plant: Any) -> Any:  # noqa: ANN401 - SimConfig
+    """``config`` with ``plant``'s torque gains and joint friction (its mu left out, see
+    :func:`offline_plant`); ``config`` itself without a plant."""
+    from dataclasses import replace
+
+    from fivebar_ros.sim.simulator import plant_config
+
+    return config if plant is None else replace(plant_config(config, plant), mu=config.mu).validate()
+
+
+def _plant_start(trial: dict[str, Any], plant_cm: Any, config: Any) -> tuple[np.ndarray, np.ndarray]:
+    """The trial's initial state on the plant's closed loop, projected as the mock's plant projects
+    it (fivebar_ros.sim.plant.RollingPlant): a shape that closes the model's loop does not close a
+    plant's of other lengths (rad, rad/s)."""
+    from fivebar_ros.sim.simulator import RollingSimulator
+
+    q0, qd0 = np.asarray(trial["q0"], dtype=float), np.asarray(trial["qd0"], dtype=float)
+    return RollingSimulator(plant_cm, None, config).project(q0, qd0)
 
 
 def _offline_settings(trial: dict[str, Any]) -> tuple[Callable[[str], Any], Any, SimConfigArgs,
@@ -214,7 +249,7 @@ def _offline_settings(trial: dict[str, Any]) -> tuple[Callable[[str], Any], Any,
         from fivebar_ros.control.supervisor import DEFAULT_PLAN_MU, load_plans, load_sequences
 
         plan_args = (str(ctrl["plan_file"]), model.cases, params, float(ctrl.get("plan_mu", DEFAULT_PLAN_MU)),
-                     float(ctrl.get("rate_hz", rate)))
+                     float(ctrl.get("rate_hz", rate)), bool(ctrl.get("tracking", False)))
         plans = load_plans(*plan_args)
         sequence = load_sequences(*plan_args).get(str(trial.get("case", "A")), ())
     cfg: SimConfigArgs = {"rate_hz": rate, "physics_dt": physics_dt, "duration": float(trial.get("duration", 1.5))}
@@ -270,11 +305,15 @@ def offline_steps(trial: dict[str, Any], data: TrialData | None = None):  # noqa
         return None
     params_for, model, cfg, step_law = _offline_settings(trial)
     tolerance = float(trial.get("estimator", {}).get("landing_tolerance", 0.0))
-    return roll(model, str(trial.get("case", "A")), np.asarray(trial["q0"], dtype=float),
-                np.asarray(trial["qd0"], dtype=float), steps, SimConfig(**cfg), params_for=params_for,
-                slope=float(trial.get("slope", 0.0)),
+    case, slope = str(trial.get("case", "A")), float(trial.get("slope", 0.0))
+    plant = offline_plant(trial)
+    config = _with_plant_errors(SimConfig(**cfg), plant)
+    plant_model = plant.robot_model() if plant is not None else None
+    q0, qd0 = (_plant_start(trial, plant_model.case_model(case, slope), config) if plant_model is not None
+               else (np.asarray(trial["q0"], dtype=float), np.asarray(trial["qd0"], dtype=float)))
+    return roll(model, case, q0, qd0, steps, config, params_for=params_for, slope=slope,
                 params_for_step=step_law, tick_phase=tick_phase(trial, data), landing_tolerance=tolerance,
-                first_sample_qd=np.zeros(5))
+                first_sample_qd=np.zeros(5), plant_model=plant_model)
 
 
 def compare_steps(data: TrialData, result: Any) -> list[dict[str, Any]]:
