@@ -42,6 +42,8 @@ INTEGRATION_MODULES = frozenset({
     "test_driver_node",      # DriverNode against the CAN emulator, over DDS
     "test_estimator_node",   # EstimatorNode in process, over DDS
     "test_integration",      # whole-suite trials
+    "test_robot_node",       # the robot executable (one process, the loop) over DDS
+    "test_robot_parts",      # the robot's nodes beside the separate ones, in process (rclpy)
     "test_signals_events",   # node processes and their signal handling
 })
 #: tests, by module and function name, that start nodes on DDS in a module that is otherwise ROS-free
@@ -97,6 +99,10 @@ SLOW_TESTS: dict[str, frozenset[str]] = {
     }),
     "test_rest_landing": frozenset({
         "test_a_vertex_down_while_lying_ends_the_run_at_the_located_contact",
+    }),
+    "test_control_loop": frozenset({
+        "test_the_can_backend_drives_the_emulator",
+        "test_the_loop_on_the_simulated_robot_is_the_lockstep_replay",
     }),
     "test_estimation": frozenset({
         "test_accelerometer_corrects_a_wrong_bias",
