@@ -48,6 +48,9 @@ INTEGRATION_MODULES = frozenset({
 })
 #: tests, by module and function name, that start nodes on DDS in a module that is otherwise ROS-free
 INTEGRATION_TESTS: dict[str, frozenset[str]] = {
+    "test_trial_plant": frozenset({
+        "test_a_sampled_plants_single_step_through_the_suite_is_its_replay",
+    }),
     "test_mock_plant_config": frozenset({
         "test_node_lockstep_starts_under_a_sensor_latency",
         "test_node_publishes_the_plants_offset_and_gain",
@@ -96,6 +99,9 @@ SLOW_TESTS: dict[str, frozenset[str]] = {
     }),
     "test_control": frozenset({
         "test_singular_configuration_is_flagged_and_bounded",
+    }),
+    "test_trial_plant": frozenset({
+        "test_the_reports_offline_reference_runs_on_the_mocks_plant",
     }),
     "test_rest_landing": frozenset({
         "test_a_vertex_down_while_lying_ends_the_run_at_the_located_contact",
