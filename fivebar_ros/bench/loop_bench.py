@@ -188,11 +188,7 @@ def trial_cpu(suite: str, telemetry_hz: float | None, domain_id: int, duration: 
         except (RuntimeError, TimeoutError) as exc:
             err = str(exc).splitlines()[0]
         finally:
-            try:
-                tr.stop()
-            finally:
-                bag = tr.write() if tr.recorder is not None and tr.recorder.records else None
-                tr.close()
+            bag = tr.finish()
         if err or bag is None:
             return {"suite": suite, "error": err or "no bag"}
         s = report(bag, Path(d), extra={"processes": tr.exit_codes}, plots=False)

@@ -50,11 +50,7 @@ def one_trial(out: Path, kappa: float, clock: str, domain_id: int, duration: flo
     except (RuntimeError, TimeoutError) as exc:
         err = str(exc).splitlines()[0]
     finally:
-        try:
-            tr.stop()
-        finally:
-            bag = tr.write() if tr.recorder is not None and tr.recorder.records else None
-            tr.close()
+        bag = tr.finish()
     if err or bag is None:
         return {"reproduced": False, "reproduced_reason": f"trial failed: {err or 'no bag'}"}
     return report(bag, out, extra={"processes": tr.exit_codes}, plots=False)

@@ -184,11 +184,7 @@ def main(argv: list[str] | None = None) -> int:
         print("interrupted", file=sys.stderr)
         code = 130
     finally:
-        try:
-            trial.stop()
-        finally:
-            bag = trial.write() if trial.recorder is not None and trial.recorder.records else None
-            trial.close()
+        bag = trial.finish()
     if bag is None:
         return code or 1
     from fivebar_ros.trial.report import report, summary_text

@@ -268,6 +268,16 @@ class Trial:
         self.say(f"bag {bag_dir}: " + ", ".join(f"{t} {self.recorder.counts.get(t, 0)}" for t in topics))
         return bag_dir
 
+    def finish(self) -> Path | None:
+        """:meth:`stop`, then the bag written if anything was recorded (its path, else None), then
+        :meth:`close`, whatever went wrong before (the processes never outlive the trial)."""
+        try:
+            self.stop()
+        finally:
+            bag = self.write() if self.recorder is not None and self.recorder.records else None
+            self.close()
+        return bag
+
     def close(self) -> None:
         self.processes.close()
         if self.recorder is not None:
