@@ -8,10 +8,8 @@ ns of one clock) is accepted or rejected whole, in this order, each reason count
 - ``rejected_malformed``: names and efforts of different lengths, or a joint named twice;
 - ``rejected_unknown_name``: a joint that is not one of the gate's actuated joints;
 - ``rejected_nonfinite``: a NaN or infinite effort;
-- ``rejected_stale``: a zero stamp (unless ``allow_zero_stamp``), a stamp more than
-  ``command_timeout`` older or newer than the receiver's time, or a stamp older than that of a
-  joint's newest accepted command (superseded: an answer to an older sample that arrives after the
-  answer to a newer one must not replace it; the same stamp again is accepted).
+- ``rejected_stale``: a zero stamp (unless ``allow_zero_stamp``), or a stamp more than
+  ``command_timeout`` older or newer than the receiver's time.
 
 An accepted command's efforts are clamped per joint (``clamp``; default symmetric at ``limits``),
 each clamped joint counted in ``clamped``, and become the joints' newest commands at the receive
@@ -78,8 +76,6 @@ class CommandGate:
         self.last_rejection = ""
         self.command: dict[str, float] = dict.fromkeys(self.joints, 0.0)
         self.received_ns: dict[str, int | None] = dict.fromkeys(self.joints, None)
-        #: the stamp (ns) of each joint's newest accepted command
-        self.stamp_ns: dict[str, int | None] = dict.fromkeys(self.joints, None)
         self._stale: dict[str, bool] = dict.fromkeys(self.joints, True)
 
     def set_timeout(self, command_timeout: float) -> None:
@@ -132,11 +128,6 @@ class CommandGate:
         if stamp_ns > 0 and abs(age) > self.timeout_ns:
             self._reject("rejected_stale", f"command stamp {age / NS_PER_S:+.4f} s old, limit {self.command_timeout} s")
             return None
-        newer = [n for n in names if (self.stamp_ns[n] or 0) > stamp_ns]
-        if newer:
-            self._reject("rejected_stale", f"command stamp {stamp_ns} ns older than the newest accepted for {newer!r} "
-                                           f"(superseded)")
-            return None
         self.counters["commands_accepted"] += 1
         out: dict[str, float] = {}
         for name, effort in zip(names, efforts, strict=True):
@@ -145,7 +136,6 @@ class CommandGate:
                 self.counters["clamped"] += 1
             self.command[name] = out[name] = value
             self.received_ns[name] = now_ns
-            self.stamp_ns[name] = stamp_ns
         return out
 
     def is_stale(self, joint: str, now_ns: int) -> bool:
@@ -180,7 +170,6 @@ class CommandGate:
         for j in self.joints:
             self.command[j] = 0.0
             self.received_ns[j] = None
-            self.stamp_ns[j] = None
             self._stale[j] = True
 
     def status(self, now_ns: int, enabled: bool, fault: str = "") -> tuple[int, str, dict[str, object]]:

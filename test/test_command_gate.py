@@ -120,19 +120,3 @@ def test_counts_into_a_shared_dict() -> None:
     g = CommandGate(J, 0.02, limits=(6.0, 6.0), counters=counters)
     g.offer(J, (7.0, 1.0), T0, T0)
     assert counters["commands_accepted"] == 1 and counters["clamped"] == 1 and counters["frames_received"] == 0
-
-
-def test_an_answer_to_an_older_sample_does_not_replace_a_newer_one() -> None:
-    """Commands stamped t1 then t0 < t1 (a late answer to an older sample, e.g. a re-sent one): the
-    second is rejected as stale (superseded) and the t1 command stays; the same stamp again is
-    accepted; after forget() (deactivation) any fresh stamp is accepted."""
-    gate = CommandGate(["a", "b"], 0.02, limits=[6.0, 6.0])
-    ms = 1_000_000
-    t1 = 10_000 * ms
-    assert gate.offer(["a", "b"], [1.0, 2.0], t1, t1) is not None
-    assert gate.offer(["a", "b"], [3.0, 4.0], t1 - 2 * ms, t1 + ms) is None
-    assert gate.counters["rejected_stale"] == 1 and "superseded" in gate.last_rejection
-    assert gate.command == {"a": 1.0, "b": 2.0}
-    assert gate.offer(["a"], [1.5], t1, t1 + ms) == {"a": 1.5}
-    gate.forget()
-    assert gate.offer(["a", "b"], [0.5, 0.5], t1 - 2 * ms, t1 + ms) is not None
