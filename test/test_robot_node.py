@@ -224,17 +224,24 @@ def test_parameters_are_checked_and_reach_the_loop_and_the_lifecycle_stops_the_c
     assert zero and all(e == [0.0, 0.0] for e in zero)
     assert invalid and not any(m.valid for m in invalid)
     assert probe.transition("controller", Transition.TRANSITION_DEACTIVATE)
-    # simulated time goes on as the lockstep suite's does without answers (a period per lockstep_timeout);
-    # messages of two topics have no order between them, so the check is on the stamps: once /clock is
-    # four periods past the deactivation, no command is stamped within the last two
-    n_clock = len(probe.msgs["/clock"])
-    probe.wait(lambda: len(probe.msgs["/clock"]) >= n_clock + 4, "four periods past the deactivation")
+    # simulated time goes on as the lockstep suite's does without answers (a period per lockstep_timeout,
+    # 0.1 s of wall time). The probe's subscriptions may lag the robot by some periods, and messages of
+    # two topics have no order between them, so the check does not count from the probe's view at the
+    # deactivation: it waits until /clock is three periods past the newest command it has, and then
+    # asserts that four more periods (0.4 s of wall time) bring no command at all.
+    def _clock_past_commands(periods: int) -> bool:
+        clocks = [_stamp(m) for m in probe.msgs["/clock"][-periods - 1:]]
+        newest = max(_stamp(m) for m in probe.msgs["effort_command"])
+        return len(clocks) == periods + 1 and clocks[0] > newest
+    probe.wait(lambda: _clock_past_commands(3), "the clock three periods past the last command")
     with probe.lock:
         n_cmd = len(probe.msgs["effort_command"])
-        latest = _stamp(probe.msgs["/clock"][-1])
         newest_cmd = max(_stamp(m) for m in probe.msgs["effort_command"])
-    period = latest - _stamp(probe.msgs["/clock"][-2])
-    assert newest_cmd <= latest - 2 * period  # inactive: no command published
+        n_clock = len(probe.msgs["/clock"])
+    probe.wait(lambda: len(probe.msgs["/clock"]) >= n_clock + 4, "four periods more")
+    with probe.lock:
+        assert len(probe.msgs["effort_command"]) == n_cmd  # inactive: no command published
+        assert _stamp(probe.msgs["/clock"][-1]) > newest_cmd
     assert probe.transition("controller", Transition.TRANSITION_ACTIVATE)
     probe.wait(lambda: len(probe.msgs["effort_command"]) > n_cmd, "commands again after activation")
 
