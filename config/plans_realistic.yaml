@@ -147,7 +147,7 @@ plans:
           goal: 1.0
           crest_rate: 0.00611
           torque: 6.0e-05
-          normal_force: 0.26634
+          normal_force: 0.27728
           friction: 0.026
           cond: 0.94028
         binding: torque
@@ -1051,7 +1051,7 @@ plans:
           goal: 1.0
           crest_rate: 0.49636
           torque: 0.08962
-          normal_force: 0.53097
+          normal_force: 0.54693
           friction: 0.1685
           cond: 0.93349
         binding: torque
@@ -1848,7 +1848,7 @@ plans:
           goal: 1.0
           crest_rate: 7.0e-05
           torque: 0.10938
-          normal_force: 0.35285
+          normal_force: 0.33052
           friction: 0.03541
           cond: 0.94819
         binding: crest_rate

@@ -119,6 +119,51 @@ def test_the_controller_keeps_its_model_on_a_different_plant(model: RobotModel, 
     assert sim.config.mu == sample.mu and sim.config.torque_gain == tuple(sample.gains())
 
 
+def _reaction_from_motion(cm: object, log: object, k: int) -> np.ndarray:
+    """N, the floor's reaction at tick k from the logged motion alone: m (a_G - g), a_G the central
+    difference of the COM velocity J_com q_dot over the neighbouring ticks."""
+    t, q, qd = log.t, log.q, log.qd  # type: ignore[attr-defined]
+    v = [cm.terms(q[i], qd[i]).jcom @ qd[i] for i in (k - 1, k + 1)]  # type: ignore[attr-defined]
+    a = (v[1] - v[0]) / (t[k + 1] - t[k - 1])
+    return cm.mass * (a - cm.gravity_vector)  # type: ignore[attr-defined]
+
+
+@pytest.mark.parametrize("plant_error", ["gain", "friction", "links"])
+def test_the_reaction_is_the_plants_when_the_plant_differs(model: RobotModel, sample: PlantDescription,
+                                                           plant_error: str) -> None:
+    """The slip and lift-off tests read the floor reaction: on a plant that differs from the law's
+    model it must be what the plant does, not what the law predicted. Checked against a second
+    computation, the finite difference of the COM velocity along the run (the central difference's
+    error is O(T^2 jerk): under 1 % of the reaction here), where the law's prediction is off by more."""
+    ctrl_cm = model.case_model("A")
+    cfg = SimConfig(duration=0.3, mu=100.0)
+    plant_cm = ctrl_cm
+    if plant_error == "gain":
+        cfg = replace(cfg, torque_gain=(1.2, 0.8))
+    elif plant_error == "friction":
+        cfg = replace(cfg, joint_friction=tuple((j, 0.1, 0.05) for j, _c, _v in FRICTION))
+    else:
+        plant_cm = sample.robot_model().case_model("A")
+    ctrl = SwitchingController(ctrl_cm, ControlParams())
+    sim = RollingSimulator(plant_cm, ctrl, cfg)
+    assert not sim.predicts_plant()
+    log = sim.run(*sim.project(PAPER_Q0, PAPER_QD0))
+    assert len(log.t) > 100
+    worst_sim = worst_law = 0.0
+    for k in range(5, len(log.t) - 1, 10):
+        ref = _reaction_from_motion(plant_cm, log, k)
+        scale = float(np.linalg.norm(ref))
+        worst_sim = max(worst_sim, float(np.linalg.norm(log.reaction[k] - ref)) / scale)
+        pred = SwitchingController(ctrl_cm, ControlParams())
+        pred.reset()
+        qdd = pred.step(log.t[k], log.q[k], log.qd[k]).qdd  # the law's own prediction, latch aside
+        terms = plant_cm.terms(log.q[k], log.qd[k])
+        law_r = plant_cm.mass * (terms.jcom @ qdd + terms.com_drift - plant_cm.gravity_vector)
+        worst_law = max(worst_law, float(np.linalg.norm(law_r - ref)) / scale)
+    assert worst_sim < 0.01, worst_sim
+    assert worst_law > 3 * worst_sim, (worst_law, worst_sim)  # the check tells the two apart
+
+
 def test_single_step_csv_has_the_motor_torques_the_law_sent(model: RobotModel, tmp_path: Path) -> None:
     cm = model.case_model("B")  # the coupling joint is a motor: tau1..tau4 are not the motors' torques
     sim = RollingSimulator(cm, SwitchingController(cm, ControlParams()), SimConfig(duration=0.2))

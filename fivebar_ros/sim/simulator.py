@@ -308,6 +308,16 @@ class RollingSimulator:
         t = np.asarray(torque, dtype=float)
         return self.torque_columns @ (t if self._unit_gain else self.torque_gain * t)
 
+    def predicts_plant(self) -> bool:
+        """Whether the controller's own prediction of q_ddot (its step's ``qdd``) is the plant's: the
+        controller runs on this plant's model, the torque gains are one and no joint has friction."""
+        if self.controller is None or not self._unit_gain or self._friction is not None:
+            return False
+        law = self.controller.model
+        # another CaseModel of the same robot (Pinocchio's model equality: every body, joint and frame)
+        return law is self.model or (law.model == self.model.model and np.array_equal(law.lengths, self.lengths)
+                                     and law.gravity_vector.tolist() == self.model.gravity_vector.tolist())
+
     def friction_force(self, qd: np.ndarray) -> np.ndarray:
         """The joints' friction as model generalised forces (5,, paper order) at rates ``qd`` (rad/s)."""
         out = np.zeros(5)
@@ -511,6 +521,10 @@ class RollingSimulator:
         terms_of, torque_columns = self.model.terms, self.torque_columns
         zero_tau, nan = np.zeros(5), float("nan")
         shares, unit_gain, gain = self._shares_model, self._unit_gain, self.torque_gain
+        # the law's q_ddot is its own model's under the torque it sent: the plant's only when the plant
+        # is that model with unit gains and no joint friction; otherwise the floor reaction (slip,
+        # lift-off) is taken from the plant's own forward dynamics under the torque it is applied
+        exact = self.predicts_plant()
         # the per-tick records that are functions of what the tick already has (kinetic and
         # potential energy, closure residual) are evaluated once after the loop, batched
         Ms: list[np.ndarray] = []
@@ -522,6 +536,8 @@ class RollingSimulator:
             if controller is not None:
                 step = controller.step(t, q, qd, terms if shares else None)
                 torque, qdd = step.torque, step.qdd
+                if not exact:
+                    qdd = self.accelerations(q, qd, self.generalized(torque))[0]
                 mode = step.mode
                 commanded, cond, cond_g, cond_s = step.torque_commanded, step.cond, step.cond_g, step.cond_s
             else:
