@@ -110,6 +110,10 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--plans-file", default="",
                    help="plans file of the plan laws, each plan run with the limits it was made for, e.g. the "
                         "plans made for the set (fivebar-plan --ensemble) (default: the package's plans.yaml)")
+    g.add_argument("--latency", action="store_true",
+                   help="pinned plant: apply each plant's sensor and command latencies and their jitter (the law "
+                        "reads a delayed state, the joints get a delayed command; the mock driver's delays) "
+                        "(default: off, the law reads the true state at once)")
     return p
 
 
@@ -126,7 +130,7 @@ def run_set(args: argparse.Namespace) -> int:
     """``--uncertainty``: the success measurement over the set (see the flag group's help)."""
     cases = [c.strip() for c in args.cases.split(",") if c.strip()]
     runs = rb.sample_runs(str(args.uncertainty), args.set, args.samples, args.seed, _set_laws(args.laws), cases,
-                          args.plant, args.plans_file)  # a bad file or flag fails here, before anything is written
+                          args.plant, args.plans_file, args.latency)  # a bad file or flag fails here, before anything is written
     out = Path(args.out)
     t0 = time.perf_counter()
     where = args.cluster or f"local process pool ({args.workers} workers)"
@@ -141,8 +145,11 @@ def run_set(args: argparse.Namespace) -> int:
         "success": "every step landed on the next case's pivot (no slip, lift-off, fall-back, other vertex, "
                    f"impact slip), no singular step, applied motor torque (sent x gain) <= {rb.SET_TORQUE_LIMIT} "
                    "N m at every tick; clamping allowed",
-        "offline_plant_errors": "links, motor torque gains, joint friction, floor mu (no sensor model offline: "
-                                "encoder offsets, gyro errors and latencies act only in the mock driver)",
+        "offline_plant_errors": "links, motor torque gains, joint friction, floor mu"
+                                + (", sensor and command latencies with their jitter" if args.latency else "")
+                                + " (no estimator offline: encoder offsets, gyro errors and noise"
+                                + ("" if args.latency else " and latencies") + " act only in the mock driver)",
+        "latency": bool(args.latency),
         "laws": rb.summarize_set(results),
         "dimension_effects": {law: {case: dict(rb.dimension_effects(results, law, case)[:6]) for case in cases}
                               for law in sorted({r.run.law for r in results})},

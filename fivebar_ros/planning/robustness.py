@@ -631,6 +631,8 @@ class SampleRun:
     #: the plans file of the plan laws ("": the package's config/plans.yaml); a given file's plans run
     #: with the limits each was made for (a plan made for a torque margin keeps its own clamp)
     plans_file: str = ""
+    #: whether the pinned plant applies the sample's sensor and command latencies (jitter seeded by k)
+    latency: bool = False
 
 
 @dataclass(frozen=True)
@@ -663,7 +665,8 @@ def _uncertainty_set(path: str, name: str) -> Any:
 
 
 def sample_runs(uncertainty: str, set_name: str, samples: int, seed: int, laws: Sequence[str] = SET_LAWS[:2],
-                cases: Sequence[str] = SET_CASES, plant: str = "pinocchio", plans_file: str = "") -> list[SampleRun]:
+                cases: Sequence[str] = SET_CASES, plant: str = "pinocchio", plans_file: str = "",
+                latency: bool = False) -> list[SampleRun]:
     """Every (sample, law, case) run, samples outermost; the set is read once here so that a bad file
     fails before any run starts (:class:`ConfigError`)."""
     _uncertainty_set(uncertainty, set_name)
@@ -672,7 +675,9 @@ def sample_runs(uncertainty: str, set_name: str, samples: int, seed: int, laws: 
         raise ConfigError(f"unknown law/case/plant {bad or plant!r}; laws {SET_LAWS}, cases {SET_CASES}, plants {PLANTS}")
     if plans_file and not Path(plans_file).is_file():
         raise ConfigError(f"plans file {plans_file!r} does not exist")
-    return [SampleRun(uncertainty, set_name, seed, k, law, case, plant, plans_file)
+    if latency and plant != "pinocchio":
+        raise ConfigError(f"latency: only the pinned plant ('pinocchio') applies the latencies offline, not {plant!r}")
+    return [SampleRun(uncertainty, set_name, seed, k, law, case, plant, plans_file, latency)
             for k in range(samples) for law in laws for case in cases]
 
 
@@ -739,7 +744,7 @@ def run_sample(run: SampleRun) -> SampleResult:
     try:
         plant = _uncertainty_set(run.uncertainty, run.set_name).sample(run.k, run.seed)
         law, config, steps = _set_law(run)
-        config = plant_config(config, plant)
+        config = replace(plant_config(config, plant, latency=run.latency), latency_seed=run.k)
         prm = _plant_robot_model(run)
         case = "A" if run.case == "turn" else run.case
         q0, qd0 = _initial_state(RunSpec(case=case), prm.case_model(case).lengths)

@@ -102,8 +102,6 @@ def replay(trial: Mapping[str, Any], duration: float | None = None, model: Robot
     # is off here and the recorded stamp decides
     robot = MockRobot(model, MockRobotSettings.from_values({**mock, "wait_for_release": True}))
     errors = robot.errors
-    if errors.sensor_latency or errors.command_latency or errors.latency_jitter:
-        raise ConfigError(f"replay does not model the latencies of mock_driver plant_config={mock.get('plant_config')!r}")
     period_ns = robot.settings.period_ns
     actuated, encoders = robot.actuated, robot.encoders
     estimator = Estimator(model, estimator_settings(dict(trial["estimator"]), model))
@@ -117,7 +115,14 @@ def replay(trial: Mapping[str, Any], duration: float | None = None, model: Robot
     end_ns = release_ns + int(round(duration * NANO))
     while now_ns <= end_ns:
         smp = robot.read(now_ns)
-        assert smp.joints is not None and smp.gyro is not None and smp.truth is not None  # (no latency, no dropout)
+        if smp.joints is None or smp.gyro is None or smp.truth is None:
+            # under a sensor latency, nothing old enough yet (the robot frozen before its release): the
+            # suite's chain has no sample to answer, and the lockstep mock passes the tick at once
+            if robot.frozen and now_ns == release_tick:
+                robot.request_release()
+            robot.step(now_ns)
+            now_ns += period_ns
+            continue
         truth = smp.truth
         sec, nsec = divmod(now_ns, NANO)
         stamp = float(sec) + nsec * 1e-9  # the estimator node's epoch: 0 on the sim clock

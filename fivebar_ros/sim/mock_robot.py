@@ -579,8 +579,22 @@ class MockRobot:
             self.pacer.start(wall)
             self.timing.restart(wall)
             self.release_stamp_ns = int(stamp_ns)
+        self._roll_in_latency_window()
         self.log("info", "plant released: rolling from the initial state")
         return True
+
+    def _roll_in_latency_window(self) -> None:
+        """Under a sensor latency, the samples still in flight at the release were measured on the
+        held robot (zero rates): published after the release they would tell the chain, for a latency
+        after t = 0, that a robot which starts *rolling* (the initial state is a state of a roll, with
+        its rates) stands still, a velocity step no physical start has. They are given the initial
+        rates instead (one measurement of the released plant: the gyro with its noise and bias), their
+        positions kept: the robot was in its initial state when they were measured, already rolling."""
+        delayed = self.settings.sensor_latency + self.errors.sensor_latency + self.errors.latency_jitter > 0.0
+        if not delayed or not self._samples or not np.any(np.asarray(self.settings.qd0, dtype=float)):
+            return
+        _pos, vel, gyro, _truth = self._measure()
+        self._samples = deque((t, p, vel, e, gyro) for t, p, _v, e, _g in self._samples)
 
     def _release_due(self, now_ns: int) -> bool:
         if not (self.frozen and self.active and self.start_ns is not None and not self.fault):

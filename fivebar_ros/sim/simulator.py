@@ -27,6 +27,7 @@ from __future__ import annotations
 import math
 import operator
 import struct
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 
@@ -125,6 +126,11 @@ def _to_pin(q: np.ndarray, qd: np.ndarray) -> list[float]:
 #: rad/s, the Coulomb friction of a joint is smoothed as ``coulomb * tanh(w / COULOMB_SMOOTHING)``
 #: (fivebar_ros.model.plant_description.COULOMB_SMOOTHING, one value for every plant)
 COULOMB_SMOOTHING = pd.COULOMB_SMOOTHING
+#: s, the largest sensor or command latency (and jitter) a run takes: a tenth of a second is already
+#: far past what the law can ride out at any rate, so a larger value is a unit mistake (ms for s)
+MAX_LATENCY = 0.1
+#: s, the tolerance of the delays' comparisons of tick and physics-step times (sums of floats)
+LATENCY_EPS = 1e-9
 
 
 @dataclass(frozen=True)
@@ -136,6 +142,13 @@ class SimConfig:
     (``RobotParams.actuated_joints`` order), the torque the joint gets per unit the law sends;
     ``joint_friction`` ``((joint, coulomb N m, viscous N m s/rad), ...)`` per physical loop joint,
     passive ones included, each opposing its joint's relative rate.
+
+    The loop's delays (:class:`Delays`, as the mock driver applies them): ``sensor_latency`` (s), the
+    age of the state the law reads (the newest control tick's state at least that old);
+    ``command_latency`` (s), the delay from a command to the joint (on the physics steps); each delay
+    lengthened by a uniform draw in [0, ``latency_jitter``] s per tick from ``latency_seed``'s generator.
+    Before the first state or command old enough, the first one stands (the robot held still at its
+    start, as the mock's frozen robot is before its release).
     """
 
     rate_hz: float = 500.0
@@ -146,6 +159,10 @@ class SimConfig:
     stop_on_event: bool = True
     torque_gain: tuple[float, float] = (1.0, 1.0)
     joint_friction: tuple[tuple[str, float, float], ...] = ()
+    sensor_latency: float = 0.0
+    command_latency: float = 0.0
+    latency_jitter: float = 0.0
+    latency_seed: int = 0
 
     def validate(self) -> SimConfig:
         """Return self or raise :class:`ConfigError` naming the bad value."""
@@ -158,24 +175,76 @@ class SimConfig:
         for entry in self.joint_friction:
             if len(entry) != 3 or not all(math.isfinite(v) and v >= 0 for v in entry[1:]):
                 raise ConfigError(f"joint_friction entry {entry!r} must be (joint, coulomb >= 0, viscous >= 0)")
+        for name in ("sensor_latency", "command_latency", "latency_jitter"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and 0.0 <= v <= MAX_LATENCY):
+                raise ConfigError(f"{name}={v!r} s must be a finite number in [0, {MAX_LATENCY}]")
         if self.physics_dt > 1.0 / self.rate_hz + 1e-15:
             raise ConfigError(f"physics_dt={self.physics_dt!r} s must not exceed the control period "
                               f"{1.0 / self.rate_hz!r} s")
         return self
 
 
-def plant_config(config: SimConfig, plant: pd.PlantDescription) -> SimConfig:
-    """``config`` with ``plant``'s torque gains, joint friction and floor mu (when it gives one): the
-    plant errors the offline runners model. The rigid-body errors are the plant's own
-    :class:`~fivebar_ros.model.dynamics.RobotModel` (:meth:`PlantDescription.robot_model`); its sensor
-    errors and latencies need a sensor model, which the offline runners do not have (the controller
-    reads the plant's true state), so they are not applied here."""
+def plant_config(config: SimConfig, plant: pd.PlantDescription, latency: bool = False) -> SimConfig:
+    """``config`` with ``plant``'s torque gains, joint friction and floor mu (when it gives one), and
+    with ``latency`` its sensor and command latencies and their jitter: the plant errors the offline
+    runners model. The rigid-body errors are the plant's own
+    :class:`~fivebar_ros.model.dynamics.RobotModel` (:meth:`PlantDescription.robot_model`); its other
+    sensor errors (encoder offsets, gyro bias and scale, noise) need the estimator, which the offline
+    runners do not run (the law reads the plant's true state, delayed), so they are not applied here."""
     robot = plant.robot
     friction = tuple((j, float(plant.joint_friction(j).coulomb), float(plant.joint_friction(j).viscous))
                      for j in robot.loop_joints if not plant.joint_friction(j).is_zero)
     gains = plant.gains()
-    return replace(config, torque_gain=(float(gains[0]), float(gains[1])), joint_friction=friction,
-                   mu=float(plant.mu) if plant.mu is not None else config.mu).validate()
+    out = replace(config, torque_gain=(float(gains[0]), float(gains[1])), joint_friction=friction,
+                  mu=float(plant.mu) if plant.mu is not None else config.mu)
+    if latency:
+        out = replace(out, sensor_latency=float(plant.sensor_latency), command_latency=float(plant.command_latency),
+                      latency_jitter=float(plant.latency_jitter))
+    return out.validate()
+
+
+class Delays:
+    """The loop's sensor and command delays of a run (:class:`SimConfig`'s latencies): what state the
+    law reads at a tick, and what command the joints get at a physics step. Times in s from the run's
+    start; one jitter draw per tick for each delay, from the config's own seeded generator."""
+
+    def __init__(self, config: SimConfig) -> None:
+        self.sensor, self.command, self.jitter = config.sensor_latency, config.command_latency, config.latency_jitter
+        self._rng = np.random.default_rng([int(config.latency_seed), 7])
+        self._states: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
+        self._commands: deque[tuple[float, np.ndarray]] = deque()
+        self._command_delay = self.command
+
+    @property
+    def active(self) -> bool:
+        """Whether the run has any delay (else the law reads the state and the joints get the command at once)."""
+        return self.sensor > 0.0 or self.command > 0.0 or self.jitter > 0.0
+
+    def _draw(self, base: float) -> float:
+        return base + float(self._rng.uniform(0.0, self.jitter)) if self.jitter > 0.0 else base
+
+    def observe(self, t: float, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The state the law reads at tick ``t``: the newest tick's at least the sensor delay old.
+        Also draws this tick's command delay (so both draws happen once per tick, in one order)."""
+        delay = self._draw(self.sensor)
+        self._command_delay = self._draw(self.command)
+        states = self._states
+        states.append((t, q, qd))
+        while len(states) > 1 and t - states[1][0] >= delay - LATENCY_EPS:
+            states.popleft()
+        return states[0][1], states[0][2]
+
+    def send(self, t: float, torque: np.ndarray) -> None:
+        """The law's command of tick ``t`` (N m, the actuators'), due at the joints one command delay later."""
+        self._commands.append((t + self._command_delay, torque))
+
+    def applied(self, t: float) -> np.ndarray:
+        """The command on the joints at ``t``: the newest one due by then (before any: the first)."""
+        cmds = self._commands
+        while len(cmds) > 1 and cmds[1][0] <= t + LATENCY_EPS:
+            cmds.popleft()
+        return cmds[0][1]
 
 
 @dataclass
@@ -495,6 +564,15 @@ class RollingSimulator:
             return "singular"
         return ""
 
+    def _delayed_law(self, controller: SwitchingController, delays: Delays, t: float, q: np.ndarray,
+                     qd: np.ndarray) -> tuple[StepResult, np.ndarray]:
+        """A tick under the loop's delays: the law on the state it reads (``delays.observe``), its
+        command sent; returns the law's step and the generalised forces the joints get now."""
+        qo, qdo = delays.observe(t, q, qd)
+        step = controller.step(t, qo, qdo, None)
+        delays.send(t, step.torque)
+        return step, self.generalized(delays.applied(t))
+
     def run(self, q0: np.ndarray = PAPER_Q0, qd0: np.ndarray = PAPER_QD0) -> SimLog:
         """Simulate from (q0, qd0) for ``config.duration`` s or until a terminal event."""
         q = np.array(q0, dtype=float)
@@ -525,6 +603,9 @@ class RollingSimulator:
         # is that model with unit gains and no joint friction; otherwise the floor reaction (slip,
         # lift-off) is taken from the plant's own forward dynamics under the torque it is applied
         exact = self.predicts_plant()
+        delays: Delays | None = Delays(cfg)
+        if not delays.active:  # type: ignore[union-attr]
+            delays = None
         # the per-tick records that are functions of what the tick already has (kinetic and
         # potential energy, closure residual) are evaluated once after the loop, batched
         Ms: list[np.ndarray] = []
@@ -533,7 +614,12 @@ class RollingSimulator:
         for k in range(n_steps + 1):
             t = k * period
             terms = terms_of(q, qd)
-            if controller is not None:
+            if controller is not None and delays is not None:
+                step, tau_model = self._delayed_law(controller, delays, t, q, qd)
+                torque, qdd = step.torque, self.accelerations(q, qd, tau_model)[0]
+                mode = step.mode
+                commanded, cond, cond_g, cond_s = step.torque_commanded, step.cond, step.cond_g, step.cond_s
+            elif controller is not None:
                 step = controller.step(t, q, qd, terms if shares else None)
                 torque, qdd = step.torque, step.qdd
                 if not exact:
@@ -544,7 +630,8 @@ class RollingSimulator:
                 step, torque, mode = None, np.zeros(2), "passive"
                 qdd, _ = self.accelerations(q, qd, zero_tau)
                 commanded, cond, cond_g, cond_s = np.zeros(2), nan, nan, nan
-            tau_model = torque_columns @ torque if unit_gain else torque_columns @ (gain * torque)
+            if delays is None or controller is None:
+                tau_model = torque_columns @ torque if unit_gain else torque_columns @ (gain * torque)
             # F = m (a_G - g), a_G = J_com q_ddot + drift, on floats (two numpy 2-vector ops cost more)
             (j00, j01, j02, j03, j04), (j10, j11, j12, j13, j14) = terms.jcom.tolist()
             a0, a1, a2, a3, a4 = qdd.tolist()
@@ -572,6 +659,10 @@ class RollingSimulator:
             closures.append(terms.closure)
             if (event in TERMINAL_EVENTS and cfg.stop_on_event) or k == n_steps:
                 break
+            if delays is not None and controller is not None:
+                for j in range(n_sub):  # the delayed command changes on the physics steps
+                    q, qd = advance(q, qd, self.generalized(delays.applied(t + j * dt)) if j else tau_model, dt)
+                continue
             for _ in range(n_sub):
                 q, qd = advance(q, qd, tau_model, dt)  # rk4, then project
         QD = np.array(log.qd)
