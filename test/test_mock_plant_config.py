@@ -161,6 +161,35 @@ def test_command_latency_delays_the_torque(model: RobotModel, tmp_path: Path) ->
     assert reads[5].joints.effort[1] == pytest.approx(applied[2])  # measured 2 ticks earlier
 
 
+def test_latency_jitter_never_drops_a_command_or_a_sample(model: RobotModel, tmp_path: Path) -> None:
+    """Latencies of 4.5 ms (command) and 2.5 ms (sensor) with 2 ms of jitter (a draw per read and per
+    actuation) at 1 kHz, the plans' rate (a draw is often longer than the last, by up to two ticks,
+    and then finds the newest arrived command younger than itself): once the first command has
+    reached the joints and the first sample has been published, every tick applies the newest
+    command that has arrived (never zero, never an older one) and publishes a sample."""
+    config = plant_dir(tmp_path / "p", model, command_latency=0.0045, sensor_latency=0.0025, latency_jitter=0.002)
+    robot = MockRobot(model, settings(plant_config=config, sensor_latency=0.0, publish_rate_hz=1000.0))
+    period = 1_000_000
+    robot.enable()
+    robot.start(T0)
+    applied, published = [], []
+    for k in range(300):
+        now = T0 + k * period
+        published.append(robot.read(now).joints is not None)
+        robot.write(ACTUATED, (1.0 + 0.01 * k, 0.0), now, now)  # a command that grows every tick
+        robot.step(now)
+        applied.append(float(robot.applied[0]))
+    first = next(i for i, a in enumerate(applied) if a != 0.0)
+    assert first <= 7  # 4.5-6.5 ms
+    after = applied[first:]
+    assert all(a > 0.0 for a in after)  # never zero once a command has arrived
+    assert all(b >= a for a, b in zip(after, after[1:]))  # the newest arrived: never an older one
+    delays = [first + i - round((a - 1.0) / 0.01) for i, a in enumerate(after)]
+    assert set(delays) <= {5, 6, 7}  # 4.5-6.5 ms of command latency at 1 ms ticks
+    first_sample = published.index(True)
+    assert first_sample <= 5 and all(published[first_sample:])  # a sample at every tick once one is out
+
+
 def test_joint_friction_dissipates_what_it_should(model: RobotModel, tmp_path: Path) -> None:
     """Viscous friction c on both motor joints and the left base joint (pinned plant), no motor
     torque, 0.08 s rolling (it falls back at 0.18 s): the plant's energy (the case model's kinetic +

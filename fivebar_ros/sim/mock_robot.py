@@ -364,6 +364,11 @@ class MockRobot:
         # the latency jitter's own generator: the sensor noise and dropouts draw what they draw without it
         self._delay_rng = np.random.default_rng([s.seed, 1])
         self._commands: deque[tuple[int, np.ndarray]] = deque()  # (time, commanded) under command latency
+        #: the command on the joints under a command latency (None: none has arrived yet), and whether a
+        #: sample has been published under a sensor latency: with a jitter, a draw longer than the last
+        #: one finds the newest arrived command (sample) younger than itself; it has still arrived
+        self._delayed_torque: np.ndarray | None = None
+        self._sample_arrived = False
         self._plant_applies_gain = s.plant == "mujoco" and desc is not None
         self.plant: RollingPlant = self._make_plant(np.zeros(5))
         self.frozen = True
@@ -420,6 +425,7 @@ class MockRobot:
         self.motor_torque = self.applied
         self._plant_torque = self.applied
         self._commands.clear()
+        self._delayed_torque = None
 
     def start(self, now_ns: int) -> None:
         """The release clock starts at ``now_ns`` (``start_delay`` counts from here in :meth:`step`)."""
@@ -465,7 +471,10 @@ class MockRobot:
             due = now_ns - int(round(self._delay(e.command_latency) * NANO))
             while len(queue) > 1 and queue[1][0] <= due:
                 queue.popleft()
-            torque = queue[0][1] if queue[0][0] <= due else np.zeros(len(self.actuated))
+            if queue[0][0] <= due:
+                self._delayed_torque = queue[0][1]
+            # the newest command that has arrived stays on (zero before the first)
+            torque = self._delayed_torque if self._delayed_torque is not None else np.zeros(len(self.actuated))
         on_joints = torque if e.torque_gain is None else torque * e.torque_gain
         self.motor_torque = torque
         self._plant_torque = torque if self._plant_applies_gain else on_joints
@@ -521,8 +530,9 @@ class MockRobot:
         while len(queue) > 1 and now - queue[1][0] >= latency - 1e-6:
             queue.popleft()
         t_meas, pos, vel, effort, gyro = queue[0]
-        if now - t_meas < latency - 1e-6:
+        if now - t_meas < latency - 1e-6 and not self._sample_arrived:
             return Samples(None, None, None)  # nothing old enough yet (start-up with latency)
+        self._sample_arrived = True  # (then the newest arrived sample, whatever this read's jitter draw)
         p_drop = s.dropout_probability
         joints: JointSample | None = None
         if p_drop > 0 and self.rng.random() < p_drop:
