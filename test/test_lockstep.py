@@ -40,8 +40,6 @@ def _trial(duration: float = 1.0, noise: bool = False, **mock: Any) -> dict[str,
 def test_replay_refuses_what_it_does_not_model(model: RobotModel) -> None:
     with pytest.raises(ConfigError, match="sim-clock"):
         replay({**_trial(), "clock": "wall"}, model=model)
-    with pytest.raises(ConfigError, match="sensor_latency"):
-        replay(_trial(sensor_latency=0.002), model=model)
     with pytest.raises(ConfigError, match="dropout_probability"):
         replay(_trial(dropout_probability=0.1), model=model)
     with pytest.raises(ConfigError, match="plant"):
@@ -124,16 +122,23 @@ def test_plant_reaction_is_the_momentum_rate_of_the_com(model: RobotModel) -> No
 
 def test_replay_of_a_plant_of_its_own(model: RobotModel, tmp_path: Path) -> None:
     """The mock's plant_config replayed: a 10 % torque gain on the left motor changes the run (the
-    controller keeps its model), the same plant replays bit for bit, and a plant with a command
-    latency is refused (the replay does not model latencies)."""
+    controller keeps its model), the same plant replays bit for bit; so does a plant with a sensor
+    and a command latency and their jitter (the suite's own equality is test_trial_plant's), whose
+    delayed law differs from the undelayed one from the first ticks after the release on."""
     from fivebar_ros.model.plant_description import PlantDescription, write_plant_dir
 
     gain = write_plant_dir(PlantDescription(robot=model.robot, torque_gain={"left_motor_joint": 1.1}), tmp_path / "g")
-    late = write_plant_dir(PlantDescription(robot=model.robot, command_latency=0.002), tmp_path / "l")
+    late = write_plant_dir(PlantDescription(robot=model.robot, sensor_latency=0.002, command_latency=0.003,
+                                            latency_jitter=0.001), tmp_path / "l")
     nominal = replay(_trial(duration=0.3), model=model).arrays()
     a = replay(_trial(duration=0.3, plant_config=str(gain)), model=model).arrays()
     b = replay(_trial(duration=0.3, plant_config=str(gain)), model=model).arrays()
     assert np.array_equal(a["phi_g"], b["phi_g"]) and np.array_equal(a["torque"], b["torque"])
     assert np.max(np.abs(a["phi_g"] - nominal["phi_g"])) > 1e-5
-    with pytest.raises(ConfigError, match="latencies"):
-        replay(_trial(plant_config=str(late)), model=model)
+    c = replay(_trial(duration=0.3, plant_config=str(late)), model=model).arrays()
+    d = replay(_trial(duration=0.3, plant_config=str(late)), model=model).arrays()
+    assert np.array_equal(c["phi_g"], d["phi_g"]) and np.array_equal(c["torque"], d["torque"])
+    assert np.array_equal(c["stamp_ns"], nominal["stamp_ns"])  # the same ticks from the release on
+    assert not np.array_equal(c["torque"][:5], nominal["torque"][:5])
+    # the mock's own sensor latency setting is replayed too
+    assert len(replay(_trial(duration=0.3, sensor_latency=0.002), model=model).t) == len(nominal["t"])

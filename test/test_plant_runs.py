@@ -335,3 +335,68 @@ def test_the_mock_drivers_plant_takes_the_gain_and_the_friction(model: RobotMode
     q0[:4] = kin.project_to_closure(q0[:4], sample.robot_model().case_model("A").lengths, tol=1e-11)
     p = RollingPlant.from_description(sample, "A", q0=q0)
     assert p.robot_model.robot == sample.robot and p._sim.config.torque_gain == tuple(sample.gains())
+
+
+class _Recording(SwitchingController):
+    """The law, recording the state it is given at each tick (s, rad, rad/s)."""
+
+    def __init__(self, *args: object, **kwargs: object) -> None:
+        super().__init__(*args, **kwargs)  # type: ignore[arg-type]
+        self.seen: list[np.ndarray] = []
+
+    def step(self, t: float, q: np.ndarray, qd: np.ndarray, terms: object = None) -> object:  # type: ignore[override]
+        self.seen.append(np.array(q))
+        return super().step(t, q, qd, terms)  # type: ignore[arg-type]
+
+
+def _delayed_run(model: RobotModel, **latency: float) -> tuple[_Recording, object]:
+    cm = model.case_model("A")
+    law = _Recording(cm, ControlParams())
+    sim = RollingSimulator(cm, law, SimConfig(duration=0.1, mu=100.0, **latency))  # type: ignore[arg-type]
+    return law, sim.run(*sim.project(PAPER_Q0, PAPER_QD0))
+
+
+def test_a_sensor_latency_gives_the_law_an_older_state(model: RobotModel) -> None:
+    """4 ms at 500 Hz: the law reads the state of two ticks before (the start before that, the robot
+    held at its start state); with 2 ms of jitter it reads one two or three ticks old, never newer
+    than the one it read before."""
+    law, log = _delayed_run(model, sensor_latency=0.004)
+    n = len(log.t)  # type: ignore[attr-defined]
+    assert n > 40
+    for k in range(n):
+        np.testing.assert_array_equal(law.seen[k], log.q[max(0, k - 2)])  # type: ignore[attr-defined]
+    law, log = _delayed_run(model, sensor_latency=0.004, latency_jitter=0.002)
+    index = {tuple(q): i for i, q in enumerate(log.q)}  # type: ignore[attr-defined]
+    ages = [k - index[tuple(q)] for k, q in enumerate(law.seen)]
+    ticks = [index[tuple(q)] for q in law.seen]
+    assert set(ages[3:]) <= {2, 3} and {2, 3} <= set(ages)
+    assert all(b >= a for a, b in zip(ticks, ticks[1:]))
+
+
+def test_a_command_latency_gives_the_joints_an_older_command(model: RobotModel) -> None:
+    """3 ms at 500 Hz: at a tick the joints get the command of two ticks before (due at 1 ms after
+    the last tick; the first command before that); the law sends what it would without latency at
+    the state it reads, and the run differs from the undelayed one."""
+    law, log = _delayed_run(model, command_latency=0.003)
+    _, plain = _delayed_run(model)
+    cm = model.case_model("A")
+    torque, tau = log.torque, log.tau_model  # type: ignore[attr-defined]
+    for k in range(2, len(torque)):
+        np.testing.assert_array_equal(tau[k], cm.torque_columns @ torque[k - 2])
+    np.testing.assert_array_equal(tau[0], cm.torque_columns @ torque[0])
+    assert np.max(np.abs(np.array(log.q[-1]) - np.array(plain.q[-1]))) > 1e-6  # type: ignore[attr-defined]
+
+
+@pytest.mark.parametrize("field", ["sensor_latency", "command_latency", "latency_jitter"])
+@pytest.mark.parametrize("value", [-0.001, 0.5, math.nan])
+def test_bad_latency_is_refused_naming_it(field: str, value: float) -> None:
+    with pytest.raises(ConfigError, match=field):
+        SimConfig(**{field: value}).validate()  # type: ignore[arg-type]
+
+
+def test_plant_config_takes_the_latencies_only_when_asked(sample: PlantDescription) -> None:
+    assert sample.sensor_latency > 0 and sample.command_latency > 0
+    plain, late = plant_config(SimConfig(), sample), plant_config(SimConfig(), sample, latency=True)
+    assert (plain.sensor_latency, plain.command_latency, plain.latency_jitter) == (0.0, 0.0, 0.0)
+    assert (late.sensor_latency, late.command_latency, late.latency_jitter) == (
+        sample.sensor_latency, sample.command_latency, sample.latency_jitter)

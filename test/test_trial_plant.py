@@ -8,7 +8,7 @@ Through the suite (sim clock, lockstep; the module is an integration module, see
 sampled plant of the realistic set, the default sensor noise and the set's sensor errors and
 latencies, the estimator in the loop, the controller on the nominal model running the stored plan of
 case A with its feedback (``tracking``) for one step from the Sec. 4.1 start. The suite's outcome is
-the offline one on the same plant: landed, at the same time within the report's two control periods.
+landed, as offline on the same plant, and the trial is its replay tick by tick.
 """
 
 from __future__ import annotations
@@ -17,7 +17,6 @@ import argparse
 import json
 import subprocess
 import sys
-from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -65,20 +64,18 @@ def test_bad_plant_flags_are_refused_before_anything_is_written(tmp_path: Path, 
 
 
 def test_a_sampled_plants_single_step_through_the_suite_is_its_replay(tmp_path: Path) -> None:
-    """Sample SAMPLE without its latencies (the replay and the offline runner model none; with them,
-    1-5 ms each way, the stored plan falls back through the suite: docs/trials.md), through the suite
-    with the default sensor noise, the sample's encoder zeros, gyro bias and scale, torque gains and
-    joint friction, the estimator in the loop and the controller tracking the stored plan of case A:
-    it lands; the replay (the same plant, sensors, estimator and supervisor without ROS) is the trial
-    tick by tick; the offline runner on the plant's true state lands too (its landing time differs by
-    what the sensor errors do to the law, not compared)."""
+    """Sample SAMPLE through the suite with the default sensor noise, the sample's encoder zeros,
+    gyro bias and scale, sensor and command latencies with their jitter, torque gains and joint
+    friction, the estimator in the loop and the controller tracking the stored plan of case A: it
+    lands; the replay (the same plant, sensors, latencies, estimator and supervisor without ROS) is
+    the trial tick by tick; the offline runner on the plant's delayed true state lands too (its
+    landing time differs by what the sensor errors do to the law, not compared)."""
     from fivebar_ros.model.plant_description import write_plant_dir
     from fivebar_ros.trial.report import REPLAY_TOL_DEG
 
     drawn = UncertaintySet.from_yaml(UNCERTAINTY, "realistic").sample(SAMPLE, 0)
-    assert drawn.sensor_latency > 0 and drawn.encoder_offset  # (what is left out, what is kept)
-    plant = write_plant_dir(replace(drawn, sensor_latency=0.0, command_latency=0.0, latency_jitter=0.0),
-                            tmp_path / "given")
+    assert drawn.sensor_latency > 0 and drawn.command_latency > 0 and drawn.latency_jitter > 0 and drawn.encoder_offset
+    plant = write_plant_dir(drawn, tmp_path / "given")
     out = tmp_path / "trial"
     cmd = [sys.executable, "-m", "fivebar_ros.cli.trial", "--clock", "sim", "--plan", "--tracking", "--steps", "1",
            "--plant-config", str(plant), "--duration", "1.5", "--out", str(out), "--no-plots", "--quiet",

@@ -19,9 +19,11 @@ the gyro (about 2e-4 deg noise-free), and the stored multi-step plans pass their
 that grows by orders of magnitude over a step (docs/planner.md).
 
 A plant of its own (the mock's ``plant_config``: the plant's rigid body, encoder offsets, gyro scale
-and bias, torque gains, friction) is replayed; refused (:data:`UNMODELLED`, and a plant with
-latencies): sensor and command latency, dropouts (the lockstep hand-off then depends on which
-messages arrive) and the MuJoCo plant. Not replayed exactly: ticks advanced by the lockstep timeout
+and bias, torque gains, friction, sensor and command latencies with their jitter) and the mock's own
+``sensor_latency`` are replayed: the delays are the mock's (:class:`MockRobot`'s), and a tick with no
+sample old enough yet (before the release) is passed as the lockstep mock passes it. Refused
+(:data:`UNMODELLED`): dropouts (the lockstep hand-off then depends on which messages arrive) and the
+MuJoCo plant. Not replayed exactly: ticks advanced by the lockstep timeout
 (the trial's ``lockstep_timeouts`` counter) and a parameter changed during the trial.
 """
 
@@ -46,7 +48,7 @@ NANO = 1_000_000_000
 #: a zero stamp means "unstamped" to the drivers)
 LOCKSTEP_T0_NS = 1_000_000_000
 #: mock driver settings the replay does not model: a trial with other values is refused
-UNMODELLED = {"sensor_latency": 0.0, "dropout_probability": 0.0, "plant": "pinocchio"}
+UNMODELLED = {"dropout_probability": 0.0, "plant": "pinocchio"}
 
 
 @dataclass

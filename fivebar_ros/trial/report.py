@@ -192,7 +192,9 @@ def offline_plant(trial: dict[str, Any]):  # noqa: ANN201 - PlantDescription | N
     """The mock driver's own plant (its ``plant_config`` directory) for the offline references, or
     None (the controller's model is the plant). The offline runs take its rigid body, motor torque
     gains and joint friction; not its floor mu (the mock's pinned pivot does not slip: the offline
-    runs keep their mu, as for a nominal trial), sensor errors or latencies (they read the true state)."""
+    runs keep their mu, as for a nominal trial) or other sensor errors: they read the true state,
+    delayed by the plant's sensor and command latencies (the jitter its own draw, so not tick for tick
+    the mock's: :func:`fivebar_ros.sim.lockstep.replay` is)."""
     from fivebar_ros.model.plant_description import PlantDescription
 
     path = str(trial.get("mock_driver", {}).get("plant_config", "") or "")
@@ -200,13 +202,13 @@ def offline_plant(trial: dict[str, Any]):  # noqa: ANN201 - PlantDescription | N
 
 
 def _with_plant_errors(config: Any, plant: Any) -> Any:  # noqa: ANN401 - SimConfig
-    """``config`` with ``plant``'s torque gains and joint friction (its mu left out, see
+    """``config`` with ``plant``'s torque gains, joint friction and latencies (its mu left out, see
     :func:`offline_plant`); ``config`` itself without a plant."""
     from dataclasses import replace
 
     from fivebar_ros.sim.simulator import plant_config
 
-    return config if plant is None else replace(plant_config(config, plant), mu=config.mu).validate()
+    return config if plant is None else replace(plant_config(config, plant, latency=True), mu=config.mu).validate()
 
 
 def _plant_start(trial: dict[str, Any], plant_cm: Any, config: Any) -> tuple[np.ndarray, np.ndarray]:
