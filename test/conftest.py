@@ -79,6 +79,7 @@ SLOW_TESTS: dict[str, frozenset[str]] = {
         "test_a_plan_made_for_the_set_holds_on_its_ensemble_again",
         "test_the_controller_runs_the_plans_made_for_the_set_at_their_limits",
         "test_plans_made_for_the_set_are_made_for_it",
+        "test_an_ensemble_with_latency_runs_its_plants_delayed",
     }),
     "test_calibration": frozenset({
         "test_a_narrow_sweep_reports_its_weak_combination_and_a_jig_fixes_it",

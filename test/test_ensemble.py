@@ -90,6 +90,22 @@ def test_sampled_plant_differs_and_is_judged_with_its_own_floor() -> None:
     assert wider.margins["friction"] >= sampled.margins["friction"] + 0.2 * sampled.min_normal / weight - 1e-9
 
 
+def test_an_ensemble_with_latency_runs_its_plants_delayed() -> None:
+    """--ensemble-latency: each sampled plant carries its sensor and command latencies and jitter
+    (the nominal plant none), the run differs from the same plant's undelayed one, and the stored
+    ensemble entry says so (an entry without the key is an ensemble without latency)."""
+    params = load_plan(None, "B", allow_infeasible=True)
+    model = RobotModel.load().case_model("B")
+    plain = ens.EnsembleSpec(UNCERTAINTY, samples=1, seed=ens.ENSEMBLE_SEED)
+    late = replace(plain, latency=True)
+    p0, p1 = ens.ensemble_plant(plain, 0, "B", LIMITS), ens.ensemble_plant(late, 0, "B", LIMITS)
+    assert p0.config.sensor_latency == 0.0 and p1.config.sensor_latency > 0.0 and p1.config.command_latency > 0.0
+    assert ens.ensemble_plant(late, -1, "B", LIMITS).config.sensor_latency == 0.0
+    a, b = (ens.run_on_plant(model, params, LIMITS, p, True) for p in (p0, p1))
+    assert a.t_end != b.t_end or a.energy != b.energy
+    assert "latency" not in plain.as_dict() and late.as_dict()["latency"] is True
+
+
 def test_executor_path_equals_in_process_path() -> None:
     params = load_plan(None, "B", allow_infeasible=True)
     spec = ens.EnsembleSpec(UNCERTAINTY, samples=2, seed=ens.ENSEMBLE_SEED)

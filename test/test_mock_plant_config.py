@@ -183,7 +183,7 @@ def test_latency_jitter_never_drops_a_command_or_a_sample(model: RobotModel, tmp
     assert first <= 7  # 4.5-6.5 ms
     after = applied[first:]
     assert all(a > 0.0 for a in after)  # never zero once a command has arrived
-    assert all(b >= a for a, b in zip(after, after[1:]))  # the newest arrived: never an older one
+    assert all(b >= a for a, b in zip(after, after[1:], strict=False))  # the newest arrived, never older
     delays = [first + i - round((a - 1.0) / 0.01) for i, a in enumerate(after)]
     assert set(delays) <= {5, 6, 7}  # 4.5-6.5 ms of command latency at 1 ms ticks
     first_sample = published.index(True)

@@ -370,7 +370,7 @@ def test_a_sensor_latency_gives_the_law_an_older_state(model: RobotModel) -> Non
     ages = [k - index[tuple(q)] for k, q in enumerate(law.seen)]
     ticks = [index[tuple(q)] for q in law.seen]
     assert set(ages[3:]) <= {2, 3} and {2, 3} <= set(ages)
-    assert all(b >= a for a, b in zip(ticks, ticks[1:]))
+    assert all(b >= a for a, b in zip(ticks, ticks[1:], strict=False))
 
 
 def test_a_command_latency_gives_the_joints_an_older_command(model: RobotModel) -> None:

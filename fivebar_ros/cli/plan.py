@@ -109,6 +109,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--ensemble-seed", type=int, default=ENSEMBLE_SEED,
                    help="seed of the ensemble's draws; the set measurements use seed 0, so the default keeps "
                         "the plants planned for apart from the plants measured on (default %(default)s)")
+    g.add_argument("--ensemble-latency", action="store_true",
+                   help="the ensemble's plants run with their sensor and command latencies and jitter (the law "
+                        "reads a delayed state; the nominal plant has none) (default: off)")
     g.add_argument("--workers", type=_positive_int, default=None,
                    help="local processes running the ensemble's plants (default: in this process)")
     g.add_argument("--cluster", default=None, help="Dask scheduler address tcp://host:port for the plants")
@@ -139,8 +142,9 @@ def main(argv: list[str] | None = None) -> int:
               f"{limits.duration:g} s; budget {args.budget} simulations / {args.maxiter} generations per case",
               flush=True)
         status = 0
-        if args.ensemble is None and (args.workers is not None or args.cluster is not None):
-            raise ConfigError("--workers / --cluster run an ensemble's plants: give --ensemble N")
+        if args.ensemble is None and (args.workers is not None or args.cluster is not None or args.ensemble_latency):
+            raise ConfigError("--workers / --cluster / --ensemble-latency are about an ensemble's plants: "
+                              "give --ensemble N")
         with _executor(args) as executor:
             for case in args.case:
                 result = _plan_one(args, model, case, limits, executor)
@@ -169,7 +173,8 @@ def _plan_one(args: argparse.Namespace, model: Any, case: str, limits: Limits, e
     judge = None
     if args.ensemble is not None:
         spec = EnsembleSpec(uncertainty=args.uncertainty or str(config_dir() / "uncertainty.yaml"),
-                            set_name=args.set, seed=args.ensemble_seed, samples=args.ensemble, config=args.config)
+                            set_name=args.set, seed=args.ensemble_seed, samples=args.ensemble, config=args.config,
+                            latency=args.ensemble_latency)
         judge = EnsembleJudge(spec, case, executor)
         cap = command_limit(spec.uncertainty, spec.set_name, config=args.config)
         print(f"case {case}: ensemble of the nominal plant and {spec.samples} plants of set {spec.set_name!r} "

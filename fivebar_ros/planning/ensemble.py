@@ -54,7 +54,9 @@ MOTOR_TORQUE_LIMIT = 6.0
 class EnsembleSpec:
     """Which plants a plan is judged on: the nominal one (``include_nominal``) and samples
     ``0 .. samples-1`` of set ``set_name`` of the file ``uncertainty`` drawn with ``seed``
-    (:meth:`UncertaintySet.sample`), for the robot of ``config`` (None: the package's)."""
+    (:meth:`UncertaintySet.sample`), for the robot of ``config`` (None: the package's); with
+    ``latency`` each sampled plant runs with its sensor and command latencies and their jitter (the
+    law reads a delayed state, :class:`~fivebar_ros.sim.simulator.Delays`)."""
 
     uncertainty: str
     set_name: str = "realistic"
@@ -62,6 +64,7 @@ class EnsembleSpec:
     samples: int = 16
     include_nominal: bool = True
     config: str | None = None
+    latency: bool = False
 
     def validate(self) -> EnsembleSpec:
         """Return self, or raise :class:`ConfigError` naming the bad value (the set file is read)."""
@@ -81,8 +84,11 @@ class EnsembleSpec:
 
     def as_dict(self) -> dict[str, Any]:
         """The entry stored with a plan made for this ensemble (the set's file by name)."""
-        return {"uncertainty": Path(self.uncertainty).name, "set": self.set_name, "seed": self.seed,
-                "samples": self.samples, "nominal_included": self.include_nominal}
+        out: dict[str, Any] = {"uncertainty": Path(self.uncertainty).name, "set": self.set_name, "seed": self.seed,
+                               "samples": self.samples, "nominal_included": self.include_nominal}
+        if self.latency:
+            out["latency"] = True
+        return out
 
 
 @dataclass(frozen=True)
@@ -123,7 +129,8 @@ def ensemble_plant(spec: EnsembleSpec, index: int, case: str, limits: Limits) ->
     q0 = PAPER_Q0.copy()
     # the plant's own lengths do not close the paper's shape exactly: the nearest closed shape
     q0[:4] = kin.project_to_closure(q0[:4], model.lengths, tol=1e-11)
-    return EnsemblePlant(f"sample {index}", model, plant_config(base, plant), q0, PAPER_QD0.copy())
+    config = replace(plant_config(base, plant, latency=spec.latency), latency_seed=index)
+    return EnsemblePlant(f"sample {index}", model, config, q0, PAPER_QD0.copy())
 
 
 def run_on_plant(law_model: CaseModel, params: ControlParams, limits: Limits, plant: EnsemblePlant,

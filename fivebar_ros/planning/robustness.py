@@ -736,8 +736,9 @@ def tracking_available() -> bool:
 
 def run_sample(run: SampleRun) -> SampleResult:
     """Run one :class:`SampleRun`: the controller on the nominal model, the plant the set's sample k
-    (its links, torque gains, joint friction and floor mu; no sensor model offline). Never raises
-    for a run that goes wrong (outcome ``error`` with the message)."""
+    (its links, torque gains, joint friction and floor mu; with ``run.latency`` its sensor and command
+    latencies, the jitter drawn from seed k; no estimator offline, so no encoder or gyro errors). Never
+    raises for a run that goes wrong (outcome ``error`` with the message)."""
     from fivebar_ros.sim.multistep import roll
     from fivebar_ros.sim.simulator import plant_config
 
