@@ -158,6 +158,12 @@ controller:
     # reference torque plus the gains times the deviation from the planned state, then saturation;
     # plans without stored gains run their law alone. false: the plans' laws alone. Needs plan_file.
     tracking: false
+    # s, after the landing that ends the rolling sequence the law's last torque is held this long,
+    # then zero torque (HOLD). The estimator declares a landing with the vertex within its
+    # landing_tolerance of the floor, 1-2 ms before the touchdown at rolling speeds: zero torque in
+    # that last millisecond asks the old pivot for more friction than the law's torque. 0: zero at
+    # once.
+    landing_hold: 0.004
     # timer: a cycle per rate_hz period (the robot); input: a cycle per new rolling_state, stamped
     # with its stamp (sim-time lockstep, fivebar-trial --clock sim). Read at start.
     trigger: "timer"

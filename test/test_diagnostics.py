@@ -209,6 +209,9 @@ def test_controller_cycle_status_levels() -> None:
     assert values["torque_N_m"] == "0.5 -0.25" and values["saturated"] == "true" and values["fault_code"] == "NONE"
     hold = CycleOutput(mode="hold", torque=np.zeros(2))
     assert cycle_status(hold, True)[:2] == (D.OK, "hold after landing: zero torque until ~/reset")
+    held = CycleOutput(mode="hold", torque=np.array([1.0, -0.5]))
+    assert cycle_status(held, True)[:2] == (D.OK, "hold after landing: the law's last torque (landing_hold), "
+                                                  "then zero until ~/reset")
     for code in Fault:
         if code == Fault.NONE:
             continue

@@ -187,7 +187,7 @@ def test_recovery_keeps_the_switch_latch_and_the_step_case(model: RobotModel) ->
 
 def test_landing_holds_whatever_comes_next_until_reset(model: RobotModel) -> None:
     log: list[str] = []
-    sup = make(model, log=log)
+    sup = make(model, log=log, landing_hold=0.0)  # zero torque at once (the hold's torque: below)
     t = T0
     assert_controls(sup.cycle(t, inp(t, "A", phi_deg=PHI_SHAPE_DEG)), "shape")
     t += PERIOD_NS
@@ -222,6 +222,37 @@ def test_landing_holds_whatever_comes_next_until_reset(model: RobotModel) -> Non
     t += PERIOD_NS
     assert_controls(sup.cycle(t, inp(t, "A")))
     assert len(log) == 3  # the landing; no reset line (the restart dropped the request)
+
+
+def test_landing_hold_keeps_the_laws_last_torque_then_zero(model: RobotModel) -> None:
+    """landing_hold 5 ms at 500 Hz: the declared landing's cycle and the two after it (0, 2, 4 ms)
+    send the law's last (saturated) torque, the cycle at 6 ms and every later one zero; a fault in
+    the hold ends it (zero after the fault too)."""
+    sup = make(model, landing_hold=0.005)
+    t = T0
+    last = sup.cycle(t, inp(t, "A", phi_deg=PHI_SHAPE_DEG))
+    assert_controls(last, "shape")
+    assert np.any(last.torque != 0.0)
+    held = []
+    for _ in range(5):
+        t += PERIOD_NS
+        out = sup.cycle(t, inp(t, "B"))
+        assert out.mode == "hold" and out.fault_code == Fault.NONE
+        held.append(out.torque.tolist())
+    assert held == [last.torque.tolist()] * 3 + [[0.0, 0.0]] * 2
+    # a fault within the hold: zero, and zero after it although the hold's time has not run out
+    sup = make(model, landing_hold=0.05)
+    t = T0
+    last = sup.cycle(t, inp(t, "A", phi_deg=PHI_SHAPE_DEG))
+    t += PERIOD_NS
+    assert sup.cycle(t, inp(t, "B")).torque.tolist() == last.torque.tolist()
+    t += PERIOD_NS
+    assert_zero_fault(sup.cycle(t, inp(t, "B", valid=False)), Fault.INPUT_INVALID, "valid is false")
+    t += PERIOD_NS
+    out = sup.cycle(t, inp(t, "B"))
+    assert out.mode == "hold" and out.torque.tolist() == [0.0, 0.0]
+    with pytest.raises(ConfigError, match="landing_hold"):
+        make(model, landing_hold=0.5)
 
 
 def test_fixed_contact_case_against_the_inputs(model: RobotModel) -> None:

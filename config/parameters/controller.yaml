@@ -131,6 +131,12 @@ controller:
     type: bool
     default_value: false
     description: "true: the feedback along the plans (time-varying LQR scheduled by phi_G, gains stored with plan_file's plans; docs/planner.md, Feedback along the plans): each planned step sends its reference torque plus the gains times the deviation from the planned state, then saturation; plans without stored gains run their law alone. false: the plans' laws alone. Needs plan_file."
+  landing_hold:
+    type: double
+    default_value: 0.004
+    description: "s, after the landing that ends the rolling sequence the law's last torque is held this long, then zero torque (HOLD). The estimator declares a landing with the vertex within its landing_tolerance of the floor, 1-2 ms before the touchdown at rolling speeds: zero torque in that last millisecond asks the old pivot for more friction than the law's torque. 0: zero at once."
+    validation:
+      bounds<>: [0.0, 0.1]
   trigger:
     type: string
     default_value: timer

@@ -67,6 +67,14 @@ DEFAULT_PLAN_MU = 0.6
 DEFAULT_TORQUE_LIMIT = ControlParams().torque_limit
 #: default input_timeout (s)
 DEFAULT_INPUT_TIMEOUT = 0.05
+#: s, default landing_hold: the estimator declares a landing with the vertex within its
+#: landing_tolerance (1 mm) of the floor, 1-2 ms before the touchdown at rolling speeds; the law's
+#: last torque held this long covers that (2 periods at 500 Hz), as the offline runner's zero-order
+#: hold across a landing does, where zero torque in the last millisecond before the touchdown asked the
+#: old pivot for more friction than the law's torque did (the slip of a step that had rolled over)
+DEFAULT_LANDING_HOLD = 0.004
+#: s, the longest accepted landing_hold
+MAX_LANDING_HOLD = 0.1
 #: default control rate (Hz)
 DEFAULT_RATE_HZ = 500.0
 #: values of the ``trigger`` setting: a cycle per timer period, or a cycle per new input (lockstep)
@@ -117,8 +125,9 @@ class ControllerSettings:
     :data:`TRIGGERS`; ``steps`` the rolling steps to roll (1: HOLD after the first landing, the
     paper's single roll-over; N: after each landing carry on in the new case's law, up to N steps,
     then HOLD); ``tracking`` the feedback along the plans (the gains stored with plan_file's plans,
-    fivebar_ros.control.tracking; off: the plans' laws alone). Built and validated by
-    :func:`settings_from_values`.
+    fivebar_ros.control.tracking; off: the plans' laws alone); ``landing_hold`` (s) how long HOLD
+    keeps the law's last torque after the landing it declares before zero torque
+    (:data:`DEFAULT_LANDING_HOLD`). Built and validated by :func:`settings_from_values`.
     """
 
     control: ControlParams = ControlParams(torque_limit=DEFAULT_TORQUE_LIMIT)
@@ -131,6 +140,7 @@ class ControllerSettings:
     plan_file: str = ""
     plan_mu: float = DEFAULT_PLAN_MU
     tracking: bool = False
+    landing_hold: float = DEFAULT_LANDING_HOLD
     #: case -> the plan's law settings (loaded from plan_file; cases without a feasible plan run ``control``)
     plans: Mapping[str, ControlParams] = field(default_factory=dict, compare=False)
     #: first case -> (case, law settings) of each step of plan_file's multi-step sequence from that case
@@ -217,6 +227,7 @@ def settings_from_values(values: Mapping[str, Any], cases: Mapping[str, Any] | l
         control=control,
         rate_hz=rate_hz,
         input_timeout=_finite_in("input_timeout", values["input_timeout"], 0.0, MAX_INPUT_TIMEOUT, open_lo=True),
+        landing_hold=_finite_in("landing_hold", values.get("landing_hold", DEFAULT_LANDING_HOLD), 0.0, MAX_LANDING_HOLD),
         contact_case=case,
         slope=_finite_in("slope", values["slope"], -MAX_SLOPE, MAX_SLOPE),
     )
@@ -231,7 +242,7 @@ def settings_values(settings: ControllerSettings) -> dict[str, Any]:
             "cond_limit": c.cond_limit, "input_timeout": settings.input_timeout,
             "contact_case": settings.contact_case, "slope": settings.slope, "rate_hz": settings.rate_hz,
             "trigger": settings.trigger, "steps": settings.steps, "plan_file": settings.plan_file,
-            "plan_mu": settings.plan_mu, "tracking": settings.tracking}
+            "plan_mu": settings.plan_mu, "tracking": settings.tracking, "landing_hold": settings.landing_hold}
 
 
 def load_plans(path: str, cases: Mapping[str, Any] | list[str], control: ControlParams, mu: float,
@@ -404,6 +415,9 @@ class Supervisor:
         self._law: SwitchingController | None = None  # the law of _law_case
         self._law_case: str | None = None
         self._landed = False
+        #: the declared landing's time (ns) and the law's last torque (N m), held for landing_hold
+        self._landed_ns = 0
+        self._last_torque: np.ndarray | None = None
         self._steps_done = 0  # landings of this rolling sequence (steps > 1 carries on after them)
         self._first_case: str | None = None  # the case the rolling sequence started in (per-step plans)
         self._reset_requested = False
@@ -509,6 +523,7 @@ class Supervisor:
 
     def _new_step(self) -> None:
         self._step_case, self._law, self._law_case, self._landed = None, None, None, False
+        self._last_torque = None
         self._steps_done = 0
         self._first_case = None
 
@@ -528,7 +543,14 @@ class Supervisor:
         return self.decide(now_ns, inp)
 
     def decide(self, now_ns: int, inp: ControllerInput | None) -> CycleOutput:
-        """The decision of one cycle (no boundary work): checks, landing, law, saturation, guard."""
+        """The decision of one cycle (no boundary work): checks, landing, law, saturation, guard. A
+        fault also ends a landing hold's torque (the next HOLD cycle commands zero)."""
+        out = self._decide(now_ns, inp)
+        if out.mode == "fault":
+            self._last_torque = None
+        return out
+
+    def _decide(self, now_ns: int, inp: ControllerInput | None) -> CycleOutput:
         s = self._settings
         if inp is None:
             return _fault(Fault.INPUT_MISSING, "no rolling_state received yet", contact_case=s.contact_case)
@@ -542,7 +564,7 @@ class Supervisor:
         case_in = inp.contact_case
         step_case = s.contact_case or self._step_case
         if self._landed:
-            return CycleOutput(mode="hold", torque=_zeros(), **kw)
+            return self._hold(now_ns, kw)
         if step_case is not None and case_in == self.model.cases[step_case].next_case:
             self._steps_done += 1
             if self._steps_done < s.steps and not s.contact_case:
@@ -553,10 +575,10 @@ class Supervisor:
                 self._law, self._law_case = None, None
                 kw["contact_case"] = step_case
                 return self._control(now_ns, step_case, inp, kw)
-            self._landed = True
-            self._say(f"landed: contact case {step_case} -> {case_in}; rolling step ended, "
-                      "HOLD with zero torque until ~/reset")
-            return CycleOutput(mode="hold", torque=_zeros(), **kw)
+            self._landed, self._landed_ns = True, now_ns
+            self._say(f"landed: contact case {step_case} -> {case_in}; rolling step ended, HOLD (the law's last "
+                      f"torque for {s.landing_hold:g} s, then zero) until ~/reset")
+            return self._hold(now_ns, kw)
         if step_case is None:
             step_case = self._step_case = case_in
         elif case_in and case_in != step_case:
@@ -567,6 +589,14 @@ class Supervisor:
             self._first_case = step_case
         kw["contact_case"] = step_case
         return self._control(now_ns, step_case, inp, kw)
+
+    def _hold(self, now_ns: int, kw: dict[str, Any]) -> CycleOutput:
+        """HOLD after the rolling step's landing: the law's last torque (already saturated) until
+        ``landing_hold`` after the declared landing, zero torque from then on."""
+        last = self._last_torque
+        if last is not None and now_ns - self._landed_ns < int(round(self._settings.landing_hold * NANO)):
+            return CycleOutput(mode="hold", torque=last.copy(), **kw)
+        return CycleOutput(mode="hold", torque=_zeros(), **kw)
 
     def _check_input(self, age_ns: int, inp: ControllerInput) -> tuple[Fault, str] | None:
         """The input checks in their order; the first that applies as (code, text), or None."""
@@ -610,6 +640,7 @@ class Supervisor:
             return _fault(Fault.MODEL, f"control law returned a non-finite torque {res.torque.tolist()}",
                           saturated=bool(res.saturated), **kw)
         out = CycleOutput(mode=res.mode, torque=torque, saturated=bool(res.saturated) or clamped, **kw)
+        self._last_torque = torque
         if res.singular:
             out.fault_code = Fault.SINGULAR
             out.fault_text = (f"condition_number {res.cond:.4g} > cond_limit {s.control.cond_limit:g}: damped "
@@ -651,7 +682,8 @@ def cycle_status(out: CycleOutput | None, active: bool) -> tuple[int, str, dict[
     if code != Fault.NONE:
         message = f"{out.mode}: {code.name}: {out.fault_text}"
     elif out.mode == "hold":
-        message = "hold after landing: zero torque until ~/reset"
+        message = ("hold after landing: the law's last torque (landing_hold), then zero until ~/reset"
+                   if np.any(out.torque != 0.0) else "hold after landing: zero torque until ~/reset")
     else:
         message = f"mode {out.mode}" + (" (torque saturated)" if out.saturated else "")
     values = {"active": "true", "mode": out.mode, "fault_code": code.name, "fault_text": out.fault_text,
