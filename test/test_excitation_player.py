@@ -89,6 +89,23 @@ def test_player_tracks_on_the_mock_core_lying_on_the_floor_link(model: RobotMode
     assert float(np.max(errs)) < 0.02
 
 
+def test_a_sample_again_is_not_answered_again(model: RobotModel) -> None:
+    """The lockstep mock re-sends its first sample until it is answered; a copy that arrives after
+    the answer must not be answered again (that answer, stamped with the old sample, would reach the
+    command gate after the next tick's and stand in for it): is_new is false for a stamp answered
+    already or an older one, true for a newer one."""
+    player = ExcitationPlayer(model, "A", TRAJ, THETA0, PlayerSettings(duration=1.0))
+    robot = _mock(model, player)
+    smp = robot.read(0)
+    assert smp.joints is not None and player.is_new(0.0)
+    args = (smp.joints.names, np.array(smp.joints.position), np.array(smp.joints.velocity))
+    player.command(0.0, *args)
+    assert not player.is_new(0.0) and not player.is_new(-PERIOD * 1e-9)
+    assert player.is_new(PERIOD * 1e-9)
+    player.command(2 * PERIOD * 1e-9, *args)
+    assert not player.is_new(PERIOD * 1e-9)  # older than the newest answered
+
+
 def test_saturation_is_its_own_step_clipped_and_counted(model: RobotModel) -> None:
     player = ExcitationPlayer(model, "A", TRAJ, THETA0, PlayerSettings(duration=1.0, torque_limit=0.2,
                                                                        jog_amplitude=0.0))

@@ -108,6 +108,7 @@ class ExcitationPlayer:
                                       torque_limit=math.inf)
         self._end_law: TrackingController | None = None
         self._t0: float | None = None
+        self._last: float | None = None  # s, the stamp of the newest sample answered
         self._theta = self.start.copy()
         #: samples whose law torque was clipped, and the largest excess over the limit (N m)
         self.saturated = 0
@@ -127,6 +128,13 @@ class ExcitationPlayer:
             return 0.0
         return min(max(t - s.hold, 0.0), s.duration)
 
+    def is_new(self, stamp: float) -> bool:
+        """Whether a sample stamped ``stamp`` (s) is newer than every one answered so far. A sample
+        again (the lockstep mock re-sends its first sample until it is answered, and a copy can arrive
+        after the answer) is not answered twice: its answer would reach the command gate after the
+        next tick's and stand in for it."""
+        return self._last is None or float(stamp) > self._last
+
     def command(self, stamp: float, names: tuple[str, ...] | list[str], position: np.ndarray,
                 velocity: np.ndarray) -> Command:
         """The efforts for the sample at ``stamp`` (s): ``position``, ``velocity`` (rad, rad/s) of the
@@ -141,6 +149,7 @@ class ExcitationPlayer:
             raise InputError(f"joint sample at {stamp:.6f} s is not finite: {x.tolist()}, {xd.tolist()}")
         if self._t0 is None:
             self._t0 = float(stamp)
+        self._last = float(stamp) if self._last is None else max(self._last, float(stamp))
         t = float(stamp) - self._t0
         th = self._theta + np.asarray(kin.wrap_angle(self.loop.model_angles(x[None])[0] - self._theta))
         self._theta = th

@@ -74,13 +74,18 @@ class ExcitationNode(Node):
         self._sub = self.create_subscription(JointState, "joint_states", self._on_joints, roles.LOCKSTEP_SUBSCRIBER)
         self._done = False
         self._last_stamp: Any = None
+        #: samples received again with a stamp already answered (not answered twice)
+        self.repeats = 0
         s = self.player.settings
         self.get_logger().info(f"{s.mode} of {values['excitation']} (case {self.player.loop.case.name}): "
                                f"{self.player.end:g} s, torque limit {s.torque_limit:g} N m")
 
     def _on_joints(self, msg: JointState) -> None:
+        stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
+        if not self.player.is_new(stamp):
+            self.repeats += 1  # a sample again (the lockstep mock's re-send): answered once already
+            return
         try:
-            stamp = msg.header.stamp.sec + msg.header.stamp.nanosec * 1e-9
             cmd = self.player.command(stamp, list(msg.name), np.asarray(msg.position), np.asarray(msg.velocity))
         except InputError as exc:
             self.get_logger().warning(f"sample refused ({exc}): no command", throttle_duration_sec=1.0)
