@@ -23,7 +23,7 @@ Two parts (``--only can,trials``):
 
 Figures, never assertions. Run: ``python -m fivebar_ros.bench.loop_bench [--only can,trials]
 [--seconds 4] [--rest 1.2] [--idle 3] [--telemetry 0 100] [--phase-lead 0 0.0003] [--trials 1]
-[--json PATH]``; under competing load:
+[--realtime-priority 30] [--cpu-affinity 1] [--json PATH]``; under competing load:
 ``scripts/under-load 1 python -m fivebar_ros.bench.loop_bench`` (label the figures so).
 """
 
@@ -57,10 +57,16 @@ def build_parser() -> argparse.ArgumentParser:
                    help="wall-clock trials per suite (kappa 0.8; default %(default)s), then one composed at 100 Hz")
     p.add_argument("--phase-lead", type=float, nargs="+", default=[0.0, 0.0003],
                    help="s, the loop's phase lead on the sensor frames (0: no phase lock; read_wait twice it)")
+    p.add_argument("--realtime-priority", type=int, default=0,
+                   help="SCHED_FIFO priority 1-99 of the robot's loop thread (robot:realtime_priority; 0: normal "
+                        "scheduling, the default)")
+    p.add_argument("--cpu-affinity", type=int, nargs="+", default=[-1],
+                   help="CPUs of the loop thread (robot:cpu_affinity; -1: none, the default)")
     return p
 
 
-def _robot_nodes(channel: str, telemetry_hz: float, phase_lead: float, read_wait: float) -> tuple[Any, list[Any]]:
+def _robot_nodes(channel: str, telemetry_hz: float, phase_lead: float, read_wait: float,
+                 rt: tuple[int, list[int]] = (0, [-1])) -> tuple[Any, list[Any]]:
     """The robot process' nodes in this process: host, CAN driver, estimator, controller."""
     from rclpy.parameter import Parameter
 
@@ -72,7 +78,8 @@ def _robot_nodes(channel: str, telemetry_hz: float, phase_lead: float, read_wait
     ns = f"/loopbench_{uuid.uuid4().hex[:8]}"
     host = RobotHost(model, namespace=ns, parameter_overrides=[
         Parameter("backend", value="can"), Parameter("telemetry_rate_hz", value=float(telemetry_hz)),
-        Parameter("phase_lead", value=float(phase_lead)), Parameter("read_wait", value=float(read_wait))])
+        Parameter("phase_lead", value=float(phase_lead)), Parameter("read_wait", value=float(read_wait)),
+        Parameter("realtime_priority", value=int(rt[0])), Parameter("cpu_affinity", value=[int(c) for c in rt[1]])])
     est = EstimatorPart(host, namespace=ns, parameter_overrides=[
         Parameter("contact_case", value="A"), Parameter("phi0", value=float(PAPER_Q0[4]))])
     ctl = ControllerPart(host, namespace=ns, parameter_overrides=[Parameter("kappa", value=0.8)])
@@ -105,7 +112,7 @@ def _window(loop: Any, seconds: float, skip: set[int]) -> tuple[float, dict[str,
 
 
 def can_run(seconds: float, rest: float, idle: float, telemetry_hz: float, phase_lead: float = 0.0,
-            read_wait: float = 0.0) -> dict[str, Any]:
+            read_wait: float = 0.0, rt: tuple[int, list[int]] = (0, [-1])) -> dict[str, Any]:
     """One run of the ``can`` part at one telemetry rate (module docstring)."""
     from fivebar_ros.model.dynamics import RobotModel
     from fivebar_ros.nodes.run import SPIN_TIMEOUT, make_executor
@@ -115,7 +122,7 @@ def can_run(seconds: float, rest: float, idle: float, telemetry_hz: float, phase
     channel = f"fivebar-loopbench-{uuid.uuid4().hex}"
     plant = RollingPlant(RobotModel.load(), case="A", q0=PAPER_Q0, qd0=np.zeros(5))
     emu = RobotEmulator(channel, plant=plant, hold=True).start()
-    host, nodes = _robot_nodes(channel, telemetry_hz, phase_lead, read_wait)
+    host, nodes = _robot_nodes(channel, telemetry_hz, phase_lead, read_wait, rt)
     executor = make_executor("events")
     for n in nodes:
         executor.add_node(n)
@@ -158,7 +165,8 @@ def can_run(seconds: float, rest: float, idle: float, telemetry_hz: float, phase
             n.destroy_node()
         emu.stop()
     periods = np.asarray(lat) / PERIOD_S
-    return {"telemetry_hz": telemetry_hz, "phase_lead": phase_lead, "read_wait": read_wait, "wall": wall, "cpu": cpu, "idle_cpu": idle_cpu, "cycles": cycles,
+    return {"telemetry_hz": telemetry_hz, "phase_lead": phase_lead, "read_wait": read_wait, "realtime": host.rt_line,
+            "wall": wall, "cpu": cpu, "idle_cpu": idle_cpu, "cycles": cycles,
             "overruns": over, "overrun_pct": 100.0 * over / max(1, cycles + over),
             "idle_cycles": idle_cycles, "idle_overruns": idle_over,
             "idle_overrun_pct": 100.0 * idle_over / max(1, idle_cycles + idle_over),
@@ -167,7 +175,8 @@ def can_run(seconds: float, rest: float, idle: float, telemetry_hz: float, phase
             "latency_samples": int(periods.size), "telemetry": tel, "estimator_tracking": valid}
 
 
-def trial_cpu(suite: str, telemetry_hz: float | None, domain_id: int, duration: float = 1.5) -> dict[str, Any]:
+def trial_cpu(suite: str, telemetry_hz: float | None, domain_id: int, duration: float = 1.5,
+              rt: tuple[int, list[int]] = (0, [-1])) -> dict[str, Any]:
     """One wall-clock trial (kappa 0.8, the simulated robot) of ``suite``; its summary's CPU and outcome."""
     from fivebar_ros.topics import NODE_CONTROLLER
     from fivebar_ros.trial.report import report
@@ -175,7 +184,8 @@ def trial_cpu(suite: str, telemetry_hz: float | None, domain_id: int, duration: 
 
     overrides: dict[str, dict[str, Any]] = {NODE_CONTROLLER: {"kappa": 0.8}}
     if telemetry_hz is not None:
-        overrides["robot"] = {"telemetry_rate_hz": float(telemetry_hz)}
+        overrides["robot"] = {"telemetry_rate_hz": float(telemetry_hz), "realtime_priority": int(rt[0]),
+                              "cpu_affinity": [int(c) for c in rt[1]]}
     with tempfile.TemporaryDirectory() as d:
         tr = Trial(Path(d), overrides=overrides, domain_id=domain_id, quiet=True, clock="wall", suite=suite)
         err = ""
@@ -205,17 +215,18 @@ def trial_cpu(suite: str, telemetry_hz: float | None, domain_id: int, duration: 
 
 def measure(args: argparse.Namespace) -> dict[str, Any]:
     parts = {p.strip() for p in args.only.split(",") if p.strip()}
-    out: dict[str, Any] = {}
+    rt = (int(args.realtime_priority), [int(c) for c in args.cpu_affinity])
+    out: dict[str, Any] = {"realtime_priority": rt[0], "cpu_affinity": rt[1]}
     print("loop benchmark (the robot executable's loop; docs/realtime.md)")
     if "can" in parts:
         out["can"] = []
         for hz, lead in [(hz, lead) for lead in args.phase_lead for hz in args.telemetry]:
             with harness.rclpy_context(own=False):
-                r = can_run(args.seconds, args.rest, args.idle, hz, lead, 2.0 * lead)
+                r = can_run(args.seconds, args.rest, args.idle, hz, lead, 2.0 * lead, rt)
             out["can"].append(r)
             c = r["cpu"]
             label = ("every cycle" if hz <= 0 else f"{hz:g} Hz") + (f", phase lead {lead * 1e3:g} ms" if lead else "")
-            print(f"  CAN backend, telemetry {label}: rolling step {r['wall']:.1f} s: robot process {c['total']:.3f} core "
+            print(f"  CAN backend, telemetry {label} ({r['realtime']}): rolling step {r['wall']:.1f} s: robot process {c['total']:.3f} core "
                   f"(loop {c['robot-loop']:.3f}, telemetry {c['robot-telemetry']:.3f}, executor {c['executor']:.3f}, "
                   f"native/DDS {c['native']:.3f}); overruns {r['overruns']} of {r['cycles']} ({r['overrun_pct']:.2f} %); "
                   f"sensor frame -> command median {r['latency_median_periods']:.2f}, p99 {r['latency_p99_periods']:.2f} "
@@ -227,7 +238,7 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
         base = 40 + (int(time.time()) % 40)
         runs = [("separate", None), ("composed", 0.0)] * args.trials + [("composed", 100.0)]
         for i, (suite, hz) in enumerate(runs):
-            r = trial_cpu(suite, hz, base + i % 50)
+            r = trial_cpu(suite, hz, base + i % 50, rt=rt)
             out["trials"].append(r)
             if "error" in r:
                 print(f"  trial {suite}: failed: {r['error']}")
