@@ -53,11 +53,11 @@ PAYLOAD = Payload("left_distal_link", 0.3, (0.125, 0.0), 1e-4)
 DURATION = 20.0  # s of excitation per run
 GYRO_REST = 3.0  # s lying still before the first run's excitation
 NS = 1_000_000_000
-#: m: the loop's COM error bound asserted. The bring-up target is 1 mm; on this plant the runs give
-#: 0.97-1.03 mm, because the recorded efforts are not the same from run to run (they differ from the
-#: sixth sample on between two runs of this test, with the same samples recorded: the excitation
-#: node's answers and the mock's command latency do not yet replay exactly), so the bound covers that
-#: spread and the target is reported as met only on some runs (docs/bringup.md)
+#: m: the loop's COM error bound asserted. The bring-up target is 1 mm; on this plant the run gives
+#: 0.973 mm with OpenBLAS's Haswell kernel (OPENBLAS_CORETYPE=Haswell) and 1.032 mm with the kernel it
+#: picks itself on the same machine, each exactly repeatable: the 60 s runs' samples differ by the
+#: rounding of the linear algebra, and the COM from two such data sets is 0.97 or 1.03 mm. The target
+#: sits inside the method's spread (docs/bringup.md), so the bound covers the spread
 COM_TOL = 1.5e-3
 #: s of wall time: failsafes only (a run takes about 2 x its simulated time here)
 START_TIMEOUT = 60.0
