@@ -168,6 +168,7 @@ SLOW_TESTS: dict[str, frozenset[str]] = {
         "test_replay_of_a_plant_of_its_own",
         "test_replay_refuses_what_it_does_not_model",
         "test_seeded_noise_is_replayed_and_the_seed_matters",
+        "test_the_landing_hold_keeps_the_old_pivot_within_its_friction",
     }),
     "test_mock_robot": frozenset({
         "test_dropout_is_seeded_and_has_its_rate",

@@ -142,3 +142,36 @@ def test_replay_of_a_plant_of_its_own(model: RobotModel, tmp_path: Path) -> None
     assert not np.array_equal(c["torque"][:5], nominal["torque"][:5])
     # the mock's own sensor latency setting is replayed too
     assert len(replay(_trial(duration=0.3, sensor_latency=0.002), model=model).t) == len(nominal["t"])
+
+
+def test_the_landing_hold_keeps_the_old_pivot_within_its_friction(tmp_path: Path) -> None:
+    """Sample 6 of the realistic set (floor mu 0.46), plan A for the set with its feedback, through the
+    replay with the set's sensor errors and latencies: the estimator declares the landing within its
+    1 mm landing_tolerance one tick before the plant's touchdown. With landing_hold 0 the controller
+    holds zero torque in that tick and the old pivot's reaction leaves the friction cone (|R_x| >
+    mu R_y: a slip); with the default hold (the law's last torque) it stays inside up to the touchdown."""
+    from fivebar_ros.cli.trial import build_parser, trial_settings
+    from fivebar_ros.control.supervisor import DEFAULT_LANDING_HOLD
+    from fivebar_ros.model.plant_description import UncertaintySet, write_plant_dir
+    from fivebar_ros.resources import config_dir
+
+    desc = UncertaintySet.from_yaml().sample(6, 0)
+    plant = write_plant_dir(desc, tmp_path / "plant")
+    args = build_parser().parse_args([
+        "--plan", "--plans-file", str(config_dir() / "plans_realistic.yaml"), "--tracking", "--steps", "1",
+        "--param", "estimator:closure_tolerance:=0.01", "--param", "controller:torque_limit:=[5.45,5.45]",
+        "--param", "controller:plan_mu:=0.45"])
+    ratios = {}
+    for hold in (0.0, DEFAULT_LANDING_HOLD):
+        ov = trial_settings(args)
+        ov.pop("driver", None)
+        ov["mock_driver"]["plant_config"] = str(plant)
+        ov["controller"]["landing_hold"] = hold
+        log = replay(sim_trial_settings(1.5, True, **ov))
+        a = log.arrays()
+        landing = next(t for t, e in log.events if e == "landed")
+        n = int(np.searchsorted(a["t"], landing))
+        r = a["reaction"][:n]
+        ratios[hold] = float(np.max(np.abs(r[:, 0]) / r[:, 1]))
+        assert "hold" in set(a["mode"][:n])  # the estimator's landing came first
+    assert ratios[0.0] > desc.mu > ratios[DEFAULT_LANDING_HOLD], (ratios, desc.mu)
