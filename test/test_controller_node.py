@@ -736,16 +736,20 @@ def test_singular_fallback_and_saturation(make_harness: Callable[..., Harness], 
 
 
 def test_landing_holds_until_reset(make_harness: Callable[..., Harness]) -> None:
-    h, clock = _sim_harness(make_harness)
-    clock.run(3, "valid")
+    # landing_hold 3 cycles' time: the landing's cycle and the next two send the law's last torque
+    h, clock = _sim_harness(make_harness, landing_hold=2.5 / RATE)
+    last = clock.run(3, "valid")[-1]
+    assert last.mode == CS.MODE_COG and any(v != 0.0 for v in last.torque_saturated)
     st = clock.tick("valid", "B")  # A's next case: the robot landed
     assert st.mode == CS.MODE_HOLD and st.fault_code == CS.FAULT_NONE and st.contact_case == "B"
-    assert list(st.torque_saturated) == [0.0, 0.0]
-    t = clock.t
+    assert list(st.torque_saturated) == list(last.torque_saturated)  # the law's last torque, held
+    held = clock.run(2, "valid", "B")
+    assert all(list(s.torque_saturated) == list(last.torque_saturated) for s in held)
+    t = clock.t + 1
     sts = clock.run(10, "valid", "A")  # the step stays ended whatever comes next
     assert all(s.mode == CS.MODE_HOLD for s in sts)
     h.wait_for(lambda: h.commands_since(clock.t), what="the last command")
-    assert all(_zero(c) for c in h.commands_since(t))
+    assert h.commands_since(t) and all(_zero(c) for c in h.commands_since(t))  # then zero torque
     client = h.probe.create_client(Trigger, "/controller/reset")
     assert client.wait_for_service(5.0)
     assert h.call(client.call_async(Trigger.Request())).success
