@@ -53,12 +53,11 @@ PAYLOAD = Payload("left_distal_link", 0.3, (0.125, 0.0), 1e-4)
 DURATION = 20.0  # s of excitation per run
 GYRO_REST = 3.0  # s lying still before the first run's excitation
 NS = 1_000_000_000
-#: m: the loop's COM error bound asserted. The bring-up target is 1 mm; on this plant the run gives
-#: 0.973 mm with OpenBLAS's Haswell kernel (OPENBLAS_CORETYPE=Haswell) and 1.032 mm with the kernel it
-#: picks itself on the same machine, each exactly repeatable: the 60 s runs' samples differ by the
-#: rounding of the linear algebra, and the COM from two such data sets is 0.97 or 1.03 mm. The target
-#: sits inside the method's spread (docs/bringup.md), so the bound covers the spread
-COM_TOL = 1.5e-3
+#: m: the loop's COM error bound asserted: the bring-up target. fivebar-identify finds the mock's
+#: effort reporting delay (1 ms: a sample reports the torque of the period before it) on the held-out
+#: data; with it the COM is 0.86 mm (OpenBLAS's Haswell kernel) or 0.92 mm (the kernel it picks itself
+#: on this machine), against 0.97 and 1.03 mm paired at zero delay (docs/bringup.md)
+COM_TOL = 1e-3
 #: s of wall time: failsafes only (a run takes about 2 x its simulated time here)
 START_TIMEOUT = 60.0
 RUN_TIMEOUT = 600.0

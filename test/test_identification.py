@@ -17,7 +17,7 @@ import pytest
 from fivebar_ros.cli import identify as identify_cli
 from fivebar_ros.errors import InputError
 from fivebar_ros.identification.excitation import Limits, design, evaluate, motion
-from fivebar_ros.identification.identify import Settings, identify, samples
+from fivebar_ros.identification.identify import EFFORT_DELAY_PERIODS, Settings, identify, identify_with_effort_delay, samples
 from fivebar_ros.identification.loop import FixedLoop, inertial_vector, robot_from_inertial
 from fivebar_ros.identification.plant import (FixedBaseSim, plant_model, run_excitation, sample_realistic)
 from fivebar_ros.identification.recording import Payload, Recording
@@ -170,6 +170,28 @@ def test_identification_meets_the_targets(chain: dict[str, object], nominal: Rob
     # every standard error is finite and the report names every parameter
     assert np.all(np.isfinite(result.physical_std))  # type: ignore[attr-defined]
     assert all(n.split(".")[0] in result.report() for n in result.names)  # type: ignore[attr-defined]
+
+
+def test_the_effort_delay_is_found_on_the_held_out_data(chain: dict[str, object], nominal: RobotModel) -> None:
+    """The same recordings with every effort reported two samples later: the delay chosen on the
+    held-out data is two sample periods longer than on the originals (to half a period, the grid's
+    step), and on the late efforts pairing at zero delay predicts the held-out torque worse than the
+    chosen delay does (the test can fail: a delay that the data do not show would not be found)."""
+    from dataclasses import replace
+
+    recs = chain["recs"]
+    mass = chain["truth"].robot.total_mass  # type: ignore[attr-defined]
+    dt = float(np.median(np.diff(recs[0].joint_t)))  # type: ignore[index]
+    _, d0, _ = identify_with_effort_delay(nominal, recs, mass)  # type: ignore[arg-type]
+    late = [replace(r, effort=np.vstack([np.repeat(r.effort[:1], 2, axis=0), r.effort[:-2]]))  # type: ignore[attr-defined]
+            for r in recs]  # type: ignore[attr-defined]
+    res, d2, table = identify_with_effort_delay(nominal, late, mass)
+    assert len(table) == len(EFFORT_DELAY_PERIODS)
+    assert abs((d2 - d0) - 2.0 * dt) <= 0.5 * dt + 1e-12, (d0, d2, dt, table)
+    assert table[0][1] > 1.05 * res.holdout_rel  # zero delay on late efforts: at least 5 % worse
+    assert any("effort delay" in n for n in res.notes)
+    with pytest.raises(InputError, match="holdout"):
+        identify_with_effort_delay(nominal, recs, mass, Settings(holdout=0.0))  # type: ignore[arg-type]
 
 
 def test_without_a_payload_the_scale_rests_on_the_prior(chain: dict[str, object], nominal: RobotModel) -> None:

@@ -28,7 +28,7 @@ import yaml
 from fivebar_ros.cli.common import load_model, positive_float, run_cli
 from fivebar_ros.errors import InputError
 from fivebar_ros.identification.excitation import Fourier, Limits, design, load_excitation
-from fivebar_ros.identification.identify import Result, Settings, identify
+from fivebar_ros.identification.identify import Result, Settings, identify, identify_with_effort_delay
 from fivebar_ros.identification.loop import FixedLoop, robot_from_inertial
 from fivebar_ros.identification.recording import Payload, Recording
 from fivebar_ros.model.dynamics import RobotModel
@@ -209,6 +209,17 @@ def with_lengths(model: RobotModel, lengths: dict[str, float]) -> RobotModel:
     return plant_model(replace(model.robot, links=links))
 
 
+def _effort_delay(text: str) -> float:
+    """--effort-delay S: a finite number of seconds in [0, 0.1], or :class:`InputError` naming it."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise InputError(f"--effort-delay={text!r} must be seconds or 'auto'") from None
+    if not (math.isfinite(value) and 0.0 <= value <= 0.1):
+        raise InputError(f"--effort-delay={text!r} must be in [0, 0.1] s or 'auto'")
+    return value
+
+
 def _payload(values: list[str] | None) -> Payload | None:
     if not values:
         return None
@@ -244,6 +255,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="link lengths fitted by fivebar-calibrate --lengths-out (YAML, m): the model's lengths for the "
                         "identification and the written robot.yaml")
     p.add_argument("--out", default="identified", help="directory for the robot description (default %(default)s)")
+    p.add_argument("--effort-delay", default="auto", metavar="S|auto",
+                   help="s by which a reported effort lags the motion it acts on (the drive's reporting and the "
+                        "bus); auto: chosen from 0-3 sample periods on the held-out data, which needs --holdout > 0 "
+                        "(default %(default)s)")
     p.add_argument("--holdout", type=float, default=Settings.holdout,
                    help="share of each recording's end held out to check the torque prediction (default %(default)s)")
     p.add_argument("--design", default=None, metavar="CASE", help="design an excitation for CASE's floor link instead")
@@ -328,7 +343,14 @@ def main(argv: list[str] | None = None) -> int:
             before = load_device_table(args.recorded_with or config_file("devices.yaml"))
             after = load_device_table(args.devices)
             recs = [recalibrated(r, model.robot.encoder_joints, before, after) for r in recs]
-        result = identify(model, recs, args.total_mass, Settings(holdout=args.holdout))
+        if args.effort_delay == "auto" and args.holdout == 0.0:
+            raise InputError("--effort-delay auto chooses the delay on the held-out data: with --holdout 0 give "
+                             "--effort-delay S")
+        if args.effort_delay == "auto":
+            result = identify_with_effort_delay(model, recs, args.total_mass, Settings(holdout=args.holdout))[0]
+        else:
+            delay = _effort_delay(args.effort_delay)
+            result = identify(model, recs, args.total_mass, Settings(holdout=args.holdout, effort_delay=delay))
         config = Path(args.config) if args.config else None
         from fivebar_ros.resources import config_dir
 

@@ -19,7 +19,7 @@ prediction.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from scipy import optimize, signal
@@ -53,6 +53,11 @@ class Settings:
     #: (:func:`_quieter_rates`). A drive that measures rates finely beats 12-bit angles differenced;
     #: 14-bit angles beat rates with 0.01 rad/s of noise.
     rates: str = "auto"
+    #: s: how much later than the motion it acts on a reported effort is stamped (a drive reports the
+    #: current of the period before its sample, and a bus adds its own delay); the efforts are taken
+    #: this much later before they are paired with the motion (:func:`identify_with_effort_delay`
+    #: finds it from the data)
+    effort_delay: float = 0.0
 
 
 @dataclass
@@ -77,7 +82,12 @@ def _filtered(rec: Recording, s: Settings) -> tuple[np.ndarray, np.ndarray, np.n
         raise InputError(f"{rec.source}: filter cutoff {s.cutoff} Hz too high for {fs:.1f} Hz samples")
     b, a = signal.butter(4, s.cutoff / (0.5 * fs))
     pos = np.unwrap(rec.position, axis=0)
-    return t, signal.filtfilt(b, a, pos, axis=0), signal.filtfilt(b, a, rec.effort, axis=0)
+    eff = signal.filtfilt(b, a, rec.effort, axis=0)
+    if s.effort_delay != 0.0:
+        # the effort that acted at t is the one reported at t + delay (held at the ends, which the
+        # edges cut off)
+        eff = np.column_stack([np.interp(t + s.effort_delay, t, eff[:, j]) for j in range(eff.shape[1])])
+    return t, signal.filtfilt(b, a, pos, axis=0), eff
 
 
 def _rates(loop: FixedLoop, rec: Recording, theta: np.ndarray, dt: float, s: Settings) -> tuple[np.ndarray, np.ndarray]:
@@ -297,6 +307,34 @@ def identify(robot_model: RobotModel, recordings: list[Recording], total_mass: f
     hold_rms, hold_rel = _torque_error(hold, theta) if hold else (np.full(2, math.nan), math.nan)
     return Result(names, theta, p, std, float(p[0:4 * nl:4].sum()), float(math.sqrt(mvec @ cov @ mvec)),
                   base_names, base_vals, base_std, rank, fit_rms, fit_rel, hold_rms, hold_rel, len(y) // 2, notes)
+
+
+#: the effort delays :func:`identify_with_effort_delay` tries, in sample periods of the recordings
+EFFORT_DELAY_PERIODS = (0.0, 0.5, 1.0, 1.5, 2.0, 3.0)
+
+
+def identify_with_effort_delay(robot_model: RobotModel, recordings: list[Recording], total_mass: float | None = None,
+                               settings: Settings | None = None) -> tuple[Result, float, list[tuple[float, float]]]:
+    """:func:`identify` at each effort delay of :data:`EFFORT_DELAY_PERIODS` (in the recordings' sample
+    period) and the one whose **held-out** torque error is the smallest: (its result, the delay s,
+    [(delay s, held-out relative error), ...]). The delay is a property of the drives and the bus, which
+    the data show: the efforts paired with the wrong instant of the motion predict held-out torque
+    worse. Needs a held-out share (``settings.holdout`` > 0)."""
+    s = settings or Settings()
+    if not s.holdout > 0.0:
+        raise InputError("the effort delay is chosen on the held-out data: give a holdout share > 0")
+    if not recordings:
+        raise InputError("no recordings to identify from")
+    dt = float(np.median(np.diff(np.asarray(recordings[0].joint_t, dtype=float))))
+    tried: list[tuple[float, float, Result]] = []
+    for k in EFFORT_DELAY_PERIODS:
+        res = identify(robot_model, recordings, total_mass, replace(s, effort_delay=k * dt))
+        tried.append((k * dt, res.holdout_rel, res))
+    delay, _, best = min(tried, key=lambda x: x[1])
+    table = [(d, e) for d, e, _ in tried]
+    best.notes.append("effort delay " + f"{delay * 1e3:.3g} ms, chosen on the held-out data from " +
+                      ", ".join(f"{d * 1e3:.3g} ms: {100 * e:.3f} %" for d, e in table))
+    return best, delay, table
 
 
 def _jacobian(R: np.ndarray, psig: np.ndarray, msig: float, nl: int):  # noqa: ANN202 - a closure
