@@ -228,6 +228,10 @@ def test_a_recording_without_excitation_is_refused_and_nothing_is_written(chain:
     out = tmp / "nothing"
     assert identify_cli.main([str(path), "--out", str(out)]) == 2
     assert not out.exists()
+    moving = rec.save(tmp / "moving.npz")  # a good recording, bad flags: refused, nothing written
+    for flags in (["--effort-delay", "-0.001"], ["--effort-delay", "soon"], ["--holdout", "0"]):
+        assert identify_cli.main([str(moving), "--case", "A", *flags, "--out", str(out)]) == 2, flags
+        assert not out.exists()
     # a recording that does not say which link lay on the floor
     with pytest.raises(InputError, match="case"):
         samples(nominal, Recording(rec.joints, rec.joint_t, rec.position, rec.velocity, rec.effort), Settings())
