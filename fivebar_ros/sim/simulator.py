@@ -216,10 +216,13 @@ class Delays:
         self._commands: deque[tuple[float, np.ndarray]] = deque()
         self._command_delay = self.command
 
-    @property
-    def active(self) -> bool:
-        """Whether the run has any delay (else the law reads the state and the joints get the command at once)."""
-        return self.sensor > 0.0 or self.command > 0.0 or self.jitter > 0.0
+    @classmethod
+    def of(cls, config: SimConfig) -> Delays | None:
+        """The delays of a run, or None when it has none (the law reads the state and the joints get
+        the command at once)."""
+        if config.sensor_latency > 0.0 or config.command_latency > 0.0 or config.latency_jitter > 0.0:
+            return cls(config)
+        return None
 
     def _draw(self, base: float) -> float:
         return base + float(self._rng.uniform(0.0, self.jitter)) if self.jitter > 0.0 else base
@@ -603,9 +606,7 @@ class RollingSimulator:
         # is that model with unit gains and no joint friction; otherwise the floor reaction (slip,
         # lift-off) is taken from the plant's own forward dynamics under the torque it is applied
         exact = self.predicts_plant()
-        delays: Delays | None = Delays(cfg)
-        if not delays.active:  # type: ignore[union-attr]
-            delays = None
+        delays = Delays.of(cfg)
         # the per-tick records that are functions of what the tick already has (kinetic and
         # potential energy, closure residual) are evaluated once after the loop, batched
         Ms: list[np.ndarray] = []
