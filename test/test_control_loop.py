@@ -175,7 +175,10 @@ def test_the_can_backend_drives_the_emulator(model: RobotModel, device_data: dic
         core = DriverCore(table)
         backend = CanBackend(core, bus, clock.now_ns, before_read=lambda t: emu.step(t / 1e9))
         backend.start(T0)
-        trial = sim_trial_settings(0.1, noise=False, estimator={"contact_case": "A", "phi0": float(PAPER_Q0[4])})
+        # the emulator's robot rests (held): start_rate 0 runs the law at rest, whose commands are the
+        # plumbing checked here (with the default start_rate the controller would wait for a roll)
+        trial = sim_trial_settings(0.1, noise=False, estimator={"contact_case": "A", "phi0": float(PAPER_Q0[4])},
+                                   controller={"start_rate": 0.0})
         real, _ = sim_loop(trial, model, clock=SimulatedClock(T0))
         applied: list[dict[str, float]] = []
         loop = ControlLoop(backend, real.estimator, real.supervisor, ACT, model.robot.encoder_joints, PERIOD,

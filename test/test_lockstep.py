@@ -10,6 +10,7 @@ against the other offline reference, the fixed-grid multi-step runner on the tru
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -144,18 +145,71 @@ def test_replay_of_a_plant_of_its_own(model: RobotModel, tmp_path: Path) -> None
     assert len(replay(_trial(duration=0.3, sensor_latency=0.002), model=model).t) == len(nominal["t"])
 
 
+def test_the_logged_torque_is_the_command_through_the_latency_and_gain(model: RobotModel, tmp_path: Path) -> None:
+    """Under a 3 ms command latency (no jitter) at 1 kHz and a 10 % torque gain on the left motor, the
+    torque the replay logs (and judges the floor's reaction under) is the command written three ticks
+    earlier times the gain, not the command of its own tick; before the first command that old has
+    arrived the joints get what the gate held at the release."""
+    from fivebar_ros.model.plant_description import PlantDescription, write_plant_dir
+
+    gain = np.array([1.1, 1.0])
+    late = write_plant_dir(PlantDescription(robot=model.robot, command_latency=0.003,
+                                            torque_gain={"left_motor_joint": 1.1}), tmp_path / "l")
+    a = replay(_trial(duration=0.1, plant_config=str(late)), model=model).arrays()
+    assert np.array_equal(a["torque"][3:], a["command"][:-3] * gain)
+    assert not np.allclose(a["torque"][3:], a["command"][3:] * gain)
+
+
+def test_the_controller_waits_for_the_roll_and_the_release_keeps_the_pivot_down(tmp_path: Path) -> None:
+    """Sample 0 of the realistic set (command latency 2.7 ms), plan A for the set with its feedback,
+    the first 20 ms after the mock's release through the replay. With start_rate 0 the controller
+    drives the held robot (zero rates read as a large deviation from the plan: saturated torques),
+    those commands reach the joints after the release, and the floor would have to pull the pivot
+    down (normal force < 0: a lift-off the pinned plant does not act on). With the default start_rate
+    the joints get zero until the first command made on a rolling sample arrives, and the normal force
+    stays positive and the friction inside the cone."""
+    from fivebar_ros.cli.trial import build_parser, trial_settings
+    from fivebar_ros.control.supervisor import DEFAULT_START_RATE
+    from fivebar_ros.model.plant_description import UncertaintySet, write_plant_dir
+    from fivebar_ros.resources import config_dir
+
+    desc = UncertaintySet.from_yaml().sample(0, 0)
+    plant = write_plant_dir(desc, tmp_path / "plant")
+    args = build_parser().parse_args([
+        "--plan", "--plans-file", str(config_dir() / "plans_realistic.yaml"), "--tracking", "--steps", "1",
+        "--param", "estimator:closure_tolerance:=0.01", "--param", "controller:torque_limit:=[5.45,5.45]",
+        "--param", "controller:plan_mu:=0.45"])
+    logs = {}
+    for rate in (0.0, DEFAULT_START_RATE):
+        ov = trial_settings(args)
+        ov.pop("driver", None)
+        ov["mock_driver"]["plant_config"] = str(plant)
+        ov["controller"]["start_rate"] = rate
+        logs[rate] = replay(sim_trial_settings(0.02, True, **ov)).arrays()
+    eager, waiting = logs[0.0], logs[DEFAULT_START_RATE]
+    assert np.max(np.abs(eager["torque"][0])) > 5.0 and eager["reaction"][0, 1] < 0.0  # lifts off at once
+    late = int(np.ceil(desc.command_latency * 1000.0))  # ticks (1 kHz) before the first rolling command arrives
+    assert waiting["mode"][0] != "idle" and not np.any(waiting["torque"][:late])
+    assert np.any(waiting["torque"][late + 2:])  # the law's commands arrive
+    r = waiting["reaction"]
+    assert np.all(r[:, 1] > 0.0) and np.all(np.abs(r[:, 0]) < desc.mu * r[:, 1]), r
+
+
 def test_the_landing_hold_keeps_the_old_pivot_within_its_friction(tmp_path: Path) -> None:
-    """Sample 6 of the realistic set (floor mu 0.46), plan A for the set with its feedback, through the
-    replay with the set's sensor errors and latencies: the estimator declares the landing within its
-    1 mm landing_tolerance one tick before the plant's touchdown. With landing_hold 0 the controller
-    holds zero torque in that tick and the old pivot's reaction leaves the friction cone (|R_x| >
-    mu R_y: a slip); with the default hold (the law's last torque) it stays inside up to the touchdown."""
+    """Sample 6 of the realistic set (floor mu 0.46) with a drive that answers within the tick (no
+    command latency or jitter instead of its 2.1 + 0-2 ms), plan A for the set with its feedback,
+    through the replay with the set's sensor errors and sensor latency: the estimator declares the
+    landing within its 1 mm landing_tolerance one tick before the plant's touchdown. With
+    landing_hold 0 the controller holds zero torque from that tick, the joints get it before the
+    touchdown, and the old pivot's reaction leaves the friction cone (|R_x| > mu R_y: a slip); with
+    the default hold (the law's last torque) it stays inside up to the touchdown. (Through the
+    sample's own command latency the zero arrives after the touchdown either way.)"""
     from fivebar_ros.cli.trial import build_parser, trial_settings
     from fivebar_ros.control.supervisor import DEFAULT_LANDING_HOLD
     from fivebar_ros.model.plant_description import UncertaintySet, write_plant_dir
     from fivebar_ros.resources import config_dir
 
-    desc = UncertaintySet.from_yaml().sample(6, 0)
+    desc = replace(UncertaintySet.from_yaml().sample(6, 0), command_latency=0.0, latency_jitter=0.0)
     plant = write_plant_dir(desc, tmp_path / "plant")
     args = build_parser().parse_args([
         "--plan", "--plans-file", str(config_dir() / "plans_realistic.yaml"), "--tracking", "--steps", "1",

@@ -344,7 +344,8 @@ def test_fixed_grid_is_the_suites_plant_and_controller(model: RobotModel, tolera
     res = roll(model, "A", PAPER_Q0, PAPER_QD0, 5, SimConfig(rate_hz=1000.0, physics_dt=period, duration=duration, mu=MU),
                params_for=lambda c: settings.plans.get(c, settings.control),
                params_for_step=lambda k, c, _q, _qd, _r: law_for(c, k, sequence, settings.plans, settings.control),
-               tick_phase=phase, landing_tolerance=tolerance, first_sample_qd=np.zeros(5))
+               tick_phase=phase, landing_tolerance=tolerance, first_sample_qd=np.zeros(5),
+               start_rate=settings.start_rate)  # the supervisor's wait for the roll, modelled
     assert res.landings >= 2, res.table()
     rows = _plant_on_the_grid(model, settings, PAPER_Q0, PAPER_QD0, period, phase, tolerance, duration)
     t = np.array([r[0] for r in rows])

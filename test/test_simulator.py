@@ -103,6 +103,31 @@ def test_bad_settings_raise(model: RobotModel) -> None:
         RollingSimulator(cm, None).run(bad)
 
 
+def test_start_idle_gives_zero_torque_then_the_law(model: RobotModel) -> None:
+    """start_idle 1 ms at 500 Hz with 1 ms physics steps: the first physics step gets zero torque (the
+    first tick's generalised forces and reaction are the passive robot's), the second the law's first
+    command, so after one period the state differs from the law-from-the-start run by the missing
+    torque of one millisecond; the law's commands themselves are unchanged at tick 0 and the start
+    idle outlasting the run leaves it passive. A negative or NaN start_idle is refused by name."""
+    cm = model.case_model("A")
+
+    def sim(**kw: float) -> RollingSimulator:
+        return RollingSimulator(cm, SwitchingController(cm, ControlParams(kappa=0.8)),
+                                SimConfig(rate_hz=500.0, physics_dt=1e-3, duration=0.01, **kw))
+
+    law, idle = sim().run(), sim(start_idle=0.001).run()
+    passive = RollingSimulator(cm, None, SimConfig(rate_hz=500.0, physics_dt=1e-3, duration=0.01)).run()
+    assert np.array_equal(idle.torque[0], law.torque[0]) and np.any(law.torque[0] != 0.0)
+    assert not np.any(idle.tau_model[0]) and np.any(law.tau_model[0])
+    np.testing.assert_allclose(idle.reaction[0], passive.reaction[0], rtol=1e-9, atol=1e-9)
+    assert abs(idle.qd[1][0] - law.qd[1][0]) > 1e-3  # rad/s: a millisecond without the law's torque
+    assert np.array_equal(sim(start_idle=0.0).run().qd[1], law.qd[1])
+    assert not np.any(np.array(sim(start_idle=1.0).run().tau_model))
+    for bad in (-0.001, math.nan):
+        with pytest.raises(ConfigError, match="start_idle"):
+            SimConfig(start_idle=bad).validate()
+
+
 def _cli(*args: str) -> subprocess.CompletedProcess[str]:
     return subprocess.run([sys.executable, "-m", "fivebar_ros.cli.sim", *args], capture_output=True, text=True,
                           timeout=120)

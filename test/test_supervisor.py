@@ -22,6 +22,7 @@ from fivebar_ros.errors import ConfigError, InputError
 from fivebar_ros.control.supervisor import (
     ControllerInput,
     ControllerSettings,
+    DEFAULT_START_RATE,
     CycleOutput,
     Fault,
     Mode,
@@ -253,6 +254,35 @@ def test_landing_hold_keeps_the_laws_last_torque_then_zero(model: RobotModel) ->
     assert out.mode == "hold" and out.torque.tolist() == [0.0, 0.0]
     with pytest.raises(ConfigError, match="landing_hold"):
         make(model, landing_hold=0.5)
+
+
+def test_the_law_waits_for_the_roll_then_runs_through_the_sequence(model: RobotModel) -> None:
+    """start_rate (default 0.2 rad/s): a robot held still (phi_dot 0, or the gyro's noise below the
+    rate) gets zero torque in IDLE while the law's own torque there is not zero; the first rolling
+    input starts the law, and a later input at rest (a landing's rest phase) does not stop it; a
+    reset waits again. start_rate 0: the law from the first cycle; a bad value is refused by name."""
+    sup = make(model)
+    assert sup.settings.start_rate == DEFAULT_START_RATE
+    t = T0
+    for scale in (0.0, 0.9 * DEFAULT_START_RATE / PHI_DOT):
+        out = sup.cycle(t, inp(t, "A", qd_scale=scale))
+        assert out.mode == "idle" and out.mode_code == Mode.IDLE and out.fault_code == Fault.NONE
+        assert out.torque.tolist() == [0.0, 0.0] and not sup.started and sup.law is None
+        t += PERIOD_NS
+    eager = make(model, start_rate=0.0).cycle(T0, inp(T0, "A", qd_scale=0.0))
+    assert_controls(eager, "cog")
+    assert np.any(eager.torque != 0.0)  # what the held robot would have been sent
+    assert_controls(sup.cycle(t, inp(t, "A", qd_scale=1.1 * DEFAULT_START_RATE / PHI_DOT)), "cog")
+    assert sup.started
+    t += PERIOD_NS
+    assert_controls(sup.cycle(t, inp(t, "A", qd_scale=0.0)), "cog")  # started: at rest too
+    sup.reset()
+    t += PERIOD_NS
+    assert sup.cycle(t, inp(t, "A", qd_scale=0.0)).mode == "idle" and not sup.started
+    with pytest.raises(ConfigError, match="start_rate"):
+        make(model, start_rate=-0.1)
+    with pytest.raises(ConfigError, match="start_rate"):
+        make(model, start_rate=math.nan)
 
 
 def test_fixed_contact_case_against_the_inputs(model: RobotModel) -> None:

@@ -124,7 +124,10 @@ def after(model: RobotModel, log: SimLog) -> list[Tick]:
 
 def _trial_meta(params: dict[str, dict[str, Any]], kappa: float) -> dict[str, Any]:
     """What Trial.bring_up + note_settings store for a --clock sim trial of the params file."""
-    mock, ctrl = dict(params["mock_driver"]), {**params["controller"], "kappa": kappa, "trigger": "input"}
+    # start_rate 0: the synthetic run's law acts from the release on, as the controller does without
+    # waiting for the roll (the report's offline reference then applies no start idle)
+    mock = dict(params["mock_driver"])
+    ctrl = {**params["controller"], "kappa": kappa, "trigger": "input", "start_rate": 0.0}
     mock.update(lockstep=True, autostart=True, wait_for_release=True)
     return {"robot": False, "clock": "sim", "domain_id": 0, "controller": ctrl, "mock_driver": mock,
             "estimator": dict(params.get("estimator", {})), "kappa": kappa, "strategy": ctrl["strategy"],

@@ -134,9 +134,15 @@ controller:
   landing_hold:
     type: double
     default_value: 0.004
-    description: "s, after the landing that ends the rolling sequence the law's last torque is held this long, then zero torque (HOLD). The estimator declares a landing with the vertex within its landing_tolerance of the floor, 1-2 ms before the touchdown at rolling speeds: zero torque in that last millisecond asks the old pivot for more friction than the law's torque. 0: zero at once."
+    description: "s, after the landing that ends the rolling sequence the law's last torque is held this long, then zero torque (HOLD). The estimator declares a landing with the vertex within its landing_tolerance of the floor, 1-2 ms before the touchdown at rolling speeds: zero torque reaching the joints in that last millisecond (a command path faster than 1-2 ms) asks the old pivot for more friction than the law's torque. 0: zero at once."
     validation:
       bounds<>: [0.0, 0.1]
+  start_rate:
+    type: double
+    default_value: 0.2
+    description: "rad/s, the law of a rolling sequence starts at the first rolling_state with |phi_dot| >= this (the robot pushed or let go rolling); before it the controller sends zero torque (IDLE), so that a robot held still is not driven against the hand and the commands in flight when it is let go are not ones made on a standstill. Once started the sequence runs on through its landings; ~/reset waits again. At rest phi_dot is the gyro's noise (about 0.004 rad/s rms at 500 Hz); the Sec. 4.1 push is 1.19 rad/s. 0: the law from the first cycle."
+    validation:
+      bounds<>: [0.0, 10.0]
   trigger:
     type: string
     default_value: timer

@@ -70,11 +70,20 @@ DEFAULT_INPUT_TIMEOUT = 0.05
 #: s, default landing_hold: the estimator declares a landing with the vertex within its
 #: landing_tolerance (1 mm) of the floor, 1-2 ms before the touchdown at rolling speeds; the law's
 #: last torque held this long covers that (2 periods at 500 Hz), as the offline runner's zero-order
-#: hold across a landing does, where zero torque in the last millisecond before the touchdown asked the
-#: old pivot for more friction than the law's torque did (the slip of a step that had rolled over)
+#: hold across a landing does. It matters where the command path is faster than that early
+#: declaration (a drive answering within a millisecond): zero torque reaching the joints in the last
+#: millisecond before the touchdown asks the old pivot for more friction than the law's torque does
+#: (the slip of a step that had rolled over); a slower path delivers the zero after the touchdown
 DEFAULT_LANDING_HOLD = 0.004
 #: s, the longest accepted landing_hold
 MAX_LANDING_HOLD = 0.1
+#: rad/s, default start_rate: the law starts once the robot rolls (|phi_dot| of the rolling state at
+#: least this). The estimator's phi_dot at rest is the gyro's noise, 0.004 rad/s rms at 500 Hz, and
+#: the starts the suite rolls from are 0.6-1.8 rad/s (the Sec. 4.1 push: 68 deg/s = 1.19 rad/s), so
+#: 0.2 rad/s (11 deg/s) tells a push from a robot held still by a wide margin either way
+DEFAULT_START_RATE = 0.2
+#: rad/s, the largest accepted start_rate
+MAX_START_RATE = 10.0
 #: default control rate (Hz)
 DEFAULT_RATE_HZ = 500.0
 #: values of the ``trigger`` setting: a cycle per timer period, or a cycle per new input (lockstep)
@@ -127,7 +136,9 @@ class ControllerSettings:
     then HOLD); ``tracking`` the feedback along the plans (the gains stored with plan_file's plans,
     fivebar_ros.control.tracking; off: the plans' laws alone); ``landing_hold`` (s) how long HOLD
     keeps the law's last torque after the landing it declares before zero torque
-    (:data:`DEFAULT_LANDING_HOLD`). Built and validated by :func:`settings_from_values`.
+    (:data:`DEFAULT_LANDING_HOLD`); ``start_rate`` (rad/s) the |phi_dot| at which a rolling sequence's
+    law starts (before it: IDLE, zero torque; 0: from the first cycle; :data:`DEFAULT_START_RATE`).
+    Built and validated by :func:`settings_from_values`.
     """
 
     control: ControlParams = ControlParams(torque_limit=DEFAULT_TORQUE_LIMIT)
@@ -141,6 +152,7 @@ class ControllerSettings:
     plan_mu: float = DEFAULT_PLAN_MU
     tracking: bool = False
     landing_hold: float = DEFAULT_LANDING_HOLD
+    start_rate: float = DEFAULT_START_RATE
     #: case -> the plan's law settings (loaded from plan_file; cases without a feasible plan run ``control``)
     plans: Mapping[str, ControlParams] = field(default_factory=dict, compare=False)
     #: first case -> (case, law settings) of each step of plan_file's multi-step sequence from that case
@@ -228,6 +240,7 @@ def settings_from_values(values: Mapping[str, Any], cases: Mapping[str, Any] | l
         rate_hz=rate_hz,
         input_timeout=_finite_in("input_timeout", values["input_timeout"], 0.0, MAX_INPUT_TIMEOUT, open_lo=True),
         landing_hold=_finite_in("landing_hold", values.get("landing_hold", DEFAULT_LANDING_HOLD), 0.0, MAX_LANDING_HOLD),
+        start_rate=_finite_in("start_rate", values.get("start_rate", DEFAULT_START_RATE), 0.0, MAX_START_RATE),
         contact_case=case,
         slope=_finite_in("slope", values["slope"], -MAX_SLOPE, MAX_SLOPE),
     )
@@ -242,7 +255,8 @@ def settings_values(settings: ControllerSettings) -> dict[str, Any]:
             "cond_limit": c.cond_limit, "input_timeout": settings.input_timeout,
             "contact_case": settings.contact_case, "slope": settings.slope, "rate_hz": settings.rate_hz,
             "trigger": settings.trigger, "steps": settings.steps, "plan_file": settings.plan_file,
-            "plan_mu": settings.plan_mu, "tracking": settings.tracking, "landing_hold": settings.landing_hold}
+            "plan_mu": settings.plan_mu, "tracking": settings.tracking, "landing_hold": settings.landing_hold,
+            "start_rate": settings.start_rate}
 
 
 def load_plans(path: str, cases: Mapping[str, Any] | list[str], control: ControlParams, mu: float,
@@ -419,6 +433,7 @@ class Supervisor:
         self._landed_ns = 0
         self._last_torque: np.ndarray | None = None
         self._steps_done = 0  # landings of this rolling sequence (steps > 1 carries on after them)
+        self._started = False  # the sequence's law has started (the robot was seen rolling, start_rate)
         self._first_case: str | None = None  # the case the rolling sequence started in (per-step plans)
         self._reset_requested = False
         self._epoch_ns = int(epoch_ns)
@@ -525,7 +540,24 @@ class Supervisor:
         self._step_case, self._law, self._law_case, self._landed = None, None, None, False
         self._last_torque = None
         self._steps_done = 0
+        self._started = False
         self._first_case = None
+
+    @property
+    def started(self) -> bool:
+        """True once the rolling sequence's law has started (:meth:`waits_for_roll`)."""
+        return self._started
+
+    def waits_for_roll(self, inp: ControllerInput) -> bool:
+        """True while the rolling sequence waits for the robot to roll: no cycle of it has yet had
+        |phi_dot| >= ``start_rate``. A robot held still (by a hand, before the push that starts the
+        trial) is then not driven against what holds it, and the commands in flight when it is let go
+        are zero, not ones made on a standstill the law reads as a large deviation from its plan. The
+        first rolling input starts the law for the whole sequence (a landing's rest phase, phi_dot 0,
+        does not stop it); :meth:`reset` and :meth:`restart` wait again."""
+        if not self._started and abs(float(inp.qd[4])) >= self._settings.start_rate:
+            self._started = True
+        return not self._started
 
     @property
     def steps_done(self) -> int:
@@ -565,6 +597,8 @@ class Supervisor:
         step_case = s.contact_case or self._step_case
         if self._landed:
             return self._hold(now_ns, kw)
+        if self.waits_for_roll(inp):
+            return CycleOutput(mode="idle", torque=_zeros(), **kw)
         if step_case is not None and case_in == self.model.cases[step_case].next_case:
             self._steps_done += 1
             if self._steps_done < s.steps and not s.contact_case:
@@ -695,6 +729,6 @@ def cycle_status(out: CycleOutput | None, active: bool) -> tuple[int, str, dict[
 
 
 __all__ = ["ControllerInput", "ControllerSettings", "CycleOutput", "DEFAULT_INPUT_TIMEOUT", "DEFAULT_RATE_HZ",
-           "DEFAULT_TORQUE_LIMIT", "Fault", "LAW_ERRORS", "MAX_INPUT_TIMEOUT", "MAX_RATE_HZ", "MAX_SLOPE",
+           "DEFAULT_START_RATE", "DEFAULT_TORQUE_LIMIT", "Fault", "LAW_ERRORS", "MAX_INPUT_TIMEOUT", "MAX_RATE_HZ", "MAX_SLOPE",
            "MODE_CODES", "Mode", "Supervisor", "TRIGGERS", "settings_from_values", "settings_values",
            "FAULT_LEVELS", "cycle_status"]

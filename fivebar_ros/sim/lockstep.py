@@ -55,10 +55,12 @@ UNMODELLED = {"dropout_probability": 0.0, "plant": "pinocchio"}
 class LockstepLog:
     """One row per tick after the release: ``t`` (s from the release), the plant's ``case`` and
     ``phi_g`` (rad, the ground truth the mock publishes at that tick, before the step), the estimate's
-    ``case_est`` and ``phi_g_est`` (rad, NaN when invalid), the controller's ``mode``, the applied ``torque`` (N m,
-    actuated joints' order) and the floor's ``reaction`` under it at the tick (N, floor frame: x along
-    the floor, y up; :meth:`RollingPlant.reaction`, NaN once the plant is blocked). ``events``: the
-    plant's contact events (s after the release, name)."""
+    ``case_est`` and ``phi_g_est`` (rad, NaN when invalid), the controller's ``mode`` and the ``command`` it
+    writes (N m, actuated joints' order), the ``torque`` the joints get in the tick's period (N m: the
+    gate's command through the plant's command latency, times its torque gains) and the floor's
+    ``reaction`` under it at the tick (N, floor frame: x along the floor, y up;
+    :meth:`RollingPlant.reaction`, NaN once the plant is blocked). ``events``: the plant's contact
+    events (s after the release, name)."""
 
     t: list[float] = field(default_factory=list)
     stamp_ns: list[int] = field(default_factory=list)
@@ -67,6 +69,7 @@ class LockstepLog:
     case_est: list[str] = field(default_factory=list)
     phi_g_est: list[float] = field(default_factory=list)
     mode: list[str] = field(default_factory=list)
+    command: list[tuple[float, float]] = field(default_factory=list)
     torque: list[tuple[float, float]] = field(default_factory=list)
     reaction: list[tuple[float, float]] = field(default_factory=list)
     events: list[tuple[float, str]] = field(default_factory=list)
@@ -76,7 +79,8 @@ class LockstepLog:
         return {"t": np.asarray(self.t), "stamp_ns": np.asarray(self.stamp_ns, dtype=np.int64),
                 "case": np.asarray(self.case), "phi_g": np.asarray(self.phi_g), "case_est": np.asarray(self.case_est),
                 "phi_g_est": np.asarray(self.phi_g_est),
-                "mode": np.asarray(self.mode), "torque": np.asarray(self.torque, dtype=float).reshape(-1, 2),
+                "mode": np.asarray(self.mode), "command": np.asarray(self.command, dtype=float).reshape(-1, 2),
+                "torque": np.asarray(self.torque, dtype=float).reshape(-1, 2),
                 "reaction": np.asarray(self.reaction, dtype=float).reshape(-1, 2)}
 
 
@@ -103,7 +107,6 @@ def replay(trial: Mapping[str, Any], duration: float | None = None, model: Robot
     # the mock's own robot; the release is requested at its tick (below), so the core's start_delay rule
     # is off here and the recorded stamp decides
     robot = MockRobot(model, MockRobotSettings.from_values({**mock, "wait_for_release": True}))
-    errors = robot.errors
     period_ns = robot.settings.period_ns
     actuated, encoders = robot.actuated, robot.encoders
     estimator = Estimator(model, estimator_settings(dict(trial["estimator"]), model))
@@ -137,10 +140,10 @@ def replay(trial: Mapping[str, Any], duration: float | None = None, model: Robot
         out = supervisor.cycle(now_ns, inp)
         cmd = [float(v) if math.isfinite(float(v)) else 0.0 for v in out.torque]  # the node's final guard
         robot.write(actuated, cmd, now_ns, now_ns)
+        # what the period's integration is given: the gate's torque through the command latency and
+        # the torque gains (the command just written reaches the joints only after the latency)
+        applied = robot.actuate(now_ns)
         if not robot.frozen:
-            applied = robot.commanded_torque(now_ns)  # what the step below applies (the watchdog: no new trip)
-            if errors.torque_gain is not None:
-                applied = applied * errors.torque_gain  # on the joints (MockRobot.applied)
             log.t.append((now_ns - release_ns) * 1e-9)
             log.stamp_ns.append(now_ns)
             log.case.append(str(truth["case"]))
@@ -148,13 +151,14 @@ def replay(trial: Mapping[str, Any], duration: float | None = None, model: Robot
             log.case_est.append(est.contact_case)
             log.phi_g_est.append(float(est.phi_g) if est.valid else math.nan)
             log.mode.append(out.mode)
+            log.command.append((cmd[0], cmd[1]))
             log.torque.append((float(applied[0]), float(applied[1])))
             plant = robot.plant
             r = plant.reaction(applied) if not plant.blocked else (math.nan, math.nan)
             log.reaction.append((float(r[0]), float(r[1])))
         if robot.frozen and now_ns == release_tick:
             robot.request_release()  # half a tick after this tick's sample (MockRobot.step)
-        for ev in robot.step(now_ns):
+        for ev in robot.advance(now_ns):
             # at the tick whose step it happened in (its ``t``: the same float as the log's row)
             log.events.append(((now_ns - release_ns) * 1e-9, ev))
         now_ns += period_ns

@@ -622,8 +622,20 @@ class MockRobot:
         estimator's trapezoid rule integrates it exactly (released at a sample, phi would be off by
         rate * period / 2 for good); the plant integrates the rest of the period. Returns the plant's
         events; a failed plant step is a :attr:`fault` (the plant stops)."""
+        self.actuate(now_ns)
+        return self.advance(now_ns)
+
+    def actuate(self, now_ns: int) -> np.ndarray:
+        """The first half of :meth:`step`: the actuators take the gate's torque at ``now_ns`` through
+        the command latency and the torque gains; returns :attr:`applied` (N m on the joints), the
+        torque the period's integration is given (a replay judges the floor's reaction under it)."""
         self.commanded = self.commanded_torque(now_ns)
         self.applied = self._actuate(now_ns, self.commanded)
+        return self.applied
+
+    def advance(self, now_ns: int) -> list[str]:
+        """The second half of :meth:`step`, after :meth:`actuate` at the same ``now_ns``: the release
+        if due, then the plant integrates the period under :attr:`applied`; returns its events."""
         period_ns = self.settings.period_ns
         step_ns = period_ns
         if self._release_due(now_ns):

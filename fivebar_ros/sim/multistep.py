@@ -583,7 +583,7 @@ class RollSpec:
     ``config`` (its ``duration`` the whole run's, s; its torque gains, joint friction and mu the
     plant's); the laws (``params_for``, ``params_for_step``); the floor ``slope`` (rad); the
     simulator factory; the control grid (``tick_phase`` s, ``landing_tolerance`` m,
-    ``first_sample_qd`` rad/s)."""
+    ``first_sample_qd`` rad/s, ``start_rate`` rad/s)."""
 
     robot_model: RobotModel
     case: str
@@ -601,6 +601,7 @@ class RollSpec:
     landing_tolerance: float = 0.0
     first_sample_qd: np.ndarray | None = None
     plant_model: RobotModel | None = None
+    start_rate: float = 0.0
 
     def validate(self) -> RollSpec:
         """A copy with the config validated, or :class:`ConfigError` naming the bad value."""
@@ -617,6 +618,8 @@ class RollSpec:
             raise ConfigError(f"landing_tolerance={self.landing_tolerance!r} m must be a finite number >= 0")
         if self.start_resting and self.start_released:
             raise ConfigError("start_resting and start_released: a landing is either a rest or a release")
+        if not (math.isfinite(self.start_rate) and self.start_rate >= 0.0):
+            raise ConfigError(f"start_rate={self.start_rate!r} rad/s must be a finite number >= 0")
         return replace(self, config=config)
 
     @property
@@ -691,7 +694,8 @@ def roll(robot_model: RobotModel, case: str, q0: np.ndarray, qd0: np.ndarray, st
          slope: float = 0.0, *, start_resting: bool = False, start_released: bool = False,
          params_for_step: StepLawFactory | None = None, simulator: SimulatorFactory | None = None,
          tick_phase: float | None = None, landing_tolerance: float = 0.0,
-         first_sample_qd: np.ndarray | None = None, plant_model: RobotModel | None = None) -> MultiStepResult:
+         first_sample_qd: np.ndarray | None = None, plant_model: RobotModel | None = None,
+         start_rate: float = 0.0) -> MultiStepResult:
     """Roll up to ``steps`` steps from (q0, qd0) in ``case`` (model coordinates, rad, rad/s).
 
     ``config.duration`` is the whole run's (s); ``params_for(case_name)`` gives each step's law
@@ -716,11 +720,12 @@ def roll(robot_model: RobotModel, case: str, q0: np.ndarray, qd0: np.ndarray, st
     command of the tick before a contact is held across it into the next case until the next tick.
     With ``tick_phase`` > 0 the first command is the law's at ``tick_phase - period`` (the sample
     before the start: rates ``first_sample_qd``, default ``qd0``; a robot held still until released
-    shows zeros), held until the first tick.
+    shows zeros), held until the first tick; zero instead when that sample's |phi_dot| is below
+    ``start_rate`` (rad/s: the controller waits for the roll, its ``start_rate``).
     """
     return run_roll(RollSpec(robot_model, case, np.asarray(q0), np.asarray(qd0), steps, config or SimConfig(),
                              params_for, slope, start_resting, start_released, params_for_step, simulator,
-                             tick_phase, landing_tolerance, first_sample_qd, plant_model))
+                             tick_phase, landing_tolerance, first_sample_qd, plant_model, start_rate))
 
 
 def run_roll(spec: RollSpec) -> MultiStepResult:
@@ -797,8 +802,11 @@ def _fixed_grid_start(spec: RollSpec, st: _RollState, k: int, model: CaseModel, 
     if k == 1 and phase > 0.0:
         first_qd = st.qd if spec.first_sample_qd is None else np.asarray(spec.first_sample_qd, dtype=float)
         controller.time_offset = 0.0
-        s = controller.step(phase - period, st.q, first_qd)
-        st.held = _Held(s.torque.copy(), s.torque_commanded.copy(), s.mode)
+        if abs(float(first_qd[4])) < spec.start_rate:  # the controller still waits for the roll
+            st.held = _Held(np.zeros(2), np.zeros(2), "idle")
+        else:
+            s = controller.step(phase - period, st.q, first_qd)
+            st.held = _Held(s.torque.copy(), s.torque_commanded.copy(), s.mode)
     sim = spec.make_sim(model, controller, t0)
     # the state as the plant holds it: on the loop's manifold (lying: phi and its rate 0)
     q, qd = sim.project(st.q, st.qd)

@@ -148,7 +148,10 @@ class SimConfig:
     ``command_latency`` (s), the delay from a command to the joint (on the physics steps); each delay
     lengthened by a uniform draw in [0, ``latency_jitter``] s per tick from ``latency_seed``'s generator.
     Before the first state or command old enough, the first one stands (the robot held still at its
-    start, as the mock's frozen robot is before its release).
+    start, as the mock's frozen robot is before its release). ``start_idle`` (s): the joints get zero
+    torque before this time, a controller that waits for the roll (its ``start_rate``) and whose first
+    command on a rolling sample reaches the joints then (the mock's release: half a tick after the
+    held robot's last sample, plus the command latency).
     """
 
     rate_hz: float = 500.0
@@ -163,6 +166,7 @@ class SimConfig:
     command_latency: float = 0.0
     latency_jitter: float = 0.0
     latency_seed: int = 0
+    start_idle: float = 0.0
 
     def validate(self) -> SimConfig:
         """Return self or raise :class:`ConfigError` naming the bad value."""
@@ -179,6 +183,8 @@ class SimConfig:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and 0.0 <= v <= MAX_LATENCY):
                 raise ConfigError(f"{name}={v!r} s must be a finite number in [0, {MAX_LATENCY}]")
+        if not (isinstance(self.start_idle, (int, float)) and math.isfinite(self.start_idle) and self.start_idle >= 0.0):
+            raise ConfigError(f"start_idle={self.start_idle!r} s must be a finite number >= 0")
         if self.physics_dt > 1.0 / self.rate_hz + 1e-15:
             raise ConfigError(f"physics_dt={self.physics_dt!r} s must not exceed the control period "
                               f"{1.0 / self.rate_hz!r} s")
@@ -215,12 +221,14 @@ class Delays:
         self._states: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
         self._commands: deque[tuple[float, np.ndarray]] = deque()
         self._command_delay = self.command
+        self.start_idle = config.start_idle
 
     @classmethod
     def of(cls, config: SimConfig) -> Delays | None:
         """The delays of a run, or None when it has none (the law reads the state and the joints get
-        the command at once)."""
-        if config.sensor_latency > 0.0 or config.command_latency > 0.0 or config.latency_jitter > 0.0:
+        the command at once, from the start)."""
+        if (config.sensor_latency > 0.0 or config.command_latency > 0.0 or config.latency_jitter > 0.0
+                or config.start_idle > 0.0):
             return cls(config)
         return None
 
@@ -243,10 +251,13 @@ class Delays:
         self._commands.append((t + self._command_delay, torque))
 
     def applied(self, t: float) -> np.ndarray:
-        """The command on the joints at ``t``: the newest one due by then (before any: the first)."""
+        """The command on the joints at ``t``: the newest one due by then (before any: the first);
+        zero before ``start_idle``."""
         cmds = self._commands
         while len(cmds) > 1 and cmds[1][0] <= t + LATENCY_EPS:
             cmds.popleft()
+        if t < self.start_idle - LATENCY_EPS:
+            return np.zeros_like(cmds[0][1])
         return cmds[0][1]
 
 

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from collections.abc import Callable
 from typing import Any, TypedDict
@@ -183,9 +183,31 @@ def offline_reference(trial: dict[str, Any], duration: float | None = None):  # 
     model = robot_model.case_model(case, slope)
     plant = offline_plant(trial)
     config = _with_plant_errors(SimConfig(**cfg), plant)
+    config = replace(config, start_idle=_start_idle(trial, config))
     plant_cm = plant.robot_model().case_model(case, slope) if plant is not None else model
     sim = RollingSimulator(plant_cm, SwitchingController(model, params_for(case)), config)
     return sim.run(*_plant_start(trial, plant_cm, config))
+
+
+def _start_rate(trial: dict[str, Any]) -> float:
+    """rad/s, the trial's controller start_rate (its default when the metadata has none)."""
+    from fivebar_ros.control.supervisor import DEFAULT_START_RATE
+
+    return float(trial.get("controller", {}).get("start_rate", DEFAULT_START_RATE))
+
+
+def _start_idle(trial: dict[str, Any], config: Any) -> float:  # noqa: ANN401 - SimConfig
+    """s, how long the joints get zero torque after the release in the suite: the mock's last sample
+    before the release shows the held robot (zero rates), so a controller with a start_rate sends
+    zero until its first rolling sample, half a tick after the release, and that command reaches the
+    joints one command latency later; 0 without a start_rate. (A start below the start_rate never
+    starts the law: zero for the whole run.)"""
+    rate = _start_rate(trial)
+    if rate <= 0.0:
+        return 0.0
+    if abs(float(np.asarray(trial["qd0"], dtype=float)[4])) < rate:
+        return float(config.duration)
+    return 0.5 / float(config.rate_hz) + float(config.command_latency)
 
 
 def offline_plant(trial: dict[str, Any]):  # noqa: ANN201 - PlantDescription | None
@@ -204,8 +226,6 @@ def offline_plant(trial: dict[str, Any]):  # noqa: ANN201 - PlantDescription | N
 def _with_plant_errors(config: Any, plant: Any) -> Any:  # noqa: ANN401 - SimConfig
     """``config`` with ``plant``'s torque gains, joint friction and latencies (its mu left out, see
     :func:`offline_plant`); ``config`` itself without a plant."""
-    from dataclasses import replace
-
     from fivebar_ros.sim.simulator import plant_config
 
     return config if plant is None else replace(plant_config(config, plant, latency=True), mu=config.mu).validate()
@@ -315,7 +335,7 @@ def offline_steps(trial: dict[str, Any], data: TrialData | None = None):  # noqa
                else (np.asarray(trial["q0"], dtype=float), np.asarray(trial["qd0"], dtype=float)))
     return roll(model, case, q0, qd0, steps, config, params_for=params_for, slope=slope,
                 params_for_step=step_law, tick_phase=tick_phase(trial, data), landing_tolerance=tolerance,
-                first_sample_qd=np.zeros(5), plant_model=plant_model)
+                first_sample_qd=np.zeros(5), plant_model=plant_model, start_rate=_start_rate(trial))
 
 
 def compare_steps(data: TrialData, result: Any) -> list[dict[str, Any]]:
