@@ -91,6 +91,9 @@ def test_a_sampled_plants_single_step_through_the_suite_is_its_replay(tmp_path: 
     rp = s["replay"]
     assert "error" not in rp and rp["exact"] and rp["max_abs_deg"] <= REPLAY_TOL_DEG and rp["case_differs"] == 0, rp
     assert s["offline"]["offline_end"] == "landed", s["offline"]
+    # and the floor of the plant (its mu) would have held the pinned pivot up to the landing
+    fl = s["floor"]
+    assert fl["held"] and fl["mu"] == pytest.approx(drawn.mu) and fl["until_s"] > 0.5, fl
     assert s["processes"] == {"mock_driver": 0, "estimator": 0, "controller": 0}
 
 

@@ -482,3 +482,25 @@ def test_max_phi_g_is_the_first_roll_over_s(make: Callable[..., dict[str, Any]],
     assert s["landing_time"] is not None and s["landing_time"] < 1.11
     # the last sample before the landing (the bag's samples at the landing tick are in case B already)
     assert s["max_phi_g_deg"] == pytest.approx(max(log.phi_g[:-1]) * DEG, abs=ANGLE_TOL)
+
+
+def test_floor_summary_finds_the_first_lift_off_and_slip_in_the_rolling_step() -> None:
+    """floor_summary on a synthetic replay log (1 kHz from 0.5 ms): a normal force that crosses zero
+    is a lift-off at that tick, a friction use above the plant's mu a slip; ticks after the rolling
+    step's end and before the release do not count; without a plant mu only lift-off is judged."""
+    from fivebar_ros.sim.lockstep import LockstepLog
+
+    log = LockstepLog()
+    for k in range(-2, 20):
+        t = 0.0005 + k * 0.001
+        normal = -5.0 if k == 7 else (-50.0 if k in (-1, 15) else 20.0)  # 15: after the step's end
+        tangential = 12.0 if k == 4 else 4.0  # friction use 0.6 at k = 4, 0.2 elsewhere
+        log.t.append(t)
+        log.reaction.append((tangential, normal))
+    fl = rp.floor_summary(log, t_end=0.0125, mu=0.5)
+    assert fl["ticks"] == 13 and fl["until_s"] == pytest.approx(0.0125)
+    assert fl["lift_off_at"] == pytest.approx(0.0075) and fl["slip_at"] == pytest.approx(0.0045)
+    assert fl["min_normal_N"] == -5.0 and fl["max_friction_use"] == pytest.approx(0.6) and not fl["held"]
+    only_lift = rp.floor_summary(log, t_end=0.0065, mu=None)
+    assert only_lift["held"] and only_lift["slip_at"] is None and only_lift["mu"] is None
+    assert not rp.floor_summary(log, t_end=0.0125, mu=None)["held"]  # the lift-off at 7.5 ms

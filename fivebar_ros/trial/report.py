@@ -553,8 +553,45 @@ def summarize(data: TrialData, offline: bool = True) -> dict[str, Any]:
         out["end_event"] = trial_end(out)
         out["reproduced"], out["reproduced_reason"] = reproduction(out, 1.0 / float(ctrl.get("rate_hz", 500.0)))
         _extra(out, "steps", lambda: _steps_summary(data, offline_steps(trial, data)))
-        _extra(out, "replay", lambda: _replay_summary(data, replay_trial(trial, data)))
+        replayed: list[Any] = []
+
+        def replay_entry() -> dict[str, Any] | None:
+            replayed.append(replay_trial(trial, data))
+            return _replay_summary(data, replayed[0])
+
+        _extra(out, "replay", replay_entry)
+        if replayed and replayed[0] is not None:
+            _extra(out, "floor", lambda: floor_summary(replayed[0], t_end, _plant_mu(trial)))
     return out
+
+
+def _plant_mu(trial: dict[str, Any]) -> float | None:
+    """The floor friction coefficient of the mock's plant description, None without one."""
+    plant = offline_plant(trial)
+    return None if plant is None or plant.mu is None else float(plant.mu)
+
+
+def floor_summary(log: Any, t_end: float, mu: float | None) -> dict[str, Any]:  # noqa: ANN401 - LockstepLog
+    """Whether the floor would have held the pinned pivot in the rolling step (t = 0 to ``t_end``),
+    from the replay's floor reaction under the torque the joints got (the mock's pinned plant does
+    not lift off or slip, so a trial through it lands whatever the floor would have to give): the
+    least normal force (N), the largest friction use |R_x| / R_y, and the first tick (s) of a lift-off
+    (normal force <= 0) and, with the plant's ``mu``, of a slip (use > mu). ``held``: neither."""
+    a = log.arrays()
+    m = (a["t"] >= 0.0) & (a["t"] <= t_end) & np.isfinite(a["reaction"][:, 1])
+    t, r = a["t"][m], a["reaction"][m]
+    if not len(t):
+        return {"ticks": 0}
+    normal = r[:, 1]
+    use = np.where(normal > 0.0, np.abs(r[:, 0]) / np.where(normal > 0.0, normal, 1.0), math.inf)
+    lift = normal <= 0.0
+    slip = ~lift & (use > mu) if mu is not None else np.zeros(len(t), dtype=bool)
+    first = {name: (float(t[np.argmax(flags)]) if flags.any() else None) for name, flags in
+             (("lift_off_at", lift), ("slip_at", slip))}
+    finite = use[np.isfinite(use)]
+    return {"ticks": int(len(t)), "until_s": float(t[-1]), "min_normal_N": float(np.min(normal)),
+            "max_friction_use": float(np.max(finite)) if len(finite) else None, "mu": mu,
+            **first, "held": first["lift_off_at"] is None and first["slip_at"] is None}
 
 
 def _roll_over_summary(out: dict[str, Any], data: TrialData, switch_phi_g: float) -> None:
@@ -753,6 +790,15 @@ def summary_text(summary: dict[str, Any]) -> str:
                          f"{r['max_abs_deg']:.3g} deg")
     elif isinstance(s.get("replay"), dict) and s["replay"].get("error"):
         lines.append(f"replay: not run ({s['replay']['error']})")
+    if isinstance(s.get("floor"), dict) and s["floor"].get("ticks"):
+        fl = s["floor"]
+        verdict = ("held" if fl["held"] else "would NOT have held: " + ", ".join(
+            f"{what} at {fl[key]:.4f} s" for what, key in (("lift-off", "lift_off_at"), ("slip", "slip_at"))
+            if fl.get(key) is not None))
+        lines.append(f"floor under the pinned pivot (the replay's reaction, rolling step): min normal "
+                     f"{fl['min_normal_N']:.1f} N, friction use max {f(fl.get('max_friction_use'))}"
+                     + (f" of mu {fl['mu']:.3f}" if fl.get("mu") is not None else " (no plant mu: lift-off only)")
+                     + f"; {verdict}")
     if "reproduced" in s:
         lines.append(("REPRODUCED" if s["reproduced"] else "NOT REPRODUCED") + f": {s['reproduced_reason']}")
     if s.get("faults"):
