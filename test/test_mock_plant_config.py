@@ -254,6 +254,32 @@ def test_mujoco_plant_of_the_description(model: RobotModel, tmp_path: Path) -> N
     assert 0.0 < kinetic["rough"] < kinetic["same"]
 
 
+def test_mujoco_plant_of_a_sampled_robot_starts_on_its_own_loop(model: RobotModel, tmp_path: Path) -> None:
+    """plant mujoco with a sample of the realistic set (link lengths off by up to 0.5 mm): the
+    initial shape, which closes the model's loop, is put on the plant's loop as the pinned plant puts
+    it (the MuJoCo plant refuses a shape that does not close its loop), at the release as well; both
+    plants start from the same state."""
+    pytest.importorskip("mujoco")
+    from fivebar_ros.model import kinematics as kin
+    from fivebar_ros.model.plant_description import UncertaintySet, write_plant_dir
+
+    desc = UncertaintySet.from_yaml().sample(0, 0)
+    pc = str(write_plant_dir(desc, tmp_path / "s0"))
+    lengths = desc.robot_model().case_model("A").lengths
+    q0 = np.asarray(settings().q0, dtype=float)
+    assert float(np.hypot(*kin.closure_residual(q0[:4], lengths))) > 1e-4  # m: the model's shape is open on it
+    mj = MockRobot(model, settings(plant="mujoco", plant_config=pc))
+    pinned = MockRobot(model, settings(plant_config=pc))
+    for robot in (mj, pinned):
+        robot.enable()
+        robot.start(T0)
+        robot.step(T0)  # the release, half a tick in
+    assert not mj.frozen and not mj.fault
+    q = pinned.plant.q
+    assert float(np.hypot(*kin.closure_residual(q[:4], lengths))) < 1e-9
+    np.testing.assert_allclose(mj.plant.physical()[0], pinned.plant.physical()[0], atol=1e-4)
+
+
 def test_bad_plant_config_is_refused_naming_it(model: RobotModel, tmp_path: Path) -> None:
     with pytest.raises(ConfigError, match="nowhere"):
         MockRobot(model, settings(plant_config=str(tmp_path / "nowhere")))

@@ -562,6 +562,10 @@ class MockRobot:
             except ImportError as exc:
                 raise ConfigError(f"plant='mujoco' needs the mujoco package: {exc}") from None
             if desc is not None:
+                # a shape that closes the model's loop does not close a plant's of other lengths: put
+                # it on the plant's loop as the pinned plant does (RollingPlant projects its start)
+                start = RollingSimulator(self.plant_model.case_model(s.contact_case, s.slope), None, SimConfig())
+                q0, qd0 = start.project(q0, np.asarray(qd0, dtype=float))
                 return MujocoPlant.from_description(desc, s.contact_case, s.slope, q0, qd0,  # type: ignore[return-value]
                                                     s.physics_dt)
             return MujocoPlant(self.model, s.contact_case, s.slope, q0, qd0, s.physics_dt)  # type: ignore[return-value]
