@@ -22,6 +22,11 @@ mock_driver:
     slope: 0.0
     # encoder counts per revolution for position quantisation (0: off).
     encoder_counts: 4096
+    # rad, per encoder (config/robot.yaml's encoder_joints order: left_base_joint, left_motor_joint,
+    # right_base_joint, right_motor_joint), added to each reading as the CAN driver's device table
+    # adds its offset: the calibration's result (fivebar-calibrate) for a plant whose encoder zeros
+    # are off (plant_config). Applies at the next reading.
+    encoder_offsets: [0.0, 0.0, 0.0, 0.0]
     # rad/s/sqrt(Hz), gyro white-noise density (BMI088-class MEMS gyro: 0.014 deg/s/sqrt(Hz));
     # per-sample standard deviation: fivebar_ros.model.sensors.white_noise_sigma at publish_rate_hz.
     gyro_noise_density: 0.00024

@@ -49,6 +49,13 @@ mock_driver:
     description: "encoder counts per revolution for position quantisation (0: off)."
     validation:
       bounds<>: [0, 16777216]
+  encoder_offsets:
+    type: double_array
+    default_value: [0.0, 0.0, 0.0, 0.0]
+    description: "rad, per encoder (config/robot.yaml's encoder_joints order: left_base_joint, left_motor_joint, right_base_joint, right_motor_joint), added to each reading as the CAN driver's device table adds its offset: the calibration's result (fivebar-calibrate) for a plant whose encoder zeros are off (plant_config). Applies at the next reading."
+    validation:
+      fixed_size<>: [4]
+      element_bounds<>: [-0.5, 0.5]
   gyro_noise_density:
     type: double
     default_value: 0.00024

@@ -154,6 +154,7 @@ class MockConfig:
     contact_case: str = _DEFAULT["contact_case"]
     slope: float = _DEFAULT["slope"]
     encoder_counts: int = _DEFAULT["encoder_counts"]
+    encoder_offsets: tuple[float, ...] = tuple(_DEFAULT["encoder_offsets"])
     gyro_noise_density: float = _DEFAULT["gyro_noise_density"]
     gyro_bias: float = _DEFAULT["gyro_bias"]
     gyro_range: float = _DEFAULT["gyro_range"]
@@ -211,8 +212,8 @@ class MockConfig:
 
 
 #: parameters applied at the next tick (the others at the next configure, or activate)
-LIVE_FIELDS = ("encoder_counts", "gyro_noise_density", "gyro_bias", "gyro_range", "sensor_latency", "lockstep_timeout",
-               "dropout_probability", "command_timeout", "torque_limit", "allow_unstamped_commands")
+LIVE_FIELDS = ("encoder_counts", "encoder_offsets", "gyro_noise_density", "gyro_bias", "gyro_range", "sensor_latency",
+               "lockstep_timeout", "dropout_probability", "command_timeout", "torque_limit", "allow_unstamped_commands")
 
 
 class MockDriverNode(LifecycleNode):

@@ -140,6 +140,9 @@ class MockRobotSettings:
     contact_case: str = "A"
     slope: float = 0.0
     encoder_counts: int = 4096
+    #: rad, added to each encoder reading (encoder joints' order), as the CAN driver's device table
+    #: adds its calibrated offsets
+    encoder_offsets: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
     gyro_noise_density: float = 0.0
     gyro_bias: float = 0.0
     gyro_range: float = 34.9
@@ -165,7 +168,7 @@ class MockRobotSettings:
 
     #: the settings that apply at once (:meth:`MockRobot.update`): the sensors' at the next read, the
     #: gate's at the next command and step
-    LIVE = ("encoder_counts", "gyro_noise_density", "gyro_bias", "gyro_range", "sensor_latency",
+    LIVE = ("encoder_counts", "encoder_offsets", "gyro_noise_density", "gyro_bias", "gyro_range", "sensor_latency",
             "dropout_probability", "command_timeout", "torque_limit", "allow_unstamped_commands")
     #: settings read at each release decision (also changeable by :meth:`MockRobot.update`); the
     #: others (plant, initial state, rates, seed) need a new robot
@@ -199,6 +202,8 @@ class MockRobotSettings:
             raise ConfigError(f"sensor_latency={self.sensor_latency!r} must be a finite number of seconds >= 0")
         if not (0.0 <= self.dropout_probability <= 1.0):
             raise ConfigError(f"dropout_probability={self.dropout_probability!r} must be in [0, 1]")
+        if len(self.encoder_offsets) != 4 or not all(math.isfinite(v) and abs(v) <= 0.5 for v in self.encoder_offsets):
+            raise ConfigError(f"encoder_offsets={list(self.encoder_offsets)!r} must be 4 finite numbers in [-0.5, 0.5] rad")
         if self.plant not in PLANTS:
             raise ConfigError(f"plant={self.plant!r} must be one of {list(PLANTS)}")
         if self.effort_feedback not in EFFORT_FEEDBACK:
@@ -503,6 +508,8 @@ class MockRobot:
         pos, vel, gyro = measure(position, view.velocity, rate, frozen=frozen, encoder_counts=counts,
                                  gyro_bias=s.gyro_bias + e.gyro_bias, gyro_range=s.gyro_range, rng=self.rng,
                                  gyro_sigma=white_noise_sigma(self._gyro_density(), s.publish_rate_hz))
+        if any(s.encoder_offsets):  # the calibrated offsets, added to the device's reading as the driver does
+            pos = pos + np.asarray(s.encoder_offsets, dtype=float)
         return pos, vel, gyro, truth
 
     def _gyro_density(self) -> float:
