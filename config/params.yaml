@@ -27,6 +27,10 @@ mock_driver:
     # adds its offset: the calibration's result (fivebar-calibrate) for a plant whose encoder zeros
     # are off (plant_config). Applies at the next reading.
     encoder_offsets: [0.0, 0.0, 0.0, 0.0]
+    # readings per rad/s, each gyro reading is divided by it as the CAN driver's device table
+    # divides by its scale: the calibration's result (fivebar-calibrate --gyro --roll-cases) for a
+    # plant whose gyro scale is off (plant_config). Applies at the next reading.
+    gyro_scale: 1.0
     # rad/s/sqrt(Hz), gyro white-noise density (BMI088-class MEMS gyro: 0.014 deg/s/sqrt(Hz));
     # per-sample standard deviation: fivebar_ros.model.sensors.white_noise_sigma at publish_rate_hz.
     gyro_noise_density: 0.00024

@@ -128,20 +128,21 @@ def test_encoder_offset_and_gyro_scale_exact(model: RobotModel, tmp_path: Path) 
     assert nominal.read(T0 + PERIOD).gyro.rate == rate
 
 
-def test_calibrated_encoder_offsets_cancel_the_plants_zeros(model: RobotModel, tmp_path: Path) -> None:
-    """encoder_offsets, the calibration's result added to each reading as the CAN driver's device table
-    adds its offsets: with the negated zeros of a plant whose four encoders are off, the readings are
-    the nominal robot's (1e-12 rad, no quantisation), held and rolling; set live (update) they apply
-    at the next reading; a wrong length or a value beyond 0.5 rad is refused naming it."""
+def test_calibrated_encoder_offsets_and_gyro_scale_cancel_the_plants(model: RobotModel, tmp_path: Path) -> None:
+    """encoder_offsets and gyro_scale, the calibration's results applied to each reading as the CAN
+    driver's device table applies its offsets and scale: with the negated zeros of a plant whose four
+    encoders are off and the scale of its gyro 2 % high, the readings are the nominal robot's (1e-12,
+    no quantisation or noise), held and rolling; set live (update) they apply at the next reading; a
+    wrong length, an offset beyond 0.5 rad or a scale outside [0.5, 2] is refused naming it."""
     zeros = {"left_base_joint": 0.004, "left_motor_joint": -0.003, "right_motor_joint": 0.002,
              "right_base_joint": -0.005}
-    config = plant_dir(tmp_path / "p", model, encoder_offset=zeros)
+    config = plant_dir(tmp_path / "p", model, encoder_offset=zeros, gyro_scale=1.02)
     fix = tuple(-zeros[j] for j in model.robot.encoder_joints)
     nominal = MockRobot(model, settings())
     plant = MockRobot(model, settings(plant_config=config))
     off = np.asarray(plant.read(T0).joints.position) - np.asarray(nominal.read(T0).joints.position)
     assert off == pytest.approx([-v for v in fix], abs=1e-12)
-    plant.update(encoder_offsets=fix)
+    plant.update(encoder_offsets=fix, gyro_scale=1.02)
     assert plant.read(T0).joints.position == pytest.approx(nominal.read(T0).joints.position, abs=1e-12)
     for robot in (nominal, plant):
         robot.enable()
@@ -149,13 +150,19 @@ def test_calibrated_encoder_offsets_cancel_the_plants_zeros(model: RobotModel, t
         robot.step(T0)
     for k in range(1, 6):
         now = T0 + k * PERIOD
-        assert plant.read(now).joints.position == pytest.approx(nominal.read(now).joints.position, abs=1e-12)
+        p, n = plant.read(now), nominal.read(now)
+        assert p.joints.position == pytest.approx(n.joints.position, abs=1e-12)
+        assert p.gyro.rate == pytest.approx(n.gyro.rate, abs=1e-12) and abs(n.gyro.rate) > 0.5
         for robot in (nominal, plant):
             robot.write(ACTUATED, (0.5, -0.5), now, now)
             robot.step(now)
     for bad in ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 0.6)):
         with pytest.raises(ConfigError, match="encoder_offsets"):
             plant.update(encoder_offsets=bad)
+    for scale in (0.0, 2.5, math.nan):
+        with pytest.raises(ConfigError, match="gyro_scale"):
+            plant.update(gyro_scale=scale)
+    assert plant.settings.gyro_scale == 1.02  # a refused set changes nothing
 
 
 def test_the_plants_rigid_body_drives_the_dynamics(model: RobotModel, tmp_path: Path) -> None:

@@ -56,6 +56,12 @@ mock_driver:
     validation:
       fixed_size<>: [4]
       element_bounds<>: [-0.5, 0.5]
+  gyro_scale:
+    type: double
+    default_value: 1.0
+    description: "readings per rad/s, each gyro reading is divided by it as the CAN driver's device table divides by its scale: the calibration's result (fivebar-calibrate --gyro --roll-cases) for a plant whose gyro scale is off (plant_config). Applies at the next reading."
+    validation:
+      bounds<>: [0.5, 2.0]
   gyro_noise_density:
     type: double
     default_value: 0.00024

@@ -143,6 +143,8 @@ class MockRobotSettings:
     #: rad, added to each encoder reading (encoder joints' order), as the CAN driver's device table
     #: adds its calibrated offsets
     encoder_offsets: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
+    #: readings per rad/s, each gyro reading divided by it, as the CAN driver's table divides by its scale
+    gyro_scale: float = 1.0
     gyro_noise_density: float = 0.0
     gyro_bias: float = 0.0
     gyro_range: float = 34.9
@@ -168,8 +170,8 @@ class MockRobotSettings:
 
     #: the settings that apply at once (:meth:`MockRobot.update`): the sensors' at the next read, the
     #: gate's at the next command and step
-    LIVE = ("encoder_counts", "encoder_offsets", "gyro_noise_density", "gyro_bias", "gyro_range", "sensor_latency",
-            "dropout_probability", "command_timeout", "torque_limit", "allow_unstamped_commands")
+    LIVE = ("encoder_counts", "encoder_offsets", "gyro_scale", "gyro_noise_density", "gyro_bias", "gyro_range",
+            "sensor_latency", "dropout_probability", "command_timeout", "torque_limit", "allow_unstamped_commands")
     #: settings read at each release decision (also changeable by :meth:`MockRobot.update`); the
     #: others (plant, initial state, rates, seed) need a new robot
     RELEASE = ("start_delay", "wait_for_release")
@@ -204,6 +206,8 @@ class MockRobotSettings:
             raise ConfigError(f"dropout_probability={self.dropout_probability!r} must be in [0, 1]")
         if len(self.encoder_offsets) != 4 or not all(math.isfinite(v) and abs(v) <= 0.5 for v in self.encoder_offsets):
             raise ConfigError(f"encoder_offsets={list(self.encoder_offsets)!r} must be 4 finite numbers in [-0.5, 0.5] rad")
+        if not (math.isfinite(self.gyro_scale) and 0.5 <= self.gyro_scale <= 2.0):
+            raise ConfigError(f"gyro_scale={self.gyro_scale!r} must be a finite number in [0.5, 2.0] (readings per rad/s)")
         if self.plant not in PLANTS:
             raise ConfigError(f"plant={self.plant!r} must be one of {list(PLANTS)}")
         if self.effort_feedback not in EFFORT_FEEDBACK:
@@ -510,6 +514,8 @@ class MockRobot:
                                  gyro_sigma=white_noise_sigma(self._gyro_density(), s.publish_rate_hz))
         if any(s.encoder_offsets):  # the calibrated offsets, added to the device's reading as the driver does
             pos = pos + np.asarray(s.encoder_offsets, dtype=float)
+        if s.gyro_scale != 1.0:  # the calibrated scale, as the driver divides by its table's
+            gyro = gyro / s.gyro_scale
         return pos, vel, gyro, truth
 
     def _gyro_density(self) -> float:
