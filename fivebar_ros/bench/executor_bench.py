@@ -331,20 +331,24 @@ def _executor_runs(env: dict[str, str], ex: str, parts: set[str], warmup: float,
         print(f"  [{ex:6}] estimator alone, 500 Hz joints + 500 Hz gyro: {c:.3f} core (inputs at {hz:.0f} Hz "
               f"each) {load()}", flush=True)
         runs.append({"executor": ex, "run": "estimator alone 500 Hz", "cores": c, "input_hz": hz})
+    # start_rate 0: the law runs every cycle although the inputs show a robot at rest (the cost measured)
     if "controller" in parts:
         for rate in (500.0, 1000.0):
             (c,), (hz, _) = cpu_window(env, ("state", 499.0),
-                                       [node_cmd("controller", ex, {"autostart": True, "rate_hz": rate})],
+                                       [node_cmd("controller", ex, {"autostart": True, "rate_hz": rate,
+                                                                    "start_rate": 0.0})],
                                        1.5, seconds)
             print(f"  [{ex:6}] controller alone at {rate:g} Hz: {c:.3f} core (rolling_state at {hz:.0f} Hz) "
                   f"{load()}", flush=True)
             runs.append({"executor": ex, "run": f"controller alone {rate:g} Hz", "cores": c, "input_hz": hz})
     if "chain" in parts:
         sep, (hz1, _) = cpu_window(env, ("sensors", 500.0), [node_cmd("estimator", ex, {}),
-                                                             node_cmd("controller", ex, {"autostart": True})],
+                                                             node_cmd("controller", ex, {"autostart": True,
+                                                                                         "start_rate": 0.0})],
                                    warmup, seconds)
         (comp,), (hz2, _) = cpu_window(env, ("sensors", 500.0),
-                                       [node_cmd("estimator_controller", ex, {"controller:autostart": True})],
+                                       [node_cmd("estimator_controller", ex, {"controller:autostart": True,
+                                                                                  "controller:start_rate": 0.0})],
                                        warmup, seconds)
         print(f"  [{ex:6}] estimator -> controller at 500 Hz: separate {sep[0]:.3f} + {sep[1]:.3f} = "
               f"{sum(sep):.3f} core (inputs {hz1:.0f} Hz); composed (one process) {comp:.3f} core (inputs "

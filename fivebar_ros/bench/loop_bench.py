@@ -82,7 +82,9 @@ def _robot_nodes(channel: str, telemetry_hz: float, phase_lead: float, read_wait
         Parameter("realtime_priority", value=int(rt[0])), Parameter("cpu_affinity", value=[int(c) for c in rt[1]])])
     est = EstimatorPart(host, namespace=ns, parameter_overrides=[
         Parameter("contact_case", value="A"), Parameter("phi0", value=float(PAPER_Q0[4]))])
-    ctl = ControllerPart(host, namespace=ns, parameter_overrides=[Parameter("kappa", value=0.8)])
+    # start_rate 0: the law from the release on (the robot starts from rest, below any start_rate)
+    ctl = ControllerPart(host, namespace=ns, parameter_overrides=[Parameter("kappa", value=0.8),
+                                                                  Parameter("start_rate", value=0.0)])
     drv = CanDriverPart(host, namespace=ns, parameter_overrides=[
         Parameter("can_interface", value="virtual"), Parameter("can_channel", value=channel),
         Parameter("device_timeout", value=1.0)])
