@@ -160,6 +160,23 @@ def test_the_logged_torque_is_the_command_through_the_latency_and_gain(model: Ro
     assert not np.allclose(a["torque"][3:], a["command"][3:] * gain)
 
 
+def _set_plan_trial(plant: Path, duration: float, **controller: Any) -> dict[str, Any]:
+    """The suite's settings of plan A for the set (config/plans_realistic.yaml) with its feedback,
+    sensor noise on, the mock's plant ``plant``; ``controller`` parameters on top."""
+    from fivebar_ros.cli.trial import build_parser, trial_settings
+    from fivebar_ros.resources import config_dir
+
+    args = build_parser().parse_args([
+        "--plan", "--plans-file", str(config_dir() / "plans_realistic.yaml"), "--tracking", "--steps", "1",
+        "--param", "estimator:closure_tolerance:=0.01", "--param", "controller:torque_limit:=[5.45,5.45]",
+        "--param", "controller:plan_mu:=0.45"])
+    ov = trial_settings(args)
+    ov.pop("driver", None)
+    ov["mock_driver"]["plant_config"] = str(plant)
+    ov["controller"].update(controller)
+    return sim_trial_settings(duration, True, **ov)
+
+
 def test_the_controller_waits_for_the_roll_and_the_release_keeps_the_pivot_down(tmp_path: Path) -> None:
     """Sample 0 of the realistic set (command latency 2.7 ms), plan A for the set with its feedback,
     the first 20 ms after the mock's release through the replay. With start_rate 0 the controller
@@ -168,24 +185,12 @@ def test_the_controller_waits_for_the_roll_and_the_release_keeps_the_pivot_down(
     down (normal force < 0: a lift-off the pinned plant does not act on). With the default start_rate
     the joints get zero until the first command made on a rolling sample arrives, and the normal force
     stays positive and the friction inside the cone."""
-    from fivebar_ros.cli.trial import build_parser, trial_settings
     from fivebar_ros.control.supervisor import DEFAULT_START_RATE
     from fivebar_ros.model.plant_description import UncertaintySet, write_plant_dir
-    from fivebar_ros.resources import config_dir
 
     desc = UncertaintySet.from_yaml().sample(0, 0)
     plant = write_plant_dir(desc, tmp_path / "plant")
-    args = build_parser().parse_args([
-        "--plan", "--plans-file", str(config_dir() / "plans_realistic.yaml"), "--tracking", "--steps", "1",
-        "--param", "estimator:closure_tolerance:=0.01", "--param", "controller:torque_limit:=[5.45,5.45]",
-        "--param", "controller:plan_mu:=0.45"])
-    logs = {}
-    for rate in (0.0, DEFAULT_START_RATE):
-        ov = trial_settings(args)
-        ov.pop("driver", None)
-        ov["mock_driver"]["plant_config"] = str(plant)
-        ov["controller"]["start_rate"] = rate
-        logs[rate] = replay(sim_trial_settings(0.02, True, **ov)).arrays()
+    logs = {rate: replay(_set_plan_trial(plant, 0.02, start_rate=rate)).arrays() for rate in (0.0, DEFAULT_START_RATE)}
     eager, waiting = logs[0.0], logs[DEFAULT_START_RATE]
     assert np.max(np.abs(eager["torque"][0])) > 5.0 and eager["reaction"][0, 1] < 0.0  # lifts off at once
     late = int(np.ceil(desc.command_latency * 1000.0))  # ticks (1 kHz) before the first rolling command arrives
@@ -204,24 +209,14 @@ def test_the_landing_hold_keeps_the_old_pivot_within_its_friction(tmp_path: Path
     touchdown, and the old pivot's reaction leaves the friction cone (|R_x| > mu R_y: a slip); with
     the default hold (the law's last torque) it stays inside up to the touchdown. (Through the
     sample's own command latency the zero arrives after the touchdown either way.)"""
-    from fivebar_ros.cli.trial import build_parser, trial_settings
     from fivebar_ros.control.supervisor import DEFAULT_LANDING_HOLD
     from fivebar_ros.model.plant_description import UncertaintySet, write_plant_dir
-    from fivebar_ros.resources import config_dir
 
     desc = replace(UncertaintySet.from_yaml().sample(6, 0), command_latency=0.0, latency_jitter=0.0)
     plant = write_plant_dir(desc, tmp_path / "plant")
-    args = build_parser().parse_args([
-        "--plan", "--plans-file", str(config_dir() / "plans_realistic.yaml"), "--tracking", "--steps", "1",
-        "--param", "estimator:closure_tolerance:=0.01", "--param", "controller:torque_limit:=[5.45,5.45]",
-        "--param", "controller:plan_mu:=0.45"])
     ratios = {}
     for hold in (0.0, DEFAULT_LANDING_HOLD):
-        ov = trial_settings(args)
-        ov.pop("driver", None)
-        ov["mock_driver"]["plant_config"] = str(plant)
-        ov["controller"]["landing_hold"] = hold
-        log = replay(sim_trial_settings(1.5, True, **ov))
+        log = replay(_set_plan_trial(plant, 1.5, landing_hold=hold))
         a = log.arrays()
         landing = next(t for t, e in log.events if e == "landed")
         n = int(np.searchsorted(a["t"], landing))
