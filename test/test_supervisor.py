@@ -27,6 +27,7 @@ from fivebar_ros.control.supervisor import (
     Fault,
     Mode,
     Supervisor,
+    cycle_status,
     settings_from_values,
     settings_values,
 )
@@ -268,12 +269,15 @@ def test_the_law_waits_for_the_roll_then_runs_through_the_sequence(model: RobotM
         out = sup.cycle(t, inp(t, "A", qd_scale=scale))
         assert out.mode == "idle" and out.mode_code == Mode.IDLE and out.fault_code == Fault.NONE
         assert out.torque.tolist() == [0.0, 0.0] and not sup.started and sup.law is None
+        assert out.waiting and cycle_status(out, True)[:2] == (0, "waiting for the roll: zero torque until "
+                                                                   "|phi_dot| reaches start_rate")
         t += PERIOD_NS
     eager = make(model, start_rate=0.0).cycle(T0, inp(T0, "A", qd_scale=0.0))
     assert_controls(eager, "cog")
     assert np.any(eager.torque != 0.0)  # what the held robot would have been sent
-    assert_controls(sup.cycle(t, inp(t, "A", qd_scale=1.1 * DEFAULT_START_RATE / PHI_DOT)), "cog")
-    assert sup.started
+    started = sup.cycle(t, inp(t, "A", qd_scale=1.1 * DEFAULT_START_RATE / PHI_DOT))
+    assert_controls(started, "cog")
+    assert sup.started and not started.waiting
     t += PERIOD_NS
     assert_controls(sup.cycle(t, inp(t, "A", qd_scale=0.0)), "cog")  # started: at rest too
     sup.reset()

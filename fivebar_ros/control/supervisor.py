@@ -381,7 +381,8 @@ class CycleOutput:
 
     ``torque`` is what is sent (saturated, finite); ``torque_commanded`` the law's output before
     saturation (zeros when the law did not run); ``saturated``: whether any torque was clamped.
-    ``result``: the law's step, when it ran.
+    ``result``: the law's step, when it ran. ``waiting``: an IDLE cycle of a sequence whose law waits
+    for the roll (``start_rate``).
     """
 
     mode: str
@@ -394,6 +395,7 @@ class CycleOutput:
     phi_g: float = math.nan
     torque_commanded: np.ndarray = field(default_factory=_zeros)
     saturated: bool = False
+    waiting: bool = False
 
     @property
     def mode_code(self) -> Mode:
@@ -598,7 +600,7 @@ class Supervisor:
         if self._landed:
             return self._hold(now_ns, kw)
         if self.waits_for_roll(inp):
-            return CycleOutput(mode="idle", torque=_zeros(), **kw)
+            return CycleOutput(mode="idle", torque=_zeros(), waiting=True, **kw)
         if step_case is not None and case_in == self.model.cases[step_case].next_case:
             self._steps_done += 1
             if self._steps_done < s.steps and not s.contact_case:
@@ -715,6 +717,8 @@ def cycle_status(out: CycleOutput | None, active: bool) -> tuple[int, str, dict[
     code = Fault(int(out.fault_code))
     if code != Fault.NONE:
         message = f"{out.mode}: {code.name}: {out.fault_text}"
+    elif out.waiting:
+        message = "waiting for the roll: zero torque until |phi_dot| reaches start_rate"
     elif out.mode == "hold":
         message = ("hold after landing: the law's last torque (landing_hold), then zero until ~/reset"
                    if np.any(out.torque != 0.0) else "hold after landing: zero torque until ~/reset")
@@ -729,6 +733,6 @@ def cycle_status(out: CycleOutput | None, active: bool) -> tuple[int, str, dict[
 
 
 __all__ = ["ControllerInput", "ControllerSettings", "CycleOutput", "DEFAULT_INPUT_TIMEOUT", "DEFAULT_RATE_HZ",
-           "DEFAULT_START_RATE", "DEFAULT_TORQUE_LIMIT", "Fault", "LAW_ERRORS", "MAX_INPUT_TIMEOUT", "MAX_RATE_HZ", "MAX_SLOPE",
-           "MODE_CODES", "Mode", "Supervisor", "TRIGGERS", "settings_from_values", "settings_values",
+           "DEFAULT_START_RATE", "DEFAULT_TORQUE_LIMIT", "Fault", "LAW_ERRORS", "MAX_INPUT_TIMEOUT", "MAX_RATE_HZ",
+           "MAX_SLOPE", "MODE_CODES", "Mode", "Supervisor", "TRIGGERS", "settings_from_values", "settings_values",
            "FAULT_LEVELS", "cycle_status"]
