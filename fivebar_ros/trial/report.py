@@ -553,15 +553,10 @@ def summarize(data: TrialData, offline: bool = True) -> dict[str, Any]:
         out["end_event"] = trial_end(out)
         out["reproduced"], out["reproduced_reason"] = reproduction(out, 1.0 / float(ctrl.get("rate_hz", 500.0)))
         _extra(out, "steps", lambda: _steps_summary(data, offline_steps(trial, data)))
-        replayed: list[Any] = []
-
-        def replay_entry() -> dict[str, Any] | None:
-            replayed.append(replay_trial(trial, data))
-            return _replay_summary(data, replayed[0])
-
-        _extra(out, "replay", replay_entry)
-        if replayed and replayed[0] is not None:
-            _extra(out, "floor", lambda: floor_summary(replayed[0], t_end, _plant_mu(trial)))
+        replayed = _attempt(out, "replay", lambda: replay_trial(trial, data))
+        if replayed is not None:
+            _extra(out, "replay", lambda: _replay_summary(data, replayed))
+            _extra(out, "floor", lambda: floor_summary(replayed, t_end, _plant_mu(trial)))
     return out
 
 
@@ -679,14 +674,20 @@ def _torque_summary(out: dict[str, Any], data: TrialData, t_end: float) -> None:
     out["peak_torque"] = max(peaks) if peaks else None
 
 
-def _extra(out: dict[str, Any], key: str, make: Callable[[], dict[str, Any] | None]) -> None:
-    """``out[key] = make()`` for one of the summary's extra comparisons: an error is reported as
-    ``{"error": ...}``, not raised (the comparison is an extra: report, don't fail); None leaves no key."""
+def _attempt(out: dict[str, Any], key: str, make: Callable[[], Any]) -> Any:  # noqa: ANN401 - make's value
+    """``make()``, or None with ``out[key] = {"error": ...}`` when it raises: the summary's extra
+    comparisons report an error, they do not fail the report."""
     try:
-        value = make()
+        return make()
     except Exception as err:  # noqa: BLE001 - see the docstring
         out[key] = {"error": str(err)}
-        return
+        return None
+
+
+def _extra(out: dict[str, Any], key: str, make: Callable[[], dict[str, Any] | None]) -> None:
+    """``out[key] = make()`` for one of the summary's extra comparisons (:func:`_attempt`: an error is
+    reported as ``{"error": ...}``); None leaves no key."""
+    value = _attempt(out, key, make)
     if value is not None:
         out[key] = value
 
