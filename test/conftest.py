@@ -149,6 +149,7 @@ SLOW_TESTS: dict[str, frozenset[str]] = {
     }),
     "test_identification": frozenset({
         "test_cli_identifies_from_bags_and_writes_a_description",
+        "test_cli_simulates_the_excitations_on_a_described_plant",
         "test_excitation_motion_closes_and_is_differentiated_consistently",
         "test_identification_meets_the_targets",
         "test_the_effort_delay_is_found_on_the_held_out_data",

@@ -8,6 +8,7 @@ torque gains within 2 %, Coulomb friction within 0.02 N m, held-out torques with
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -19,10 +20,12 @@ from fivebar_ros.errors import InputError
 from fivebar_ros.identification.excitation import Limits, design, evaluate, motion
 from fivebar_ros.identification.identify import EFFORT_DELAY_PERIODS, Settings, identify, identify_with_effort_delay, samples
 from fivebar_ros.identification.loop import FixedLoop, inertial_vector, robot_from_inertial
-from fivebar_ros.identification.plant import (FixedBaseSim, plant_model, run_excitation, sample_realistic)
+from fivebar_ros.identification.plant import (FixedBaseSim, plant_model, run_excitation, sample_realistic,
+                                              truth_from_description)
 from fivebar_ros.identification.recording import Payload, Recording
 from fivebar_ros.model import kinematics as kin
 from fivebar_ros.model.dynamics import PAPER_FROM_PIN, PIN_FROM_PAPER, RobotModel
+from fivebar_ros.model.plant_description import UncertaintySet, write_plant_dir
 from fivebar_ros.sim.multistep import rest_accelerations
 from fivebar_ros.sim.simulator import RollingSimulator, SimConfig
 
@@ -139,13 +142,15 @@ def chain(nominal: RobotModel, tmp_path_factory: pytest.TempPathFactory) -> dict
     """60 s of excitation on realistic plant 4 (seed 20): lying on base_link (20 s, and 20 s with a
     0.3 kg payload), lying on left_proximal_link (20 s)."""
     truth = sample_realistic(4, seed=20)
-    designs = {c: design(FixedLoop(nominal, c), THETA0, seed=0, max_evals=100, samples=40)[0] for c in ("A", "B")}
+    found = {c: design(FixedLoop(nominal, c), THETA0, seed=0, max_evals=100, samples=40) for c in ("A", "B")}
+    designs = {c: f[0] for c, f in found.items()}
     recs = [run_excitation(truth, designs["A"], THETA0, "A", 20.0, seed=1),
             run_excitation(truth, designs["A"], THETA0, "A", 20.0, payload=PAYLOAD, seed=2),
             run_excitation(truth, designs["B"], THETA0, "B", 20.0, seed=3)]
     scale_reading = truth.robot.total_mass + 0.002  # a kitchen scale, 2 g off
     result = identify(nominal, recs, scale_reading)
-    return {"truth": truth, "recs": recs, "result": result, "tmp": tmp_path_factory.mktemp("ident")}
+    return {"truth": truth, "recs": recs, "result": result, "tmp": tmp_path_factory.mktemp("ident"),
+            "designs": found}
 
 
 def test_identification_meets_the_targets(chain: dict[str, object], nominal: RobotModel) -> None:
@@ -235,3 +240,28 @@ def test_a_recording_without_excitation_is_refused_and_nothing_is_written(chain:
     # a recording that does not say which link lay on the floor
     with pytest.raises(InputError, match="case"):
         samples(nominal, Recording(rec.joints, rec.joint_t, rec.position, rec.velocity, rec.effort), Settings())
+
+
+def test_cli_simulates_the_excitations_on_a_described_plant(chain: dict[str, object]) -> None:
+    """``--simulate-plant DIR`` runs the excitation on the plant of a plant directory (here a sample of
+    the realistic set, as ``fivebar-sim --write-plant`` writes it): the bag holds exactly what
+    :func:`run_excitation` records on that plant, and giving two plants is refused with nothing written."""
+    tmp = Path(chain["tmp"])  # type: ignore[arg-type]
+    desc = UncertaintySet.from_yaml().sample(4, 20)
+    plant_dir = write_plant_dir(desc, tmp / "plant_4_20")
+    exc = tmp / "exc_A.yaml"
+    identify_cli.write_excitation(exc, "A", THETA0, *chain["designs"]["A"], None)  # type: ignore[index]
+    bags = tmp / "simulated"
+    assert identify_cli.main(["--simulate-plant", str(plant_dir), "--excitation", str(exc), "--record", str(bags),
+                              "--duration", "1.0", "--seed", "5"]) == 0
+    back = identify_cli.read_recording(bags / "exc_A_0")
+    direct = run_excitation(truth_from_description(desc), chain["designs"]["A"][0], THETA0, "A", 1.0, seed=5)  # type: ignore[index]
+    np.testing.assert_array_equal(back.position, direct.position)
+    np.testing.assert_array_equal(back.effort, direct.effort)
+    nominal_run = run_excitation(truth_from_description(replace(desc, robot=RobotModel.load().robot)),
+                                 chain["designs"]["A"][0], THETA0, "A", 1.0, seed=5)  # type: ignore[index]
+    assert not np.allclose(back.effort, nominal_run.effort, atol=1e-3)  # the plant's own robot, not Table 1
+    twice = tmp / "twice"
+    assert identify_cli.main(["--simulate", "3", "--simulate-plant", str(plant_dir), "--excitation", str(exc),
+                              "--record", str(twice), "--duration", "1.0"]) == 2
+    assert not twice.exists()

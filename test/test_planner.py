@@ -12,6 +12,7 @@ energy from the physical joint rates (the case's labelling matrix, not the torqu
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +25,7 @@ from fivebar_ros.cli import sim as sim_cli
 from fivebar_ros.control.law import (AUTO_SAFETY_FACTOR, SHAPE_JOINTS, ControlParams, SwitchingController,
                                  condition_numbers)
 from fivebar_ros.model.dynamics import RobotModel
+from fivebar_ros.model.plant_description import read_actuators
 from fivebar_ros.errors import ConfigError
 from fivebar_ros.planning.planner import (CREST_RATE_MIN, NORMAL_FORCE_MARGIN, PLANS_VERSION, START_TOL, Limits,
                                           StepPlan, default_plans_path, evaluate, evaluate_step, load_plan,
@@ -644,3 +646,53 @@ def test_profile_cma_stops_at_a_warm_start_that_is_feasible_and_reports_the_best
     assert small.as_dict()["method"].startswith("CMA-ES")
     with pytest.raises(ConfigError, match="mu_margin"):
         profile_cma(model, lying, LIMITS, zeros, mu_margin=LIMITS.mu)
+
+
+def test_a_plan_is_judged_with_the_robots_actuation_when_the_limits_carry_it(model: RobotModel) -> None:
+    """Limits with a robot's torque gains and joint friction simulate a candidate with them: the applied
+    torque is the gain times the sent one, joint friction takes energy out of the roll, and the limits
+    stay equal to the ideal ones (a warm start across robots) while their stored form is unchanged."""
+    law = load_plan(None, "A", LIMITS)
+    start = StepStart(case="A", q=tuple(float(v) for v in PAPER_Q0), qd=tuple(float(v) for v in PAPER_QD0))
+    actuated = replace(LIMITS, torque_gain=(0.9, 1.1),
+                       joint_friction=tuple((j, 0.05, 0.02) for j in model.robot.loop_joints)).validate()
+    assert actuated == LIMITS and actuated.as_dict() == LIMITS.as_dict()
+    ideal = simulate_step(model, start, law, LIMITS, strict=False).segments[0].log
+    other = simulate_step(model, start, law, actuated, strict=False).segments[0].log
+    n = min(len(ideal.t), len(other.t))
+    columns = model.case_model("A").torque_columns
+    applied = np.asarray(other.torque)[:n] * [0.9, 1.1]  # the clamped torque sent, times each motor's gain
+    assert np.allclose(np.asarray(other.tau_model)[:n], applied @ columns.T, atol=1e-12)
+    assert np.abs(np.asarray(other.torque)[:n]).max() > 1.0  # the motors work (the check is not vacuous)
+    assert not np.allclose(np.asarray(ideal.phi_g)[:n], np.asarray(other.phi_g)[:n], atol=1e-3)
+    with pytest.raises(ConfigError, match="torque_gain"):
+        replace(LIMITS, torque_gain=(0.0, 1.0)).validate()
+    with pytest.raises(ConfigError, match="joint_friction"):
+        replace(LIMITS, joint_friction=(("left_motor_joint", -0.1, 0.0),)).validate()
+
+
+def test_the_actuators_file_of_the_identification_gives_the_planners_actuation(tmp_path: Path,
+                                                                              model: RobotModel) -> None:
+    """``fivebar-plan --actuators`` reads fivebar-identify's actuators.yaml: the gains in the actuated
+    joints' order, each listed joint's friction; a bad or foreign file is refused naming the entry."""
+    robot = model.robot
+    doc = {"friction": {j: {"coulomb": 0.01 * (i + 1), "coulomb_std": 1e-4, "viscous": 0.002 * i, "viscous_std": 1e-4}
+                        for i, j in enumerate(robot.loop_joints)},
+           "torque_gain": {j: {"gain": g, "gain_std": 1e-3} for j, g in zip(robot.actuated_joints, (1.02, 0.97), strict=True)}}
+    path = tmp_path / "actuators.yaml"
+    path.write_text(yaml.safe_dump(doc), encoding="utf-8")
+    gains, friction = read_actuators(path, robot.actuated_joints, robot.loop_joints)
+    assert gains == (1.02, 0.97)
+    assert friction == tuple((j, 0.01 * (i + 1), 0.002 * i) for i, j in enumerate(robot.loop_joints))
+    bad = {"torque_gain": {robot.actuated_joints[0]: {"gain": 1.0}}}  # one motor missing
+    path.write_text(yaml.safe_dump(bad), encoding="utf-8")
+    with pytest.raises(ConfigError, match=f"torque_gain.{robot.actuated_joints[1]}"):
+        read_actuators(path, robot.actuated_joints, robot.loop_joints)
+    doc["friction"]["elbow_joint"] = {"coulomb": 0.1, "viscous": 0.0}
+    path.write_text(yaml.safe_dump(doc), encoding="utf-8")
+    with pytest.raises(ConfigError, match="elbow_joint"):
+        read_actuators(path, robot.actuated_joints, robot.loop_joints)
+    out = tmp_path / "plans.yaml"
+    assert plan_cli.main(["--case", "A", "--actuators", str(path), "--out", str(out)]) == 2
+    assert plan_cli.main(["--case", "A", "--actuators", str(tmp_path / "none.yaml"), "--out", str(out)]) == 2
+    assert not out.exists()

@@ -9,7 +9,10 @@ Three uses:
   DIR/actuators.yaml (friction, gains, standard errors) and DIR/identification.txt (the report).
 - ``--design CASE --excitation FILE``: design a Fourier excitation for the robot lying on CASE's floor link.
 - ``--simulate SEED --excitation FILE... --record DIR``: run the excitations offline on a seeded robot
-  that differs from Table 1, written as bags with what the driver would record.
+  that differs from Table 1, written as bags with what the driver would record; ``--simulate-plant
+  DIR`` instead runs them on a described plant (a plant directory: ``fivebar-sim --write-plant``'s, or
+  a sample of the uncertainty set), so that a bring-up can be rehearsed on any robot and checked
+  against what it was.
 """
 
 from __future__ import annotations
@@ -273,6 +276,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of --design's search and --simulate's noise (default %(default)s)")
     p.add_argument("--simulate", type=int, default=None, metavar="PLANT_SEED",
                    help="run the --excitation files on the seeded robot PLANT_SEED and write bags into --record")
+    p.add_argument("--simulate-plant", default=None, metavar="DIR",
+                   help="run the --excitation files on the plant of this plant directory (robot.yaml and plant.yaml, "
+                        "as fivebar-sim --write-plant writes; entries left out nominal) instead of a seeded robot")
     p.add_argument("--record", default="excitation_bags", help="directory for --simulate's bags (default %(default)s)")
     p.add_argument("--duration", type=positive_float, default=20.0, help="s per excitation for --simulate (default %(default)s)")
     return p
@@ -296,18 +302,26 @@ def _design(args: argparse.Namespace, model: RobotModel) -> int:
 
 
 def _simulate(args: argparse.Namespace, model: RobotModel) -> int:
-    from fivebar_ros.identification.plant import run_excitation, sample_plant
+    from fivebar_ros.identification.plant import run_excitation, sample_plant, truth_from_description
+    from fivebar_ros.model.plant_description import PlantDescription
 
     if not args.excitation:
-        raise InputError("--simulate needs --excitation FILE...")
-    truth = sample_plant(model.robot, args.simulate)
+        raise InputError("--simulate and --simulate-plant need --excitation FILE...")
+    if args.simulate is not None and args.simulate_plant is not None:
+        raise InputError("--simulate SEED and --simulate-plant DIR both give the plant: use one")
+    if args.simulate_plant is not None:
+        truth = truth_from_description(PlantDescription.from_dir(args.simulate_plant))
+        name = str(args.simulate_plant)
+    else:
+        truth = sample_plant(model.robot, args.simulate)
+        name = str(args.simulate)
     out = Path(args.record)
     out.mkdir(parents=True, exist_ok=True)
     for i, path in enumerate(args.excitation):
         case, theta0, traj, payload = read_excitation(path)
         rec = run_excitation(truth, traj, theta0, case, args.duration, payload=payload, seed=args.seed + i)
         bag = write_recording_bag(rec, out / f"{Path(path).stem}_{i}")
-        print(f"{path}: {args.duration:g} s on plant {args.simulate} (case {case}) -> {bag}")
+        print(f"{path}: {args.duration:g} s on plant {name} (case {case}) -> {bag}")
     print(f"the plant's total mass is {truth.robot.total_mass:.4f} kg (what a scale would show)")
     return 0
 
@@ -319,7 +333,7 @@ def main(argv: list[str] | None = None) -> int:
         model = load_model(args.config)
         if args.design is not None:
             return _design(args, model)
-        if args.simulate is not None:
+        if args.simulate is not None or args.simulate_plant is not None:
             return _simulate(args, model)
         if not args.inputs:
             raise InputError("no inputs: give excitation bags (or --design / --simulate)")

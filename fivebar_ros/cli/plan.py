@@ -10,6 +10,10 @@ With ``--steps N`` it plans multi-step rolling instead: step 1 from the Sec. 4.1
 then each step k from the state step k-1's plan delivers (post-impact, lying on the new floor link after
 a ``rest`` landing), stored per step under ``sequences`` with the start each was made for;
 ``--from-step K`` keeps the stored steps before K (step 1 defaults to the case's plan).
+
+``--actuators FILE`` (fivebar-identify's actuators.yaml) simulates every candidate with that robot's
+motor torque gains and joint friction; with ``--config`` the identified robot's directory, the plans
+are made for the identified robot.
 """
 
 from __future__ import annotations
@@ -19,12 +23,14 @@ import math
 import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import replace
 from typing import Any
 
 from fivebar_ros.cli.common import load_model, positive_float, run_cli
 from fivebar_ros.control.law import DEFAULT_COND_LIMIT
 from fivebar_ros.control.plans import read_plans
 from fivebar_ros.errors import ConfigError
+from fivebar_ros.model.plant_description import read_actuators
 from fivebar_ros.planning.ensemble import ENSEMBLE_SEED, EnsembleJudge, EnsembleSpec, command_limit
 from fivebar_ros.planning.planner import (DEFAULT_BUDGET, DEFAULT_DURATION, DEFAULT_MAXITER, DEFAULT_MU, DEFAULT_RATE_HZ,
                                  DEFAULT_TORQUE_LIMIT, LANDING_COND_FRACTION, LANDING_SHAPE_TOL_DEG,
@@ -73,6 +79,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="config/plans.yaml",
                    help="plans file to write; other cases' entries are kept (default %(default)s)")
     p.add_argument("--config", default=None, help="config directory (or its robot.yaml) (default: the package's)")
+    p.add_argument("--actuators", default=None, metavar="FILE",
+                   help="simulate the candidates with the motor torque gains and joint friction of this actuators "
+                        "file (fivebar-identify's actuators.yaml; default: ideal motors, no joint friction)")
     p.add_argument("--warm", action="store_true",
                    help="also start from the plan already in --out for the same limits (default %(default)s)")
     p.add_argument("--quiet", action="store_true", help="only the final line per case (default %(default)s)")
@@ -131,6 +140,14 @@ def main(argv: list[str] | None = None) -> int:
             raise ConfigError(f"--cond-limit {args.cond_limit} must be > 1")
         limits = Limits(mu=args.mu, torque_limit=args.torque_limit, cond_limit=args.cond_limit,
                         rate_hz=args.rate, duration=args.duration).validate()
+        if args.actuators is not None:
+            if args.ensemble is not None:
+                raise ConfigError("--actuators gives the one robot's motors and friction; --ensemble draws "
+                                  "plants with their own: use one")
+            gains, friction = read_actuators(args.actuators, model.robot.actuated_joints, model.robot.loop_joints)
+            limits = replace(limits, torque_gain=gains, joint_friction=friction).validate()
+            print(f"fivebar-plan: actuation of {args.actuators}: torque gains {gains[0]:.4f} {gains[1]:.4f}, "
+                  f"friction on {len(friction)} joints", flush=True)
         for case in args.case:
             model.case(case)  # unknown case: ModelError before any work
         if args.steps is not None:

@@ -12,7 +12,7 @@ import copy
 import hashlib
 import math
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -47,6 +47,13 @@ class Limits:
     cond_limit: float = DEFAULT_COND_LIMIT
     rate_hz: float = DEFAULT_RATE_HZ
     duration: float = DEFAULT_DURATION
+    #: the actuation the candidates are simulated with, as :class:`~fivebar_ros.sim.simulator.SimConfig`
+    #: has it: each motor's applied / commanded torque, and (joint, Coulomb N m, viscous N m s/rad) per
+    #: loop joint with friction. Default the ideal actuation of Table 1; a robot's identified values
+    #: (``fivebar-plan --actuators``) make plans for that robot. Not part of the stored limits or of
+    #: their comparison: a plan made for one robot's motors is a warm start for another's.
+    torque_gain: tuple[float, float] = field(default=(1.0, 1.0), compare=False)
+    joint_friction: tuple[tuple[str, float, float], ...] = field(default=(), compare=False)
 
     def validate(self) -> Limits:
         """Return self or raise :class:`ConfigError` naming the bad value."""
@@ -56,6 +63,11 @@ class Limits:
                 raise ConfigError(f"{name}={v!r} must be a finite number > 0")
         if not (isinstance(self.cond_limit, (int, float)) and math.isfinite(self.cond_limit) and self.cond_limit > 1):
             raise ConfigError(f"cond_limit={self.cond_limit!r} must be a finite number > 1")
+        if len(self.torque_gain) != 2 or not all(math.isfinite(g) and g > 0 for g in self.torque_gain):
+            raise ConfigError(f"torque_gain={self.torque_gain!r} must be two finite numbers > 0")
+        for entry in self.joint_friction:
+            if len(entry) != 3 or not all(math.isfinite(v) and v >= 0 for v in entry[1:]):
+                raise ConfigError(f"joint_friction entry {entry!r} must be (joint, coulomb >= 0, viscous >= 0)")
         return self
 
     def as_dict(self) -> dict[str, float]:

@@ -559,3 +559,33 @@ def _bounds(raw: Any, kinds: tuple[str, ...], where: str) -> tuple[str, tuple[fl
     if kind == "relative" and h >= 1.0:
         raise ConfigError(f"{where}: relative={value!r} must be < 1 (the value would reach 0)")
     return kind, (-h, h)
+
+
+def read_actuators(path: str | Path, actuated: tuple[str, ...], loop: tuple[str, ...]
+                   ) -> tuple[tuple[float, float], tuple[tuple[str, float, float], ...]]:
+    """The motor torque gains (``actuated`` order) and the joints' (joint, Coulomb N m, viscous N m s/rad)
+    of an actuators file as fivebar-identify writes it; :class:`ConfigError` names a missing or bad entry."""
+    where = str(path)
+    try:
+        doc = yaml.safe_load(Path(path).read_text(encoding="utf-8"))
+    except (OSError, yaml.YAMLError) as exc:
+        raise ConfigError(f"{where}: cannot read the actuators file: {exc}") from None
+    if not isinstance(doc, dict) or not isinstance(doc.get("torque_gain"), dict):
+        raise ConfigError(f"{where}: expected fivebar-identify's actuators.yaml (torque_gain and friction mappings)")
+
+    def number(entry: Any, key: str, name: str) -> float:
+        v = entry.get(key) if isinstance(entry, dict) else None
+        if not isinstance(v, (int, float)) or not math.isfinite(v):
+            raise ConfigError(f"{where}: {name}.{key}={v!r} must be a finite number")
+        return float(v)
+
+    gains = tuple(number(doc["torque_gain"].get(j), "gain", f"torque_gain.{j}") for j in actuated)
+    friction_doc = doc.get("friction") or {}
+    if not isinstance(friction_doc, dict):
+        raise ConfigError(f"{where}: friction must be a mapping of joints, got {friction_doc!r:.60}")
+    unknown = sorted(set(friction_doc) - set(loop))
+    if unknown:
+        raise ConfigError(f"{where}: friction of unknown joints {unknown}; the loop's are {list(loop)}")
+    friction = tuple((j, number(friction_doc[j], "coulomb", f"friction.{j}"),
+                      number(friction_doc[j], "viscous", f"friction.{j}")) for j in loop if j in friction_doc)
+    return (gains[0], gains[1]), friction

@@ -222,8 +222,10 @@ def _failed(exc: Exception) -> Evaluation:
 
 
 def _step_config(limits: Limits) -> SimConfig:
+    """The simulation a candidate step is judged with: the limits' rate, duration and floor, and the
+    actuation they carry (torque gains and joint friction; ideal by default)."""
     return SimConfig(rate_hz=limits.rate_hz, physics_dt=min(1e-3, 1.0 / limits.rate_hz), duration=limits.duration,
-                     mu=limits.mu)
+                     mu=limits.mu, torque_gain=limits.torque_gain, joint_friction=limits.joint_friction)
 
 
 @dataclass(frozen=True)

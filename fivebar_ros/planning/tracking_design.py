@@ -351,9 +351,26 @@ def _round(v: float, digits: int) -> float:
 
 
 def sequence_config(limits: Limits, duration: float = 10.0) -> SimConfig:
-    """The simulation a stored sequence is rolled with (its limits' friction and rate, 1 ms physics)."""
+    """The simulation a stored sequence is rolled with (its limits' floor friction, rate and actuation,
+    1 ms physics)."""
     return SimConfig(rate_hz=limits.rate_hz, physics_dt=min(1e-3, 1.0 / limits.rate_hz), duration=duration,
-                     mu=limits.mu)
+                     mu=limits.mu, torque_gain=limits.torque_gain, joint_friction=limits.joint_friction)
+
+
+#: m: a stored start whose shape closes the model's loop within this is used as stored (bit for bit);
+#: beyond it (a start stored for another robot's lengths) it is moved onto the loop
+START_CLOSURE_TOL = 1e-9
+
+
+def on_loop(model: CaseModel, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """A stored start (q rad, qd rad/s) on ``model``'s closed loop: as it is when it closes it, else the
+    nearest closed shape (least squares in the joint angles) with the rates projected onto its tangent."""
+    if float(np.hypot(*kin.closure_residual(q[:4], model.lengths))) <= START_CLOSURE_TOL:
+        return q, qd
+    q, qd = q.copy(), qd.copy()
+    q[:4] = kin.project_to_closure(q[:4], model.lengths, tol=1e-11)
+    qd[:4] = kin.project_velocity(q[:4], qd[:4], model.lengths)
+    return q, qd
 
 
 def nominal_run(robot_model: RobotModel, sequence: list[StepPlan], config: SimConfig,
@@ -361,11 +378,12 @@ def nominal_run(robot_model: RobotModel, sequence: list[StepPlan], config: SimCo
     """The stored sequence rolled on the nominal model from its first step's stored start (the
     reference of every step's feedback)."""
     start = sequence[0].start
+    q, qd = on_loop(robot_model.case_model(start.case), np.array(start.q), np.array(start.qd))
 
     def law(k: int, case: str, *_a: Any) -> ControlParams:
         return sequence[k - 1].params if k <= len(sequence) and sequence[k - 1].case == case else ControlParams()
 
-    return roll(robot_model, start.case, np.array(start.q), np.array(start.qd), len(sequence), config,
+    return roll(robot_model, start.case, q, qd, len(sequence), config,
                 params_for_step=params_for_step or law, start_resting=start.resting,
                 start_released=start.released)
 

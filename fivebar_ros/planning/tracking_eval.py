@@ -217,8 +217,13 @@ def _entry_limits(path: str | None, case: str) -> plan_io.Limits:
 
 
 def _design(args: argparse.Namespace) -> int:
-    rm = RobotModel.load()
+    rm = RobotModel.load(args.config)
     limits = plan_io.Limits()
+    if args.actuators is not None:
+        from fivebar_ros.model.plant_description import read_actuators
+
+        gains, friction = read_actuators(args.actuators, rm.robot.actuated_joints, rm.robot.loop_joints)
+        limits = replace(limits, torque_gain=gains, joint_friction=friction).validate()
     t0 = time.perf_counter()
     path = args.plans_file
     if not args.no_sequence:
@@ -229,7 +234,9 @@ def _design(args: argparse.Namespace) -> int:
         print(f"sequence A: {len(trs)} steps, knots {[len(t.phase) for t in trs]}, {time.perf_counter() - t0:.1f} s")
     singles: dict[str, Tracking] = {}
     for case in args.cases:
-        case_limits = _entry_limits(path, case)  # each plan with the limits it was made for
+        # each plan with the limits it was made for, and the robot's actuation
+        case_limits = replace(_entry_limits(path, case), torque_gain=limits.torque_gain,
+                              joint_friction=limits.joint_friction)
         config = td.sequence_config(case_limits)
         one = single_step(case, False, case_limits, path)
         singles[case] = td.design(rm, td.nominal_run(rm, one, config), config)[0]
@@ -341,6 +348,12 @@ def main(argv: list[str] | None = None) -> int:
     d.add_argument("--plans-file", default=None, help="read and write this plans file (default: the package's)")
     d.add_argument("--cases", nargs="*", default=list(SINGLE_CASES), help="single-step plans to design for")
     d.add_argument("--no-sequence", action="store_true", help="leave the stored sequence's gains as they are")
+    d.add_argument("--config", default=None,
+                   help="config directory of the robot the gains are designed for, e.g. fivebar-identify's "
+                        "output (default: the package's)")
+    d.add_argument("--actuators", default=None,
+                   help="that robot's motor torque gains and joint friction (fivebar-identify's actuators.yaml; "
+                        "default: ideal)")
     g = sub.add_parser("growth", help="deviation growth from landing to landing, with and without feedback")
     g.add_argument("--size", type=float, nargs="+", default=[1e-4, 1e-3],
                    help="largest start deviation (rad; rates 10x in rad/s)")
