@@ -257,3 +257,23 @@ def test_without_tracking_the_law_is_unchanged(model: RobotModel) -> None:
     for t, q, qd in list(zip(log.t, log.q, log.qd, strict=True))[::50]:
         ra, rb = a.step(t, q, qd), b.step(t, q, qd)
         assert np.array_equal(ra.torque, rb.torque) and ra.mode == rb.mode and rb.feedback is None
+
+
+def test_a_stored_start_is_kept_on_its_robot_and_moved_onto_another_robots_loop() -> None:
+    """The feedback of another robot (an identified one) is designed from the stored starts: on the
+    robot they were stored for they are used bit for bit; on a robot of other link lengths the shape is
+    moved onto its loop (closing it to 1e-9 m) and the rates onto its tangent, a small move."""
+    from fivebar_ros.model import kinematics as kin
+    from fivebar_ros.model.plant_description import UncertaintySet
+
+    start = plan_io.load_step_plans(None, "A")[0].start
+    q0, qd0 = np.array(start.q), np.array(start.qd)
+    nominal = RobotModel.load().case_model("A")
+    q, qd = td.on_loop(nominal, q0, qd0)
+    assert q is q0 and qd is qd0
+    other = UncertaintySet.from_yaml().sample(5, 0).robot_model().case_model("A")
+    assert float(np.hypot(*kin.closure_residual(q0[:4], other.lengths))) > 1e-5  # the stored shape does not close it
+    q, qd = td.on_loop(other, q0, qd0)
+    assert float(np.hypot(*kin.closure_residual(q[:4], other.lengths))) < 1e-9
+    assert np.max(np.abs(q - q0)) < 0.01 and np.max(np.abs(qd - qd0)) < 0.05
+    assert q[4] == q0[4] and qd[4] == qd0[4]  # phi and its rate as stored
