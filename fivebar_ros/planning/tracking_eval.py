@@ -216,17 +216,26 @@ def _entry_limits(path: str | None, case: str) -> plan_io.Limits:
     return plan_io.Limits(**stored).validate() if isinstance(stored, dict) else plan_io.Limits()
 
 
+def _sequence_limits(path: str | None, first_case: str) -> plan_io.Limits:
+    """The limits the stored sequence of ``first_case`` in ``path`` was made for (default limits if none)."""
+    seq = plan_io.read_sequences(path or plan_io.default_plans_path()).get(first_case, {})
+    stored = seq.get("limits") if isinstance(seq, dict) else None
+    return plan_io.Limits(**stored).validate() if isinstance(stored, dict) else plan_io.Limits()
+
+
 def _design(args: argparse.Namespace) -> int:
     rm = RobotModel.load(args.config)
-    limits = plan_io.Limits()
+    actuation: dict[str, Any] = {}
     if args.actuators is not None:
         from fivebar_ros.model.plant_description import read_actuators
 
         gains, friction = read_actuators(args.actuators, rm.robot.actuated_joints, rm.robot.loop_joints)
-        limits = replace(limits, torque_gain=gains, joint_friction=friction).validate()
+        actuation = {"torque_gain": gains, "joint_friction": friction}
     t0 = time.perf_counter()
     path = args.plans_file
     if not args.no_sequence:
+        # the sequence with the limits it was made for, and the robot's actuation
+        limits = replace(_sequence_limits(path, "A"), **actuation).validate()
         config = td.sequence_config(limits)
         seq = plan_io.load_step_plans(path, "A", limits)
         trs = td.design(rm, td.nominal_run(rm, seq, config), config)
@@ -234,9 +243,7 @@ def _design(args: argparse.Namespace) -> int:
         print(f"sequence A: {len(trs)} steps, knots {[len(t.phase) for t in trs]}, {time.perf_counter() - t0:.1f} s")
     singles: dict[str, Tracking] = {}
     for case in args.cases:
-        # each plan with the limits it was made for, and the robot's actuation
-        case_limits = replace(_entry_limits(path, case), torque_gain=limits.torque_gain,
-                              joint_friction=limits.joint_friction)
+        case_limits = replace(_entry_limits(path, case), **actuation).validate()
         config = td.sequence_config(case_limits)
         one = single_step(case, False, case_limits, path)
         singles[case] = td.design(rm, td.nominal_run(rm, one, config), config)[0]
