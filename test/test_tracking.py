@@ -277,3 +277,21 @@ def test_a_stored_start_is_kept_on_its_robot_and_moved_onto_another_robots_loop(
     assert float(np.hypot(*kin.closure_residual(q[:4], other.lengths))) < 1e-9
     assert np.max(np.abs(q - q0)) < 0.01 and np.max(np.abs(qd - qd0)) < 0.05
     assert q[4] == q0[4] and qd[4] == qd0[4]  # phi and its rate as stored
+
+
+def test_design_for_a_robot_its_plan_fails_on_is_refused_and_writes_nothing(tmp_path: Path,
+                                                                            capsys: pytest.CaptureFixture[str]) -> None:
+    """Gains track a plan; on a robot whose joints' friction stops the stored step 1 short of the
+    crest the design is refused (exit 2, the step and how it ended named) and the plans file is left
+    byte for byte."""
+    robot = RobotModel.load().robot
+    heavy = {"friction": {j: {"coulomb": 0.4, "viscous": 0.05} for j in robot.loop_joints},
+             "torque_gain": {j: {"gain": 1.0} for j in robot.actuated_joints}}
+    actuators = tmp_path / "actuators.yaml"
+    actuators.write_text(yaml.safe_dump(heavy), encoding="utf-8")
+    plans = tmp_path / "plans.yaml"
+    plans.write_bytes(plan_io.default_plans_path().read_bytes())
+    before = plans.read_bytes()
+    assert te.main(["design", "--plans-file", str(plans), "--actuators", str(actuators), "--cases"]) == 2
+    assert plans.read_bytes() == before
+    assert "step 1 (A) of the plan ends" in capsys.readouterr().err

@@ -35,9 +35,10 @@ import numpy as np
 from fivebar_ros.control import plans as plan_io
 from fivebar_ros.control.law import ControlParams, StepResult, SwitchingController
 from fivebar_ros.control.tracking import Tracking, minimal_state
+from fivebar_ros.errors import ConfigError, FivebarError
 from fivebar_ros.model import kinematics as kin
 from fivebar_ros.model.dynamics import CaseModel, RobotModel, Terms
-from fivebar_ros.model.plant_description import PlantDescription, UncertaintySet
+from fivebar_ros.model.plant_description import PlantDescription, UncertaintySet, read_actuators
 from fivebar_ros.planning import tracking_design as td
 from fivebar_ros.sim.multistep import END_STEPS, MultiStepResult, roll
 from fivebar_ros.sim.simulator import PAPER_Q0, PAPER_QD0, RollingSimulator, SimConfig
@@ -223,31 +224,46 @@ def _sequence_limits(path: str | None, first_case: str) -> plan_io.Limits:
     return plan_io.Limits(**stored).validate() if isinstance(stored, dict) else plan_io.Limits()
 
 
+def _landed_reference(rm: RobotModel, seq: list[plan_io.StepPlan], config: SimConfig, what: str) -> MultiStepResult:
+    """The plans' own run on ``rm`` (the feedback's reference); :class:`ConfigError` when a step of it
+    does not land: the feedback tracks the plan, so a plan that fails on this robot is to be planned
+    again for it (fivebar-plan --config/--actuators), not given gains."""
+    ref = td.nominal_run(rm, seq, config)
+    for step in ref.steps:
+        if step.end != "landed":
+            raise ConfigError(f"{what}: on this robot step {step.step} ({step.case}) of the plan ends {step.end}; "
+                              "plan it again for this robot (fivebar-plan --config DIR --actuators FILE)")
+    if len(ref.steps) < len(seq):
+        raise ConfigError(f"{what}: on this robot the plan ends after {len(ref.steps)} of {len(seq)} steps")
+    return ref
+
+
 def _design(args: argparse.Namespace) -> int:
     rm = RobotModel.load(args.config)
     actuation: dict[str, Any] = {}
     if args.actuators is not None:
-        from fivebar_ros.model.plant_description import read_actuators
-
         gains, friction = read_actuators(args.actuators, rm.robot.actuated_joints, rm.robot.loop_joints)
         actuation = {"torque_gain": gains, "joint_friction": friction}
     t0 = time.perf_counter()
     path = args.plans_file
+    # every design first, then the writes: a plan this robot cannot run stops it with nothing written
+    trs: list[Tracking] = []
     if not args.no_sequence:
         # the sequence with the limits it was made for, and the robot's actuation
         limits = replace(_sequence_limits(path, "A"), **actuation).validate()
         config = td.sequence_config(limits)
         seq = plan_io.load_step_plans(path, "A", limits)
-        trs = td.design(rm, td.nominal_run(rm, seq, config), config)
-        path = str(td.store(path, "A", trs))
+        trs = td.design(rm, _landed_reference(rm, seq, config, "the sequence"), config)
         print(f"sequence A: {len(trs)} steps, knots {[len(t.phase) for t in trs]}, {time.perf_counter() - t0:.1f} s")
     singles: dict[str, Tracking] = {}
     for case in args.cases:
         case_limits = replace(_entry_limits(path, case), **actuation).validate()
         config = td.sequence_config(case_limits)
         one = single_step(case, False, case_limits, path)
-        singles[case] = td.design(rm, td.nominal_run(rm, one, config), config)[0]
+        singles[case] = td.design(rm, _landed_reference(rm, one, config, f"plan {case}"), config)[0]
         print(f"plan {case}: knots {len(singles[case].phase)}")
+    if trs:
+        path = str(td.store(path, "A", trs))
     path = str(td.store_case_plans(path, singles))
     print(f"written to {path} ({time.perf_counter() - t0:.1f} s)")
     return 0
@@ -380,7 +396,11 @@ def main(argv: list[str] | None = None) -> int:
     a.add_argument("--uncertainty", default=None)
     a.add_argument("--mu", type=float, default=1.0)
     args = p.parse_args(argv)
-    return {"design": _design, "growth": _growth, "mismatch": _mismatch, "paper": _paper}[args.what](args)
+    try:
+        return {"design": _design, "growth": _growth, "mismatch": _mismatch, "paper": _paper}[args.what](args)
+    except FivebarError as exc:  # a bad file or a plan this robot cannot run: say so, write nothing
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":
