@@ -192,6 +192,7 @@ SLOW_TESTS: dict[str, frozenset[str]] = {
     "test_planner": frozenset({
         "test_a_profile_of_a_laws_own_torques_replays_it_and_is_stored_as_a_plan",
         "test_a_single_case_plan_keeps_the_stored_sequences",
+        "test_replay_feedback_starts_the_next_step_where_the_tracked_step_lands",
         "test_profile_cma_stops_at_a_warm_start_that_is_feasible_and_reports_the_best_otherwise",
         "test_profile_lift_reports_an_evaluation_its_profile_reproduces",
         "test_static_lift_bounds_what_a_slow_lift_from_lying_can_do",

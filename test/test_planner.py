@@ -696,3 +696,29 @@ def test_the_actuators_file_of_the_identification_gives_the_planners_actuation(t
     assert plan_cli.main(["--case", "A", "--actuators", str(path), "--out", str(out)]) == 2
     assert plan_cli.main(["--case", "A", "--actuators", str(tmp_path / "none.yaml"), "--out", str(out)]) == 2
     assert not out.exists()
+
+
+def test_replay_feedback_starts_the_next_step_where_the_tracked_step_lands(
+        model: RobotModel, tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    """``--replay-feedback``: the stored step before ``--from-step`` is re-simulated with the feedback
+    stored with it. On a robot whose motors are 7 % weak the plan's law alone slips in step 1, so the
+    plain replay refuses to start step 2 (exit 2, the file unchanged); with its feedback step 1 lands
+    (using more torque than its plan: the outcome counts, as in a run), and step 2 is planned from
+    that landing, not from the stored one."""
+    out = tmp_path / "plans.yaml"
+    out.write_bytes(default_plans_path().read_bytes())
+    before = out.read_bytes()
+    robot = model.robot
+    actuators = tmp_path / "actuators.yaml"
+    actuators.write_text(yaml.safe_dump({"torque_gain": {j: {"gain": 0.93} for j in robot.actuated_joints},
+                                         "friction": {}}), encoding="utf-8")
+    flags = ["--case", "A", "--steps", "2", "--from-step", "2", "--budget", "20", "--maxiter", "1",
+             "--actuators", str(actuators), "--out", str(out)]
+    assert plan_cli.main(flags) == 2
+    assert "step 1 (A): stored plan: slip" in capsys.readouterr().out and out.read_bytes() == before
+    stored = load_step_plans(out, "A", LIMITS)[1].start
+    plan_cli.main([*flags, "--replay-feedback"])
+    assert "step 1 (A): stored plan with its feedback: landed" in capsys.readouterr().out
+    tracked = load_step_plans(out, "A", LIMITS, allow_infeasible=True)[1].start
+    assert tracked.case == stored.case == "B"
+    assert stored.distance(tracked.case, tracked.q, tracked.qd, tracked.resting) > 1e-4

@@ -79,6 +79,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default="config/plans.yaml",
                    help="plans file to write; other cases' entries are kept (default %(default)s)")
     p.add_argument("--config", default=None, help="config directory (or its robot.yaml) (default: the package's)")
+    p.add_argument("--replay-feedback", action="store_true",
+                   help="with --from-step K: re-simulate the stored steps before K with the feedback stored with "
+                        "them (as the controller runs them with tracking on), so that step K is planned from "
+                        "where the tracked sequence gets (default: the plans' laws alone)")
     p.add_argument("--actuators", default=None, metavar="FILE",
                    help="simulate the candidates with the motor torque gains and joint friction of this actuators "
                         "file (fivebar-identify's actuators.yaml; default: ideal motors, no joint friction)")
@@ -233,7 +237,7 @@ def _run_steps(args: argparse.Namespace, model: Any, limits: Limits) -> int:
                         maxiter=args.maxiter, warm=args.warm, landing_shape_tol_deg=args.landing_shape_tol_deg,
                         landing_cond_fraction=args.landing_cond_fraction if args.landing_cond_fraction > 0 else None,
                         landing_energy_min=args.landing_energy_min if args.landing_energy_min > 0 else None,
-                        profile_budget=args.profile_budget,
+                        profile_budget=args.profile_budget, replay_feedback=args.replay_feedback,
                         progress=None if args.quiet else (lambda msg: print(msg, flush=True)))
     status = 0
     for row in out:

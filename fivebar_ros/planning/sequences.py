@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from fivebar_ros.control.law import PAPER_SHAPE, SHAPE_JOINTS
-from fivebar_ros.control.plans import Limits, StepStart, params_from_dict, read_plans, read_sequences
+from fivebar_ros.control.plans import Limits, StepStart, params_from_dict, read_plans, read_sequences, tracking_of
 from fivebar_ros.errors import ConfigError
 from fivebar_ros.model.dynamics import CaseModel, RobotModel
 from fivebar_ros.planning.evaluation import (PROFILE_LAW, Evaluation, TorqueProfile, evaluate_step, next_start)
@@ -79,6 +79,7 @@ class _SequenceRun:
     landing_cond_fraction: float | None
     landing_energy_min: float | None
     profile_budget: int
+    replay_feedback: bool = False
     plans: dict[str, Any] = field(default_factory=dict)
     stored_steps: list[Any] = field(default_factory=list)
 
@@ -113,9 +114,17 @@ class _SequenceRun:
         if not isinstance(entry, dict) or not entry.get("feasible"):
             raise ConfigError(f"{where}: not a feasible plan; plan from step {k}")
         params = params_from_dict(entry.get("params"), where)
+        tracking = tracking_of(entry, where) if self.replay_feedback else None
+        if tracking is not None:  # as the controller runs the step with tracking on
+            params = params.with_(tracking_gains=tracking)
         ev, res = evaluate_step(self.robot_model, start, params, self.limits, strict=True)
-        self.say(f"step {k} ({start.case}): stored plan: {ev.end} at {ev.t_end:.3f} s, feasible {ev.feasible}")
-        if res is None or not ev.feasible:
+        self.say(f"step {k} ({start.case}): stored plan{' with its feedback' if tracking is not None else ''}: "
+                 f"{ev.end} at {ev.t_end:.3f} s, feasible {ev.feasible}"
+                 + ("" if ev.feasible else f" (binding {ev.binding})"))
+        # a tracked step is judged as a run is (docs/robustness: the outcome counts, the torque sent is
+        # clamped): it must land; the planning margins are the plan's, which its feedback may spend
+        usable = ev.feasible or (tracking is not None and ev.end == "landed")
+        if res is None or not usable:
             raise ConfigError(f"{where}: re-simulated from its start it is not feasible ({ev.end}, binding "
                               f"{ev.binding}); plan from step {k}")
         if k == 1 and k > len(self.stored_steps):  # the per-case plan becomes step 1 of the sequence
@@ -208,7 +217,8 @@ def plan_sequence(robot_model: RobotModel, first_case: str, steps: int, limits: 
                   warm: bool = False, progress: Callable[[str], None] | None = None,
                   landing_shape_tol_deg: float | None = LANDING_SHAPE_TOL_DEG,
                   landing_cond_fraction: float | None = LANDING_COND_FRACTION,
-                  landing_energy_min: float | None = None, profile_budget: int = 0) -> list[dict[str, Any]]:
+                  landing_energy_min: float | None = None, profile_budget: int = 0,
+                  replay_feedback: bool = False) -> list[dict[str, Any]]:
     """Plan steps ``from_step..steps`` of multi-step rolling from the Sec. 4.1 start in ``first_case``,
     each from the state the step before delivers, and store each in ``path`` as it is made.
 
@@ -221,14 +231,17 @@ def plan_sequence(robot_model: RobotModel, first_case: str, steps: int, limits: 
     energy after the impact (None: no such constraint). Stops at the first step
     without a feasible plan (stored with its evidence: :func:`static_lift`, and with ``profile_budget``
     > 0 simulations :func:`profile_lift`, the open-loop torque profiles that bound any controller). Returns one summary per step handled (step,
-    case, feasible, result).
+    case, feasible, result). ``replay_feedback``: the steps before ``from_step`` are re-simulated with
+    the feedback stored with them, as the controller runs them with tracking on (so a later step is
+    planned from where the tracked sequence gets on this robot).
     """
     limits = limits.validate()
     if not isinstance(steps, int) or steps < 1 or not isinstance(from_step, int) or not 1 <= from_step <= steps:
         raise ConfigError(f"steps={steps!r}, from_step={from_step!r}: need 1 <= from_step <= steps")
     path = Path(path)
     run = _SequenceRun(robot_model, first_case, steps, limits, path, budget, maxiter, warm, progress,
-                       landing_shape_tol_deg, landing_cond_fraction, landing_energy_min, profile_budget)
+                       landing_shape_tol_deg, landing_cond_fraction, landing_energy_min, profile_budget,
+                       replay_feedback)
     run.plans = read_plans(path) if path.is_file() else {}
     seq = read_sequences(path).get(first_case) if path.is_file() else None
     run.stored_steps = steps_for_limits(seq, limits, f"{path}: sequence {first_case}")
