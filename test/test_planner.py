@@ -665,6 +665,12 @@ def test_a_plan_is_judged_with_the_robots_actuation_when_the_limits_carry_it(mod
     assert np.allclose(np.asarray(other.tau_model)[:n], applied @ columns.T, atol=1e-12)
     assert np.abs(np.asarray(other.torque)[:n]).max() > 1.0  # the motors work (the check is not vacuous)
     assert not np.allclose(np.asarray(ideal.phi_g)[:n], np.asarray(other.phi_g)[:n], atol=1e-3)
+    # the single roll-overs (fivebar-plan --case X) are judged with it too
+    one_ideal = simulate(model.case_model("A"), law, LIMITS, strict=False)
+    one_other = simulate(model.case_model("A"), law, actuated, strict=False)
+    assert np.allclose(np.asarray(one_other.tau_model)[:50], (np.asarray(one_other.torque)[:50] * [0.9, 1.1]) @ columns.T,
+                       atol=1e-12)
+    assert max(one_other.phi_g) < max(one_ideal.phi_g)
     with pytest.raises(ConfigError, match="torque_gain"):
         replace(LIMITS, torque_gain=(0.0, 1.0)).validate()
     with pytest.raises(ConfigError, match="joint_friction"):

@@ -196,8 +196,7 @@ def simulate(model: CaseModel, params: ControlParams, limits: Limits, *, strict:
     run); otherwise the planning variant that measures through them.
     """
     params = params.with_(torque_limit=(limits.torque_limit, limits.torque_limit), cond_limit=limits.cond_limit)
-    cfg = SimConfig(rate_hz=limits.rate_hz, physics_dt=min(1e-3, 1.0 / limits.rate_hz), duration=limits.duration,
-                    mu=limits.mu)
+    cfg = _step_config(limits)
     ctrl = SwitchingController(model, params)
     sim = RollingSimulator(model, ctrl, cfg) if strict else _PlanningSimulator(model, ctrl, cfg, limits)
     return sim.run(q0, qd0)
