@@ -138,6 +138,9 @@ SLOW_TESTS: dict[str, frozenset[str]] = {
     "test_frames": frozenset({
         "test_urdf_tree_and_transform_put_every_joint_on_the_model_vertices",
     }),
+    "test_bringup_bench": frozenset({
+        "test_the_full_turn_run_counts_landings_on_the_plant_it_is_given",
+    }),
     "test_excitation_player": frozenset({
         "test_player_tracks_on_the_mock_core_lying_on_the_floor_link",
     }),
