@@ -138,7 +138,7 @@ SLOW_TESTS: dict[str, frozenset[str]] = {
     "test_frames": frozenset({
         "test_urdf_tree_and_transform_put_every_joint_on_the_model_vertices",
     }),
-    "test_bringup_bench": frozenset({
+    "test_bringup_rehearsal": frozenset({
         "test_the_full_turn_run_counts_landings_on_the_plant_it_is_given",
     }),
     "test_excitation_player": frozenset({

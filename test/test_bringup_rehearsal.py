@@ -1,11 +1,11 @@
-"""The bring-up rehearsal bench (fivebar_ros.bench.bringup_bench): its full-turn run and its totals."""
+"""The bring-up rehearsal (fivebar_ros.bench.bringup_rehearsal): its full-turn run and its totals."""
 
 from __future__ import annotations
 
 from dataclasses import replace
 from pathlib import Path
 
-from fivebar_ros.bench import bringup_bench as bb
+from fivebar_ros.bench import bringup_rehearsal as bb
 from fivebar_ros.model.plant_description import PlantDescription, write_plant_dir
 from fivebar_ros.model.robot import RobotParams
 from fivebar_ros.resources import config_file

@@ -13,10 +13,11 @@ For each sample K of the set (``--samples``, ``--seed``; the first ``--samples``
 It prints a line per sample (landings and how each run ended, the identification's mass and gain
 errors) and the totals: full turns and landings per controller model, and the samples whose
 landings changed. ``--out DIR`` keeps each sample's plant, recordings and identified description and
-writes ``runs.csv``. Figures only; nothing here is a timed assertion. docs/bringup.md step 8 has
-the measured figures.
+writes ``runs.csv``. Figures only; nothing here is a timed assertion. It is a study of about half
+an hour for 60 samples, not one of the timed benchmarks ``make bench`` runs (harness.CATALOG).
+docs/bringup.md step 8 has the measured figures.
 
-Run: ``python -m fivebar_ros.bench.bringup_bench --excitation A.yaml A_payload.yaml B.yaml
+Run: ``python -m fivebar_ros.bench.bringup_rehearsal --excitation A.yaml A_payload.yaml B.yaml
 [--samples 60] [--seed 0] [--workers 2] [--out DIR]``.
 """
 
@@ -133,7 +134,7 @@ def summary(rows: list[SampleRow]) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     """The bench's command line (see the module docstring)."""
-    p = argparse.ArgumentParser(prog="python -m fivebar_ros.bench.bringup_bench", description=__doc__,
+    p = argparse.ArgumentParser(prog="python -m fivebar_ros.bench.bringup_rehearsal", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--excitation", nargs="+", required=True,
                    help="excitation files (fivebar-identify --design), one run each; the first is the gyro's rest")
