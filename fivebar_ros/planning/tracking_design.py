@@ -367,7 +367,13 @@ def on_loop(model: CaseModel, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray
     nearest closed shape (least squares in the joint angles) with the rates projected onto its tangent."""
     if float(np.hypot(*kin.closure_residual(q[:4], model.lengths))) <= START_CLOSURE_TOL:
         return q, qd
-    q, qd = q.copy(), qd.copy()
+    return project_start(model, q, qd)
+
+
+def project_start(model: CaseModel, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The nearest shape closing ``model``'s loop (least squares in the joint angles) and the rates
+    projected onto its tangent space; phi and its rate as given (new arrays)."""
+    q, qd = np.array(q, dtype=float), np.array(qd, dtype=float)
     q[:4] = kin.project_to_closure(q[:4], model.lengths, tol=1e-11)
     qd[:4] = kin.project_velocity(q[:4], qd[:4], model.lengths)
     return q, qd

@@ -36,7 +36,6 @@ from fivebar_ros.control import plans as plan_io
 from fivebar_ros.control.law import ControlParams, StepResult, SwitchingController
 from fivebar_ros.control.tracking import Tracking, minimal_state
 from fivebar_ros.errors import ConfigError, FivebarError
-from fivebar_ros.model import kinematics as kin
 from fivebar_ros.model.dynamics import CaseModel, RobotModel, Terms
 from fivebar_ros.model.plant_description import PlantDescription, UncertaintySet, read_actuators
 from fivebar_ros.planning import tracking_design as td
@@ -103,12 +102,7 @@ def plant_start(plant: RobotModel, case: str, q0: Sequence[float] | np.ndarray, 
                 ) -> tuple[np.ndarray, np.ndarray]:
     """A stored start placed on the plant's loop: the nearest closed shape (least squares in the joint
     angles) and the rates projected onto its tangent space."""
-    lengths = plant.case_model(case).lengths
-    q = np.array(q0, dtype=float)
-    q[:4] = kin.project_to_closure(q[:4], lengths, tol=1e-11)
-    qd = np.array(qd0, dtype=float)
-    qd[:4] = kin.project_velocity(q[:4], qd[:4], lengths)
-    return q, qd
+    return td.project_start(plant.case_model(case), np.asarray(q0), np.asarray(qd0))
 
 
 def success(result: MultiStepResult, steps: int, torque_limit: float) -> tuple[bool, str]:
@@ -210,18 +204,20 @@ def single_step(case: str, tracking: bool, limits: plan_io.Limits | None = None,
 
 
 # -- the command line ------------------------------------------------------------------------
-def _entry_limits(path: str | None, case: str) -> plan_io.Limits:
-    """The limits the plan of ``case`` in ``path`` was made for (the default limits if it has none)."""
-    entry = plan_io.read_plans(path or plan_io.default_plans_path()).get(case, {})
+def _limits_of(entry: Any) -> plan_io.Limits:
+    """The limits a stored plan or sequence entry was made for (the default limits if it has none)."""
     stored = entry.get("limits") if isinstance(entry, dict) else None
     return plan_io.Limits(**stored).validate() if isinstance(stored, dict) else plan_io.Limits()
 
 
+def _entry_limits(path: str | None, case: str) -> plan_io.Limits:
+    """The limits the plan of ``case`` in ``path`` was made for."""
+    return _limits_of(plan_io.read_plans(path or plan_io.default_plans_path()).get(case))
+
+
 def _sequence_limits(path: str | None, first_case: str) -> plan_io.Limits:
-    """The limits the stored sequence of ``first_case`` in ``path`` was made for (default limits if none)."""
-    seq = plan_io.read_sequences(path or plan_io.default_plans_path()).get(first_case, {})
-    stored = seq.get("limits") if isinstance(seq, dict) else None
-    return plan_io.Limits(**stored).validate() if isinstance(stored, dict) else plan_io.Limits()
+    """The limits the stored sequence of ``first_case`` in ``path`` was made for."""
+    return _limits_of(plan_io.read_sequences(path or plan_io.default_plans_path()).get(first_case))
 
 
 def _landed_reference(rm: RobotModel, seq: list[plan_io.StepPlan], config: SimConfig, what: str) -> MultiStepResult:
