@@ -137,6 +137,30 @@ controller:
     description: "s, after the landing that ends the rolling sequence the law's last torque is held this long, then zero torque (HOLD). The estimator declares a landing with the vertex within its landing_tolerance of the floor, 1-2 ms before the touchdown at rolling speeds: zero torque reaching the joints in that last millisecond (a command path faster than 1-2 ms) asks the old pivot for more friction than the law's torque. 0: zero at once."
     validation:
       bounds<>: [0.0, 0.1]
+  friction_limit:
+    type: double
+    default_value: 0.0
+    description: "dimensionless, the floor guard: the largest |F_t|/F_n the law may ask of the floor, predicted in the controller's model from the state and the torque; after saturation the torque sent is the one closest to the law's that keeps it (and normal_force_min), within torque_limit (docs/nodes.md, The floor guard). Set it below the floor's measured friction coefficient, by the model's error: 0.4 on the uncertainty set's floors of 0.45-0.8. 0: no guard (the law's torque as it is)."
+    validation:
+      bounds<>: [0.0, 2.0]
+  normal_force_min:
+    type: double
+    default_value: 0.0
+    description: "N, with friction_limit: the least normal force the law may leave on the pivot (the floor guard). 0: only that the floor pushes."
+    validation:
+      bounds<>: [0.0, 100.0]
+  lying_phi_tolerance:
+    type: double
+    default_value: 0.0001
+    description: "rad, the floor guard: with phi within this of 0 and its rate within lying_rate_tolerance the floor link may be lying, and each torque is judged in the contact it makes (on the pivot if it would lift the floor link, else lying). It must cover the error of the estimator's phi while the robot lies: 3.5-8 mrad in the suite on a sampled robot (the nominal lengths against the robot's), exact offline. Wider than needed a released pivot coming back down is taken for lying."
+    validation:
+      bounds<>: [0.0, 0.1]
+  lying_rate_tolerance:
+    type: double
+    default_value: 0.01
+    description: "rad/s, the floor guard: see lying_phi_tolerance (a lying robot's phi rate is the gyro's noise, about 0.004 rad/s rms; a released pivot rises at 0.05-0.2 rad/s)."
+    validation:
+      bounds<>: [0.0, 1.0]
   start_rate:
     type: double
     default_value: 0.2

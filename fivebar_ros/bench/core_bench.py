@@ -240,9 +240,12 @@ def bench_tracking(model: RobotModel) -> dict[str, Any]:
                SimConfig(rate_hz=limits.rate_hz, duration=10.0, mu=limits.mu),
                params_for_step=lambda k, *_a: seq[k - 1].params, start_resting=start.resting)
     rows = []
+    variants = {"law alone           ": lambda p: p.with_(tracking_gains=None),
+                "law + feedback      ": lambda p: p,
+                "feedback + guard 0.4": lambda p: p.with_(friction_limit=GUARD_FRICTION)}
     for seg, sp in zip(res.segments, seq, strict=False):
-        for with_fb in (False, True):
-            law = SwitchingController(seg.model, sp.params if with_fb else sp.params.with_(tracking_gains=None))
+        for with_fb, variant in variants.items():
+            law = SwitchingController(seg.model, variant(sp.params))
             samples = []
             for _ in range(max(1, 2000 // len(seg.log.t))):
                 law.reset()
@@ -251,12 +254,17 @@ def bench_tracking(model: RobotModel) -> dict[str, Any]:
                     law.step(t - seg.log.t[0], qq, vv)
                     samples.append(time.perf_counter() - t0)
             rows.append((seg.step, seg.case, with_fb, float(np.median(samples)), float(np.percentile(samples, 99))))
-    print("law + feedback along the plan (stored full turn, each step's own nominal states, terms included)")
+    print("law + feedback along the plan (stored full turn, each step's own nominal states, terms included), "
+          f"and with the floor guard at friction_limit {GUARD_FRICTION:g}")
     for step, case, with_fb, med, p99 in rows:
-        print(f"  step {step} ({case}) {'law + feedback' if with_fb else 'law alone     '}  median {_us(med)}   "
+        print(f"  step {step} ({case}) {with_fb}  median {_us(med)}   "
               f"p99 {_us(p99)}   median {med / (2 * PERIOD_1KHZ):5.1%} of a 500 Hz period (target <= 10%)")
-    return {"steps": [{"step": step, "case": case, "feedback": with_fb, "median_s": med, "p99_s": p99}
+    return {"steps": [{"step": step, "case": case, "variant": with_fb.strip(), "median_s": med, "p99_s": p99}
                       for step, case, with_fb, med, p99 in rows]}
+
+
+#: the floor guard's friction limit the tracking bench runs with (the uncertainty set's 0.4)
+GUARD_FRICTION = 0.4
 
 
 PARTS = ("step", "sim", "plant", "process", "tracking")

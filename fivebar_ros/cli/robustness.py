@@ -114,6 +114,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="pinned plant: apply each plant's sensor and command latencies and their jitter (the law "
                         "reads a delayed state, the joints get a delayed command; the mock driver's delays) "
                         "(default: off, the law reads the true state at once)")
+    g.add_argument("--friction-limit", type=float, default=0.0,
+                   help="the controller's floor guard over every law (control/floor_guard.py): the largest "
+                        "|F_t|/F_n the law may ask in its model, e.g. 0.4 for the realistic set's floors of "
+                        "0.45-0.8 (default %(default)s: off)")
     return p
 
 
@@ -130,7 +134,7 @@ def run_set(args: argparse.Namespace) -> int:
     """``--uncertainty``: the success measurement over the set (see the flag group's help)."""
     cases = [c.strip() for c in args.cases.split(",") if c.strip()]
     runs = rb.sample_runs(str(args.uncertainty), args.set, args.samples, args.seed, _set_laws(args.laws), cases,
-                          args.plant, args.plans_file, args.latency)  # a bad file or flag fails here, before anything is written
+                          args.plant, args.plans_file, args.latency, args.friction_limit)  # a bad file or flag fails here, before anything is written
     out = Path(args.out)
     t0 = time.perf_counter()
     where = args.cluster or f"local process pool ({args.workers} workers)"
@@ -150,6 +154,7 @@ def run_set(args: argparse.Namespace) -> int:
                                 + " (no estimator offline: encoder offsets, gyro errors and noise"
                                 + ("" if args.latency else " and latencies") + " act only in the mock driver)",
         "latency": bool(args.latency),
+        "friction_limit": float(args.friction_limit),
         "laws": rb.summarize_set(results),
         "dimension_effects": {law: {case: dict(rb.dimension_effects(results, law, case)[:6]) for case in cases}
                               for law in sorted({r.run.law for r in results})},

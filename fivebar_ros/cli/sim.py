@@ -62,6 +62,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tracking", action="store_true",
                    help="with --plan: run the feedback along the plans stored with them (time-varying LQR, "
                         "control/tracking.py); default: the plans' laws alone")
+    p.add_argument("--friction-limit", type=float, default=0.0,
+                   help="the floor guard (control/floor_guard.py): the largest |F_t|/F_n the law may ask of the "
+                        "floor, in the controller's model, laid over every law run (0: off; default %(default)s)")
+    p.add_argument("--normal-force-min", type=float, default=0.0,
+                   help="with --friction-limit: the least normal force the law may leave, N (default %(default)s)")
     p.add_argument("--steps", type=int, default=None,
                    help="roll up to N steps through the cases' next, with the landing impact map "
                         "(default: one step, today's run)")
@@ -162,6 +167,7 @@ def _law_and_start(args: argparse.Namespace) -> tuple[ControlParams, np.ndarray,
         from fivebar_ros.planning.planner import plan_for_sim
 
         params = plan_for_sim(args)
+    params = params.with_(friction_limit=args.friction_limit, normal_force_min=args.normal_force_min)
     q0 = np.array(args.init_deg) if args.init_deg is not None else PAPER_Q0.copy()
     qd0 = np.zeros(5)
     qd0[4] = math.radians(args.phi_dot0_deg)

@@ -59,7 +59,8 @@ def _stored_plans(args: argparse.Namespace, params: ControlParams) -> StepLawFac
                 if repeat_from is not None else "")
         say(f"{path}: a sequence of {len(sequence)} per-step plan(s) from case {args.case}{gait}"
             + (", with the feedback stored with them" if tracking else ""))
-    return planner.sequence_law(sequence, fallback, say=say, repeat_from=repeat_from)
+    floor = params.floor_guard_settings()  # the command line's guard (fivebar-sim --friction-limit), over every plan
+    return planner.sequence_law(sequence, fallback, say=say, repeat_from=repeat_from, floor=floor)
 
 
 def _roll_on_mujoco(args: argparse.Namespace, model: RobotModel, params: ControlParams, q0: np.ndarray,

@@ -32,6 +32,7 @@ try:  # numpy's LAPACK gufuncs without np.linalg's per-call wrapper (4x its cost
 except ImportError:  # pragma: no cover - a numpy without the private module: the public API below
     _UMATH_LINALG = None  # type: ignore[assignment]
 
+from fivebar_ros.control import floor_guard
 from fivebar_ros.control.tracking import Tracking, TrackingLaw
 from fivebar_ros.model.dynamics import CaseModel, Terms
 from fivebar_ros.model.kinematics import wrap
@@ -63,6 +64,10 @@ PROFILE_TIME_TOL = 1e-9
 #: theta1..theta4; where one actuator drives the model coupling theta5 (B, E), the joint of chain B
 #: that completes a pair determining the shape is used instead.
 SHAPE_JOINTS = {"A": (1, 4), "B": (2, 4), "C": (1, 3), "D": (2, 4), "E": (1, 3)}
+#: the floor guard's largest friction coefficient (a floor of more than 2 is not a floor one rolls on)
+MAX_FRICTION_LIMIT = 2.0
+#: the floor guard's settings: the controller's, laid over whichever law (a plan's included) runs
+FLOOR_GUARD_FIELDS = ("friction_limit", "normal_force_min", "lying_phi_tolerance", "lying_rate_tolerance")
 
 
 @dataclass(frozen=True)
@@ -95,6 +100,14 @@ class ControlParams:
     reference torque plus the feedback on the deviation from the planned state at the current phase;
     the modes, their matrices and condition numbers are still evaluated (status), and saturation
     still applies.
+
+    ``friction_limit`` (dimensionless, 0: off) and ``normal_force_min`` (N): the floor guard
+    (:mod:`fivebar_ros.control.floor_guard`), a separate step after saturation: the torque sent is the
+    one closest to the saturated torque whose predicted floor reaction keeps ``|F_t| <= friction_limit
+    F_n`` and ``F_n >= normal_force_min``, within the torque limit. ``friction_limit`` 0 turns the guard off
+    (``normal_force_min`` then has no effect), and the law is exactly as without it.
+    ``lying_phi_tolerance`` (rad) and ``lying_rate_tolerance`` (rad/s): within both of rest the guard
+    takes the floor link as possibly lying (:func:`fivebar_ros.control.floor_guard.guard_state`).
     """
 
     strategy: str = "switching"
@@ -118,6 +131,14 @@ class ControlParams:
     profile_t: tuple[float, ...] = ()
     profile_torque: tuple[tuple[float, float], ...] = ()
     tracking_gains: Tracking | None = None
+    friction_limit: float = 0.0
+    normal_force_min: float = 0.0
+    lying_phi_tolerance: float = floor_guard.LYING_PHI
+    lying_rate_tolerance: float = floor_guard.LYING_RATE
+
+    def floor_guard_settings(self) -> dict[str, float]:
+        """The floor guard's settings (:data:`FLOOR_GUARD_FIELDS`), to lay over another law."""
+        return {name: getattr(self, name) for name in FLOOR_GUARD_FIELDS}
 
     def validate(self) -> ControlParams:
         """Return self, or raise :class:`ConfigError` naming the first bad value."""
@@ -157,9 +178,22 @@ class ControlParams:
         if not (math.isfinite(self.auto_kappa_min) and self.auto_kappa_min <= 1.0):
             raise ConfigError(f"auto_kappa_min={self.auto_kappa_min!r} must be finite and <= 1")
         self._validate_profile()
+        self._validate_floor()
         if self.tracking_gains is not None and not isinstance(self.tracking_gains, Tracking):
             raise ConfigError(f"tracking_gains={self.tracking_gains!r:.80} must be a Tracking (or None)")
         return self
+
+    def _validate_floor(self) -> None:
+        fl, nm = self.friction_limit, self.normal_force_min
+        if not (isinstance(fl, (int, float)) and math.isfinite(fl) and 0.0 <= fl <= MAX_FRICTION_LIMIT):
+            raise ConfigError(f"friction_limit={fl!r} must be a finite number in [0, {MAX_FRICTION_LIMIT}] "
+                              "(0: no floor guard)")
+        if not (isinstance(nm, (int, float)) and math.isfinite(nm) and nm >= 0.0):
+            raise ConfigError(f"normal_force_min={nm!r} must be a finite number >= 0 (N)")
+        for name in ("lying_phi_tolerance", "lying_rate_tolerance"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0.0):
+                raise ConfigError(f"{name}={v!r} must be a finite number >= 0 (rad, rad/s)")
 
     def _validate_profile(self) -> None:
         pt, pv = tuple(self.profile_t), tuple(self.profile_torque)
@@ -199,7 +233,9 @@ class StepResult:
     of phi_G_ddot under the saturated torque. ``feedback`` (N m, per actuator) is the tracking
     correction ``-K (x - x_ref)`` inside ``torque_commanded`` when the law tracks a plan
     (``ControlParams.tracking_gains``), None otherwise; ``phase`` the tracking's latched phase (rad, nan
-    without tracking).
+    without tracking). ``floor_limited``: the floor guard changed the saturated torque
+    (``ControlParams.friction_limit``); ``floor_feasible`` false: no torque within the limits keeps the
+    floor, and the saturated torque was sent.
     """
 
     mode: str
@@ -219,6 +255,8 @@ class StepResult:
     force: np.ndarray = field(repr=False)
     feedback: np.ndarray | None = field(default=None, repr=False)
     phase: float = math.nan
+    floor_limited: bool = False
+    floor_feasible: bool = True
 
 
 def saturate(torque: np.ndarray, limit: np.ndarray) -> tuple[np.ndarray, bool]:
@@ -573,7 +611,16 @@ class SwitchingController:
         s0, s1 = min(max(t0, -lim0), lim0), min(max(t1, -lim1), lim1)
         saturated = s0 != t0 or s1 != t1  # (a NaN compares unequal: flagged, as array_equal does)
         tau = np.array([s0, s1]) if saturated else tau_cmd.copy()
-        if sol is None or saturated:
+        floor_limited, floor_feasible = False, True
+        if p.friction_limit > 0.0:
+            # the floor guard: a separate step after saturation (control/floor_guard.py)
+            g = floor_guard.guard_state(tau, W, h0, terms, self.model.gravity_vector, ql[4], qdl[4],
+                                        p.friction_limit, p.normal_force_min, self._limit_f,
+                                        (p.lying_phi_tolerance, p.lying_rate_tolerance))
+            floor_limited, floor_feasible = g.limited, g.feasible
+            if floor_limited:
+                tau = g.torque
+        if sol is None or saturated or floor_limited:
             # forward dynamics under the torque actually sent: Eq. (14) with tau known (an exact
             # mode solve already is that, unless saturation or damping changed the torque); a
             # loop that has lost rank (Psi singular) has no prediction, the torque stays defined
@@ -585,7 +632,7 @@ class SwitchingController:
                           singular=singular, cond=cond, cond_g=cond_g, cond_s=cond_s, phi_g=terms.phi_g,
                           phi_g_dot=terms.phi_g_dot, phi_grav=terms.phi_grav, phi_g_ddot_desired=desired,
                           phi_g_ddot_achieved=float(sol[5]), qdd=sol[:5], force=-sol[6:8], feedback=feedback,
-                          phase=phase)
+                          phase=phase, floor_limited=floor_limited, floor_feasible=floor_feasible)
 
     def _take_index(self, fixed_g: tuple[int, int], fixed_s: tuple[int, int]) -> np.ndarray:
         """Flat indices into the 8x10 ``[W Z]`` that gather (M_G, M_S) as a 2x8x8 stack (cached)."""

@@ -11,7 +11,7 @@ from __future__ import annotations
 import copy
 import hashlib
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -454,13 +454,37 @@ def load_all_step_plans(path: str | Path, limits: Limits | None = None, *, track
     return {first: load_step_plans(path, first, limits, tracking=tracking) for first in read_sequences(path)}
 
 
+def with_floor_guard(params: ControlParams, guard: Mapping[str, float]) -> ControlParams:
+    """``params`` with the controller's floor guard (``guard``: :data:`~fivebar_ros.control.law.FLOOR_GUARD_FIELDS`
+    by name, e.g. ``ControlParams.floor_guard_settings()``): the guard belongs to the robot's floor and
+    its estimator, not to a plan, so it is laid over whichever law runs."""
+    if all(getattr(params, k) == v for k, v in guard.items()):
+        return params
+    return params.with_(**guard)
+
+
 def sequence_law(sequence: list[StepPlan], fallback: Callable[[str], ControlParams],
-                 say: Callable[[str], None] | None = None, repeat_from: int | None = None
+                 say: Callable[[str], None] | None = None, repeat_from: int | None = None,
+                 floor: Mapping[str, float] | None = None
                  ) -> Callable[[int, str, Any, Any, bool], ControlParams]:
     """``params_for_step(step, case, q, qd, resting)`` for the multi-step runner: step k's stored plan of
     ``sequence`` (with a gait's ``repeat_from``, the stored step :func:`gait_index` names) when its case
     is the step's (said, with how far the actual start is from the plan's when beyond
-    :data:`START_TOL`), else ``fallback(case)``."""
+    :data:`START_TOL`), else ``fallback(case)``. ``floor``: the floor guard's settings laid over every
+    step's law (:func:`with_floor_guard`); None: each law's own."""
+    if floor is None:
+        return _sequence_law(sequence, fallback, say, repeat_from)
+    inner = _sequence_law(sequence, fallback, say, repeat_from)
+
+    def guarded(step: int, case: str, q: Any, qd: Any, resting: bool) -> ControlParams:
+        return with_floor_guard(inner(step, case, q, qd, resting), floor)
+
+    return guarded
+
+
+def _sequence_law(sequence: list[StepPlan], fallback: Callable[[str], ControlParams],
+                  say: Callable[[str], None] | None, repeat_from: int | None
+                  ) -> Callable[[int, str, Any, Any, bool], ControlParams]:
     def params_for_step(step: int, case: str, q: Any, qd: Any, resting: bool) -> ControlParams:
         k = gait_index(step, len(sequence), repeat_from)
         if k <= len(sequence) and sequence[k - 1].case == case:

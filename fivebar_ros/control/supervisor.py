@@ -41,6 +41,7 @@ from typing import Any
 
 import numpy as np
 
+from fivebar_ros.control import floor_guard
 from fivebar_ros.control.law import ControlParams, StepResult, SwitchingController, saturate
 from fivebar_ros.model.dynamics import CaseModel, RobotModel
 from fivebar_ros.errors import ConfigError, FivebarError, InputError
@@ -202,6 +203,10 @@ def settings_from_values(values: Mapping[str, Any], cases: Mapping[str, Any] | l
             cog_ref=float(values["cog_ref"]),
             torque_limit=tuple(float(v) for v in values["torque_limit"]),  # type: ignore[arg-type]
             cond_limit=float(values["cond_limit"]),
+            friction_limit=float(values.get("friction_limit", 0.0)),
+            normal_force_min=float(values.get("normal_force_min", 0.0)),
+            lying_phi_tolerance=float(values.get("lying_phi_tolerance", floor_guard.LYING_PHI)),
+            lying_rate_tolerance=float(values.get("lying_rate_tolerance", floor_guard.LYING_RATE)),
         ).validate()
     except (TypeError, ValueError) as exc:
         if isinstance(exc, ConfigError):
@@ -252,7 +257,9 @@ def settings_values(settings: ControllerSettings) -> dict[str, Any]:
     return {"strategy": c.strategy, "kappa": c.kappa, "kp": c.kp, "kd": c.kd, "theta_ref": list(c.theta_ref),
             "switch_phi_g": c.switch_phi_g, "switch_delay": c.switch_delay, "cog_joint": c.cog_joint,
             "cog_kp": c.cog_kp, "cog_kd": c.cog_kd, "cog_ref": c.cog_ref, "torque_limit": list(c.torque_limit),
-            "cond_limit": c.cond_limit, "input_timeout": settings.input_timeout,
+            "cond_limit": c.cond_limit, "friction_limit": c.friction_limit, "normal_force_min": c.normal_force_min,
+            "lying_phi_tolerance": c.lying_phi_tolerance, "lying_rate_tolerance": c.lying_rate_tolerance,
+            "input_timeout": settings.input_timeout,
             "contact_case": settings.contact_case, "slope": settings.slope, "rate_hz": settings.rate_hz,
             "trigger": settings.trigger, "steps": settings.steps, "plan_file": settings.plan_file,
             "plan_mu": settings.plan_mu, "tracking": settings.tracking, "landing_hold": settings.landing_hold,
@@ -289,12 +296,15 @@ def law_for(case: str, step: int, sequence: Sequence[tuple[str, ControlParams]],
     gait's ``repeat_from``, of the stored step :func:`fivebar_ros.control.plans.gait_index` names) if it
     is in this case, else the case's stored plan, else ``control``. The controller and the trial
     report's offline reference both choose with it."""
-    from fivebar_ros.control.plans import gait_index
+    from fivebar_ros.control.plans import gait_index, with_floor_guard
 
     k = gait_index(step, len(sequence), repeat_from)
     if 1 <= k <= len(sequence) and sequence[k - 1][0] == case:
-        return sequence[k - 1][1]
-    return plans.get(case, control)
+        chosen = sequence[k - 1][1]
+    else:
+        chosen = plans.get(case, control)
+    # the floor guard is the robot's floor, not the plan's: ``control``'s, laid over whichever law runs
+    return with_floor_guard(chosen, control.floor_guard_settings())
 
 
 def load_sequences(path: str, cases: Mapping[str, Any] | list[str], control: ControlParams, mu: float,
@@ -439,6 +449,10 @@ class Supervisor:
         self._first_case: str | None = None  # the case the rolling sequence started in (per-step plans)
         self._reset_requested = False
         self._epoch_ns = int(epoch_ns)
+        #: cycles whose torque the floor guard changed, and cycles where no torque kept the floor
+        #: (``friction_limit``), since construction
+        self.floor_limited_cycles = 0
+        self.floor_infeasible_cycles = 0
 
     # -- state (read-only) -------------------------------------------------------------------------
     @property
@@ -522,8 +536,12 @@ class Supervisor:
             self._law, self._law_case = None, None
             if new.contact_case != old.contact_case:
                 self._step_case, self._landed = None, False
-        elif self._law is not None and new.control != old.control:
-            self._law.set_params(new.control)
+        elif self._law is not None and self._law_case is not None:
+            # the law of the running step as the new settings give it (a plan's law with the new floor
+            # guard, or the parameters' law): a plan's settings stay the plan's
+            params = new.control_for(self._law_case, self._steps_done + 1, self._first_case)
+            if params != self._law.params:
+                self._law.set_params(params)
         return True
 
     # -- rolling step ------------------------------------------------------------------------------
@@ -537,6 +555,10 @@ class Supervisor:
         self._new_step()
         self._reset_requested = False
         self._epoch_ns = int(epoch_ns)
+        #: cycles whose torque the floor guard changed, and cycles where no torque kept the floor
+        #: (``friction_limit``), since construction
+        self.floor_limited_cycles = 0
+        self.floor_infeasible_cycles = 0
 
     def _new_step(self) -> None:
         self._step_case, self._law, self._law_case, self._landed = None, None, None, False
@@ -670,6 +692,8 @@ class Supervisor:
             return _fault(Fault.MODEL, f"control law failed: {exc}", **kw)
         kw["phi_g"] = res.phi_g
         kw["result"] = res
+        self.floor_limited_cycles += res.floor_limited
+        self.floor_infeasible_cycles += not res.floor_feasible
         kw["torque_commanded"] = np.asarray(res.torque_commanded, dtype=float)
         torque, clamped = self.saturate(np.asarray(res.torque, dtype=float))
         if not np.isfinite(torque).all():  # the final guard: never a non-finite torque

@@ -569,7 +569,10 @@ class ControllerNode(LifecycleNode):
         s = self.settings
         control = merge_checks(cycle_status(self._last_out, active), applies(self._cycle_check),
                                (0, "", {"trigger": s.trigger, "rate_hz": f"{s.rate_hz:g}",
-                                        "strategy": s.control.strategy, "steps_done": str(self.supervisor.steps_done)}))
+                                        "strategy": s.control.strategy, "steps_done": str(self.supervisor.steps_done),
+                                        "friction_limit": f"{s.control.friction_limit:g}",
+                                        "floor_limited_cycles": str(self.supervisor.floor_limited_cycles),
+                                        "floor_infeasible_cycles": str(self.supervisor.floor_infeasible_cycles)}))
         latest = self._latest
         inputs = merge_checks((0, "", {"last_input_stamp_ns": str(latest.stamp_ns) if latest is not None else "none",
                                        "input_timeout_s": f"{s.input_timeout:g}"}), applies(self._input_topic.last))

@@ -633,6 +633,8 @@ class SampleRun:
     plans_file: str = ""
     #: whether the pinned plant applies the sample's sensor and command latencies (jitter seeded by k)
     latency: bool = False
+    #: the controller's floor guard (``ControlParams.friction_limit``; 0: off) laid over every law
+    friction_limit: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -666,9 +668,11 @@ def _uncertainty_set(path: str, name: str) -> Any:
 
 def sample_runs(uncertainty: str, set_name: str, samples: int, seed: int, laws: Sequence[str] = SET_LAWS[:2],
                 cases: Sequence[str] = SET_CASES, plant: str = "pinocchio", plans_file: str = "",
-                latency: bool = False) -> list[SampleRun]:
+                latency: bool = False, friction_limit: float = 0.0) -> list[SampleRun]:
     """Every (sample, law, case) run, samples outermost; the set is read once here so that a bad file
-    fails before any run starts (:class:`ConfigError`)."""
+    fails before any run starts (:class:`ConfigError`). ``friction_limit``: the floor guard of every
+    run's controller (0: off)."""
+    ControlParams(friction_limit=friction_limit).validate()  # a bad limit fails here too
     _uncertainty_set(uncertainty, set_name)
     bad = [x for x in laws if x not in SET_LAWS] + [c for c in cases if c not in SET_CASES]
     if bad or plant not in PLANTS:
@@ -677,7 +681,7 @@ def sample_runs(uncertainty: str, set_name: str, samples: int, seed: int, laws: 
         raise ConfigError(f"plans file {plans_file!r} does not exist")
     if latency and plant != "pinocchio":
         raise ConfigError(f"latency: only the pinned plant ('pinocchio') applies the latencies offline, not {plant!r}")
-    return [SampleRun(uncertainty, set_name, seed, k, law, case, plant, plans_file, latency)
+    return [SampleRun(uncertainty, set_name, seed, k, law, case, plant, plans_file, latency, friction_limit)
             for k in range(samples) for law in laws for case in cases]
 
 
@@ -687,13 +691,15 @@ def _set_law(run: SampleRun) -> tuple[Any, SimConfig, int]:
 
     steps = TURN_STEPS if run.case == "turn" else 1
     if run.law == "paper":
-        return (lambda _k, _c, _q, _qd, _l: ControlParams(kappa=PAPER_KAPPA)), \
-            SimConfig(rate_hz=500.0, duration=1.5 * steps), steps
+        paper = ControlParams(kappa=PAPER_KAPPA, friction_limit=run.friction_limit)
+        return (lambda _k, _c, _q, _qd, _l: paper), SimConfig(rate_hz=500.0, duration=1.5 * steps), steps
     limits = store.Limits()
     config = SimConfig(rate_hz=limits.rate_hz, duration=limits.duration * steps, mu=limits.mu)
     first = "A" if run.case == "turn" else run.case
     sequence = list(_stored_sequence(run.law, first, run.plans_file)) if steps > 1 else []
-    return store.sequence_law(sequence, lambda case: _stored_plan(run.law, case, run.plans_file)), config, steps
+    floor = {"friction_limit": run.friction_limit} if run.friction_limit > 0.0 else None
+    return store.sequence_law(sequence, lambda case: _stored_plan(run.law, case, run.plans_file),
+                              floor=floor), config, steps
 
 
 def _plans_options(law: str) -> dict[str, Any]:

@@ -282,7 +282,12 @@ def _offline_settings(trial: dict[str, Any]) -> tuple[Callable[[str], Any], Any,
         def step_law(step: int, case: str, _q: Any, _qd: Any, _resting: bool) -> Any:
             return law_for(case, step, sequence, plans, params)
 
-    return (lambda case: plans.get(case, params)), model, cfg, step_law
+    from fivebar_ros.control.plans import with_floor_guard
+
+    def case_law(case: str) -> Any:
+        return with_floor_guard(plans.get(case, params), params.floor_guard_settings())
+
+    return case_law, model, cfg, step_law
 
 
 #: deg: a multi-step trial matches its offline multi-step run when phi_G stays within this of it in
