@@ -237,6 +237,9 @@ def test_commands_reach_the_actuators_scaled_and_clamped(rig_factory: Callable[.
     rig.command(1.0, 1.0, stamp=rig.t_ns - NS_PER_S)
     core = rig.node.core
     assert core is not None
+    # the gate counts a command as received before it judges it, in the driver's executor thread:
+    # wait for the verdict itself (read at once, a loaded machine can come between the two)
+    wait_for(lambda: core.counters["rejected_stale"] >= 1, "the stale command to be counted")
     counts = {k: core.counters[k] for k in ("rejected_nonfinite", "rejected_unknown_name", "rejected_stale",
                                             "commands_accepted", "clamped")}
     assert counts == {"rejected_nonfinite": 1, "rejected_unknown_name": 1, "rejected_stale": 1,
