@@ -37,7 +37,7 @@ only to the accuracy it was measured with, and the controller's model differs fr
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -85,6 +85,9 @@ class GuardResult:
     limited: bool
     feasible: bool
     reaction: np.ndarray
+    #: the pinned chain's Eq. (14) solution affine in the torque (8x3: at zero torque, then per N m of
+    #: each), when :func:`guard_state` computed it; None otherwise
+    pinned: np.ndarray | None = None
 
 
 def near_floor(phi: float, phi_dot: float, tolerance: tuple[float, float] = (LYING_PHI, LYING_RATE)) -> bool:
@@ -106,8 +109,8 @@ def reaction_map(W: np.ndarray, h0: np.ndarray, terms: Terms, gravity_vector: np
 
 def _affine(W: np.ndarray, h0: np.ndarray, terms: Terms, gravity_vector: np.ndarray, lying: bool
             ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(F0, G, phi_ddot map): the reaction as :func:`reaction_map`, and ``phi_ddot = c[0] + c[1:] tau``
-    (rad/s^2) in the same model."""
+    """(F0, G, x): the reaction as :func:`reaction_map`, and the system's solution affine in the
+    torque, ``x[:, 0] + x[:, 1:] tau`` (q_ddot, phi_G_ddot, f, and lying the floor's moment)."""
     n = 9 if lying else 8
     A = np.zeros((n, n))
     A[:8, :8] = W[:, :8]
@@ -123,7 +126,7 @@ def _affine(W: np.ndarray, h0: np.ndarray, terms: Terms, gravity_vector: np.ndar
     jq = terms.jcom @ x[:5]
     F0 = terms.mass * (jq[:, 0] + terms.com_drift - gravity_vector)
     G = terms.mass * jq[:, 1:]
-    return F0, G, x[4]
+    return F0, G, x
 
 
 def half_planes(F0: np.ndarray, G: np.ndarray, friction: float, normal_min: float,
@@ -217,13 +220,25 @@ def guard_state(torque: np.ndarray, W: np.ndarray, h0: np.ndarray, terms: Terms,
                 phi: float, phi_dot: float, friction: float, normal_min: float,
                 torque_limit: tuple[float, float],
                 lying: tuple[float, float] = (LYING_PHI, LYING_RATE)) -> GuardResult:
+    """:func:`_guard_state`, with the pinned chain's solution of Eq. (14), affine in the torque, in
+    :attr:`GuardResult.pinned` (the law's forward-dynamics prediction under the torque sent)."""
+    F0, G, x = _affine(W, h0, terms, gravity_vector, False)
+    result = _guard_state(torque, W, h0, terms, gravity_vector, phi, phi_dot, friction, normal_min,
+                          torque_limit, lying, (F0, G, x[4]))
+    return replace(result, pinned=x)
+
+
+def _guard_state(torque: np.ndarray, W: np.ndarray, h0: np.ndarray, terms: Terms, gravity_vector: np.ndarray,
+                 phi: float, phi_dot: float, friction: float, normal_min: float,
+                 torque_limit: tuple[float, float], lying: tuple[float, float],
+                 pinned: tuple[np.ndarray, np.ndarray, np.ndarray]) -> GuardResult:
     """:func:`guard` at the law's state. Rolling (not :func:`near_floor`): the pinned chain's reaction.
     Near the floor the contact depends on the torque itself: a torque under which the pinned chain's
     phi accelerates upward lifts the floor link (the pinned reaction holds), any other leaves it lying
     (the rest phase's reaction). The two are convex pieces of the torque plane, split by the line
     ``phi_ddot(tau) = 0``; the torque sent is the closest feasible one of either piece. ``lying``:
     the tolerances of :func:`near_floor`."""
-    F0, G, acc = _affine(W, h0, terms, gravity_vector, False)
+    F0, G, acc = pinned
     t_in = np.asarray(torque, dtype=float)
     if not (math.isfinite(float(F0.sum() + G.sum() + acc.sum()))):
         # no prediction of the floor at this state: the torque asked goes out, counted as infeasible

@@ -612,6 +612,7 @@ class SwitchingController:
         saturated = s0 != t0 or s1 != t1  # (a NaN compares unequal: flagged, as array_equal does)
         tau = np.array([s0, s1]) if saturated else tau_cmd.copy()
         floor_limited, floor_feasible = False, True
+        stale = sol is None or saturated  # the mode's solution is not the prediction under tau
         if p.friction_limit > 0.0:
             # the floor guard: a separate step after saturation (control/floor_guard.py)
             g = floor_guard.guard_state(tau, W, h0, terms, self.model.gravity_vector, ql[4], qdl[4],
@@ -620,7 +621,11 @@ class SwitchingController:
             floor_limited, floor_feasible = g.limited, g.feasible
             if floor_limited:
                 tau = g.torque
-        if sol is None or saturated or floor_limited:
+            stale = stale or floor_limited
+            if stale and g.pinned is not None and math.isfinite(float(g.pinned.sum())):
+                # the prediction under the torque sent, from the guard's solve of the same system
+                sol, stale = g.pinned[:, 0] + g.pinned[:, 1:] @ tau, False
+        if stale:
             # forward dynamics under the torque actually sent: Eq. (14) with tau known (an exact
             # mode solve already is that, unless saturation or damping changed the torque); a
             # loop that has lost rank (Psi singular) has no prediction, the torque stays defined
@@ -628,6 +633,7 @@ class SwitchingController:
                 sol = solve(W[:, :8], h0 - W[:, 8:10] @ tau)
             except SingularError:
                 sol = np.full(10, np.nan)
+        assert sol is not None  # (not stale: the mode's or the guard's solution)
         return StepResult(mode=mode, torque=tau, torque_commanded=tau_cmd, saturated=saturated,
                           singular=singular, cond=cond, cond_g=cond_g, cond_s=cond_s, phi_g=terms.phi_g,
                           phi_g_dot=terms.phi_g_dot, phi_grav=terms.phi_grav, phi_g_ddot_desired=desired,
