@@ -79,12 +79,11 @@ FEASIBLE_TOL = 1e-9
 class GuardResult:
     """The guard's answer: ``torque`` (N m, per actuator) to send; ``limited`` when it differs from
     the torque asked; ``feasible`` false when no torque within the limits satisfies the floor (the
-    torque asked is then sent); ``reaction`` the predicted floor reaction under ``torque`` (N)."""
+    torque asked is then sent)."""
 
     torque: np.ndarray
     limited: bool
     feasible: bool
-    reaction: np.ndarray
     #: the pinned chain's Eq. (14) solution affine in the torque (8x3: at zero torque, then per N m of
     #: each), when :func:`guard_state` computed it; None otherwise
     pinned: np.ndarray | None = None
@@ -129,17 +128,11 @@ def _affine(W: np.ndarray, h0: np.ndarray, terms: Terms, gravity_vector: np.ndar
     return F0, G, x
 
 
-def half_planes(F0: np.ndarray, G: np.ndarray, friction: float, normal_min: float,
-                torque_limit: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
-    """The constraints as ``A tau <= b`` (rows: normal force, friction both ways, the four torque
-    limits), each row of unit length so that ``A tau - b`` is a distance (N m)."""
-    rows = _rows(F0, G, friction, normal_min, torque_limit)
-    return np.array([(a0, a1) for a0, a1, _ in rows]), np.array([c for _, _, c in rows])
-
-
 def _rows(F0: np.ndarray, G: np.ndarray, friction: float, normal_min: float,
           torque_limit: tuple[float, float]) -> list[tuple[float, float, float]]:
-    """:func:`half_planes` as (a0, a1, b) float rows (the hot path: no small numpy arrays)."""
+    """The constraints as float rows ``(a0, a1, b)`` of ``a . tau <= b`` (normal force, friction both
+    ways, the four torque limits), each of unit length so that ``a . tau - b`` is a distance (N m);
+    floats, not small numpy arrays: the control cycle's hot path."""
     (g00, g01), (g10, g11) = G.tolist()
     f0, f1 = F0.tolist()
     mu = friction
@@ -170,10 +163,7 @@ def _feasible(x: float, y: float, rows: list[tuple[float, float, float]]) -> boo
 
 def _closest(x0: float, y0: float, rows: list[tuple[float, float, float]]) -> tuple[float, float] | None:
     """:func:`closest_feasible` on float rows (a0, a1, b) of unit length (or zero)."""
-    def feasible(x: float, y: float) -> bool:
-        return _feasible(x, y, rows)
-
-    if feasible(x0, y0):
+    if _feasible(x0, y0, rows):
         return x0, y0
     candidates = []
     for a0, a1, c in rows:
@@ -189,7 +179,7 @@ def _closest(x0: float, y0: float, rows: list[tuple[float, float, float]]) -> tu
     best_d = math.inf
     for x, y in candidates:
         dist = (x - x0) ** 2 + (y - y0) ** 2
-        if dist < best_d and feasible(x, y):
+        if dist < best_d and _feasible(x, y, rows):
             best, best_d = (x, y), dist
     return best
 
@@ -201,19 +191,18 @@ def guard(torque: np.ndarray, F0: np.ndarray, G: np.ndarray, friction: float, no
     t0 = np.asarray(torque, dtype=float)
     p = _closest(float(t0[0]), float(t0[1]), _rows(F0, G, friction, normal_min, torque_limit))
     if p is None:
-        return GuardResult(t0.copy(), False, False, F0 + G @ t0)
-    return _result(p, t0, F0, G, torque_limit)
+        return GuardResult(t0.copy(), False, False)
+    return _result(p, t0, torque_limit)
 
 
-def _result(p: tuple[float, float], t0: np.ndarray, F0: np.ndarray, G: np.ndarray,
-            torque_limit: tuple[float, float]) -> GuardResult:
+def _result(p: tuple[float, float], t0: np.ndarray, torque_limit: tuple[float, float]) -> GuardResult:
     # clip away the candidates' round-off beyond the torque limit (never more than FEASIBLE_TOL)
     x = min(max(p[0], -torque_limit[0]), torque_limit[0])
     y = min(max(p[1], -torque_limit[1]), torque_limit[1])
     if x == float(t0[0]) and y == float(t0[1]):
-        return GuardResult(t0.copy(), False, True, F0 + G @ t0)
+        return GuardResult(t0.copy(), False, True)
     tau = np.array([x, y])
-    return GuardResult(tau, True, True, F0 + G @ tau)
+    return GuardResult(tau, True, True)
 
 
 def guard_state(torque: np.ndarray, W: np.ndarray, h0: np.ndarray, terms: Terms, gravity_vector: np.ndarray,
@@ -239,13 +228,12 @@ def _guard_state(torque: np.ndarray, W: np.ndarray, h0: np.ndarray, terms: Terms
     ``phi_ddot(tau) = 0``; the torque sent is the closest feasible one of either piece. ``lying``:
     the tolerances of :func:`near_floor`."""
     F0, G, acc = pinned
-    t_in = np.asarray(torque, dtype=float)
+    t0 = np.asarray(torque, dtype=float)
     if not (math.isfinite(float(F0.sum() + G.sum() + acc.sum()))):
         # no prediction of the floor at this state: the torque asked goes out, counted as infeasible
-        return GuardResult(t_in.copy(), False, False, np.full(2, np.nan))
+        return GuardResult(t0.copy(), False, False)
     if not near_floor(phi, phi_dot, lying):
         return guard(torque, F0, G, friction, normal_min, torque_limit)
-    t0 = t_in
     x0, y0 = float(t0[0]), float(t0[1])
     c0, c1, c2 = acc.tolist()
     n = math.hypot(c1, c2) or 1.0
@@ -254,20 +242,20 @@ def _guard_state(torque: np.ndarray, W: np.ndarray, h0: np.ndarray, terms: Terms
     lifts = c0 + c1 * x0 + c2 * y0 > 0.0
     pinned_rows = _rows(F0, G, friction, normal_min, torque_limit)
     if lifts and _feasible(x0, y0, pinned_rows):
-        return GuardResult(t0.copy(), False, True, F0 + G @ t0)  # the common case: one solve, no search
+        return GuardResult(t0.copy(), False, True)  # the common case: one solve, no search
     R0, RG, _ = _affine(W, h0, terms, gravity_vector, True)
     if not math.isfinite(float(R0.sum() + RG.sum())):
         return guard(torque, F0, G, friction, normal_min, torque_limit)
     rest_rows = _rows(R0, RG, friction, normal_min, torque_limit)
     if not lifts and _feasible(x0, y0, rest_rows):
-        return GuardResult(t0.copy(), False, True, R0 + RG @ t0)
-    best: tuple[float, tuple[float, float], np.ndarray, np.ndarray] | None = None
-    for F, Gm, rows, split in ((F0, G, pinned_rows, up), (R0, RG, rest_rows, down)):
+        return GuardResult(t0.copy(), False, True)
+    best: tuple[float, tuple[float, float]] | None = None
+    for rows, split in ((pinned_rows, up), (rest_rows, down)):
         p = _closest(x0, y0, rows + [split])
         if p is not None:
             dist = (p[0] - x0) ** 2 + (p[1] - y0) ** 2
             if best is None or dist < best[0]:
-                best = (dist, p, F, Gm)
+                best = (dist, p)
     if best is None:
-        return GuardResult(t0.copy(), False, False, (F0 + G @ t0) if lifts else (R0 + RG @ t0))
-    return _result(best[1], t0, best[2], best[3], torque_limit)
+        return GuardResult(t0.copy(), False, False)
+    return _result(best[1], t0, torque_limit)
