@@ -122,7 +122,7 @@ SLOW_TESTS: dict[str, frozenset[str]] = {
         "test_the_reports_offline_reference_runs_on_the_mocks_plant",
     }),
     "test_rest_landing": frozenset({
-        "test_a_vertex_down_while_lying_ends_the_run_at_the_located_contact",
+        "test_the_landing_vertex_down_while_lying_is_a_landing_at_the_located_contact",
     }),
     "test_control_loop": frozenset({
         "test_the_can_backend_drives_the_emulator",
@@ -214,6 +214,7 @@ SLOW_TESTS: dict[str, frozenset[str]] = {
         "test_torque_profile_is_what_is_sent_through_the_rest_phase_and_the_roll",
     }),
     "test_plant": frozenset({
+        "test_a_landing_while_lying_is_the_fixed_grid_runners",
         "test_falls_back_and_rests",
         "test_landing_goes_through_the_impact_map",
         "test_rolling_matches_the_offline_simulator",

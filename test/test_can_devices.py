@@ -6,12 +6,14 @@ Synthetic times (s) and a fixed plant view, so every comparison is exact; the em
 
 from __future__ import annotations
 
+import math
 import random
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
 import can
+import numpy as np
 import pytest
 import yaml
 
@@ -184,6 +186,27 @@ def test_plant_stepper_caps_a_late_step_and_holds() -> None:
     held.start(0.0)
     held.step(0.004, {})
     assert held.plant.t == 0.0 and held.position == before
+
+
+def test_plant_stepper_readings_follow_the_joints_across_a_landing() -> None:
+    """The Sec. 4.1 push with zero torque falls back and folds link 2 flat onto the floor, a landing
+    into case B: the plant's physical view, defined to a turn, moves some joints by 2 pi there; the
+    devices' readings follow each joint (no step of more than a few steps' motion) and keep the
+    plant's readings to whole turns."""
+    plant = RollingPlant(RobotModel.load(), case="A")
+    stepper = PlantStepper(plant, period=0.002)
+    stepper.start(0.0)
+    jumps, largest = 0, 0.0
+    for k in range(1, 200):
+        before, raw_before = dict(stepper.position), plant.sensors().position.copy()
+        stepper.step(0.002 * k, {})
+        raw = plant.sensors().position
+        jumps += int(np.max(np.abs(raw - raw_before)) > math.pi)
+        largest = max(largest, max(abs(stepper.position[j] - before[j]) for j in before))
+        turns = (np.array(list(stepper.position.values())) - raw) / (2.0 * math.pi)
+        assert np.allclose(turns, np.round(turns), atol=1e-9)
+    assert plant.landings == 1 and jumps >= 1  # the raw view jumps at the landing
+    assert largest < 0.2  # rad in one 2 ms period: the joints move at most ~10 rad/s here
 
 
 def test_garbage_frames_avoid_every_used_id_and_fit_the_table() -> None:

@@ -404,7 +404,8 @@ def test_multi_step_through_the_suite_matches_the_offline_run(tmp_path: Path) ->
     s = _summary(tmp_path)
     st = s["steps"]
     assert st["matched"], st
-    assert len(st["rows"]) >= 2 and all(r["max_abs_deg"] < 0.5 for r in st["rows"]), st["rows"]
+    compared = [r for r in st["rows"] if not r.get("shorter_than_margin")]
+    assert len(compared) >= 2 and all(r["max_abs_deg"] < 0.5 for r in compared), st["rows"]
     assert [r["case"] for r in st["rows"][:2]] == ["A", "B"] and st["rows"][0]["offline_end"] == "landed"
     assert s["replay"]["exact"] and s["replay"]["rows"][1]["case"] == "B", s["replay"]  # with the noise
     # the trial itself went on in case B after the landing (no HOLD): the controller's modes there

@@ -13,7 +13,7 @@ from fivebar_ros.control.law import ControlParams, SwitchingController
 from fivebar_ros.model.dynamics import RobotModel
 from fivebar_ros.errors import InputError
 from fivebar_ros.model.impact import LANDING_VERTEX, impact_map
-from fivebar_ros.sim.multistep import locate_contact
+from fivebar_ros.sim.multistep import locate_contact, roll
 from fivebar_ros.sim.plant import RollingPlant
 from fivebar_ros.sim.simulator import PAPER_Q0, PAPER_QD0, RollingSimulator, SimConfig
 
@@ -43,7 +43,7 @@ def test_rolling_matches_the_offline_simulator(model: RobotModel) -> None:
 
 
 def test_landing_goes_through_the_impact_map(model: RobotModel) -> None:
-    plant, events = _roll(model, 0.8)
+    plant, events = _roll(model, 0.8, until=1.2)
     landed = [t for t, e in events if e == "landed"]
     assert len(landed) == 1 and abs(landed[0] - 1.100) <= PERIOD + 1e-9  # the offline run lands at 1.100 s
     assert plant.landings == 1 and len(plant.impacts) == 1
@@ -54,6 +54,31 @@ def test_landing_goes_through_the_impact_map(model: RobotModel) -> None:
     assert abs(res.contact_height) <= 1e-6
     # the plant went on from the impact's post-impact state (lying on link 2: phi 0, shape moving)
     assert any(abs(v) > 1.0 for v in res.qd[:4])
+
+
+@pytest.mark.parametrize("tolerance", [0.0, 1e-3])
+def test_a_landing_while_lying_is_the_fixed_grid_runners(model: RobotModel, tolerance: float) -> None:
+    """After kappa 0.8's rest landing the robot lies on link 2 in case B and, with zero torque, its
+    shape motion brings the next link down flat beside the floor link: a landing on the next pivot
+    while lying (a crawl's landing), taken by the impact map with a pre-impact phi rate of 0. The
+    plant's impact is the fixed-grid runner's (the same zero-order hold and integrators), with the
+    landing declared at the contact or 1 mm before it (the next law's handover while lying)."""
+    plant, events = _roll(model, 0.8)
+    landed = [t for t, e in events if e == "landed"]
+    assert len(landed) == 2 and plant.landings == 2
+    crawl = plant.impacts[1]
+    assert crawl.from_case == "B" and crawl.case == "C" and crawl.kinetic_after < crawl.kinetic_before
+    # from lying: the floor link's phi rate exactly 0 before the impact, link 2's far end on the floor
+    assert crawl.qd7_minus[6] == 0.0 and abs(crawl.contact_height) <= 1e-6
+    params = {"A": ControlParams(kappa=0.8)}
+    ref = roll(model, "A", PAPER_Q0, PAPER_QD0, 2, SimConfig(rate_hz=1.0 / PERIOD, physics_dt=1e-3, duration=1.4,
+                                                             mu=10.0),
+               lambda case: params.get(case, ControlParams(strategy="passive")), tick_phase=0.0,
+               landing_tolerance=tolerance)
+    assert [s.end for s in ref.steps] == ["landed", "landed"]
+    other = ref.steps[1].impact
+    assert other is not None and other.mode == crawl.mode
+    assert np.allclose(other.q, crawl.q, atol=1e-9) and np.allclose(other.qd, crawl.qd, atol=1e-9)
 
 
 def test_the_impact_state_is_the_located_contacts(model: RobotModel) -> None:
@@ -107,7 +132,7 @@ def test_bad_torque_is_rejected(model: RobotModel) -> None:
 @pytest.mark.parametrize("torque", [(6.0, 6.0), (-6.0, -6.0), (6.0, -6.0), (-6.0, 6.0)])
 def test_no_vertex_passes_through_the_floor(model: RobotModel, torque: tuple[float, float]) -> None:
     """Saturated torques from rest fold the chain onto the floor: where the plant has no contact model
-    (the coupling or theta4 joint while rolling, any vertex while lying on the floor link) it stops,
+    (the coupling or theta4 joint, rolling or lying on the floor link) it stops,
     says which vertex, and holds; no vertex ever goes below the floor (before the fix: down to -0.45 m)."""
     from fivebar_ros.sim.plant import UNMODELLED_CONTACT
 

@@ -17,7 +17,10 @@ takes it plastically (phi_dot to 0 by the mass-weighted projection of the rest p
 checked against the friction cone: ``touchdown_slip`` if |P_t| > mu P_n) and the step goes on lying on
 its floor link, in the same law, whose clock runs on; up to :data:`MAX_TOUCHDOWNS` times per step, as
 the mock's plant does. The first step from the caller's rolling state (the Sec. 4.1 push) has no such
-rule: its fall-back is the paper's failure. The run ends at the first other terminal event
+rule: its fall-back is the paper's failure. Lying, the step can also land: link 2's far end coming
+down flat beside the floor link (a crawl: the three vertices on one line) is a landing on the next
+pivot, mapped as from rolling with a phi rate of 0 (the floor link's far end, on the floor too, takes
+no impulse in the map). The run ends at the first other terminal event
 (``fell_back``, ``lift_off``, ``slip``), a landing on another vertex (no next case models it), a
 sticking impact that would need more friction than ``mu``, ``steps`` landings, or the duration.
 
@@ -354,7 +357,7 @@ def rest_phase(sim: RollingSimulator, controller: SwitchingController, q: np.nda
         terms = model.terms(q, qd)
         step = controller.step(t - t0, q, qd, terms if controller.model is model else None)
         tau_model = sim.generalized(step.torque)
-        down = _lying_vertex_down(model, q)  # reached the floor before this tick: it ends the phase
+        down = lying_vertex_down(model, q)  # reached the floor before this tick: it ends the phase
         free, _ = sim.accelerations(q, qd, tau_model)
         if free[4] > 0.0 and not down:
             return log, "lifted", t, q, qd
@@ -380,7 +383,7 @@ def rest_phase(sim: RollingSimulator, controller: SwitchingController, q: np.nda
             log.event[-1] = "singular"
         for i in range(n_sub):  # RK4 of the resting dynamics, torque held
             qn, qdn = rest_step(sim, q, qd, tau_model, dt)
-            if _lying_vertex_down(model, qn):
+            if lying_vertex_down(model, qn):
                 # a vertex reached the floor inside this physics step, before the next tick's lift
                 # test: located to the instant, it ends the rest phase there (as the plant blocks)
                 h, q, qd = locate_lying_contact(sim, q, qd, tau_model, dt)
@@ -392,7 +395,7 @@ def rest_phase(sim: RollingSimulator, controller: SwitchingController, q: np.nda
         k += 1
 
 
-def _lying_vertex_down(model: CaseModel, q: np.ndarray) -> bool:
+def lying_vertex_down(model: CaseModel, q: np.ndarray) -> bool:
     """True if a vertex other than the floor link's ends (model vertices 1-3) is at or below the floor."""
     return bool(np.any(model.vertices(q)[1:4, 1] <= 0.0))
 
@@ -844,6 +847,9 @@ def _step_phases(spec: RollSpec, st: _RollState, k: int, model: CaseModel, contr
             rest_log, rest_end, t_lift, st.q, st.qd = rest_phase(sim, controller, st.q, st.qd, t_phase,
                                                                  spec.config.duration)
             parts.append(rest_log)
+            if rest_end == "landed" and lying_landing_vertex(model, st.q) == LANDING_VERTEX:
+                _lying_landing(spec, st, k, sim, controller, parts, out)
+                return out
             if rest_end != "lifted":
                 out.end = END_LANDED_OTHER if rest_end == "landed" else rest_end
                 return out
@@ -912,6 +918,86 @@ def _landing(spec: RollSpec, st: _RollState, k: int, sim: RollingSimulator, cont
         qc, qdc = log.q[-1], log.qd[-1]
     out.impact = impact_map(spec.plant, st.case, qc, qdc, spec.slope)
     return log
+
+
+def lying_landing_vertex(model: CaseModel, q: np.ndarray) -> int:
+    """Lying on the floor link, the lowest of model vertices 1-3 (the row of ``model.vertices``): a
+    landing of :data:`LANDING_VERTEX` while the floor link still lies is a crawl's landing, link 2
+    coming down flat beside the floor link (the three vertices on one line), a landing on the next
+    pivot as one that rolls there; the others have no contact model."""
+    return 1 + int(np.argmin(model.vertices(q)[1:4, 1]))
+
+
+def _lying_landing(spec: RollSpec, st: _RollState, k: int, sim: RollingSimulator, controller: StepLaw,
+                   parts: list[SimLog], out: _StepOutcome) -> None:
+    """A landing on link 2's far end while the floor link lies (the rest phase located it; its log,
+    global times, is ``parts[-1]``, its last row the contact): the impact map there, as for a landing
+    from rolling (the pre-impact phi rate is 0). On the fixed grid the next step's law takes over at
+    the tick the estimator declares the landing (:func:`_lying_handover`). Sets ``out``'s end and
+    impact (and ``st.held``/``st.handed``)."""
+    log = parts[-1]
+    out.end = "landed"
+    if not spec.fixed:
+        out.impact = impact_map(spec.plant, st.case, st.q, st.qd, spec.slope)
+        return
+    n = len(log.t)
+    first = _first_declared(sim.model, log, spec.landing_tolerance)
+    if first == n - 1:  # declared at the tick after the contact: the contact's command is held across it
+        st.held = _Held(log.torque[-1].copy(), log.torque_commanded[-1].copy(), log.mode[-1])
+        out.impact = impact_map(spec.plant, st.case, st.q, st.qd, spec.slope)
+        return
+    parts[-1] = _slice_log(log, first)
+    end, q, qd, held, new_law, tail = _lying_handover(spec, sim, k, st.case, log.q[first], log.qd[first],
+                                                      log.t[first], controller.time_offset)
+    parts.append(tail)
+    out.end = end
+    if end == "landed":
+        st.q, st.qd, st.held, st.handed = q, qd, held, new_law
+        out.impact = impact_map(spec.plant, st.case, q, qd, spec.slope)
+
+
+def _lying_handover(spec: RollSpec, sim: RollingSimulator, k: int, case: str, q: np.ndarray, qd: np.ndarray,
+                    t: float, time_offset: float
+                    ) -> tuple[str, np.ndarray, np.ndarray, _Held | None, StepLaw | None, SimLog]:
+    """From tick ``t`` (global, s), where the estimator declares a lying landing before its contact:
+    the next step's law (hold after the last step) commands on the state in the next case's labels
+    while the plant lies on in this case until link 2's far end reaches the floor. Returns (end, the
+    contact state, the command held across it, the next law, the log of these ticks): ``landed``, or
+    ``landed_other_vertex``/``lift_off`` if another vertex touches or the floor link lifts first (the
+    rolling handover of :func:`_fixed_grid_landing` covers a landing from rolling)."""
+    model, plant, slope, period = sim.model, spec.plant, spec.slope, spec.period
+    nxt = model.case.next_case
+    new_law: StepLaw | None = None
+    if k < spec.steps:
+        qn, qdn = _in_case(plant, model, nxt, slope, q, qd)
+        new_law = StepLaw(spec.robot_model.case_model(nxt, slope), spec.law_of(k + 1, nxt, qn, qdn, False))
+        new_law.time_offset = time_offset
+    log, dt = SimLog(), period / spec.n_sub
+    while True:
+        if new_law is not None:
+            qn, qdn = _in_case(plant, model, nxt, slope, q, qd)
+            step: StepResult | _Hold = new_law.step(t - time_offset, qn, qdn)
+        else:
+            step = _Hold()
+        tau_model = sim.generalized(step.torque)
+        lifts = sim.accelerations(q, qd, tau_model)[0][4] > 0.0
+        end = "lift_off" if lifts else (END_DURATION if t + period > spec.config.duration + 1e-12 else "")
+        _append_row(log, t, model, model.terms(q, qd), step, tau_model, q, qd,
+                    floor_reaction(sim, q, qd, tau_model, True), end if end != END_DURATION else "")
+        if end:
+            return end, q, qd, None, None, log
+        for i in range(spec.n_sub):
+            qn_, qdn_ = rest_step(sim, q, qd, tau_model, dt)
+            if lying_vertex_down(model, qn_):
+                h, qc, qdc = locate_lying_contact(sim, q, qd, tau_model, dt)
+                down = lying_landing_vertex(model, qc) == LANDING_VERTEX
+                _append_row(log, t + i * dt + h, model, model.terms(qc, qdc), step, tau_model, qc, qdc,
+                            floor_reaction(sim, qc, qdc, tau_model, True), "landed")
+                held = _Held(np.array(step.torque, dtype=float), np.array(step.torque_commanded, dtype=float),
+                             str(step.mode))
+                return ("landed" if down else END_LANDED_OTHER), qc, qdc, held, new_law, log
+            q, qd = qn_, qdn_
+        t += period
 
 
 def _fixed_grid_landing(spec: RollSpec, sim: RollingSimulator, controller: StepLaw, log: SimLog, k: int,

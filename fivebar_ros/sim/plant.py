@@ -16,7 +16,8 @@ physical names, front view). Contacts:
   ``case.next_case``, the new floor link's case: rolling on about the new pivot ("release"), or lying
   on the new floor link with the shape still moving ("rest"), as the offline multi-step runner does.
   The rest of the step is integrated in the new case. :attr:`RollingPlant.impacts` keeps each
-  :class:`~fivebar_ros.model.impact.ImpactResult`.
+  :class:`~fivebar_ros.model.impact.ImpactResult`. Lying, the far end of link 2 can land too (link 2
+  coming down flat beside the floor link): the same impact map, from a phi rate of 0.
 """
 
 from __future__ import annotations
@@ -35,7 +36,8 @@ from fivebar_ros.model.plant_description import PlantDescription
 # (imported here, not at the first landing: the mock driver's real-time clock thread steps the plant,
 # and importing scipy.optimize there stalled it for ~0.24 s)
 from fivebar_ros.model.impact import impact_map
-from fivebar_ros.sim.multistep import locate_contact, project_rest, rest_step
+from fivebar_ros.sim.multistep import (lying_vertex_down, locate_contact, locate_lying_contact, lying_landing_vertex,
+                                       project_rest, rest_step)
 from fivebar_ros.sim.simulator import NEAR_FLOOR, PAPER_Q0, PAPER_QD0, RollingSimulator, SimConfig, plant_config
 
 
@@ -100,8 +102,7 @@ class RollingPlant:
         self.resting = bool(self.q[4] <= 0.0 and self.qd[4] <= 0.0)
         self.torque = np.zeros(2)
         #: why the plant stopped (empty: it runs): a vertex reached the floor where the plant has no
-        #: contact model for it (the coupling or the theta4 joint while rolling; any vertex but the
-        #: floor link's while lying on it). The plant then holds its last state above the floor at rest
+        #: contact model for it (the coupling or the theta4 joint, rolling or lying on the floor link). The plant then holds its last state above the floor at rest
         #: rather than letting the chain pass through the floor.
         self.blocked = ""
 
@@ -156,8 +157,18 @@ class RollingPlant:
             # lying on the floor link: the multi-step runner's resting dynamics and integrator (RK4 of
             # fivebar_ros.sim.multistep.rest_accelerations, then its projection: loop closed, phi = 0
             # and phi_dot = 0 exactly), so that a trial's rest phase is the offline one
-            q_prev = self.q
+            q_prev, qd_prev = self.q, self.qd
             self.q, self.qd = rest_step(self._sim, self.q, self.qd, tau_model, h)  # the offline runner's step
+            if lying_vertex_down(self.case_model, self.q) and \
+                    lying_landing_vertex(self.case_model, self.q) == NEXT_PIVOT_VERTEX:
+                # a crawl's landing: link 2 comes down flat beside the lying floor link, onto the next
+                # pivot, and the impact map takes it as a landing from rolling (multistep._lying_landing)
+                t_contact, qc, qdc = locate_lying_contact(self._sim, q_prev, qd_prev, tau_model, h)
+                self._impact(qc, qdc)
+                events.append("landed")
+                if h - t_contact > MIN_REMAINDER:
+                    self._advance(torque, h - t_contact, events)
+                return
             self._check_unmodelled(q_prev, LANDING_CANDIDATES, events)
             return
         q_prev, qd_prev = self.q, self.qd
@@ -198,6 +209,11 @@ class RollingPlant:
         """The landing inside the step of ``h`` s from (q, qd): the impact map at the contact instant;
         the plant goes on in the next case. Returns the contact time after the step's start (s)."""
         t_contact, qc, qdc = locate_contact(self._sim, q, qd, tau_model, h)
+        self._impact(qc, qdc)
+        return t_contact
+
+    def _impact(self, qc: np.ndarray, qdc: np.ndarray) -> None:
+        """The landing at the contact state (qc, qdc): the impact map; the plant goes on in the next case."""
         try:
             res = impact_map(self.robot_model, self.case.name, qc, qdc, self.slope)
         except (InputError, ModelError):
@@ -210,7 +226,7 @@ class RollingPlant:
             self.q, self.qd = self._sim.project(q_new, np.zeros(5))
             self.resting = True
             self.landings += 1
-            return t_contact
+            return
         self.impacts.append(res)
         self._set_case(res.case)
         q_new, qd_new = res.q.copy(), res.qd.copy()
@@ -221,7 +237,6 @@ class RollingPlant:
         if self.resting:
             self.qd[4] = 0.0
         self.landings += 1
-        return t_contact
 
     def reaction(self, torque: np.ndarray) -> np.ndarray:
         """The floor's total reaction m (a_G - g) (N; the case's floor frame: x along the floor, y up)

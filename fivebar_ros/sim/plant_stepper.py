@@ -10,6 +10,7 @@ rad/s, N.m; gyro rad/s) and a history of it. A failed step stops the plant and i
 
 from __future__ import annotations
 
+import math
 import time
 from collections import deque
 from collections.abc import Mapping
@@ -25,6 +26,8 @@ MAX_STEP_PERIODS = 5
 
 HISTORY = 5_000
 """Sensor snapshots kept for :meth:`PlantStepper.history`."""
+
+TWO_PI = 2.0 * math.pi
 
 Snapshot = tuple[float, dict[str, float], dict[str, float], float]
 """(time.time(), joint positions rad, joint velocities rad/s, gyro rate rad/s)."""
@@ -82,6 +85,18 @@ class PlantStepper:
 
     def _measure(self) -> None:
         s = self.sensors
-        self.position = {j: float(v) for j, v in zip(s.joint_names, s.position, strict=True)}
+        last = self.position
+        # the devices count turns: each reading follows the joint continuously. The plant's physical
+        # view is defined to a whole turn only (its contact cases wrap their angles to [0, 2 pi)), and
+        # at a landing's case change a joint's reading would jump by 2 pi, which the driver's
+        # integrity check rightly rejects as a position step no joint can make
+        self.position = {j: _follow(float(v), last.get(j)) for j, v in zip(s.joint_names, s.position, strict=True)}
         self.velocity = {j: float(v) for j, v in zip(s.joint_names, s.velocity, strict=True)}
         self.effort = {j: float(v) for j, v in zip(s.joint_names, s.effort, strict=True)}
+
+
+def _follow(angle: float, last: float | None) -> float:
+    """``angle`` (rad) plus the whole turns that put it within half a turn of ``last`` (None: as is)."""
+    if last is None:
+        return angle
+    return angle + TWO_PI * round((last - angle) / TWO_PI)

@@ -345,7 +345,8 @@ def offline_steps(trial: dict[str, Any], data: TrialData | None = None):  # noqa
 
 def compare_steps(data: TrialData, result: Any) -> list[dict[str, Any]]:
     """Per step of the offline multi-step run: its case, how it ended, and the trial's ground-truth
-    phi_G against it in that case up to END_MARGIN s before the step's end (deg)."""
+    phi_G against it in that case up to END_MARGIN s before the step's end (deg); a step no longer
+    than END_MARGIN that the trial reached is ``shorter_than_margin`` (nothing to compare)."""
     rows: list[dict[str, Any]] = []
     truth = data.truth
     for seg, rep in zip(result.segments, result.steps, strict=True):
@@ -359,7 +360,11 @@ def compare_steps(data: TrialData, result: Any) -> list[dict[str, Any]]:
         ok = (truth.values["contact_case"] == seg.case) & np.isfinite(truth.values["phi_g"])
         ok &= (truth.t >= rep.t_start - 1e-9) & (truth.t <= rep.t_end)
         t_end = rep.t_end - END_MARGIN if rep.end != "duration" else rep.t_end
-        if ok.sum() >= 2:
+        if t_end <= rep.t_start and ok.any():
+            # a step that ends within the margin of its start (a landing on another vertex right after
+            # the impact) has nothing to compare by construction; the trial reached its case
+            row["shorter_than_margin"] = True
+        elif ok.sum() >= 2:
             t_end = min(t_end, float(truth.t[ok][-1]))
             m = (t_off >= max(float(truth.t[ok][0]), rep.t_start)) & (t_off <= t_end)
             if m.sum() >= 2:
@@ -702,7 +707,7 @@ def _steps_summary(data: TrialData, result: Any) -> dict[str, Any] | None:
     if result is None:
         return None
     rows = compare_steps(data, result)
-    bad = [r for r in rows if r.get("max_abs_deg", math.inf) > STEPS_PHI_G_TOL_DEG]
+    bad = [r for r in rows if r.get("max_abs_deg", math.inf) > STEPS_PHI_G_TOL_DEG and not r.get("shorter_than_margin")]
     return {"offline_end": result.end, "offline_landings": result.landings, "rows": rows, "matched": not bad,
             "why": "; ".join(f"step {r['step']} ({r['case']}): "
                              + (f"phi_G differs by up to {r['max_abs_deg']:.3f} deg"
@@ -784,7 +789,8 @@ def summary_text(summary: dict[str, Any]) -> str:
         for r in st["rows"]:
             lines.append(f"  step {r['step']} case {r['case']}: offline {r['offline_t_start']:.3f}-"
                          f"{r['offline_t_end']:.3f} s, ends {r['offline_end']}; max |d phi_G| "
-                         f"{f(r.get('max_abs_deg'), '{:.3f}', ' deg')}")
+                         + ("- (the step is shorter than the comparison's end margin)" if r.get("shorter_than_margin")
+                            else f"{f(r.get('max_abs_deg'), '{:.3f}', ' deg')}"))
     if isinstance(s.get("replay"), dict) and s["replay"].get("ticks"):
         rp = s["replay"]
         lines.append(f"replay (fivebar_ros.sim.lockstep: the same plant, sensors, estimator and supervisor without ROS): "
