@@ -62,7 +62,7 @@ from fivebar_ros.model.contact import landing_vertex
 from fivebar_ros.control.law import ControlParams, StepResult, SwitchingController, solve
 from fivebar_ros.model.dynamics import CaseModel, RobotModel, Terms
 from fivebar_ros.errors import ConfigError
-from fivebar_ros.model.impact import LANDING_VERTEX, ImpactResult, impact_map
+from fivebar_ros.model.impact import CONTACT_HEIGHT_TOL, LANDING_VERTEX, ImpactResult, impact_map
 from fivebar_ros.sim.simulator import CSV_COLUMNS, TERMINAL_EVENTS, RollingSimulator, SimConfig, SimLog, write_csv
 
 #: columns appended to the single-step CSV's (simulator.CSV_COLUMNS)
@@ -847,7 +847,7 @@ def _step_phases(spec: RollSpec, st: _RollState, k: int, model: CaseModel, contr
             rest_log, rest_end, t_lift, st.q, st.qd = rest_phase(sim, controller, st.q, st.qd, t_phase,
                                                                  spec.config.duration)
             parts.append(rest_log)
-            if rest_end == "landed" and lying_landing_vertex(model, st.q) == LANDING_VERTEX:
+            if rest_end == "landed" and lying_landing(model, st.q):
                 _lying_landing(spec, st, k, sim, controller, parts, out)
                 return out
             if rest_end != "lifted":
@@ -920,12 +920,15 @@ def _landing(spec: RollSpec, st: _RollState, k: int, sim: RollingSimulator, cont
     return log
 
 
-def lying_landing_vertex(model: CaseModel, q: np.ndarray) -> int:
-    """Lying on the floor link, the lowest of model vertices 1-3 (the row of ``model.vertices``): a
-    landing of :data:`LANDING_VERTEX` while the floor link still lies is a crawl's landing, link 2
-    coming down flat beside the floor link (the three vertices on one line), a landing on the next
-    pivot as one that rolls there; the others have no contact model."""
-    return 1 + int(np.argmin(model.vertices(q)[1:4, 1]))
+def lying_landing(model: CaseModel, q: np.ndarray) -> bool:
+    """Lying on the floor link at a located contact (a vertex of 1-3 on the floor), whether it is a
+    landing on the next pivot: the lowest is :data:`LANDING_VERTEX` and on the floor to the impact
+    map's tolerance. Link 2 comes down flat beside the floor link (a crawl: the three vertices on
+    one line), a landing as one from rolling; the other vertices have no contact model, and a state
+    that starts the rest phase with a vertex already below the floor is no located contact."""
+    heights = model.vertices(q)[1:4, 1]
+    k = int(np.argmin(heights))
+    return 1 + k == LANDING_VERTEX and abs(float(heights[k])) <= CONTACT_HEIGHT_TOL
 
 
 def _lying_landing(spec: RollSpec, st: _RollState, k: int, sim: RollingSimulator, controller: StepLaw,
@@ -990,7 +993,7 @@ def _lying_handover(spec: RollSpec, sim: RollingSimulator, k: int, case: str, q:
             qn_, qdn_ = rest_step(sim, q, qd, tau_model, dt)
             if lying_vertex_down(model, qn_):
                 h, qc, qdc = locate_lying_contact(sim, q, qd, tau_model, dt)
-                down = lying_landing_vertex(model, qc) == LANDING_VERTEX
+                down = lying_landing(model, qc)
                 _append_row(log, t + i * dt + h, model, model.terms(qc, qdc), step, tau_model, qc, qdc,
                             floor_reaction(sim, qc, qdc, tau_model, True), "landed")
                 held = _Held(np.array(step.torque, dtype=float), np.array(step.torque_commanded, dtype=float),

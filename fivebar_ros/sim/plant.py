@@ -36,7 +36,7 @@ from fivebar_ros.model.plant_description import PlantDescription
 # (imported here, not at the first landing: the mock driver's real-time clock thread steps the plant,
 # and importing scipy.optimize there stalled it for ~0.24 s)
 from fivebar_ros.model.impact import impact_map
-from fivebar_ros.sim.multistep import (lying_vertex_down, locate_contact, locate_lying_contact, lying_landing_vertex,
+from fivebar_ros.sim.multistep import (lying_vertex_down, locate_contact, locate_lying_contact, lying_landing,
                                        project_rest, rest_step)
 from fivebar_ros.sim.simulator import NEAR_FLOOR, PAPER_Q0, PAPER_QD0, RollingSimulator, SimConfig, plant_config
 
@@ -159,16 +159,16 @@ class RollingPlant:
             # and phi_dot = 0 exactly), so that a trial's rest phase is the offline one
             q_prev, qd_prev = self.q, self.qd
             self.q, self.qd = rest_step(self._sim, self.q, self.qd, tau_model, h)  # the offline runner's step
-            if lying_vertex_down(self.case_model, self.q) and \
-                    lying_landing_vertex(self.case_model, self.q) == NEXT_PIVOT_VERTEX:
-                # a crawl's landing: link 2 comes down flat beside the lying floor link, onto the next
-                # pivot, and the impact map takes it as a landing from rolling (multistep._lying_landing)
+            if lying_vertex_down(self.case_model, self.q):
                 t_contact, qc, qdc = locate_lying_contact(self._sim, q_prev, qd_prev, tau_model, h)
-                self._impact(qc, qdc)
-                events.append("landed")
-                if h - t_contact > MIN_REMAINDER:
-                    self._advance(torque, h - t_contact, events)
-                return
+                if lying_landing(self.case_model, qc):
+                    # a crawl's landing: link 2 comes down flat beside the lying floor link, onto the
+                    # next pivot, and the impact map takes it as a landing from rolling (as offline)
+                    self._impact(qc, qdc)
+                    events.append("landed")
+                    if h - t_contact > MIN_REMAINDER:
+                        self._advance(torque, h - t_contact, events)
+                    return
             self._check_unmodelled(q_prev, LANDING_CANDIDATES, events)
             return
         q_prev, qd_prev = self.q, self.qd
