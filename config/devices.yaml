@@ -4,13 +4,15 @@
 # Conventions (device = what goes over the bus, joint = the physical joint of docs/architecture.md):
 #   joint position = direction * device position / gear_ratio + offset        [rad]
 #   joint velocity = direction * device velocity / gear_ratio                 [rad/s]
-#   joint effort   = direction * device torque * gear_ratio                   [N.m]
-#   device torque  = direction * joint effort / gear_ratio                    [N.m]
+#   joint effort   = direction * device torque * gear_ratio * torque_gain     [N.m]
+#   device torque  = direction * joint effort / (gear_ratio * torque_gain)    [N.m]
 #   gyro rate      = (direction * device rate - bias) / scale                 [rad/s]
 # gear_ratio is an EXTERNAL reduction between the device shaft and the joint (1.0 for actuators
 # whose protocol already reports the output shaft, e.g. T-Motor AK in MIT mode).
 # direction and offset are per-robot calibration: check each joint's sign and zero on the robot
-# before the first enable (the defaults below are +1 and 0).
+# before the first enable (the defaults below are +1 and 0). An actuator's torque_gain (default 1.0)
+# is the joint torque it applies per N.m its own torque reading says: its torque constant against the
+# data sheet's, measured by fivebar-identify --devices-out (a motor's spread is several percent).
 # limits are joint-side and enforced by the driver on every command, whatever the controller sends:
 #   effort: |effort| <= effort [N.m]; position: [min, max] rad and velocity: |v| <= velocity rad/s
 #   only remove torque that would push further out of the range (restoring torque passes).
@@ -50,6 +52,7 @@ devices:
     direction: 1
     offset: 0.0             # rad
     gear_ratio: 1.0
+    torque_gain: 1.0        # joint N.m per N.m of the motor's reading (fivebar-identify --devices-out)
     limits: {effort: 6.0, position: [-6.3, 6.3], velocity: 30.0}
     plausible: {velocity: 60.0, effort: 6.0}   # joint side: the physics a reading must respect
   right_motor:
@@ -60,6 +63,7 @@ devices:
     direction: 1
     offset: 0.0
     gear_ratio: 1.0
+    torque_gain: 1.0        # joint N.m per N.m of the motor's reading (fivebar-identify --devices-out)
     limits: {effort: 6.0, position: [-6.3, 6.3], velocity: 30.0}
     plausible: {velocity: 60.0, effort: 6.0}
   left_base_encoder:

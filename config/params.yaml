@@ -31,6 +31,12 @@ mock_driver:
     # divides by its scale: the calibration's result (fivebar-calibrate --gyro --roll-cases) for a
     # plant whose gyro scale is off (plant_config). Applies at the next reading.
     gyro_scale: 1.0
+    # joint N m per N m of each motor's reading (config/robot.yaml's actuated_joints order): each
+    # command is divided by it and each motor's own torque reading multiplied by it, as the CAN
+    # driver's device table does with its torque_gain: the identification's result (fivebar-identify
+    # --devices-out) for a plant whose motors' torque gains are off (plant_config). Applies at the
+    # next command.
+    torque_gains: [1.0, 1.0]
     # rad/s/sqrt(Hz), gyro white-noise density (BMI088-class MEMS gyro: 0.014 deg/s/sqrt(Hz));
     # per-sample standard deviation: fivebar_ros.model.sensors.white_noise_sigma at publish_rate_hz.
     gyro_noise_density: 0.00024

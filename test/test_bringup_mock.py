@@ -197,13 +197,20 @@ def test_identification_through_the_mock_meets_the_targets(bringup: dict[str, ob
     assert sum(r.duration for r in recs) <= 60.0 + GYRO_REST + 1e-6  # 60 s of excitation and the 3 s rest
     ident = out / "identified"
     scale = truth.robot.total_mass + 0.002  # type: ignore[attr-defined]  # a kitchen scale, 2 g off
-    assert identify_cli.main([*bags, "--devices", str(cal), "--total-mass", f"{scale:.4f}", "--out", str(ident)]) == 0
+    table_out = out / "devices_identified.yaml"
+    assert identify_cli.main([*bags, "--devices", str(cal), "--total-mass", f"{scale:.4f}", "--out", str(ident),
+                              "--devices-out", str(table_out)]) == 0
     model = RobotModel.load(ident)
     act = yaml.safe_load((ident / "actuators.yaml").read_text())
     robot = truth.robot  # type: ignore[attr-defined]
     assert model.robot.total_mass == pytest.approx(robot.total_mass, rel=0.01)
     gains = np.array([act["torque_gain"][j]["gain"] for j in robot.actuated_joints])
     np.testing.assert_allclose(gains, truth.gains, rtol=0.02)  # type: ignore[attr-defined]
+    # the driver's table: the calibrated one with each motor's identified gain (recorded at gain 1)
+    written, calibrated = load_device_table(table_out), load_device_table(cal)
+    for joint, gain in zip(robot.actuated_joints, gains, strict=True):
+        assert written.by_joint(joint).torque_gain == pytest.approx(gain, rel=1e-5)
+        assert written.by_joint(joint).offset == calibrated.by_joint(joint).offset
     coulomb = np.array([act["friction"][j]["coulomb"] for j in robot.loop_joints])
     assert np.max(np.abs(coulomb - truth.friction[:, 0])) < 0.02  # type: ignore[attr-defined]
     report = (ident / "identification.txt").read_text()

@@ -255,6 +255,25 @@ def test_direction_and_gear_apply_to_commands() -> None:
     assert torques[0x022].torque == pytest.approx(-2.0)
 
 
+def test_torque_gain_scales_commands_and_readings_and_the_limit_bounds_the_applied_torque() -> None:
+    """A motor identified 10 % strong (torque_gain 1.1) is sent 1/1.1 of the torque asked, its readings
+    are scaled back, and the 6 N.m limit bounds what it applies (6 / 1.1 N.m at the device)."""
+    data = default_data()
+    data["devices"]["left_motor"]["torque_gain"] = 1.1
+    core = make_core(data)
+    device = core.table.devices["left_motor"]
+    assert device.device_torque(2.2) == pytest.approx(2.0) and device.joint_effort(2.0) == pytest.approx(2.2)
+    assert device.nominal_joint_effort(2.0) == pytest.approx(2.0)  # the data sheet's, for emulators
+    core.enable_frames()
+    torques = decode_torques(core.command_frames([LEFT, RIGHT], [2.2, 2.2], T0, T0))
+    assert torques[0x021].torque == pytest.approx(2.0, abs=1e-3) and torques[0x022].torque == pytest.approx(2.2, abs=1e-3)
+    torques = decode_torques(core.command_frames([LEFT], [100.0], T0 + MS, T0 + MS))
+    assert torques[0x021].torque == pytest.approx(6.0 / 1.1, abs=1e-3)
+    for bad in (0.0, -1.0, 3.0, "x"):
+        assert "torque_gain" in _bad(lambda d, b=bad: d["devices"]["left_motor"].update(torque_gain=b))
+    assert "torque_gain" in _bad(lambda d: d["devices"]["gyro"].update(torque_gain=1.0))  # actuators only
+
+
 @pytest.mark.parametrize(
     ("names", "efforts", "stamp", "counter"),
     [

@@ -165,6 +165,31 @@ def test_calibrated_encoder_offsets_and_gyro_scale_cancel_the_plants(model: Robo
     assert plant.settings.gyro_scale == 1.02  # a refused set changes nothing
 
 
+def test_calibrated_torque_gains_cancel_the_plants(model: RobotModel, tmp_path: Path) -> None:
+    """torque_gains, the identification's result applied as the CAN driver's device table applies its
+    torque_gain: each command divided by it, each motor's own reading multiplied by it. With the
+    gains of a plant whose motors are 10 % strong and 8 % weak, commanded (0.5, -0.5), the joints get
+    (0.5, -0.5) and the trajectory is the nominal robot's bit for bit to round-off; the motor-reported
+    effort is the joints' torque again; a wrong length or a gain outside [0.5, 2] is refused."""
+    gains = {"left_motor_joint": 1.1, "right_motor_joint": 0.92}
+    config = plant_dir(tmp_path / "p", model, torque_gain=gains)
+    fix = tuple(gains[j] for j in model.robot.actuated_joints)
+    plant = MockRobot(model, settings(plant_config=config, effort_feedback="motor", torque_gains=fix))
+    nominal = MockRobot(model, settings())
+    for robot in (plant, nominal):
+        robot.enable()
+        robot.start(T0)
+    reads_p, reads_n = run((plant, nominal), 60)
+    assert plant.applied == pytest.approx([0.5, -0.5], abs=1e-12) and plant.motor_torque == pytest.approx(
+        [0.5 / fix[0], -0.5 / fix[1]], abs=1e-12)
+    assert plant.plant.q == pytest.approx(nominal.plant.q, abs=1e-9) and abs(plant.plant.qd[4]) > 0.1
+    assert reads_p[30].joints.effort == pytest.approx(reads_n[30].joints.effort, abs=1e-12)
+    for bad in ((1.0,), (1.0, 2.5), (math.nan, 1.0)):
+        with pytest.raises(ConfigError, match="torque_gains"):
+            plant.update(torque_gains=bad)
+    assert plant.settings.torque_gains == fix  # a refused set changes nothing
+
+
 def test_the_plants_rigid_body_drives_the_dynamics(model: RobotModel, tmp_path: Path) -> None:
     """A base link 10 % heavier: the plant follows a RollingPlant of the plant's own model (1e-12),
     and differs from the nominal plant (the controller's model) by far more."""

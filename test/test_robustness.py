@@ -227,6 +227,30 @@ def test_set_runs_take_a_plans_file_with_its_own_limits(tmp_path: Path) -> None:
         rb.sample_runs(SET_FILE, "realistic", 1, 0, ["plans"], ["B"], plans_file=str(tmp_path / "none.yaml"))
 
 
+def test_identified_gains_leave_each_motor_its_identification_error_and_clamp_with_its_margin() -> None:
+    """``identified_gain_error``: the driver divides by gains identified to within it, so a motor's
+    effective gain is 1 / (1 + e) with |e| <= it (seeded by the run), not the sample's 0.9-1.1; every
+    law's clamp is 6 N m (1 - it), so the applied torque stays within 6 N m; a bad value is refused."""
+    from fivebar_ros.errors import ConfigError
+    from fivebar_ros.model.plant_description import UncertaintySet
+
+    err = 0.005
+    plant = UncertaintySet.from_yaml(SET_FILE).sample(3, 0)
+    run = rb.SampleRun(SET_FILE, "realistic", 0, 3, "plans", "B", identified_gain_error=err)
+    assert rb.calibrated_plant(plant, rb.SampleRun(SET_FILE, "realistic", 0, 3, "plans", "B")) is plant
+    gains = rb.calibrated_plant(plant, run).gains()
+    assert np.all(np.abs(1.0 / gains - 1.0) <= err + 1e-12) and not np.allclose(gains, plant.gains())
+    assert np.array_equal(gains, rb.calibrated_plant(plant, run).gains())  # seeded: the same again
+    other = rb.calibrated_plant(plant, rb.SampleRun(SET_FILE, "realistic", 0, 4, "plans", "B", identified_gain_error=err))
+    assert not np.array_equal(gains, other.gains())
+    res = rb.run_sample(run)
+    assert res.outcome != "error", res.message
+    assert res.peak_sent <= rb.SET_TORQUE_LIMIT * (1.0 - err) + 1e-12 and res.peak_applied <= rb.SET_TORQUE_LIMIT
+    for bad in (-0.01, 0.5, math.nan):
+        with pytest.raises(ConfigError, match="identified_gain_error"):
+            rb.sample_runs(SET_FILE, "realistic", 1, 0, ["plans"], ["B"], identified_gain_error=bad)
+
+
 def test_the_feedback_law_is_measured_with_its_gains() -> None:
     """``plans_feedback`` is offered (the control layer has the feedback) and its plans carry the stored
     gains, where ``plans`` has none: the two laws measured are not the same law."""

@@ -62,6 +62,13 @@ mock_driver:
     description: "readings per rad/s, each gyro reading is divided by it as the CAN driver's device table divides by its scale: the calibration's result (fivebar-calibrate --gyro --roll-cases) for a plant whose gyro scale is off (plant_config). Applies at the next reading."
     validation:
       bounds<>: [0.5, 2.0]
+  torque_gains:
+    type: double_array
+    default_value: [1.0, 1.0]
+    description: "joint N m per N m of each motor's reading (config/robot.yaml's actuated_joints order): each command is divided by it and each motor's own torque reading multiplied by it, as the CAN driver's device table does with its torque_gain: the identification's result (fivebar-identify --devices-out) for a plant whose motors' torque gains are off (plant_config). Applies at the next command."
+    validation:
+      fixed_size<>: [2]
+      element_bounds<>: [0.5, 2.0]
   gyro_noise_density:
     type: double
     default_value: 0.00024

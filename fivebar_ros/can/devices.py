@@ -6,9 +6,15 @@ joint turn)::
 
     joint position = direction * device position / gear_ratio + offset        rad
     joint velocity = direction * device velocity / gear_ratio                 rad/s
-    joint effort   = direction * device torque * gear_ratio                   N.m
-    device torque  = direction * joint effort / gear_ratio                    N.m
+    joint effort   = direction * device torque * gear_ratio * torque_gain     N.m
+    device torque  = direction * joint effort / (gear_ratio * torque_gain)    N.m
     gyro rate      = (direction * device rate - bias) / scale                 rad/s
+
+An actuator's ``torque_gain`` (> 0, default 1.0) is the joint torque it really applies per N m that
+its own current-based torque says, at the joint: a motor's torque constant differs from its data
+sheet's by several percent between units and with winding temperature. fivebar-identify measures
+it (``--devices-out``); with it the driver sends the torque asked for, and its effort limit bounds
+the torque applied, not the torque the device believes it applies.
 
 A gyro's ``bias`` is what it reads at rest (after the direction sign, device units) and its ``scale``
 (> 0, default 1.0) its sensitivity, device rate units per rad/s of the link, as fivebar-calibrate
@@ -61,7 +67,7 @@ _OPTIONAL_IDS: dict[tuple[str, DeviceKind], tuple[str, ...]] = {
 
 _DEVICE_KEYS = {
     "kind", "protocol", "joint", "link", "can_ids", "direction", "offset", "gear_ratio", "limits",
-    "mit_model", "bias", "scale", "rate_range", "angular_velocity_covariance", "plausible",
+    "mit_model", "bias", "scale", "rate_range", "angular_velocity_covariance", "plausible", "torque_gain",
 }
 _DRIVER_KEYS = {
     "control_rate", "command_timeout", "device_timeout", "device_command_timeout", "auto_recover",
@@ -137,6 +143,7 @@ class Device:
     direction: float = 1.0
     offset: float = 0.0
     gear_ratio: float = 1.0
+    torque_gain: float = 1.0
     limits: Limits | None = None
     mit_model: MitModel | None = None
     bias: float = 0.0
@@ -156,7 +163,12 @@ class Device:
         return self.direction * device_velocity / self.gear_ratio
 
     def joint_effort(self, device_torque: float) -> float:
-        """Joint effort (N.m) from the device torque (N.m)."""
+        """Joint effort (N.m) from the device torque (N.m), with the actuator's ``torque_gain``."""
+        return self.direction * device_torque * self.gear_ratio * self.torque_gain
+
+    def nominal_joint_effort(self, device_torque: float) -> float:
+        """Joint effort (N.m) of a device torque (N.m) by the data sheet (``torque_gain`` 1): what a
+        simulated motor applies before its own gain (the emulators)."""
         return self.direction * device_torque * self.gear_ratio
 
     def gyro_rate(self, device_rate: float) -> float:
@@ -175,8 +187,8 @@ class Device:
         return joint_velocity * self.gear_ratio * self.direction
 
     def device_torque(self, joint_effort: float) -> float:
-        """Device torque (N.m) for a joint effort (N.m)."""
-        return self.direction * joint_effort / self.gear_ratio
+        """Device torque (N.m) for a joint effort (N.m), with the actuator's ``torque_gain``."""
+        return self.direction * joint_effort / (self.gear_ratio * self.torque_gain)
 
     def device_rate(self, rate: float) -> float:
         """Inverse of :meth:`gyro_rate` (for emulators): device rate for a link rate (rad/s)."""
@@ -401,11 +413,13 @@ def _parse_device(name: str, raw: Any, models: Mapping[str, MitModel], src: str)
     direction, gear_ratio, offset = _calibration(raw, where)
     joint, link = _joint_and_link(raw, kind, where)
     limits = _actuator_limits(raw, kind, where)
-    model = _mit_model(raw, protocol, limits, gear_ratio, models, where)
+    torque_gain = _torque_gain(raw, kind, where)
+    model = _mit_model(raw, protocol, limits, gear_ratio * torque_gain, models, where)
     bias, scale, rate_range, covariance = _gyro_fields(raw, kind, where)
     plausible = _plausibility(raw, kind, limits, rate_range, where)
     return Device(name=name, kind=kind, protocol=protocol, can_ids=can_ids, joint=joint, link=link,
-                  direction=direction, offset=offset, gear_ratio=gear_ratio, limits=limits, mit_model=model,
+                  direction=direction, offset=offset, gear_ratio=gear_ratio, torque_gain=torque_gain, limits=limits,
+                  mit_model=model,
                   bias=bias, scale=scale, rate_range=rate_range, angular_velocity_covariance=covariance, plausible=plausible)
 
 
@@ -470,6 +484,24 @@ def _actuator_limits(raw: Mapping[str, Any], kind: DeviceKind, where: str) -> Li
     if "limits" in raw:
         raise DeviceConfigError(f"{where}.limits: only actuators take command limits")
     return None
+
+
+def _torque_gain(raw: Mapping[str, Any], kind: DeviceKind, where: str) -> float:
+    """An actuator's identified torque gain (default 1.0), within :data:`TORQUE_GAIN_RANGE`."""
+    if "torque_gain" not in raw:
+        return 1.0
+    if kind is not DeviceKind.ACTUATOR:
+        raise DeviceConfigError(f"{where}.torque_gain: only an actuator has a torque gain, got {raw['torque_gain']!r}")
+    gain = _number(raw["torque_gain"], f"{where}.torque_gain", positive=True)
+    lo, hi = TORQUE_GAIN_RANGE
+    if not lo <= gain <= hi:
+        raise DeviceConfigError(f"{where}.torque_gain: {gain!r} is outside [{lo}, {hi}]: a motor that far from its "
+                                "data sheet is the wrong motor or a wrong gear_ratio, not a torque constant's spread")
+    return gain
+
+
+#: the torque gains a device table accepts (an identified gain beyond is a configuration error)
+TORQUE_GAIN_RANGE = (0.5, 2.0)
 
 
 def _mit_model(raw: Mapping[str, Any], protocol: str, limits: Limits | None, gear_ratio: float,

@@ -181,7 +181,7 @@ class DbcAdapter(ProtocolAdapter):
         if device.is_actuator:
             assert device.limits is not None
             lo, hi = self.codec.signal_range(device.can_ids["command"], "Torque")
-            if device.limits.effort / device.gear_ratio > min(-lo, hi):
+            if device.limits.effort / (device.gear_ratio * device.torque_gain) > min(-lo, hi):
                 raise DeviceConfigError(
                     f"{self.source}: devices.{device.name}.limits.effort {device.limits.effort!r} N.m "
                     f"exceeds the DBC torque range {min(-lo, hi)!r} N.m at the device")

@@ -186,6 +186,32 @@ def write_description(out: Path, model: RobotModel, result: Result, config: Path
     return robot
 
 
+def write_gains(out: Path, model: RobotModel, result: Result, devices: str | None, recorded_with: str | None) -> str:
+    """``out``: the device table's text (``devices``, else ``recorded_with``, else config/devices.yaml)
+    with each actuator's ``torque_gain`` set to the identified one. The efforts were reported through
+    ``recorded_with``'s gains, so the new gain is that table's times the identified ratio of applied
+    joint torque to reported effort. Returns the before/after report."""
+    from fivebar_ros.can.devices import load_device_table
+    from fivebar_ros.cli.calibrate import Change, apply_changes
+    from fivebar_ros.resources import config_file
+
+    recorded = load_device_table(recorded_with or config_file("devices.yaml"))
+    source = Path(devices or recorded_with or config_file("devices.yaml"))
+    target = load_device_table(source)
+    nl = 4 * len(model.robot.loop_links) + 2 * len(model.robot.loop_joints)
+    changes, lines = [], [f"torque gains -> {out} (from {source}):"]
+    for i, joint in enumerate(model.robot.actuated_joints):
+        gain, std = float(result.physical[nl + i]), float(result.physical_std[nl + i])
+        dev = target.by_joint(joint)
+        new = recorded.by_joint(joint).torque_gain * gain
+        changes.append(Change(dev.name, "torque_gain", dev.torque_gain, new))
+        lines.append(f"  {dev.name} ({joint}): torque_gain {dev.torque_gain:.6g} -> {new:.6g} (+- {std * new / gain:.2g})")
+    text = apply_changes(source.read_text(encoding="utf-8"), changes)
+    out.write_text(text, encoding="utf-8")
+    load_device_table(out)  # the table written is one the driver loads
+    return "\n".join(lines)
+
+
 def read_lengths(path: str | Path, robot: RobotParams) -> dict[str, float]:
     """Link lengths (m) of a fivebar-calibrate --lengths-out file; :class:`InputError` names a bad entry
     (an unknown link, a length not positive or more than 5 % from the model's)."""
@@ -252,6 +278,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--devices", default=None,
                    help="a calibrated device table (fivebar-calibrate --out): the inputs are read as it would have "
                         "read them (its encoder offsets and directions instead of --recorded-with's)")
+    p.add_argument("--devices-out", default=None, metavar="FILE",
+                   help="write the device table (--devices', else --recorded-with's) with each motor's torque_gain "
+                        "set to the identified gain, so that the driver applies the torque asked for and its effort "
+                        "limit bounds the torque applied")
     p.add_argument("--recorded-with", default=None,
                    help="the device table the inputs were recorded with, for --devices (default: config/devices.yaml)")
     p.add_argument("--lengths", default=None,
@@ -371,6 +401,8 @@ def main(argv: list[str] | None = None) -> int:
         cdir = (config.parent if config and config.is_file() else config) or config_dir()
         write_description(Path(args.out), model, result, cdir)
         print(result.report())
+        if args.devices_out:
+            print(write_gains(Path(args.devices_out), model, result, args.devices, args.recorded_with))
         print(f"robot description written to {args.out}/ (robot.yaml, fivebar.urdf, cases.yaml, actuators.yaml)")
         return 0
 

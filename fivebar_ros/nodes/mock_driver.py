@@ -156,6 +156,7 @@ class MockConfig:
     encoder_counts: int = _DEFAULT["encoder_counts"]
     encoder_offsets: tuple[float, ...] = tuple(_DEFAULT["encoder_offsets"])
     gyro_scale: float = _DEFAULT["gyro_scale"]
+    torque_gains: tuple[float, ...] = tuple(_DEFAULT["torque_gains"])
     gyro_noise_density: float = _DEFAULT["gyro_noise_density"]
     gyro_bias: float = _DEFAULT["gyro_bias"]
     gyro_range: float = _DEFAULT["gyro_range"]
@@ -213,8 +214,8 @@ class MockConfig:
 
 
 #: parameters applied at the next tick (the others at the next configure, or activate)
-LIVE_FIELDS = ("encoder_counts", "encoder_offsets", "gyro_scale", "gyro_noise_density", "gyro_bias", "gyro_range",
-               "sensor_latency", "lockstep_timeout", "dropout_probability", "command_timeout", "torque_limit",
+LIVE_FIELDS = ("encoder_counts", "encoder_offsets", "gyro_scale", "torque_gains", "gyro_noise_density", "gyro_bias",
+               "gyro_range", "sensor_latency", "lockstep_timeout", "dropout_probability", "command_timeout", "torque_limit",
                "allow_unstamped_commands")
 
 

@@ -635,6 +635,11 @@ class SampleRun:
     latency: bool = False
     #: the controller's floor guard (``ControlParams.friction_limit``; 0: off) laid over every law
     friction_limit: float = 0.0
+    #: None: the driver knows no motor gain (each motor applies its sample's gain times the torque
+    #: sent). A fraction: each motor's gain identified to within it (the bring-up's fivebar-identify,
+    #: written to the driver's ``torque_gain``): the driver divides each command by its identified
+    #: gain, and every law's clamp is :data:`SET_TORQUE_LIMIT` (1 - it) (:func:`calibrated_plant`)
+    identified_gain_error: float | None = None
 
 
 @dataclass(frozen=True)
@@ -668,11 +673,15 @@ def _uncertainty_set(path: str, name: str) -> Any:
 
 def sample_runs(uncertainty: str, set_name: str, samples: int, seed: int, laws: Sequence[str] = SET_LAWS[:2],
                 cases: Sequence[str] = SET_CASES, plant: str = "pinocchio", plans_file: str = "",
-                latency: bool = False, friction_limit: float = 0.0) -> list[SampleRun]:
+                latency: bool = False, friction_limit: float = 0.0,
+                identified_gain_error: float | None = None) -> list[SampleRun]:
     """Every (sample, law, case) run, samples outermost; the set is read once here so that a bad file
     fails before any run starts (:class:`ConfigError`). ``friction_limit``: the floor guard of every
-    run's controller (0: off)."""
+    run's controller (0: off); ``identified_gain_error``: see :class:`SampleRun`."""
     ControlParams(friction_limit=friction_limit).validate()  # a bad limit fails here too
+    if identified_gain_error is not None and not (0.0 <= identified_gain_error < MAX_GAIN_ERROR):
+        raise ConfigError(f"identified_gain_error={identified_gain_error!r} must be a fraction in "
+                          f"[0, {MAX_GAIN_ERROR}) (e.g. 0.005: gains identified within 0.5 %)")
     _uncertainty_set(uncertainty, set_name)
     bad = [x for x in laws if x not in SET_LAWS] + [c for c in cases if c not in SET_CASES]
     if bad or plant not in PLANTS:
@@ -681,8 +690,35 @@ def sample_runs(uncertainty: str, set_name: str, samples: int, seed: int, laws: 
         raise ConfigError(f"plans file {plans_file!r} does not exist")
     if latency and plant != "pinocchio":
         raise ConfigError(f"latency: only the pinned plant ('pinocchio') applies the latencies offline, not {plant!r}")
-    return [SampleRun(uncertainty, set_name, seed, k, law, case, plant, plans_file, latency, friction_limit)
+    return [SampleRun(uncertainty, set_name, seed, k, law, case, plant, plans_file, latency, friction_limit,
+                      identified_gain_error)
             for k in range(samples) for law in laws for case in cases]
+
+
+#: an identified gain's error bound must be below this fraction (beyond it nothing was identified)
+MAX_GAIN_ERROR = 0.5
+#: the stream of the identified gains' errors (one generator per (seed, sample), apart from the set's)
+GAIN_ERROR_STREAM = 0x6761696E
+
+
+def calibrated_plant(plant: Any, run: SampleRun) -> Any:  # noqa: ANN401 - a PlantDescription
+    """The plant as the controller meets it through a driver that divides each command by the
+    motor's identified gain ``g (1 + e)``, ``e`` uniform within ``run.identified_gain_error`` (seeded
+    by the run's seed and sample): each motor's effective gain ``1 / (1 + e)``. None: ``plant``."""
+    if run.identified_gain_error is None:
+        return plant
+    rng = np.random.default_rng([run.seed, run.k, GAIN_ERROR_STREAM])
+    e = run.identified_gain_error
+    joints = plant.robot.actuated_joints
+    return replace(plant, torque_gain={j: 1.0 / (1.0 + float(rng.uniform(-e, e))) for j in joints})
+
+
+def _calibrated_clamp(run: SampleRun) -> float | None:
+    """N m, every law's clamp with identified gains, or None: :data:`SET_TORQUE_LIMIT` (1 - e), so that a
+    motor whose gain is identified ``e`` low (effective gain at most 1 / (1 - e)) applies at most the
+    bound."""
+    e = run.identified_gain_error
+    return None if e is None else SET_TORQUE_LIMIT * (1.0 - e)
 
 
 def _set_law(run: SampleRun) -> tuple[Any, SimConfig, int]:
@@ -690,16 +726,26 @@ def _set_law(run: SampleRun) -> tuple[Any, SimConfig, int]:
     from fivebar_ros.control import plans as store
 
     steps = TURN_STEPS if run.case == "turn" else 1
+    cap = _calibrated_clamp(run)
     if run.law == "paper":
         paper = ControlParams(kappa=PAPER_KAPPA, friction_limit=run.friction_limit)
+        if cap is not None:
+            paper = paper.with_(torque_limit=(cap, cap))
         return (lambda _k, _c, _q, _qd, _l: paper), SimConfig(rate_hz=500.0, duration=1.5 * steps), steps
     limits = store.Limits()
     config = SimConfig(rate_hz=limits.rate_hz, duration=limits.duration * steps, mu=limits.mu)
     first = "A" if run.case == "turn" else run.case
     sequence = list(_stored_sequence(run.law, first, run.plans_file)) if steps > 1 else []
     floor = {"friction_limit": run.friction_limit} if run.friction_limit > 0.0 else None
-    return store.sequence_law(sequence, lambda case: _stored_plan(run.law, case, run.plans_file),
-                              floor=floor), config, steps
+    law = store.sequence_law(sequence, lambda case: _stored_plan(run.law, case, run.plans_file), floor=floor)
+    if cap is None:
+        return law, config, steps
+
+    def clamped(k: int, case: str, q: Any, qd: Any, lying: bool) -> ControlParams:
+        params = law(k, case, q, qd, lying)  # a plan made for a margin keeps its own, smaller clamp
+        return params.with_(torque_limit=tuple(min(float(t), cap) for t in params.torque_limit))
+
+    return clamped, config, steps
 
 
 def _plans_options(law: str) -> dict[str, Any]:
@@ -743,13 +789,14 @@ def tracking_available() -> bool:
 def run_sample(run: SampleRun) -> SampleResult:
     """Run one :class:`SampleRun`: the controller on the nominal model, the plant the set's sample k
     (its links, torque gains, joint friction and floor mu; with ``run.latency`` its sensor and command
-    latencies, the jitter drawn from seed k; no estimator offline, so no encoder or gyro errors). Never
+    latencies, the jitter drawn from seed k; no estimator offline, so no encoder or gyro errors; with
+    ``run.identified_gain_error`` its gains as the driver's calibration leaves them). Never
     raises for a run that goes wrong (outcome ``error`` with the message)."""
     from fivebar_ros.sim.multistep import roll
     from fivebar_ros.sim.simulator import plant_config
 
     try:
-        plant = _uncertainty_set(run.uncertainty, run.set_name).sample(run.k, run.seed)
+        plant = calibrated_plant(_uncertainty_set(run.uncertainty, run.set_name).sample(run.k, run.seed), run)
         law, config, steps = _set_law(run)
         config = replace(plant_config(config, plant, latency=run.latency), latency_seed=run.k)
         prm = _plant_robot_model(run)

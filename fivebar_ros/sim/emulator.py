@@ -328,7 +328,7 @@ class RobotEmulator:
                     enabled=stage.enabled,
                     received_torque=stage.received,
                     applied_torque=stage.applied,
-                    joint_torque=model.device.joint_effort(stage.applied),
+                    joint_torque=model.device.nominal_joint_effort(stage.applied),
                     timeout_active=stage.timeout_active,
                     faults=frozenset(model.faults),
                     commands=stage.commands,
@@ -566,7 +566,7 @@ class RobotEmulator:
         s = self._stepper
         for model in self._models.values():
             model.update(now, s)
-        torques = {str(m.device.joint): m.device.joint_effort(m.stage.applied)
+        torques = {str(m.device.joint): m.device.nominal_joint_effort(m.stage.applied)
                    for m in self._models.values() if m.stage is not None}
         s.step(now, torques)
         for model in self._models.values():

@@ -145,6 +145,9 @@ class MockRobotSettings:
     encoder_offsets: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0)
     #: readings per rad/s, each gyro reading divided by it, as the CAN driver's table divides by its scale
     gyro_scale: float = 1.0
+    #: per actuator (actuated joints' order), each command divided by it and each motor's own torque
+    #: reading multiplied by it, as the CAN driver's table does with its identified ``torque_gain``
+    torque_gains: tuple[float, ...] = (1.0, 1.0)
     gyro_noise_density: float = 0.0
     gyro_bias: float = 0.0
     gyro_range: float = 34.9
@@ -170,8 +173,9 @@ class MockRobotSettings:
 
     #: the settings that apply at once (:meth:`MockRobot.update`): the sensors' at the next read, the
     #: gate's at the next command and step
-    LIVE = ("encoder_counts", "encoder_offsets", "gyro_scale", "gyro_noise_density", "gyro_bias", "gyro_range",
-            "sensor_latency", "dropout_probability", "command_timeout", "torque_limit", "allow_unstamped_commands")
+    LIVE = ("encoder_counts", "encoder_offsets", "gyro_scale", "torque_gains", "gyro_noise_density", "gyro_bias",
+            "gyro_range", "sensor_latency", "dropout_probability", "command_timeout", "torque_limit",
+            "allow_unstamped_commands")
     #: settings read at each release decision (also changeable by :meth:`MockRobot.update`); the
     #: others (plant, initial state, rates, seed) need a new robot
     RELEASE = ("start_delay", "wait_for_release")
@@ -208,6 +212,9 @@ class MockRobotSettings:
             raise ConfigError(f"encoder_offsets={list(self.encoder_offsets)!r} must be 4 finite numbers in [-0.5, 0.5] rad")
         if not (math.isfinite(self.gyro_scale) and 0.5 <= self.gyro_scale <= 2.0):
             raise ConfigError(f"gyro_scale={self.gyro_scale!r} must be a finite number in [0.5, 2.0] (readings per rad/s)")
+        if len(self.torque_gains) != 2 or not all(math.isfinite(v) and 0.5 <= v <= 2.0 for v in self.torque_gains):
+            raise ConfigError(f"torque_gains={list(self.torque_gains)!r} must be 2 finite numbers in [0.5, 2.0] "
+                              "(joint N m per N m of the motor's reading)")
         if self.plant not in PLANTS:
             raise ConfigError(f"plant={self.plant!r} must be one of {list(PLANTS)}")
         if self.effort_feedback not in EFFORT_FEEDBACK:
@@ -473,7 +480,9 @@ class MockRobot:
         torque gains. Nominal: ``commanded`` itself. Sets what the plant is given (:attr:`_plant_torque`:
         the MuJoCo plant of a description applies the gains itself, as its motors' gear)."""
         e = self.errors
-        torque = commanded
+        gains = self.settings.torque_gains
+        # the driver's calibrated gains: the motor is told the torque asked for divided by its gain
+        torque = commanded if gains == (1.0, 1.0) else commanded / np.asarray(gains, dtype=float)
         if e.command_latency > 0.0 or e.latency_jitter > 0.0:
             queue = self._commands
             queue.append((now_ns, commanded))
@@ -534,7 +543,8 @@ class MockRobot:
         generator in one order (the gyro noise, then the joint and the gyro dropout)."""
         s = self.settings
         pos, vel, gyro, truth = self._measure()
-        applied = (self.motor_torque if s.effort_feedback == "motor" else self.applied).tolist()
+        motor = self.motor_torque if s.torque_gains == (1.0, 1.0) else self.motor_torque * np.asarray(s.torque_gains)
+        applied = (motor if s.effort_feedback == "motor" else self.applied).tolist()
         effort = tuple(applied[i] if i >= 0 else 0.0 for i in self._effort_index)
         now = now_ns * 1e-9
         latency = self._delay(s.sensor_latency + self.errors.sensor_latency)
