@@ -29,4 +29,7 @@ def test_the_summary_counts_full_turns_landings_and_changes() -> None:
     assert lines[0] == ("3 samples: full turns, controller on the nominal model 1 [0], on the identified model 2 "
                         "[0, 1]")
     assert lines[1] == "landings in all: nominal 12, identified 10"
-    assert lines[2].endswith("[(1, 4, 5), (2, 3, 0)]")
+    assert lines[2].endswith("[(1, 4, 5), (2, 3, 0)]") and len(lines) == 3  # no run with the gains in the driver
+    rows = [replace(rows[0], landings_calibrated=5, end_calibrated="full turn"),
+            replace(rows[2], landings_calibrated=4, end_calibrated="step 5 (E): slip")]
+    assert bb.summary(rows)[3] == "with the identified gains in the driver: full turns 1 of 2 [0], landings 9"

@@ -7,8 +7,12 @@ For each sample K of the set (``--samples``, ``--seed``; the first ``--samples``
 3. ``fivebar-calibrate`` on those recordings (encoder sweep pooled, gyro at rest on the first), then
    ``fivebar-identify --devices`` with the scale reading ``SCALE_ERROR`` off the plant's mass;
 4. the stored plans with their feedback roll the full turn on the true plant (the pinned plant, the
-   plant's floor mu, torque gains and joint friction) twice: the controller on the nominal model,
-   and on the identified one (``fivebar-sim --plan --tracking --steps 5 --robot identified/robot.yaml``).
+   plant's floor mu, torque gains and joint friction) three times: the controller on the nominal
+   model; on the identified one (``fivebar-sim --plan --tracking --steps 5 --robot
+   identified/robot.yaml``); and on the identified one with the motors' identified gains in the
+   driver (``fivebar-identify --devices-out``: each command divided by its gain, so the plant's
+   effective gain is its own over the identified one). ``--friction-limit`` sets the controller's
+   floor guard in all three.
 
 It prints a line per sample (landings and how each run ended, the identification's mass and gain
 errors) and the totals: full turns and landings per controller model, and the samples whose
@@ -29,7 +33,7 @@ import contextlib
 import csv
 import io
 import tempfile
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -61,12 +65,17 @@ class SampleRow:
     end_identified: str
     mass_error: float  # relative
     gain_error: tuple[float, float]  # relative, per motor
+    #: the identified model with the identified gains in the driver (-1, "": not run)
+    landings_calibrated: int = -1
+    end_calibrated: str = ""
 
 
-def _full_turn(plant_dir: Path, robot: Path | None) -> tuple[int, str]:
+def _full_turn(plant_dir: Path, robot: Path | None, friction_limit: float = 0.0) -> tuple[int, str]:
     """The stored full turn with feedback on the plant of ``plant_dir``, the controller on ``robot``
-    (None: the nominal model): (landings, how it ended)."""
+    (None: the nominal model) with its floor guard at ``friction_limit`` (0: off): (landings, how it
+    ended)."""
     args = sim_cli.build_parser().parse_args([*RUN_FLAGS, "--plant-config", str(plant_dir),
+                                              "--friction-limit", str(friction_limit),
                                               *(["--robot", str(robot)] if robot is not None else [])])
     args.quiet = True
     model = sim_cli.controller_model(args)
@@ -82,7 +91,8 @@ def _full_turn(plant_dir: Path, robot: Path | None) -> tuple[int, str]:
                     else f"step {failed.step} ({failed.case}): {failed.end}" if failed is not None else result.end)
 
 
-def rehearse(sample: int, seed: int, set_name: str, excitation: list[str], out: Path) -> SampleRow:
+def rehearse(sample: int, seed: int, set_name: str, excitation: list[str], out: Path,
+             friction_limit: float = 0.0) -> SampleRow:
     """Steps 1-4 of the module docstring for one sample, in ``out``."""
     desc = UncertaintySet.from_yaml(name=set_name).sample(sample, seed)
     plant_dir = write_plant_dir(desc, out / "plant")
@@ -103,21 +113,28 @@ def rehearse(sample: int, seed: int, set_name: str, excitation: list[str], out: 
             raise RuntimeError(f"sample {sample}: identification failed")
     robot = RobotParams.from_yaml(ident / "robot.yaml")
     act = yaml.safe_load((ident / "actuators.yaml").read_text(encoding="utf-8"))
-    gains = np.array([act["torque_gain"][j]["gain"] for j in robot.actuated_joints]) / desc.gains() - 1.0
-    nominal = _full_turn(plant_dir, None)
-    identified = _full_turn(plant_dir, ident / "robot.yaml")
+    found = np.array([act["torque_gain"][j]["gain"] for j in robot.actuated_joints])
+    gains = found / desc.gains() - 1.0
+    nominal = _full_turn(plant_dir, None, friction_limit)
+    identified = _full_turn(plant_dir, ident / "robot.yaml", friction_limit)
+    # through a driver that divides by the identified gains, each motor's gain is the plant's over it
+    through = replace(desc, torque_gain={j: float(g / f) for j, g, f in zip(robot.actuated_joints, desc.gains(), found,
+                                                                            strict=True)})
+    calibrated = _full_turn(write_plant_dir(through, out / "plant_through_driver"), ident / "robot.yaml",
+                            friction_limit)
     return SampleRow(sample, nominal[0], nominal[1], identified[0], identified[1],
-                     robot.total_mass / desc.robot.total_mass - 1.0, (float(gains[0]), float(gains[1])))
+                     robot.total_mass / desc.robot.total_mass - 1.0, (float(gains[0]), float(gains[1])),
+                     calibrated[0], calibrated[1])
 
 
-def _task(job: tuple[int, int, str, list[str], str | None]) -> SampleRow:
-    sample, seed, set_name, excitation, out = job
+def _task(job: tuple[int, int, str, list[str], str | None, float]) -> SampleRow:
+    sample, seed, set_name, excitation, out, friction_limit = job
     if out is not None:
         d = Path(out) / f"sample_{sample:03d}"
         d.mkdir(parents=True, exist_ok=True)
-        return rehearse(sample, seed, set_name, excitation, d)
+        return rehearse(sample, seed, set_name, excitation, d, friction_limit)
     with tempfile.TemporaryDirectory(prefix="fivebar-bringup-") as tmp:
-        return rehearse(sample, seed, set_name, excitation, Path(tmp))
+        return rehearse(sample, seed, set_name, excitation, Path(tmp), friction_limit)
 
 
 def summary(rows: list[SampleRow]) -> list[str]:
@@ -126,10 +143,16 @@ def summary(rows: list[SampleRow]) -> list[str]:
     landings = {m: sum(getattr(r, f"landings_{m}") for r in rows) for m in ("nominal", "identified")}
     changed = [(r.sample, r.landings_nominal, r.landings_identified) for r in rows
                if r.landings_identified != r.landings_nominal]
-    return [f"{len(rows)} samples: full turns, controller on the nominal model {len(full['nominal'])} "
-            f"{full['nominal']}, on the identified model {len(full['identified'])} {full['identified']}",
-            f"landings in all: nominal {landings['nominal']}, identified {landings['identified']}",
-            f"samples whose landings changed (sample, nominal, identified): {changed}"]
+    lines = [f"{len(rows)} samples: full turns, controller on the nominal model {len(full['nominal'])} "
+             f"{full['nominal']}, on the identified model {len(full['identified'])} {full['identified']}",
+             f"landings in all: nominal {landings['nominal']}, identified {landings['identified']}",
+             f"samples whose landings changed (sample, nominal, identified): {changed}"]
+    ran = [r for r in rows if r.landings_calibrated >= 0]
+    if ran:
+        cal = [r.sample for r in ran if r.landings_calibrated == STEPS]
+        lines.append(f"with the identified gains in the driver: full turns {len(cal)} of {len(ran)} {cal}, landings "
+                     f"{sum(r.landings_calibrated for r in ran)}")
+    return lines
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -143,15 +166,18 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument("--set", default="realistic", help="set of config/uncertainty.yaml (default %(default)s)")
     p.add_argument("--workers", type=int, default=1, help="processes (default %(default)s)")
     p.add_argument("--out", default=None, help="keep every sample's files here and write runs.csv")
+    p.add_argument("--friction-limit", type=float, default=0.0,
+                   help="the controller's floor guard in every run (default %(default)s: off)")
     args = p.parse_args(argv)
     excitation = [str(Path(e).resolve()) for e in args.excitation]
-    jobs = [(k, args.seed, args.set, excitation, args.out) for k in range(args.samples)]
+    jobs = [(k, args.seed, args.set, excitation, args.out, args.friction_limit) for k in range(args.samples)]
     rows: list[SampleRow] = []
     with cf.ProcessPoolExecutor(max_workers=args.workers) as pool:
         for row in pool.map(_task, jobs):
             rows.append(row)
             print(f"sample {row.sample}: nominal {row.landings_nominal} ({row.end_nominal}), identified "
-                  f"{row.landings_identified} ({row.end_identified}); mass {100 * row.mass_error:+.3f} %, gains "
+                  f"{row.landings_identified} ({row.end_identified}), identified with its gains in the driver "
+                  f"{row.landings_calibrated} ({row.end_calibrated}); mass {100 * row.mass_error:+.3f} %, gains "
                   f"{100 * row.gain_error[0]:+.2f} {100 * row.gain_error[1]:+.2f} %", flush=True)
     for line in summary(rows):
         print(line)
@@ -159,10 +185,11 @@ def main(argv: list[str] | None = None) -> int:
         with open(Path(args.out) / "runs.csv", "w", newline="", encoding="utf-8") as f:
             w = csv.writer(f)
             w.writerow(["sample", "landings_nominal", "end_nominal", "landings_identified", "end_identified",
-                        "mass_error", "gain_error_left", "gain_error_right"])
+                        "mass_error", "gain_error_left", "gain_error_right", "landings_calibrated", "end_calibrated"])
             for r in rows:
                 w.writerow([r.sample, r.landings_nominal, r.end_nominal, r.landings_identified, r.end_identified,
-                            f"{r.mass_error:.6f}", f"{r.gain_error[0]:.6f}", f"{r.gain_error[1]:.6f}"])
+                            f"{r.mass_error:.6f}", f"{r.gain_error[0]:.6f}", f"{r.gain_error[1]:.6f}",
+                            r.landings_calibrated, r.end_calibrated])
     return 0
 
 

@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import argparse
 import math
-import re
 import sys
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -29,21 +28,11 @@ import yaml
 from fivebar_ros.can.devices import DeviceTable, parse_device_table
 from fivebar_ros.cli.common import load_model, run_cli
 from fivebar_ros.cli.identify import read_recording
+from fivebar_ros.can.table_edit import Change, apply_changes
 from fivebar_ros.errors import DeviceConfigError, InputError
 from fivebar_ros.identification.calibration import encoder_offsets, gyro_calibration, torque_signs
 from fivebar_ros.identification.recording import Recording
 from fivebar_ros.model.dynamics import RobotModel
-
-
-@dataclass
-class Change:
-    """One value of the device table to change: device, key, old and new value, and why."""
-
-    device: str
-    key: str
-    old: float
-    new: float
-    note: str = ""
 
 
 @dataclass
@@ -163,32 +152,6 @@ def calibrate_gyro(model: RobotModel, table: DeviceTable, rec: Recording, cases:
             out.changes.append(Change(g.name, "direction", g.direction, -g.direction, "the gyro turns reversed"))
         out.changes.append(Change(g.name, "scale", g.scale, g.scale * abs(k), "device units per rad/s"))
     out.changes.append(Change(g.name, "bias", g.bias, bias, f"+- {g.scale * res.bias_std:.1e} (device units)"))
-
-
-def apply_changes(text: str, changes: list[Change]) -> str:
-    """The device table's text with ``changes`` applied in each device's block (comments kept)."""
-    lines = text.splitlines(keepends=True)
-    for ch in changes:
-        start = next((i for i, ln in enumerate(lines) if re.match(rf"^\s+{re.escape(ch.device)}:\s*(#.*)?$", ln)), None)
-        if start is None:
-            raise InputError(f"device {ch.device!r} not found in the table's text")
-        indent = len(lines[start]) - len(lines[start].lstrip())
-        done = False
-        for i in range(start + 1, len(lines)):
-            ln = lines[i]
-            if ln.strip() and not ln.lstrip().startswith("#") and len(ln) - len(ln.lstrip()) <= indent:
-                break
-            m = re.match(rf"^(\s+{ch.key}:\s*)([^#\s]+)(.*)$", ln.rstrip("\n"))
-            if m:
-                value = f"{int(ch.new)}" if ch.key == "direction" else f"{ch.new:.6g}"
-                lines[i] = f"{m.group(1)}{value}{m.group(3)}\n"
-                done = True
-                break
-        if not done:  # the key was absent (its default): add it after the device's first line
-            key_indent = " " * (indent + 4)
-            value = f"{int(ch.new)}" if ch.key == "direction" else f"{ch.new:.6g}"
-            lines.insert(start + 1, f"{key_indent}{ch.key}: {value}\n")
-    return "".join(lines)
 
 
 def write_lengths(path: Path, lengths: dict[str, float]) -> None:

@@ -192,7 +192,7 @@ def write_gains(out: Path, model: RobotModel, result: Result, devices: str | Non
     ``recorded_with``'s gains, so the new gain is that table's times the identified ratio of applied
     joint torque to reported effort. Returns the before/after report."""
     from fivebar_ros.can.devices import load_device_table
-    from fivebar_ros.cli.calibrate import Change, apply_changes
+    from fivebar_ros.can.table_edit import Change, apply_changes
     from fivebar_ros.resources import config_file
 
     recorded = load_device_table(recorded_with or config_file("devices.yaml"))
