@@ -12,7 +12,8 @@ For each sample K of the set (``--samples``, ``--seed``; the first ``--samples``
    identified/robot.yaml``); and on the identified one with the motors' identified gains in the
    driver (``fivebar-identify --devices-out``: each command divided by its gain, so the plant's
    effective gain is its own over the identified one). ``--friction-limit`` sets the controller's
-   floor guard in all three.
+   floor guard in all three. A full turn is the set's success (planning.robustness): five landings
+   and no motor applying more than 6 N m (the torque sent times the plant's gain).
 
 It prints a line per sample (landings and how each run ended, the identification's mass and gain
 errors) and the totals: full turns and landings per controller model, and the samples whose
@@ -45,6 +46,7 @@ from fivebar_ros.cli import sim as sim_cli
 from fivebar_ros.cli.steps import roll_steps
 from fivebar_ros.model.plant_description import UncertaintySet, write_plant_dir
 from fivebar_ros.model.robot import RobotParams
+from fivebar_ros.planning.robustness import SET_TORQUE_LIMIT
 
 #: kg: the scale the robot is weighed on reads this much over its mass (torque data cannot see it)
 SCALE_ERROR = 0.002
@@ -87,8 +89,13 @@ def _full_turn(plant_dir: Path, robot: Path | None, friction_limit: float = 0.0)
         result, _ = roll_steps(args, model, params, q, qd0, plant=plant)
     landed = sum(s.end == "landed" for s in result.steps)
     failed = next((s for s in result.steps if s.end != "landed"), None)
-    return landed, ("full turn" if failed is None and landed == STEPS
-                    else f"step {failed.step} ({failed.case}): {failed.end}" if failed is not None else result.end)
+    if failed is None and landed == STEPS:
+        # the set's success rule (planning.robustness.classify_roll): no motor applies more than the
+        # bound (the torque sent times the plant's gain), clamping allowed
+        peak = max(float(np.max(np.abs(np.asarray(s.log.torque, dtype=float)) * plant.gains()))
+                   for s in result.segments if len(s.log.torque))
+        return landed, "full turn" if peak <= SET_TORQUE_LIMIT + 1e-9 else f"torque: {peak:.3f} N m applied"
+    return landed, f"step {failed.step} ({failed.case}): {failed.end}" if failed is not None else result.end
 
 
 def rehearse(sample: int, seed: int, set_name: str, excitation: list[str], out: Path,
@@ -139,7 +146,7 @@ def _task(job: tuple[int, int, str, list[str], str | None, float]) -> SampleRow:
 
 def summary(rows: list[SampleRow]) -> list[str]:
     """The totals' lines: full turns and landings per controller model, the samples that changed."""
-    full = {m: [r.sample for r in rows if getattr(r, f"landings_{m}") == STEPS] for m in ("nominal", "identified")}
+    full = {m: [r.sample for r in rows if getattr(r, f"end_{m}") == "full turn"] for m in ("nominal", "identified")}
     landings = {m: sum(getattr(r, f"landings_{m}") for r in rows) for m in ("nominal", "identified")}
     changed = [(r.sample, r.landings_nominal, r.landings_identified) for r in rows
                if r.landings_identified != r.landings_nominal]
@@ -149,7 +156,7 @@ def summary(rows: list[SampleRow]) -> list[str]:
              f"samples whose landings changed (sample, nominal, identified): {changed}"]
     ran = [r for r in rows if r.landings_calibrated >= 0]
     if ran:
-        cal = [r.sample for r in ran if r.landings_calibrated == STEPS]
+        cal = [r.sample for r in ran if r.end_calibrated == "full turn"]
         lines.append(f"with the identified gains in the driver: full turns {len(cal)} of {len(ran)} {cal}, landings "
                      f"{sum(r.landings_calibrated for r in ran)}")
     return lines
