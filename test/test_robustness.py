@@ -251,6 +251,30 @@ def test_identified_gains_leave_each_motor_its_identification_error_and_clamp_wi
             rb.sample_runs(SET_FILE, "realistic", 1, 0, ["plans"], ["B"], identified_gain_error=bad)
 
 
+def test_fivebar_sim_effort_limit_clamps_every_law_of_the_sequence() -> None:
+    """``fivebar-sim --effort-limit``: the stored full turn's laws clamp there (a driver's derated
+    effort limit) instead of at their plans' 6 N m; step 1 peaks at 5.6 N m unclamped; a bad value is
+    refused."""
+    from fivebar_ros.cli import sim as clisim
+    from fivebar_ros.cli.steps import roll_steps
+    from fivebar_ros.errors import ConfigError
+
+    def peak(extra: list[str]) -> float:
+        args = clisim.build_parser().parse_args(
+            ["--plan", "--steps", "2", "--mu", "0.6", "--torque-limit", "6", "--rate", "1000", "--duration", "2.5",
+             *extra])
+        args.quiet = True
+        params, q0, qd0 = clisim._law_and_start(args)
+        result, _ = roll_steps(args, clisim.controller_model(args), params, q0, qd0)
+        return max(float(np.max(np.abs(np.asarray(s.log.torque)))) for s in result.segments)
+
+    assert peak([]) > 5.5
+    assert peak(["--effort-limit", "5.5"]) <= 5.5 + 1e-12
+    with pytest.raises(ConfigError, match="effort-limit"):
+        args = clisim.build_parser().parse_args(["--effort-limit", "-1"])
+        clisim._law_and_start(args)
+
+
 def test_the_feedback_law_is_measured_with_its_gains() -> None:
     """``plans_feedback`` is offered (the control layer has the feedback) and its plans carry the stored
     gains, where ``plans`` has none: the two laws measured are not the same law."""

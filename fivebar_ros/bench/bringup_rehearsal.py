@@ -11,7 +11,8 @@ For each sample K of the set (``--samples``, ``--seed``; the first ``--samples``
    model; on the identified one (``fivebar-sim --plan --tracking --steps 5 --robot
    identified/robot.yaml``); and on the identified one with the motors' identified gains in the
    driver (``fivebar-identify --devices-out``: each command divided by its gain, so the plant's
-   effective gain is its own over the identified one). ``--friction-limit`` sets the controller's
+   effective gain is its own over the identified one), the effort limit derated by the gains' error
+   bound (6 N m x (1 - :data:`GAIN_ERROR_BOUND`)). ``--friction-limit`` sets the controller's
    floor guard in all three. A full turn is the set's success (planning.robustness): five landings
    and no motor applying more than 6 N m (the torque sent times the plant's gain).
 
@@ -50,6 +51,9 @@ from fivebar_ros.planning.robustness import SET_TORQUE_LIMIT
 
 #: kg: the scale the robot is weighed on reads this much over its mass (torque data cannot see it)
 SCALE_ERROR = 0.002
+#: the identified gains' error bound the driver's effort limit is derated by in the third run (the
+#: identification's largest error over 60 sampled robots was 0.41 %, docs/bringup.md)
+GAIN_ERROR_BOUND = 0.005
 #: the full turn's run, as docs/planner.md rolls it
 RUN_FLAGS = ("--plan", "--tracking", "--steps", "5", "--mu", "0.6", "--torque-limit", "6", "--rate", "1000",
              "--duration", "8")
@@ -72,11 +76,13 @@ class SampleRow:
     end_calibrated: str = ""
 
 
-def _full_turn(plant_dir: Path, robot: Path | None, friction_limit: float = 0.0) -> tuple[int, str]:
+def _full_turn(plant_dir: Path, robot: Path | None, friction_limit: float = 0.0,
+               effort_limit: float | None = None) -> tuple[int, str]:
     """The stored full turn with feedback on the plant of ``plant_dir``, the controller on ``robot``
-    (None: the nominal model) with its floor guard at ``friction_limit`` (0: off): (landings, how it
-    ended)."""
-    args = sim_cli.build_parser().parse_args([*RUN_FLAGS, "--plant-config", str(plant_dir),
+    (None: the nominal model) with its floor guard at ``friction_limit`` (0: off) and its clamp at
+    ``effort_limit`` (N m; None: the plans' 6): (landings, how it ended)."""
+    clamp = [] if effort_limit is None else ["--effort-limit", str(effort_limit)]
+    args = sim_cli.build_parser().parse_args([*RUN_FLAGS, "--plant-config", str(plant_dir), *clamp,
                                               "--friction-limit", str(friction_limit),
                                               *(["--robot", str(robot)] if robot is not None else [])])
     args.quiet = True
@@ -128,7 +134,7 @@ def rehearse(sample: int, seed: int, set_name: str, excitation: list[str], out: 
     through = replace(desc, torque_gain={j: float(g / f) for j, g, f in zip(robot.actuated_joints, desc.gains(), found,
                                                                             strict=True)})
     calibrated = _full_turn(write_plant_dir(through, out / "plant_through_driver"), ident / "robot.yaml",
-                            friction_limit)
+                            friction_limit, SET_TORQUE_LIMIT * (1.0 - GAIN_ERROR_BOUND))
     return SampleRow(sample, nominal[0], nominal[1], identified[0], identified[1],
                      robot.total_mass / desc.robot.total_mass - 1.0, (float(gains[0]), float(gains[1])),
                      calibrated[0], calibrated[1])

@@ -67,6 +67,9 @@ def build_parser() -> argparse.ArgumentParser:
                         "floor, in the controller's model, laid over every law run (0: off; default %(default)s)")
     p.add_argument("--normal-force-min", type=float, default=0.0,
                    help="with --friction-limit: the least normal force the law may leave, N (default %(default)s)")
+    p.add_argument("--effort-limit", type=float, default=None, metavar="N_M",
+                   help="every law's clamp, N m, below the plans' --torque-limit: a driver's effort limit derated "
+                        "for its gains' identification error, e.g. 5.97 for 6 N m and 0.5 %% (default: each law's own)")
     p.add_argument("--steps", type=int, default=None,
                    help="roll up to N steps through the cases' next, with the landing impact map "
                         "(default: one step, today's run)")
@@ -168,6 +171,10 @@ def _law_and_start(args: argparse.Namespace) -> tuple[ControlParams, np.ndarray,
 
         params = plan_for_sim(args)
     params = params.with_(friction_limit=args.friction_limit, normal_force_min=args.normal_force_min)
+    if args.effort_limit is not None:
+        if not (math.isfinite(args.effort_limit) and args.effort_limit > 0.0):
+            raise ConfigError(f"--effort-limit={args.effort_limit!r} must be a finite torque > 0 (N m)")
+        params = params.with_(torque_limit=tuple(min(float(t), args.effort_limit) for t in params.torque_limit))
     q0 = np.array(args.init_deg) if args.init_deg is not None else PAPER_Q0.copy()
     qd0 = np.zeros(5)
     qd0[4] = math.radians(args.phi_dot0_deg)

@@ -7,6 +7,7 @@ import argparse
 import math
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -59,7 +60,9 @@ def _stored_plans(args: argparse.Namespace, params: ControlParams) -> StepLawFac
                 if repeat_from is not None else "")
         say(f"{path}: a sequence of {len(sequence)} per-step plan(s) from case {args.case}{gait}"
             + (", with the feedback stored with them" if tracking else ""))
-    floor = params.floor_guard_settings()  # the command line's guard (fivebar-sim --friction-limit), over every plan
+    floor: dict[str, Any] = dict(params.floor_guard_settings())  # the command line's guard, over every plan
+    if getattr(args, "effort_limit", None) is not None:  # and its clamp (fivebar-sim --effort-limit)
+        floor["torque_limit"] = tuple(params.torque_limit)
     return planner.sequence_law(sequence, fallback, say=say, repeat_from=repeat_from, floor=floor)
 
 
