@@ -91,6 +91,10 @@ MAX_TOUCHDOWNS = 3
 #: a touchdown whose plastic impulse needs more friction than mu (|P_t| > mu P_n, P the floor's total
 #: impulse on the robot) ends the step: the contact would slide
 END_TOUCHDOWN_SLIP = "touchdown_slip"
+#: the floor link would lift in the ticks between a lying landing's declaration and its contact: the
+#: runner does not follow that roll under the next step's law (the mock's plant would), so the step
+#: ends there, named, rather than as a landing
+END_HANDOVER_LIFT = "lifted_in_handover"
 
 
 @dataclass
@@ -966,8 +970,9 @@ def _lying_handover(spec: RollSpec, sim: RollingSimulator, k: int, case: str, q:
     the next step's law (hold after the last step) commands on the state in the next case's labels
     while the plant lies on in this case until link 2's far end reaches the floor. Returns (end, the
     contact state, the command held across it, the next law, the log of these ticks): ``landed``, or
-    ``landed_other_vertex``/``lift_off`` if another vertex touches or the floor link lifts first (the
-    rolling handover of :func:`_fixed_grid_landing` covers a landing from rolling)."""
+    ``landed_other_vertex``/:data:`END_HANDOVER_LIFT` if another vertex touches or the floor link
+    would lift first (the rolling handover of :func:`_fixed_grid_landing` covers a landing from
+    rolling)."""
     model, plant, slope, period = sim.model, spec.plant, spec.slope, spec.period
     nxt = model.case.next_case
     new_law: StepLaw | None = None
@@ -984,7 +989,7 @@ def _lying_handover(spec: RollSpec, sim: RollingSimulator, k: int, case: str, q:
             step = _Hold()
         tau_model = sim.generalized(step.torque)
         lifts = sim.accelerations(q, qd, tau_model)[0][4] > 0.0
-        end = "lift_off" if lifts else (END_DURATION if t + period > spec.config.duration + 1e-12 else "")
+        end = END_HANDOVER_LIFT if lifts else (END_DURATION if t + period > spec.config.duration + 1e-12 else "")
         _append_row(log, t, model, model.terms(q, qd), step, tau_model, q, qd,
                     floor_reaction(sim, q, qd, tau_model, True), end if end != END_DURATION else "")
         if end:
