@@ -199,6 +199,14 @@ controller:
     # rad/s, the floor guard: see lying_phi_tolerance (a lying robot's phi rate is the gyro's noise,
     # about 0.004 rad/s rms; a released pivot rises at 0.05-0.2 rad/s).
     lying_rate_tolerance: 0.01
+    # s, with friction_limit, for a rolling sequence: within this of the predicted landing (the
+    # landing vertex's height over its descent rate) the torque sent also keeps the floor guard's
+    # limits on the next pivot after the impact, as the impact map predicts it from the state
+    # (docs/nodes.md, The landing guard). A command reaches the joints a loop latency after its
+    # sample, so the last commands of a step arrive on the new pivot; the horizon must cover that
+    # latency with its jitter (0.03 on the uncertainty set's robots). Where no torque keeps both,
+    # the floor guard's for the current pivot is sent. 0: off.
+    landing_horizon: 0.0
     # rad/s, the law of a rolling sequence starts at the first rolling_state with |phi_dot| >= this
     # (the robot pushed or let go rolling); before it the controller sends zero torque (IDLE), so
     # that a robot held still is not driven against the hand and the commands in flight when it is

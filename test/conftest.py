@@ -71,11 +71,15 @@ SLOW_TESTS: dict[str, frozenset[str]] = {
     "test_bench_harness": frozenset({
         "test_every_bench_module_is_in_the_catalog_and_takes_the_shared_flags",
     }),
+    "test_landing_guard": frozenset({
+        "test_offline_the_third_landing_slips_without_the_landing_guard_and_holds_with_it",
+    }),
     "test_floor_guard": frozenset({
         "test_the_guard_keeps_step_4_on_its_pivot_on_a_sampled_robot",
         "test_the_guard_is_a_controller_parameter_laid_over_the_plans",
         "test_the_projection_is_the_closest_feasible_torque",
         "test_through_the_suite_the_guard_keeps_the_pivot_after_the_second_landing",
+        "test_through_the_suite_the_landing_guard_keeps_the_pivot_across_the_third_landing",
         "test_the_supervisor_counts_the_cycles_the_guard_changed",
     }),
     "test_ensemble": frozenset({

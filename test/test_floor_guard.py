@@ -239,11 +239,13 @@ def test_the_supervisor_counts_the_cycles_the_guard_changed(model: RobotModel) -
 
 
 def _suite_turn(tmp_path: Path, uncertainty: str, sample: int, friction_limit: float, duration: float,
-                after_landing: int, margin: float) -> tuple[list[float], dict[str, object]]:
+                after_landing: int, margin: float, params: tuple[str, ...] = ()
+                ) -> tuple[list[float], dict[str, object]]:
     """The stored full turn with its feedback through the suite's chain (the replay: the mock's robot
     of the set's sample with its sensors and delays, the estimator, the supervisor), the mock's
     encoder zeros and gyro scale calibrated as fivebar-calibrate leaves them; (landing times, the
-    floor verdict up to ``margin`` s after landing number ``after_landing``)."""
+    floor verdict up to ``margin`` s after landing number ``after_landing``); ``params``: more
+    ``node:name:=value`` parameters."""
     from fivebar_ros.cli.trial import build_parser, mock_plant_dir, trial_settings
     from fivebar_ros.model.plant_description import PlantDescription
     from fivebar_ros.sim.lockstep import replay
@@ -252,8 +254,9 @@ def _suite_turn(tmp_path: Path, uncertainty: str, sample: int, friction_limit: f
 
     args = build_parser().parse_args([
         "--clock", "sim", "--plan", "--tracking", "--steps", "5", "--uncertainty", uncertainty, "--sample", str(sample),
-        "--param", "estimator:closure_tolerance:=0.01", "--param", f"controller:friction_limit:={friction_limit}"])
-    plant_dir = mock_plant_dir(args, tmp_path / f"guard_{friction_limit}")
+        "--param", "estimator:closure_tolerance:=0.01", "--param", f"controller:friction_limit:={friction_limit}",
+        *(a for p in params for a in ("--param", p))])
+    plant_dir = mock_plant_dir(args, tmp_path / f"guard_{friction_limit}_{len(params)}")
     assert plant_dir is not None
     plant = PlantDescription.from_dir(plant_dir)
     ov = trial_settings(args)
@@ -277,3 +280,19 @@ def test_through_the_suite_the_guard_keeps_the_pivot_after_the_second_landing(tm
     assert 0.0 < float(floor["slip_at"]) - landings[1] < 0.02  # type: ignore[arg-type]
     landings, floor = _suite_turn(tmp_path, uncertainty, 2, 0.4, 2.8, 3, 0.0)
     assert len(landings) >= 3 and floor["held"] is True
+
+
+def test_through_the_suite_the_landing_guard_keeps_the_pivot_across_the_third_landing(tmp_path: Path,
+                                                                                       repo_root: Path) -> None:
+    """Realistic sample 0 through the suite's chain: with the floor guard alone the commands in
+    flight at the third landing (step 3's, made for the old pivot) slip the new one within 3 ms of the
+    contact; with the landing guard (horizon 10 ms, the sample's loop latency of 7 ms plus jitter)
+    and the lying tolerances set for the estimator's phi, the floor holds through five landings."""
+    uncertainty = str(repo_root / "config" / "uncertainty.yaml")
+    landings, floor = _suite_turn(tmp_path, uncertainty, 0, 0.4, 3.0, 3, 0.01)
+    assert len(landings) >= 3 and floor["slip_at"] is not None
+    assert 0.0 <= float(floor["slip_at"]) - landings[2] < 0.003  # type: ignore[arg-type]
+    landings, floor = _suite_turn(tmp_path, uncertainty, 0, 0.4, 5.0, 5, 0.0,
+                                  ("controller:landing_horizon:=0.01", "controller:lying_phi_tolerance:=0.01",
+                                   "controller:lying_rate_tolerance:=0.02"))
+    assert len(landings) == 5 and floor["held"] is True

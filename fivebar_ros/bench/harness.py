@@ -84,6 +84,7 @@ CATALOG: tuple[Bench, ...] = (
     Bench("mujoco_bench", True, (), "mujoco (pip install .[mujoco])"),
     Bench("robustness_bench", True, (), "dask distributed (pip install .[cluster])"),
     Bench("replay_bench", False, (), "", "11 replays of the 5.5 s full turn at 1 kHz, several minutes"),
+    Bench("suite_turn_bench", False, (), "", "20 replays of the 6 s full turn on sampled robots, about a minute on 2 workers"),
 )
 
 

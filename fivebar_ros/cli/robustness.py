@@ -118,6 +118,10 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the controller's floor guard over every law (control/floor_guard.py): the largest "
                         "|F_t|/F_n the law may ask in its model, e.g. 0.4 for the realistic set's floors of "
                         "0.45-0.8 (default %(default)s: off)")
+    g.add_argument("--landing-horizon", type=float, default=0.0, metavar="S",
+                   help="with --friction-limit: within S s of the predicted landing the torque also keeps the floor "
+                        "on the next pivot after the impact (control/landing_guard.py), e.g. 0.01 (default "
+                        "%(default)s: off)")
     g.add_argument("--identified-gain-error", type=float, default=None, metavar="FRACTION",
                    help="the motors' torque gains identified to within FRACTION (fivebar-identify, written to "
                         "the driver's torque_gain; e.g. 0.005): the driver divides each command by its identified "
@@ -140,7 +144,7 @@ def run_set(args: argparse.Namespace) -> int:
     cases = [c.strip() for c in args.cases.split(",") if c.strip()]
     runs = rb.sample_runs(str(args.uncertainty), args.set, args.samples, args.seed, _set_laws(args.laws), cases,
                           args.plant, args.plans_file, args.latency, args.friction_limit,
-                          args.identified_gain_error)  # a bad file or flag fails here, before anything is written
+                          args.identified_gain_error, args.landing_horizon)  # a bad file or flag fails here
     out = Path(args.out)
     t0 = time.perf_counter()
     where = args.cluster or f"local process pool ({args.workers} workers)"
@@ -162,6 +166,7 @@ def run_set(args: argparse.Namespace) -> int:
         "latency": bool(args.latency),
         "friction_limit": float(args.friction_limit),
         "identified_gain_error": args.identified_gain_error,
+        "landing_horizon": float(args.landing_horizon),
         "laws": rb.summarize_set(results),
         "dimension_effects": {law: {case: dict(rb.dimension_effects(results, law, case)[:6]) for case in cases}
                               for law in sorted({r.run.law for r in results})},

@@ -67,6 +67,10 @@ def build_parser() -> argparse.ArgumentParser:
                         "floor, in the controller's model, laid over every law run (0: off; default %(default)s)")
     p.add_argument("--normal-force-min", type=float, default=0.0,
                    help="with --friction-limit: the least normal force the law may leave, N (default %(default)s)")
+    p.add_argument("--landing-horizon", type=float, default=0.0,
+                   help="with --friction-limit and --steps: s, within this of the predicted landing the torque also "
+                        "keeps the floor on the next pivot after the impact (control/landing_guard.py); the loop's "
+                        "latency plus a period, e.g. 0.01 (0: off; default %(default)s)")
     p.add_argument("--effort-limit", type=float, default=None, metavar="N_M",
                    help="every law's clamp, N m, below the plans' --torque-limit: a driver's effort limit derated "
                         "for its gains' identification error, e.g. 5.97 for 6 N m and 0.5 %% (default: each law's own)")
@@ -170,7 +174,8 @@ def _law_and_start(args: argparse.Namespace) -> tuple[ControlParams, np.ndarray,
         from fivebar_ros.planning.planner import plan_for_sim
 
         params = plan_for_sim(args)
-    params = params.with_(friction_limit=args.friction_limit, normal_force_min=args.normal_force_min)
+    params = params.with_(friction_limit=args.friction_limit, normal_force_min=args.normal_force_min,
+                          landing_horizon=args.landing_horizon)
     if args.effort_limit is not None:
         if not (math.isfinite(args.effort_limit) and args.effort_limit > 0.0):
             raise ConfigError(f"--effort-limit={args.effort_limit!r} must be a finite torque > 0 (N m)")

@@ -259,3 +259,55 @@ def _guard_state(torque: np.ndarray, W: np.ndarray, h0: np.ndarray, terms: Terms
     if best is None:
         return GuardResult(t0.copy(), False, False)
     return _result(best[1], t0, torque_limit)
+
+
+#: the torques that keep the floor at one state: a union of convex pieces, each a list of rows
+#: ``(a0, a1, b)`` of ``a . tau <= b`` (unit length, N m)
+Pieces = list[list[tuple[float, float, float]]]
+
+
+def contact_pieces(W: np.ndarray, h0: np.ndarray, terms: Terms, gravity_vector: np.ndarray, phi: float,
+                   phi_dot: float, friction: float, normal_min: float, torque_limit: tuple[float, float],
+                   lying: tuple[float, float] = (LYING_PHI, LYING_RATE)) -> Pieces | None:
+    """The torques whose floor reaction keeps ``friction`` and ``normal_min`` at this state, as
+    :func:`_guard_state` judges them, as convex pieces: rolling one (the pinned chain's), near the
+    floor two (the pinned chain's where its phi accelerates upward, the rest phase's where it does
+    not). None when the state has no prediction (a loop that lost rank)."""
+    F0, G, x = _affine(W, h0, terms, gravity_vector, False)
+    if not math.isfinite(float(F0.sum() + G.sum() + x[4].sum())):
+        return None
+    pinned_rows = _rows(F0, G, friction, normal_min, torque_limit)
+    if not near_floor(phi, phi_dot, lying):
+        return [pinned_rows]
+    c0, c1, c2 = x[4].tolist()
+    n = math.hypot(c1, c2) or 1.0
+    R0, RG, _ = _affine(W, h0, terms, gravity_vector, True)
+    if not math.isfinite(float(R0.sum() + RG.sum())):
+        return [pinned_rows]
+    return [pinned_rows + [(-c1 / n, -c2 / n, c0 / n)],
+            _rows(R0, RG, friction, normal_min, torque_limit) + [(c1 / n, c2 / n, -c0 / n)]]
+
+
+def accelerations(W: np.ndarray, h0: np.ndarray, terms: Terms, gravity_vector: np.ndarray, lying: bool,
+                  torque: np.ndarray) -> np.ndarray:
+    """q_ddot (rad/s^2, 5,) under ``torque`` (N m per actuator): the pinned chain's Eq. (14), or with
+    ``lying`` the chain with phi held by the floor (NaN where the loop lost rank)."""
+    _F0, _G, x = _affine(W, h0, terms, gravity_vector, lying)
+    return x[:5, 0] + x[:5, 1:] @ np.asarray(torque, dtype=float)
+
+
+def closest_in(torque: np.ndarray, pieces: Pieces, torque_limit: tuple[float, float]) -> GuardResult | None:
+    """The torque of the union ``pieces`` closest to ``torque`` (N m, Euclidean), or None when every
+    piece is empty."""
+    t0 = np.asarray(torque, dtype=float)
+    x0, y0 = float(t0[0]), float(t0[1])
+    best: tuple[float, tuple[float, float]] | None = None
+    for rows in pieces:
+        # (pieces joined from several contacts repeat the torque limits: the candidate search is
+        # quadratic in the rows, so each line once)
+        p = _closest(x0, y0, list(dict.fromkeys(rows)))
+        if p is not None:
+            dist = (p[0] - x0) ** 2 + (p[1] - y0) ** 2
+            if best is None or dist < best[0]:
+                best = (dist, p)
+    return None if best is None else _result(best[1], t0, torque_limit)

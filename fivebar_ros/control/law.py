@@ -33,6 +33,7 @@ except ImportError:  # pragma: no cover - a numpy without the private module: th
     _UMATH_LINALG = None  # type: ignore[assignment]
 
 from fivebar_ros.control import floor_guard
+from fivebar_ros.control.landing_guard import GuardLimits, LandingGuard
 from fivebar_ros.control.tracking import Tracking, TrackingLaw
 from fivebar_ros.model.dynamics import CaseModel, Terms
 from fivebar_ros.model.kinematics import wrap
@@ -67,7 +68,11 @@ SHAPE_JOINTS = {"A": (1, 4), "B": (2, 4), "C": (1, 3), "D": (2, 4), "E": (1, 3)}
 #: the floor guard's largest friction coefficient (a floor of more than 2 is not a floor one rolls on)
 MAX_FRICTION_LIMIT = 2.0
 #: the floor guard's settings: the controller's, laid over whichever law (a plan's included) runs
-FLOOR_GUARD_FIELDS = ("friction_limit", "normal_force_min", "lying_phi_tolerance", "lying_rate_tolerance")
+FLOOR_GUARD_FIELDS = ("friction_limit", "normal_force_min", "lying_phi_tolerance", "lying_rate_tolerance",
+                      "landing_horizon")
+#: s, the longest landing_horizon accepted (a few loop latencies; the landing guard judges the
+#: command against the contact after the impact, not the motion before it)
+MAX_LANDING_HORIZON = 0.05
 
 
 @dataclass(frozen=True)
@@ -108,6 +113,10 @@ class ControlParams:
     (``normal_force_min`` then has no effect), and the law is exactly as without it.
     ``lying_phi_tolerance`` (rad) and ``lying_rate_tolerance`` (rad/s): within both of rest the guard
     takes the floor link as possibly lying (:func:`fivebar_ros.control.floor_guard.guard_state`).
+    ``landing_horizon`` (s, 0: off; only with the floor guard on, and for a law given the next case's
+    model): within this of the predicted landing the torque also keeps the floor guard's limits on
+    the next pivot after the impact (:mod:`fivebar_ros.control.landing_guard`); set it to the loop's
+    latency, sensor sample to torque on the joints, plus a period.
     """
 
     strategy: str = "switching"
@@ -135,6 +144,7 @@ class ControlParams:
     normal_force_min: float = 0.0
     lying_phi_tolerance: float = floor_guard.LYING_PHI
     lying_rate_tolerance: float = floor_guard.LYING_RATE
+    landing_horizon: float = 0.0
 
     def floor_guard_settings(self) -> dict[str, float]:
         """The floor guard's settings (:data:`FLOOR_GUARD_FIELDS`), to lay over another law."""
@@ -194,6 +204,10 @@ class ControlParams:
             v = getattr(self, name)
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0.0):
                 raise ConfigError(f"{name}={v!r} must be a finite number >= 0 (rad, rad/s)")
+        h = self.landing_horizon
+        if not (isinstance(h, (int, float)) and math.isfinite(h) and 0.0 <= h <= MAX_LANDING_HORIZON):
+            raise ConfigError(f"landing_horizon={h!r} must be a finite number in [0, {MAX_LANDING_HORIZON}] s "
+                              "(0: no landing guard)")
 
     def _validate_profile(self) -> None:
         pt, pv = tuple(self.profile_t), tuple(self.profile_torque)
@@ -310,6 +324,12 @@ class ModeMatrices:
         return W[:, cols], rhs, cols
 
 
+def _equations(terms: Terms, torque_columns: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. (14) at ``terms``: ``([W Z], h0)`` (:class:`ModeMatrices`)."""
+    mm = ModeMatrices(terms, torque_columns)
+    return mm.W, mm.h0
+
+
 def _gufunc(*names: str) -> Callable[..., np.ndarray] | None:
     """numpy's own LAPACK gufunc of the first of ``names`` it has (the names changed across numpy
     releases), or None. These are what ``np.linalg.solve``/``svd`` call after their Python-level
@@ -400,9 +420,12 @@ class SwitchingController:
     ``kappa_ramp``); ``reset()`` clears them.
     """
 
-    def __init__(self, model: CaseModel, params: ControlParams | None = None) -> None:
+    def __init__(self, model: CaseModel, params: ControlParams | None = None,
+                 next_model: CaseModel | None = None) -> None:
         self.model = model
         self.params = (params or ControlParams()).validate()
+        # the landing guard needs the case the step lands in (None: a law of one step alone)
+        self.landing_guard = (LandingGuard(model, next_model, _equations) if next_model is not None else None)
         arrangement = model.case.arrangement
         self.shape_joints = tuple(j - 1 for j in SHAPE_JOINTS[arrangement])
         self._col_cache: dict[tuple[int, int], np.ndarray] = {}
@@ -615,10 +638,14 @@ class SwitchingController:
         stale = sol is None or saturated  # the mode's solution is not the prediction under tau
         if p.friction_limit > 0.0:
             # the floor guard: a separate step after saturation (control/floor_guard.py)
+            lying = (p.lying_phi_tolerance, p.lying_rate_tolerance)
             g = floor_guard.guard_state(tau, W, h0, terms, self.model.gravity_vector, ql[4], qdl[4],
-                                        p.friction_limit, p.normal_force_min, self._limit_f,
-                                        (p.lying_phi_tolerance, p.lying_rate_tolerance))
+                                        p.friction_limit, p.normal_force_min, self._limit_f, lying)
             floor_limited, floor_feasible = g.limited, g.feasible
+            landing = self._landing_torque(tau, W, h0, terms, q, qd, lying)
+            if landing is not None:  # near the landing, a torque that keeps both pivots
+                g = replace(g, torque=landing.torque, limited=landing.limited, feasible=True)
+                floor_limited, floor_feasible = landing.limited, True
             if floor_limited:
                 tau = g.torque
             stale = stale or floor_limited
@@ -639,6 +666,16 @@ class SwitchingController:
                           phi_g_dot=terms.phi_g_dot, phi_grav=terms.phi_grav, phi_g_ddot_desired=desired,
                           phi_g_ddot_achieved=float(sol[5]), qdd=sol[:5], force=-sol[6:8], feedback=feedback,
                           phase=phase, floor_limited=floor_limited, floor_feasible=floor_feasible)
+
+    def _landing_torque(self, tau: np.ndarray, W: np.ndarray, h0: np.ndarray, terms: Terms, q: np.ndarray,
+                        qd: np.ndarray, lying: tuple[float, float]) -> floor_guard.GuardResult | None:
+        """The landing guard's torque (``landing_horizon``), or None: off, not within the horizon,
+        or no torque keeps both contacts (the floor guard's for the current one then stands)."""
+        p, lg = self.params, self.landing_guard
+        if lg is None or p.landing_horizon <= 0.0 or not lg.within(q, qd, p.landing_horizon):
+            return None
+        limits = GuardLimits(p.friction_limit, p.normal_force_min, self._limit_f, lying)
+        return lg.guard(tau, W, h0, terms, q, qd, limits)
 
     def _take_index(self, fixed_g: tuple[int, int], fixed_s: tuple[int, int]) -> np.ndarray:
         """Flat indices into the 8x10 ``[W Z]`` that gather (M_G, M_S) as a 2x8x8 stack (cached)."""

@@ -207,6 +207,7 @@ def settings_from_values(values: Mapping[str, Any], cases: Mapping[str, Any] | l
             normal_force_min=float(values.get("normal_force_min", 0.0)),
             lying_phi_tolerance=float(values.get("lying_phi_tolerance", floor_guard.LYING_PHI)),
             lying_rate_tolerance=float(values.get("lying_rate_tolerance", floor_guard.LYING_RATE)),
+            landing_horizon=float(values.get("landing_horizon", 0.0)),
         ).validate()
     except (TypeError, ValueError) as exc:
         if isinstance(exc, ConfigError):
@@ -259,7 +260,7 @@ def settings_values(settings: ControllerSettings) -> dict[str, Any]:
             "cog_kp": c.cog_kp, "cog_kd": c.cog_kd, "cog_ref": c.cog_ref, "torque_limit": list(c.torque_limit),
             "cond_limit": c.cond_limit, "friction_limit": c.friction_limit, "normal_force_min": c.normal_force_min,
             "lying_phi_tolerance": c.lying_phi_tolerance, "lying_rate_tolerance": c.lying_rate_tolerance,
-            "input_timeout": settings.input_timeout,
+            "landing_horizon": c.landing_horizon, "input_timeout": settings.input_timeout,
             "contact_case": settings.contact_case, "slope": settings.slope, "rate_hz": settings.rate_hz,
             "trigger": settings.trigger, "steps": settings.steps, "plan_file": settings.plan_file,
             "plan_mu": settings.plan_mu, "tracking": settings.tracking, "landing_hold": settings.landing_hold,
@@ -415,7 +416,8 @@ class CycleOutput:
 
 # -- the supervisor --------------------------------------------------------------------------------
 
-LawFactory = Callable[[CaseModel, ControlParams], SwitchingController]
+#: builds one case's law: (its case model, its parameters, the case model it lands in)
+LawFactory = Callable[[CaseModel, ControlParams, CaseModel], SwitchingController]
 
 
 class Supervisor:
@@ -684,7 +686,8 @@ class Supervisor:
         s = self._settings
         if self._law is None or self._law_case != step_case:
             self._law = self._law_factory(self._models[step_case],
-                                          s.control_for(step_case, self._steps_done + 1, self._first_case))
+                                          s.control_for(step_case, self._steps_done + 1, self._first_case),
+                                          self._models[self.model.cases[step_case].next_case])
             self._law_case = step_case
         try:
             res = self._law.step((now_ns - self._epoch_ns) * 1e-9, inp.q, inp.qd)

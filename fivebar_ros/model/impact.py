@@ -193,19 +193,7 @@ def impact_map(robot_model: RobotModel, case: str, q: np.ndarray, qd: np.ndarray
     if v_contact[1] > APPROACH_TOL:
         raise InputError(f"case {case}: the landing vertex moves up at {v_contact[1]:.3g} m/s: no impact")
     M7 = floating_mass_matrix(cm, q)
-    loop = loop_jacobian(cm, q)
-    # release: the new contact and the loop only
-    C = np.vstack([Jc, loop])
-    qd_plus, lam = solve_impact(M7, C, qd_minus)
-    mode, impulse_old = "release", 0.0
-    if qd_plus[1] < -RELEASE_TOL:
-        # the old pivot would enter the floor: it takes a normal impulse and stops too
-        C = np.vstack([Jc, loop, np.eye(7)[1]])
-        qd_plus, lam = solve_impact(M7, C, qd_minus)
-        mode, impulse_old = "rest", float(lam[4])
-        if impulse_old < -IMPULSE_TOL:
-            raise ModelError(f"case {case}: no consistent impact (release: old pivot normal velocity "
-                             f"< 0; rest: old pivot impulse {impulse_old:.3g} N s < 0), q={q.tolist()}")
+    mode, qd_plus, lam, impulse_old = _impact_rates(cm, q, qd_minus, Jc, M7)
     next_name = cm.case.next_case
     nm = robot_model.case_model(next_name, slope)
     x = cm.case.to_physical(q)
@@ -221,3 +209,41 @@ def impact_map(robot_model: RobotModel, case: str, q: np.ndarray, qd: np.ndarray
         momentum_before=angular_momentum(M7, qd_minus, point), momentum_after=angular_momentum(M7, qd_plus, point),
         old_pivot_velocity=qd_plus[:2].copy(), contact_velocity=Jc @ qd_plus, contact_point=point.copy(),
         contact_height=float(point[1]), phi_mapped=float(q_next[4]), next_residual=float(np.hypot(*res)))
+
+
+def _impact_rates(cm: CaseModel, q: np.ndarray, qd_minus: np.ndarray, Jc: np.ndarray, M7: np.ndarray
+                  ) -> tuple[str, np.ndarray, np.ndarray, float]:
+    """The impact's complementarity at the old pivot (module docstring): (mode, floating-chain rates
+    after it, the impulses, the old pivot's normal impulse N s). :class:`ModelError` if neither mode
+    is consistent."""
+    loop = loop_jacobian(cm, q)
+    # release: the new contact and the loop only
+    C = np.vstack([Jc, loop])
+    qd_plus, lam = solve_impact(M7, C, qd_minus)
+    if not qd_plus[1] < -RELEASE_TOL:
+        return "release", qd_plus, lam, 0.0
+    # the old pivot would enter the floor: it takes a normal impulse and stops too
+    C = np.vstack([Jc, loop, np.eye(7)[1]])
+    qd_plus, lam = solve_impact(M7, C, qd_minus)
+    impulse_old = float(lam[4])
+    if impulse_old < -IMPULSE_TOL:
+        raise ModelError(f"case {cm.case.name}: no consistent impact (release: old pivot normal velocity "
+                         f"< 0; rest: old pivot impulse {impulse_old:.3g} N s < 0), q={q.tolist()}")
+    return "rest", qd_plus, lam, impulse_old
+
+
+def predict_impact(cm: CaseModel, nm: CaseModel, q: np.ndarray, qd: np.ndarray
+                   ) -> tuple[str, np.ndarray, np.ndarray]:
+    """The landing a state shortly before it would make: the impact map of :func:`impact_map` applied
+    at (q, qd) (``cm``'s model coordinates, rad, rad/s) as if the landing vertex were on the floor
+    now, without its contact checks. Returns (mode, q, qd) in ``nm``'s (the next case's) model
+    coordinates, with ``phi`` 0 (the new floor link on the floor). A controller's prediction of the
+    contact it is about to meet (control/landing_guard.py): a few millimetres from the floor the
+    shape and rates are those of the contact to within the step's motion until then.
+    :class:`ModelError` if neither impact mode is consistent."""
+    q = np.asarray(q, dtype=float)
+    qd_minus = np.concatenate([[0.0, 0.0], np.asarray(qd, dtype=float)])
+    mode, qd_plus, _lam, _old = _impact_rates(cm, q, qd_minus, contact_jacobian(cm, q), floating_mass_matrix(cm, q))
+    q_next = nm.case.to_model(cm.case.to_physical(q))
+    q_next[4] = 0.0
+    return mode, q_next, nm.case.to_model_rate(cm.case.to_physical_rate(qd_plus[2:]))

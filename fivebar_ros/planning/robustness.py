@@ -640,6 +640,8 @@ class SampleRun:
     #: written to the driver's ``torque_gain``): the driver divides each command by its identified
     #: gain, and every law's clamp is :data:`SET_TORQUE_LIMIT` (1 - it) (:func:`calibrated_plant`)
     identified_gain_error: float | None = None
+    #: s, with the floor guard: the landing guard's horizon (``ControlParams.landing_horizon``; 0: off)
+    landing_horizon: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -674,11 +676,11 @@ def _uncertainty_set(path: str, name: str) -> Any:
 def sample_runs(uncertainty: str, set_name: str, samples: int, seed: int, laws: Sequence[str] = SET_LAWS[:2],
                 cases: Sequence[str] = SET_CASES, plant: str = "pinocchio", plans_file: str = "",
                 latency: bool = False, friction_limit: float = 0.0,
-                identified_gain_error: float | None = None) -> list[SampleRun]:
+                identified_gain_error: float | None = None, landing_horizon: float = 0.0) -> list[SampleRun]:
     """Every (sample, law, case) run, samples outermost; the set is read once here so that a bad file
     fails before any run starts (:class:`ConfigError`). ``friction_limit``: the floor guard of every
     run's controller (0: off); ``identified_gain_error``: see :class:`SampleRun`."""
-    ControlParams(friction_limit=friction_limit).validate()  # a bad limit fails here too
+    ControlParams(friction_limit=friction_limit, landing_horizon=landing_horizon).validate()  # a bad one fails here
     if identified_gain_error is not None and not (0.0 <= identified_gain_error < MAX_GAIN_ERROR):
         raise ConfigError(f"identified_gain_error={identified_gain_error!r} must be a fraction in "
                           f"[0, {MAX_GAIN_ERROR}) (e.g. 0.005: gains identified within 0.5 %)")
@@ -691,7 +693,7 @@ def sample_runs(uncertainty: str, set_name: str, samples: int, seed: int, laws: 
     if latency and plant != "pinocchio":
         raise ConfigError(f"latency: only the pinned plant ('pinocchio') applies the latencies offline, not {plant!r}")
     return [SampleRun(uncertainty, set_name, seed, k, law, case, plant, plans_file, latency, friction_limit,
-                      identified_gain_error)
+                      identified_gain_error, landing_horizon)
             for k in range(samples) for law in laws for case in cases]
 
 
@@ -728,7 +730,8 @@ def _set_law(run: SampleRun) -> tuple[Any, SimConfig, int]:
     steps = TURN_STEPS if run.case == "turn" else 1
     cap = _calibrated_clamp(run)
     if run.law == "paper":
-        paper = ControlParams(kappa=PAPER_KAPPA, friction_limit=run.friction_limit)
+        paper = ControlParams(kappa=PAPER_KAPPA, friction_limit=run.friction_limit,
+                              landing_horizon=run.landing_horizon if run.friction_limit > 0.0 else 0.0)
         if cap is not None:
             paper = paper.with_(torque_limit=(cap, cap))
         return (lambda _k, _c, _q, _qd, _l: paper), SimConfig(rate_hz=500.0, duration=1.5 * steps), steps
@@ -736,7 +739,8 @@ def _set_law(run: SampleRun) -> tuple[Any, SimConfig, int]:
     config = SimConfig(rate_hz=limits.rate_hz, duration=limits.duration * steps, mu=limits.mu)
     first = "A" if run.case == "turn" else run.case
     sequence = list(_stored_sequence(run.law, first, run.plans_file)) if steps > 1 else []
-    floor = {"friction_limit": run.friction_limit} if run.friction_limit > 0.0 else None
+    floor = ({"friction_limit": run.friction_limit, "landing_horizon": run.landing_horizon}
+             if run.friction_limit > 0.0 else None)
     law = store.sequence_law(sequence, lambda case: _stored_plan(run.law, case, run.plans_file), floor=floor)
     if cap is None:
         return law, config, steps

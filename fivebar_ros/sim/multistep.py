@@ -63,7 +63,15 @@ from fivebar_ros.control.law import ControlParams, StepResult, SwitchingControll
 from fivebar_ros.model.dynamics import CaseModel, RobotModel, Terms
 from fivebar_ros.errors import ConfigError
 from fivebar_ros.model.impact import CONTACT_HEIGHT_TOL, LANDING_VERTEX, ImpactResult, impact_map
-from fivebar_ros.sim.simulator import CSV_COLUMNS, TERMINAL_EVENTS, RollingSimulator, SimConfig, SimLog, write_csv
+from fivebar_ros.sim.simulator import (
+    CSV_COLUMNS,
+    TERMINAL_EVENTS,
+    Carry,
+    RollingSimulator,
+    SimConfig,
+    SimLog,
+    write_csv,
+)
 
 #: columns appended to the single-step CSV's (simulator.CSV_COLUMNS)
 MULTISTEP_COLUMNS = ("step", "case")
@@ -491,12 +499,13 @@ class StepLaw(SwitchingController):
     ends and the roll begins: the controller node runs one law per step and knows nothing of the
     rest phase, so its switch latch, switch-delay timer and kappa ramp run on through the lift."""
 
-    def __init__(self, model: CaseModel, params: ControlParams | None = None) -> None:
+    def __init__(self, model: CaseModel, params: ControlParams | None = None,
+                 next_model: CaseModel | None = None) -> None:
         self._started = False
         #: s added to the caller's time: the roll's simulator counts from the lift, the law from the
         #: step's start (so the latch and timers see one clock through the rest phase and the roll)
         self.time_offset = 0.0
-        super().__init__(model, params)
+        super().__init__(model, params, next_model)
 
     def reset(self) -> None:
         """The first call (at the step's start) resets; later calls keep the law's state."""
@@ -660,6 +669,13 @@ class RollSpec:
             return self.params_for_step(k, case, q, qd, lying)
         return self.params_for(case) if self.params_for is not None else ControlParams()
 
+    def step_law(self, k: int, case: str, q: np.ndarray, qd: np.ndarray, lying: bool) -> StepLaw:
+        """The law of step ``k`` in ``case`` from (q, qd) on the controller's model, with the case it
+        lands in (the landing guard's, ``ControlParams.landing_horizon``)."""
+        cm = self.robot_model.case_model(case, self.slope)
+        return StepLaw(cm, self.law_of(k, case, q, qd, lying),
+                       self.robot_model.case_model(cm.case.next_case, self.slope))
+
     def make_sim(self, model: CaseModel, controller: SwitchingController, t_from: float) -> RollingSimulator:
         """The simulator of ``model`` (the plant's) from ``t_from`` s to the run's end (at least a period)."""
         make: SimulatorFactory = self.simulator or RollingSimulator
@@ -681,6 +697,8 @@ class _RollState:
     released: bool = False
     held: _Held | None = None
     handed: StepLaw | None = None
+    #: the commands in flight across the last landing (a run with latencies, off the fixed grid)
+    carry: Carry | None = None
 
 
 @dataclass
@@ -782,8 +800,7 @@ def _roll_step(spec: RollSpec, st: _RollState, k: int) -> _StepOutcome:
     if st.handed is not None:
         controller, st.handed = st.handed, None
     else:
-        controller = StepLaw(spec.robot_model.case_model(st.case, spec.slope),
-                             spec.law_of(k, st.case, st.q, st.qd, st.resting))
+        controller = spec.step_law(k, st.case, st.q, st.qd, st.resting)
     parts: list[SimLog] = []
     lying, t_phase = st.resting, st.t0
     if spec.fixed:
@@ -844,10 +861,12 @@ def _step_phases(spec: RollSpec, st: _RollState, k: int, model: CaseModel, contr
     fixed, t0 = spec.fixed, st.t0
     may_rock = st.resting or st.released  # a step that starts from a landing may rock on its floor link
     out = _StepOutcome(END_DURATION, None, SimLog(), model)
+    carry, st.carry = st.carry, None
     while True:
         controller.time_offset = t_phase if fixed else t_phase - t0  # one law clock from the step's start
         sim = spec.make_sim(model, controller, t_phase)
         if lying:
+            carry = None  # (the rest phase has no delays: what was in flight is not modelled there)
             rest_log, rest_end, t_lift, st.q, st.qd = rest_phase(sim, controller, st.q, st.qd, t_phase,
                                                                  spec.config.duration)
             parts.append(rest_log)
@@ -861,6 +880,8 @@ def _step_phases(spec: RollSpec, st: _RollState, k: int, model: CaseModel, contr
             t_phase = t_lift
             controller.time_offset = t_phase if fixed else t_phase - t0
             sim = spec.make_sim(model, controller, t_phase)
+        if carry is not None:
+            sim.carry, carry = carry, None
         log = sim.run(st.q, st.qd)
         ends = [e for e in log.event if e in TERMINAL_EVENTS]
         out.end = ends[0] if ends else END_DURATION
@@ -918,6 +939,11 @@ def _landing(spec: RollSpec, st: _RollState, k: int, sim: RollingSimulator, cont
         t_c = log.t[-2] + h
         log = _slice_log(log, n - 1)
         _contact_row(log, sim, controller, t_c, qc, qdc)
+        delays = getattr(sim, "delays", None)  # (a simulator factory's own simulator may have none)
+        if delays is not None:
+            # the old step's commands in flight, and its law until the landing reaches it through
+            # the sensor latency, go on into the next step
+            st.carry = delays.carry_over(t_c, period, lambda t, q, qd: controller.step(t, q, qd).torque)
     else:
         qc, qdc = log.q[-1], log.qd[-1]
     out.impact = impact_map(spec.plant, st.case, qc, qdc, spec.slope)
@@ -978,7 +1004,7 @@ def _lying_handover(spec: RollSpec, sim: RollingSimulator, k: int, case: str, q:
     new_law: StepLaw | None = None
     if k < spec.steps:
         qn, qdn = _in_case(plant, model, nxt, slope, q, qd)
-        new_law = StepLaw(spec.robot_model.case_model(nxt, slope), spec.law_of(k + 1, nxt, qn, qdn, False))
+        new_law = spec.step_law(k + 1, nxt, qn, qdn, False)
         new_law.time_offset = time_offset
     log, dt = SimLog(), period / spec.n_sub
     while True:
@@ -1041,7 +1067,7 @@ def _fixed_grid_landing(spec: RollSpec, sim: RollingSimulator, controller: StepL
     new_law: StepLaw | None = None
     if k < spec.steps:
         qn, qdn = _in_case(plant, model, nxt, slope, q, qd)
-        new_law = StepLaw(spec.robot_model.case_model(nxt, slope), spec.law_of(k + 1, nxt, qn, qdn, False))
+        new_law = spec.step_law(k + 1, nxt, qn, qdn, False)
         new_law.time_offset = t_phase
     dt = period / spec.n_sub
     while True:

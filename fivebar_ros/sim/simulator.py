@@ -210,6 +210,17 @@ def plant_config(config: SimConfig, plant: pd.PlantDescription, latency: bool = 
     return out.validate()
 
 
+@dataclass(frozen=True)
+class Carry:
+    """The commands in flight across a landing (:meth:`Delays.carry_over`): the one on the joints at the
+    contact (N m), the pending ones as (due s after the contact, N m), and until when (s after the
+    contact) the old step's law still commands."""
+
+    on_joints: np.ndarray
+    pending: tuple[tuple[float, np.ndarray], ...]
+    mute_until: float
+
+
 class Delays:
     """The loop's sensor and command delays of a run (:class:`SimConfig`'s latencies): what state the
     law reads at a tick, and what command the joints get at a physics step. Times in s from the run's
@@ -219,9 +230,11 @@ class Delays:
         self.sensor, self.command, self.jitter = config.sensor_latency, config.command_latency, config.latency_jitter
         self._rng = np.random.default_rng([int(config.latency_seed), 7])
         self._states: deque[tuple[float, np.ndarray, np.ndarray]] = deque()
-        self._commands: deque[tuple[float, np.ndarray]] = deque()
+        #: (due s, N m, the tick it was sent at s)
+        self._commands: deque[tuple[float, np.ndarray, float]] = deque()
         self._command_delay = self.command
         self.start_idle = config.start_idle
+        self._mute_until = -math.inf
 
     @classmethod
     def of(cls, config: SimConfig) -> Delays | None:
@@ -235,6 +248,38 @@ class Delays:
     def _draw(self, base: float) -> float:
         return base + float(self._rng.uniform(0.0, self.jitter)) if self.jitter > 0.0 else base
 
+    def carry_over(self, t_c: float, period: float, law: Callable[[float, np.ndarray, np.ndarray], np.ndarray]
+                   ) -> Carry:
+        """What crosses a landing at ``t_c`` (s, this run's time) into the next run: the command on the
+        joints then, the commands sent before it and due after it, and the commands ``law`` (the old
+        step's, ``law(t, q, qd)`` -> N m) makes at the next run's ticks (``period`` s apart from the
+        contact) whose delayed state is still from before the contact (the controller learns of the
+        landing one sensor latency late). Times in the next run's (0 at the contact)."""
+        cmds = self._commands
+        on = self.applied(t_c)
+        # sent at the ticks up to the contact (the next run's grid starts at it), due after it
+        pending = [(due - t_c, tau) for due, tau, sent in cmds if due > t_c + LATENCY_EPS and sent <= t_c + LATENCY_EPS]
+        states = list(self._states)
+        j = 0
+        while True:
+            t_old = t_c + j * period
+            delay = self._draw(self.sensor)
+            command_delay = self._draw(self.command)
+            if t_old - delay >= t_c - LATENCY_EPS or not states:
+                break
+            seen = [s for s in states if s[0] <= t_old - delay + LATENCY_EPS]
+            _t, q, qd = seen[-1] if seen else states[0]
+            pending.append((j * period + command_delay, law(t_old, q, qd)))
+            j += 1
+        return Carry(on, tuple(sorted(pending, key=lambda c: c[0])), j * period)
+
+    def take(self, carry: Carry) -> None:
+        """Start from ``carry`` (:meth:`carry_over` of the step before): its commands queued, and the
+        law's own commands of the ticks before ``carry.mute_until`` not sent (the old law's stand)."""
+        self._commands = deque([(-math.inf, carry.on_joints, -math.inf),
+                                *((due, tau, -math.inf) for due, tau in carry.pending)])
+        self._mute_until = carry.mute_until
+
     def observe(self, t: float, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The state the law reads at tick ``t``: the newest tick's at least the sensor delay old.
         Also draws this tick's command delay (so both draws happen once per tick, in one order)."""
@@ -247,8 +292,11 @@ class Delays:
         return states[0][1], states[0][2]
 
     def send(self, t: float, torque: np.ndarray) -> None:
-        """The law's command of tick ``t`` (N m, the actuators'), due at the joints one command delay later."""
-        self._commands.append((t + self._command_delay, torque))
+        """The law's command of tick ``t`` (N m, the actuators'), due at the joints one command delay
+        later; not sent before a carried landing's ``mute_until`` (:meth:`take`)."""
+        if t < self._mute_until - LATENCY_EPS:
+            return
+        self._commands.append((t + self._command_delay, torque, t))
 
     def applied(self, t: float) -> np.ndarray:
         """The command on the joints at ``t``: the newest one due by then (before any: the first);
@@ -384,6 +432,10 @@ class RollingSimulator:
         #: whether the controller runs on this plant's own model (then it is handed the plant's terms,
         #: computed once per tick); a controller on another model computes its own
         self._shares_model = controller is None or controller.model is model
+        #: the commands in flight from the step before (set by the multi-step runner before run()), and
+        #: the delays of the last run (what its landing carries over)
+        self.carry: Carry | None = None
+        self.delays: Delays | None = None
 
     def generalized(self, torque: np.ndarray) -> np.ndarray:
         """The model generalised forces (5,, paper order) of the actuator torques the law sends
@@ -618,6 +670,9 @@ class RollingSimulator:
         # lift-off) is taken from the plant's own forward dynamics under the torque it is applied
         exact = self.predicts_plant()
         delays = Delays.of(cfg)
+        if delays is not None and self.carry is not None:
+            delays.take(self.carry)
+        self.delays = delays
         # the per-tick records that are functions of what the tick already has (kinetic and
         # potential energy, closure residual) are evaluated once after the loop, batched
         Ms: list[np.ndarray] = []
