@@ -242,10 +242,13 @@ def bench_tracking(model: RobotModel) -> dict[str, Any]:
     rows = []
     variants = {"law alone           ": lambda p: p.with_(tracking_gains=None),
                 "law + feedback      ": lambda p: p,
-                "feedback + guard 0.4": lambda p: p.with_(friction_limit=GUARD_FRICTION)}
+                "feedback + guard 0.4": lambda p: p.with_(friction_limit=GUARD_FRICTION),
+                "+ landing guard     ": lambda p: p.with_(friction_limit=GUARD_FRICTION,
+                                                          landing_horizon=LANDING_HORIZON)}
     for seg, sp in zip(res.segments, seq, strict=False):
+        next_model = model.case_model(seg.model.case.next_case)  # the landing guard's
         for with_fb, variant in variants.items():
-            law = SwitchingController(seg.model, variant(sp.params))
+            law = SwitchingController(seg.model, variant(sp.params), next_model)
             samples = []
             for _ in range(max(1, 2000 // len(seg.log.t))):
                 law.reset()
@@ -255,7 +258,8 @@ def bench_tracking(model: RobotModel) -> dict[str, Any]:
                     samples.append(time.perf_counter() - t0)
             rows.append((seg.step, seg.case, with_fb, float(np.median(samples)), float(np.percentile(samples, 99))))
     print("law + feedback along the plan (stored full turn, each step's own nominal states, terms included), "
-          f"and with the floor guard at friction_limit {GUARD_FRICTION:g}")
+          f"and with the floor guard at friction_limit {GUARD_FRICTION:g}, then with the landing guard at "
+          f"landing_horizon {LANDING_HORIZON:g} s as well (it works on the ticks within that of a landing)")
     for step, case, with_fb, med, p99 in rows:
         print(f"  step {step} ({case}) {with_fb}  median {_us(med)}   "
               f"p99 {_us(p99)}   median {med / (2 * PERIOD_1KHZ):5.1%} of a 500 Hz period (target <= 10%)")
@@ -265,6 +269,8 @@ def bench_tracking(model: RobotModel) -> dict[str, Any]:
 
 #: the floor guard's friction limit the tracking bench runs with (the uncertainty set's 0.4)
 GUARD_FRICTION = 0.4
+#: s, the landing guard's horizon the tracking bench runs with (the uncertainty set's robots' best)
+LANDING_HORIZON = 0.03
 
 
 PARTS = ("step", "sim", "plant", "process", "tracking")
