@@ -251,3 +251,24 @@ def test_cli_plant_mujoco(kappa: str, expect: tuple[str, str], capsys: pytest.Ca
     assert main(["--plant", "mujoco", "--kappa", kappa, "--rate", "1000"]) == 0
     out = capsys.readouterr().out
     assert all(e in out for e in expect) and "contact events" in out
+
+
+def test_roll_mujoco_gives_each_step_the_case_it_lands_in(model: RobotModel,
+                                                          monkeypatch: pytest.MonkeyPatch) -> None:
+    """The landing guard (``landing_horizon``) needs the next case's model; the MuJoCo runner gives
+    each step's law the model of its case's ``next_case``, as the pinned runner does."""
+    from fivebar_ros.sim import mujoco_plant
+    from fivebar_ros.sim.multistep import StepLaw
+
+    made: list[tuple[str, str | None]] = []
+
+    class Recording(StepLaw):
+        def __init__(self, cm, params=None, next_model=None):  # type: ignore[no-untyped-def]
+            made.append((cm.case.name, None if next_model is None else next_model.case.name))
+            super().__init__(cm, params, next_model)
+
+    monkeypatch.setattr(mujoco_plant, "StepLaw", Recording)
+    plant = MujocoPlant(model, "A", params=MujocoParams(mu=1.0))
+    mujoco_plant.roll_mujoco(plant, model, 1, RATE, 0.02, lambda *_: ControlParams(friction_limit=0.4,
+                                                                                 landing_horizon=0.02))
+    assert made == [("A", model.case_model("A").case.next_case)]

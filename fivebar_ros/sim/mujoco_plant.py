@@ -651,7 +651,9 @@ def roll_mujoco(plant: MujocoPlant, control_model: RobotModel, steps: int, rate_
         gt = plant.ground_truth()
         origin = float(gt["pivot_position"][0])
         cm = control_model.case_model(case, plant.slope)
-        law = StepLaw(cm, params_for_step(k, case, gt["q"], gt["qd"], bool(gt["resting"])))
+        # with the case it lands in, as the pinned runner's (the landing guard's next pivot)
+        law = StepLaw(cm, params_for_step(k, case, gt["q"], gt["qd"], bool(gt["resting"])),
+                      control_model.case_model(cm.case.next_case, plant.slope))
         log = run_plant(plant, law, rate_hz, remaining, stop_on=ROLL_STOP_ON)
         log.t[:] = [t + t0 for t in log.t]
         log.contact_events[:] = [(t + t0, e) for t, e in log.contact_events]
