@@ -169,8 +169,20 @@ def test_set_summary_counts_and_bounds() -> None:
     assert (s["runs"], s["successes"], s["failed_samples"]) == (4, 2, [1, 3])
     assert s["outcomes"] == {"success": 2, "slip": 1, "torque": 1}
     assert s["wilson_lower_95"] == pytest.approx(rb.wilson_lower(2, 4))
+    assert s["first_failures"] == {"step 1 (A): slip": 1, "torque": 1}
     effects = rb.dimension_effects(results, "paper", "A")
     assert len(effects) == 46 and all(-1.0 <= v <= 1.0 for _, v in effects)
+
+
+def test_the_summary_names_the_step_where_a_turn_first_failed() -> None:
+    """A turn's failure is named by its step and that step's case (the landings before it), and a
+    failure judged over the whole run (torque, singular) by its outcome alone."""
+    ends = (("fell_back", 3), ("fell_back", 3), ("slip", 0), ("torque", 5), ("slip", 4), ("success", 5))
+    runs = [rb.SampleRun(SET_FILE, "realistic", 0, k, "plans_feedback", "turn") for k in range(len(ends))]
+    results = [rb.SampleResult(r, o, n, 5.0, 5.0, 0, o == "success") for r, (o, n) in zip(runs, ends, strict=True)]
+    assert rb.step_cases("A", 5) == ["A", "B", "C", "D", "E"]
+    assert rb.summarize_set(results)["plans_feedback"]["turn"]["first_failures"] == {
+        "step 4 (D): fell_back": 2, "step 1 (A): slip": 1, "step 5 (E): slip": 1, "torque": 1}
 
 
 def test_cli_set_refuses_a_bad_file_and_writes_nothing(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -98,7 +98,7 @@ def build_parser() -> argparse.ArgumentParser:
                              "feedback when the control layer has it), per case A-D and the full turn, the success "
                              "fraction over --samples plants of the set drawn with --seed (the controller on the "
                              "nominal model): summary.json (runs, successes, Wilson 95 % lower bound, outcomes by "
-                             "reason) and a PNG per law of success against each uncertainty dimension in --out.")
+                             "reason and by the step where each run first failed) and a PNG per law of success against each uncertainty dimension in --out.")
     g.add_argument("--uncertainty", default=None, help="uncertainty file (config/uncertainty.yaml format)")
     g.add_argument("--set", default="realistic", help="the set of the file (default %(default)s)")
     g.add_argument("--laws", default="paper,plans,plans_feedback",
@@ -180,6 +180,8 @@ def run_set(args: argparse.Namespace) -> int:
         for case, f in per_case.items():
             print(f"{law:>15} {case:>5}: {f['successes']:3d}/{f['runs']:<3d} = {f['fraction']:.3f} "
                   f"(Wilson 95 % lower {f['wilson_lower_95']:.3f}) outcomes {f['outcomes']}")
+            if case == "turn" and f["first_failures"]:
+                print(f"{'':>23}first failures {f['first_failures']}")
     print(f"-> {out / 'summary.json'} ({summary['wall_time_s']} s, {where})")
     return 0
 

@@ -864,9 +864,40 @@ def wilson_lower(successes: int, runs: int, z: float = Z95) -> float:
     return max(0.0, (centre - half) / den)
 
 
+#: outcomes decided over the whole run, not by a step's end (:func:`classify_roll`)
+RUN_OUTCOMES = ("torque", "singular", "error")
+
+
+def step_cases(first: str, steps: int) -> list[str]:
+    """The contact cases of steps 1..``steps`` from ``first`` (each landing's ``next_case``)."""
+    model, out = nominal_model(), [first]
+    while len(out) < steps:
+        out.append(model.case_model(out[-1]).case.next_case)
+    return out
+
+
+def first_failures(results: Sequence[SampleResult]) -> dict[str, int]:
+    """The failed runs by where they first failed, most first: ``step K (CASE): outcome`` for a run
+    that ended in a step (after K - 1 landings), the outcome alone for one judged over the whole run
+    (:data:`RUN_OUTCOMES`)."""
+    counts: dict[str, int] = {}
+    for r in results:
+        if r.success:
+            continue
+        key = r.outcome
+        if r.outcome not in RUN_OUTCOMES:
+            turn = r.run.case == "turn"
+            step = min(r.landings, (TURN_STEPS if turn else 1) - 1) + 1
+            case = step_cases("A" if turn else r.run.case, step)[-1]
+            key = f"step {step} ({case}): {r.outcome}"
+        counts[key] = counts.get(key, 0) + 1
+    return dict(sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])))
+
+
 def summarize_set(results: Sequence[SampleResult]) -> dict[str, Any]:
-    """Per law and case: runs, successes, fraction, Wilson 95 % lower bound, outcomes by reason, the
-    successes with the bound on the sent torque instead, and the failing sample indices (to re-run)."""
+    """Per law and case: runs, successes, fraction, Wilson 95 % lower bound, outcomes by reason and by
+    the step where each run first failed (:func:`first_failures`), the successes with the bound on
+    the sent torque instead, and the failing sample indices (to re-run)."""
     out: dict[str, Any] = {}
     for law in SET_LAWS:
         for case in SET_CASES:
@@ -880,6 +911,7 @@ def summarize_set(results: Sequence[SampleResult]) -> dict[str, Any]:
             out.setdefault(law, {})[case] = {
                 "runs": n, "successes": s, "fraction": s / n, "wilson_lower_95": wilson_lower(s, n),
                 "outcomes": dict(sorted(reasons.items(), key=lambda kv: -kv[1])),
+                "first_failures": first_failures(rs),
                 "successes_with_sent_torque_bound": sum(r.success_sent_limit for r in rs),
                 "failed_samples": sorted(r.run.k for r in rs if not r.success),
                 "errors": sorted({r.message for r in rs if r.outcome == "error"})[:3],
