@@ -872,7 +872,7 @@ def step_cases(first: str, steps: int) -> list[str]:
     """The contact cases of steps 1..``steps`` from ``first`` (each landing's ``next_case``)."""
     model, out = nominal_model(), [first]
     while len(out) < steps:
-        out.append(model.case_model(out[-1]).case.next_case)
+        out.append(model.case(out[-1]).next_case)
     return out
 
 
