@@ -683,8 +683,11 @@ def test_diagnostics_report_the_cycle_and_the_input_rate(make_harness: Callable[
     assert float(values["rolling_state Minimum acceptable frequency (Hz)"]) == pytest.approx(0.9 / TIMEOUT)
     # stamps one period ahead of the node clock: within the future tolerance (input_timeout)
     assert float(values["rolling_state Earliest timestamp delay (s)"]) == pytest.approx(-1.0 / RATE)
-    control = statuses()["controller: control"]
-    assert control["level"] == 2 and "INPUT_TIMEOUT" in control["message"]
+    # the control timer's cycle at the new time and the periodic report are two callbacks of the same
+    # /clock jump, in either order: wait for the cycle (the condition, not the wall clock, decides)
+    control = h.wait_for(lambda: (c := statuses()["controller: control"])["level"] == 2 and c,
+                         what="the control cycle after the jump")
+    assert "INPUT_TIMEOUT" in control["message"]
 
 
 BAD_INPUTS = [
