@@ -165,17 +165,20 @@ def test_calibrated_encoder_offsets_and_gyro_scale_cancel_the_plants(model: Robo
     assert plant.settings.gyro_scale == 1.02  # a refused set changes nothing
 
 
-def test_calibrated_torque_gains_cancel_the_plants(model: RobotModel, tmp_path: Path) -> None:
+@pytest.mark.parametrize("latency", [0.0, 0.004], ids=["no latency", "command latency 4 ms"])
+def test_calibrated_torque_gains_cancel_the_plants(model: RobotModel, tmp_path: Path, latency: float) -> None:
     """torque_gains, the identification's result applied as the CAN driver's device table applies its
     torque_gain: each command divided by it, each motor's own reading multiplied by it. With the
     gains of a plant whose motors are 10 % strong and 8 % weak, commanded (0.5, -0.5), the joints get
-    (0.5, -0.5) and the trajectory is the nominal robot's bit for bit to round-off; the motor-reported
-    effort is the joints' torque again; a wrong length or a gain outside [0.5, 2] is refused."""
+    (0.5, -0.5) and the trajectory is the nominal robot's bit for bit to round-off (also when the
+    command reaches the motors a latency late: the delayed torque is the divided one); the
+    motor-reported effort is the joints' torque again; a wrong length or a gain outside [0.5, 2] is
+    refused."""
     gains = {"left_motor_joint": 1.1, "right_motor_joint": 0.92}
-    config = plant_dir(tmp_path / "p", model, torque_gain=gains)
+    config = plant_dir(tmp_path / "p", model, torque_gain=gains, command_latency=latency)
     fix = tuple(gains[j] for j in model.robot.actuated_joints)
     plant = MockRobot(model, settings(plant_config=config, effort_feedback="motor", torque_gains=fix))
-    nominal = MockRobot(model, settings())
+    nominal = MockRobot(model, settings(plant_config=plant_dir(tmp_path / "n", model, command_latency=latency)))
     for robot in (plant, nominal):
         robot.enable()
         robot.start(T0)

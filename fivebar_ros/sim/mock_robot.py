@@ -484,8 +484,9 @@ class MockRobot:
         # the driver's calibrated gains: the motor is told the torque asked for divided by its gain
         torque = commanded if gains == (1.0, 1.0) else commanded / np.asarray(gains, dtype=float)
         if e.command_latency > 0.0 or e.latency_jitter > 0.0:
+            # the motor's torque travels (what the driver sent it, after the calibrated division)
             queue = self._commands
-            queue.append((now_ns, commanded))
+            queue.append((now_ns, torque))
             due = now_ns - int(round(self._delay(e.command_latency) * NANO))
             while len(queue) > 1 and queue[1][0] <= due:
                 queue.popleft()
