@@ -14,6 +14,7 @@
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import replace
 from pathlib import Path
 
@@ -295,3 +296,57 @@ def test_design_for_a_robot_its_plan_fails_on_is_refused_and_writes_nothing(tmp_
     assert te.main(["design", "--plans-file", str(plans), "--actuators", str(actuators), "--cases"]) == 2
     assert plans.read_bytes() == before
     assert "step 1 (A) of the plan ends" in capsys.readouterr().err
+
+
+def test_design_weights_are_read_stored_and_refused_naming_the_value(tmp_path: Path) -> None:
+    """A step's ``tracking_weights`` hold only what differs from the defaults, read back equal, and a
+    bad value is refused naming it; the package's full turn weighs the phase rate in step 4 only."""
+    w = td.Weights(phase_rate=0.05)
+    assert w.changed() == {"phase_rate": 0.05} and td.Weights().changed() == {}
+    assert td.Weights.from_dict(w.changed()) == w
+    for bad, word in (({"phase_rate": -1.0}, "phase_rate=-1.0"), ({"phase_rate": True}, "phase_rate=True"),
+                      ({"speed": 1.0}, "speed"), ([0.05], "[0.05]")):
+        with pytest.raises(ConfigError, match=re.escape(word)):
+            td.Weights.from_dict(bad)
+    stored = td.stored_weights(None, "A")
+    assert [s.changed() for s in stored] == [{}, {}, {}, {"phase_rate": 0.05}, {}]
+    path = tmp_path / "plans.yaml"
+    path.write_bytes(plan_io.default_plans_path().read_bytes())
+    trs = [sp.params.tracking_gains for sp in plan_io.load_step_plans(path, "A", plan_io.Limits(), tracking=True)]
+    td.store(path, "A", trs, [td.Weights()] * 5)  # type: ignore[arg-type]
+    assert td.stored_weights(path, "A") == [td.Weights()] * 5
+    assert "tracking_weights" not in path.read_text(encoding="utf-8")
+
+
+def test_a_bad_phase_rate_flag_is_refused_and_writes_nothing(tmp_path: Path,
+                                                             capsys: pytest.CaptureFixture[str]) -> None:
+    """``design --phase-rate`` takes STEP=RATE with a step of the sequence and a positive rate; anything
+    else exits 2 naming it, before any design, and leaves the plans file byte for byte."""
+    plans = tmp_path / "plans.yaml"
+    plans.write_bytes(plan_io.default_plans_path().read_bytes())
+    before = plans.read_bytes()
+    for flag in ("6=0.05", "4=-0.1", "4", "x=0.1"):
+        assert te.main(["design", "--plans-file", str(plans), "--cases", "--phase-rate", flag]) == 2
+        assert f"--phase-rate {flag!r}" in capsys.readouterr().err
+    assert plans.read_bytes() == before
+
+
+def test_weighing_step_4s_phase_rate_carries_a_slower_robot_over_its_crest(tmp_path: Path) -> None:
+    """Sample 2 of the realistic set (gains identified, latencies carried, both guards): with the
+    package's gains (step 4's phase rate weighed at 0.05 rad/s) the full turn lands five times; with
+    the gains designed again without that weight (``--phase-rate 4=inf``) step 4 stalls short of its
+    crest and falls back after the third landing. The redesign writes no weights for step 4."""
+    from fivebar_ros.planning import robustness as rb
+    from fivebar_ros.resources import config_file
+
+    plans = tmp_path / "plans.yaml"
+    plans.write_bytes(plan_io.default_plans_path().read_bytes())
+    assert te.main(["design", "--plans-file", str(plans), "--cases", "--phase-rate", "4=inf"]) == 0
+    assert td.stored_weights(plans, "A") == [td.Weights()] * 5
+    outcomes = {}
+    for name, path in (("weighed", ""), ("unweighed", str(plans))):
+        run = rb.SampleRun(str(config_file("uncertainty.yaml")), "realistic", 0, 2, "plans_feedback", "turn", latency=True,
+                           friction_limit=0.4, identified_gain_error=0.005, landing_horizon=0.03, plans_file=path)
+        r = rb.run_sample(run)
+        outcomes[name] = (r.outcome, r.landings)
+    assert outcomes == {"weighed": ("success", 5), "unweighed": ("fell_back", 3)}, outcomes

@@ -18,8 +18,8 @@ landing from which the next step can be tracked, not only toward its own planned
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Iterable
-from dataclasses import dataclass, replace
+from collections.abc import Callable, Iterable, Sequence
+from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import Any
 
@@ -53,8 +53,10 @@ DEV_TANGENTIAL = 1.0
 DEV_NORMAL = 2.0
 #: the phase rate's deviation (phi_G_dot, rad/s) weighed on its own (inf: not weighed, the default). The
 #: phase schedules the feedback, so a robot slower along the plan shows no angle error at its phase,
-#: only this rate's; weighing it (0.05 rad/s tried) made step 1 slip on 5 of 10 sampled plants, against
-#: 0 of 10 without (docs/planner.md, "Feedback along the plans")
+#: only this rate's. Weighed in every step of the full turn (0.05 rad/s) it slips steps 1 and 5 on most
+#: sampled plants; weighed only where a plan coasts over its crest with little rate to spare (the
+#: sequence's step 4, a step entry's ``tracking_weights``) it carries the slower robots over
+#: (docs/planner.md, "Feedback along the plans")
 DEV_PHASE_RATE = math.inf
 #: terminal weight of the last step (no next step to carry the cost back from), times Q
 TERMINAL_FACTOR = 10.0
@@ -73,6 +75,27 @@ class Weights:
     tangential: float = DEV_TANGENTIAL
     normal: float = DEV_NORMAL
     phase_rate: float = DEV_PHASE_RATE
+
+    @classmethod
+    def from_dict(cls, d: Any, where: str = "tracking_weights") -> Weights:
+        """A stored ``tracking_weights`` mapping (deviation sizes, SI; keys as the fields, any left out
+        at their defaults) -> :class:`Weights`; :class:`ConfigError` naming the bad value otherwise."""
+        if not isinstance(d, dict):
+            raise ConfigError(f"{where}={d!r:.80} must be a mapping")
+        names = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - names)
+        if unknown:
+            raise ConfigError(f"{where}: unknown keys {unknown} (known: {sorted(names)})")
+        for key, v in d.items():
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0.0:
+                raise ConfigError(f"{where}: {key}={v!r} must be a positive number (a deviation size; "
+                                  ".inf leaves the term out)")
+        return cls(**{k: float(v) for k, v in d.items()})
+
+    def changed(self) -> dict[str, float]:
+        """The fields that differ from the defaults (what a step entry stores)."""
+        default = Weights()
+        return {f.name: getattr(self, f.name) for f in fields(self) if getattr(self, f.name) != getattr(default, f.name)}
 
     def q(self) -> np.ndarray:
         """Q (6x6)."""
@@ -290,19 +313,31 @@ def references(result: MultiStepResult) -> list[StepReference]:
     return out
 
 
-def design(robot_model: RobotModel, result: MultiStepResult, config: SimConfig, weights: Weights | None = None,
-           stride: int = STRIDE, couple: bool = True) -> list[Tracking]:
+def step_weights(weights: Weights | Sequence[Weights] | None, n: int) -> list[Weights]:
+    """One :class:`Weights` per step: the same for all (``None``: the defaults), or one each."""
+    if weights is None or isinstance(weights, Weights):
+        return [weights or Weights()] * n
+    out = list(weights)
+    if len(out) != n:
+        raise ConfigError(f"{len(out)} step weights for a run of {n} steps")
+    return out
+
+
+def design(robot_model: RobotModel, result: MultiStepResult, config: SimConfig,
+           weights: Weights | Sequence[Weights] | None = None, stride: int = STRIDE, couple: bool = True
+           ) -> list[Tracking]:
     """The gains of every step of a nominal run (``result`` of :func:`nominal_run`), backward from the
-    last step; ``couple``: each step's terminal cost is the next step's cost-to-go through the impact
-    map (else ``weights.terminal`` Q for every step)."""
-    w = weights or Weights()
-    Q, R = w.q(), w.r()
+    last step; ``weights``: one for every step or one per step; ``couple``: each step's terminal cost
+    is the next step's cost-to-go through the impact map (else that step's ``terminal`` Q)."""
     period = 1.0 / config.rate_hz
     refs = references(result)
+    per_step = step_weights(weights, len(refs))
     out: list[Tracking] = []
     P_next: np.ndarray | None = None
     for i in range(len(refs) - 1, -1, -1):
         ref, rep = refs[i], result.steps[i]
+        w = per_step[i]
+        Q, R = w.q(), w.r()
         sim = RollingSimulator(ref.model, None, config)
         As, Bs, Qs, Rs, Ns = [], [], [], [], []
         W = w.w()
@@ -441,17 +476,35 @@ def write_sequences(path: str | Path, sequences: dict[str, Any]) -> None:
     _write(path, doc)
 
 
-def store(path: str | Path | None, first_case: str, trackings: list[Tracking]) -> Path:
+def stored_weights(path: str | Path | None, first_case: str) -> list[Weights]:
+    """The weights each step of ``sequences.<first_case>`` was designed with (its entry's
+    ``tracking_weights``; the defaults where it has none)."""
+    path = Path(path) if path is not None else default_plans_path()
+    steps = read_sequences(path).get(first_case, {}).get("steps") or []
+    return [Weights.from_dict(e.get("tracking_weights") or {}, f"{path}: sequence {first_case} step {i} tracking_weights")
+            for i, e in enumerate(steps, start=1)]
+
+
+def store(path: str | Path | None, first_case: str, trackings: list[Tracking],
+          weights: Sequence[Weights] | None = None) -> Path:
     """Write each step's gains into its stored entry of ``sequences.<first_case>.steps`` (key
-    ``tracking``); the rest of the file is rewritten as loaded (the planner's layout)."""
+    ``tracking``), and with ``weights`` the weights they were made with where they differ from the
+    defaults (key ``tracking_weights``, so that a redesign reproduces them); the rest of the file is
+    rewritten as loaded (the planner's layout)."""
     path = Path(path) if path is not None else default_plans_path()
     read_sequences(path)  # the file's version and structure are checked first
     doc = load_document(path)
     steps = doc["sequences"][first_case]["steps"]
     if len(trackings) > len(steps):
         raise ConfigError(f"{path}: {len(trackings)} trackings for a sequence of {len(steps)} steps")
-    for entry, tr in zip(steps, trackings, strict=False):
+    for i, (entry, tr) in enumerate(zip(steps, trackings, strict=False)):
         entry["tracking"] = _compact(tr)
+        if weights is not None:
+            changed = weights[i].changed()
+            if changed:
+                entry["tracking_weights"] = changed
+            else:
+                entry.pop("tracking_weights", None)
     _write(path, doc)
     return path
 

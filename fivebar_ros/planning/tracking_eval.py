@@ -234,6 +234,22 @@ def _landed_reference(rm: RobotModel, seq: list[plan_io.StepPlan], config: SimCo
     return ref
 
 
+def _sequence_weights(path: str | None, n: int, phase_rate: Sequence[str]) -> list[td.Weights]:
+    """Each step's design weights: as stored with the sequence, then ``--phase-rate STEP=RATE``
+    (rad/s; ``inf`` leaves the term out)."""
+    weights = (td.stored_weights(path, "A") + [td.Weights()] * n)[:n]
+    for item in phase_rate:
+        step, sep, value = item.partition("=")
+        try:
+            k, rate = int(step), float(value)
+        except ValueError:
+            k, rate = 0, math.nan
+        if not sep or not 1 <= k <= n or not rate > 0.0:
+            raise ConfigError(f"--phase-rate {item!r}: expected STEP=RATE with STEP 1..{n} and RATE > 0 rad/s")
+        weights[k - 1] = replace(weights[k - 1], phase_rate=rate)
+    return weights
+
+
 def _design(args: argparse.Namespace) -> int:
     rm = RobotModel.load(args.config)
     actuation: dict[str, Any] = {}
@@ -249,8 +265,10 @@ def _design(args: argparse.Namespace) -> int:
         limits = replace(_sequence_limits(path, "A"), **actuation).validate()
         config = td.sequence_config(limits)
         seq = plan_io.load_step_plans(path, "A", limits)
-        trs = td.design(rm, _landed_reference(rm, seq, config, "the sequence"), config)
-        print(f"sequence A: {len(trs)} steps, knots {[len(t.phase) for t in trs]}, {time.perf_counter() - t0:.1f} s")
+        weights = _sequence_weights(path, len(seq), args.phase_rate)
+        trs = td.design(rm, _landed_reference(rm, seq, config, "the sequence"), config, weights)
+        print(f"sequence A: {len(trs)} steps, knots {[len(t.phase) for t in trs]}, "
+              f"weights {[w.changed() or '-' for w in weights]}, {time.perf_counter() - t0:.1f} s")
     singles: dict[str, Tracking] = {}
     for case in args.cases:
         case_limits = replace(_entry_limits(path, case), **actuation).validate()
@@ -259,7 +277,7 @@ def _design(args: argparse.Namespace) -> int:
         singles[case] = td.design(rm, _landed_reference(rm, one, config, f"plan {case}"), config)[0]
         print(f"plan {case}: knots {len(singles[case].phase)}")
     if trs:
-        path = str(td.store(path, "A", trs))
+        path = str(td.store(path, "A", trs, weights))
     path = str(td.store_case_plans(path, singles))
     print(f"written to {path} ({time.perf_counter() - t0:.1f} s)")
     return 0
@@ -367,6 +385,9 @@ def main(argv: list[str] | None = None) -> int:
     d.add_argument("--plans-file", default=None, help="read and write this plans file (default: the package's)")
     d.add_argument("--cases", nargs="*", default=list(SINGLE_CASES), help="single-step plans to design for")
     d.add_argument("--no-sequence", action="store_true", help="leave the stored sequence's gains as they are")
+    d.add_argument("--phase-rate", action="append", default=[], metavar="STEP=RATE",
+                   help="weigh the phase rate's deviation in that step of the sequence at RATE rad/s (inf: not "
+                        "weighed); stored with the step, so later designs keep it (repeatable)")
     d.add_argument("--config", default=None,
                    help="config directory of the robot the gains are designed for, e.g. fivebar-identify's "
                         "output (default: the package's)")
