@@ -152,7 +152,7 @@ controller:
   lying_phi_tolerance:
     type: double
     default_value: 0.0001
-    description: "rad, the floor guard: with phi within this of 0 and its rate within lying_rate_tolerance the floor link may be lying, and each torque is judged in the contact it makes (on the pivot if it would lift the floor link, else lying). It must cover the error of the estimator's phi while the robot lies: 3.5-8 mrad in the suite on a sampled robot (the nominal lengths against the robot's), exact offline. Wider than needed a released pivot coming back down is taken for lying."
+    description: "rad, the floor guard: with phi within this of 0 and its rate within lying_rate_tolerance the floor link may be lying, and each torque is judged in the contact it makes (on the pivot if it would lift the floor link, else lying). It must cover the error of the estimator's phi while the robot lies: in the suite on a sampled robot an offset of 3.5-8 mrad (the nominal lengths against the robot's) and a tick-to-tick jitter of about 5 mrad (the encoders' counts), so 0.02 there; exact offline. Too narrow, the judgment flips between lying and pivot from tick to tick and the command chatters; wider than needed, a released pivot coming back down is taken for lying."
     validation:
       bounds<>: [0.0, 0.1]
   lying_rate_tolerance:

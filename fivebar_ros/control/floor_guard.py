@@ -62,9 +62,10 @@ def _solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
 
 #: rad, default: at or below this ``phi``, with its rate within :data:`LYING_RATE`, the floor link
 #: may be lying (the contact then depends on the torque, :func:`guard_state`). It must cover the
-#: error of the phi the law is given while lying: exact offline (the plant holds phi at 0), 3.5-8 mrad
-#: from the suite's estimator on a sampled robot (its nominal lengths against the plant's), where
-#: ``lying_phi_tolerance`` is set wider. Wider than needed it takes a released pivot coming back
+#: error of the phi the law is given while lying: exact offline (the plant holds phi at 0); from the
+#: suite's estimator on a sampled robot an offset of 3.5-8 mrad (its nominal lengths against the
+#: plant's) and a tick-to-tick jitter of about 5 mrad (the encoders' counts), where
+#: ``lying_phi_tolerance`` is set to 0.02 rad (narrower, the judgment flips from tick to tick). Wider than needed it takes a released pivot coming back
 #: down (a hop) for lying: on the first 40 plants of the realistic set the full turn made its five
 #: landings in 11 at 1e-4 rad, 9 at 2e-3 and 10 at 5e-3 (rate 0.015 and 0.01).
 LYING_PHI = 1e-4
