@@ -296,3 +296,18 @@ def test_through_the_suite_the_landing_guard_keeps_the_pivot_across_the_third_la
                                   ("controller:landing_horizon:=0.01", "controller:lying_phi_tolerance:=0.01",
                                    "controller:lying_rate_tolerance:=0.02"))
     assert len(landings) == 5 and floor["held"] is True
+
+
+def test_through_the_suite_a_calibrated_robot_with_a_weak_motor_makes_the_full_turn() -> None:
+    """Realistic sample 14 through the suite's replay, calibrated as the bring-up leaves it (encoder
+    zeros, gyro scale, the motors' gains within 0.5 %), both guards, the lying tolerances set for the
+    estimator's phi: its first motor is 6 % weak (gain 0.941), and step 1 holds the shape within
+    0.2 N m of the clamp, so the calibrated gains must reach the motors through the plant's command
+    latency (before, the shape folded after the first landing). Five landings, the floor held."""
+    from fivebar_ros.bench.suite_turn_bench import run_sample
+    from fivebar_ros.resources import config_file
+
+    params = ("controller:landing_horizon:=0.03", "controller:lying_phi_tolerance:=0.02",
+              "controller:lying_rate_tolerance:=0.02")
+    run = run_sample((str(config_file("uncertainty.yaml")), 14, 0.4, 6.0, 0.005, params))
+    assert len(run.landings) == 5 and run.held, run
