@@ -65,9 +65,10 @@ def _solve(A: np.ndarray, b: np.ndarray) -> np.ndarray:
 #: error of the phi the law is given while lying: exact offline (the plant holds phi at 0); from the
 #: suite's estimator on a sampled robot an offset of 3.5-8 mrad (its nominal lengths against the
 #: plant's) and a tick-to-tick jitter of about 5 mrad (the encoders' counts), where
-#: ``lying_phi_tolerance`` is set to 0.02 rad (narrower, the judgment flips from tick to tick). Wider than needed it takes a released pivot coming back
-#: down (a hop) for lying: on the first 40 plants of the realistic set the full turn made its five
-#: landings in 11 at 1e-4 rad, 9 at 2e-3 and 10 at 5e-3 (rate 0.015 and 0.01).
+#: ``lying_phi_tolerance`` is set to 0.02 rad (narrower, the judgment flips from tick to tick).
+#: Wider than needed it takes a released pivot coming back down (a hop) for lying: offline, on the
+#: first 40 plants of the realistic set the full turn made its five landings in 11 at 1e-4 rad, 9 at
+#: 2e-3 and 10 at 5e-3 (rate 0.015 and 0.01).
 LYING_PHI = 1e-4
 #: rad/s, default: a lying robot's phi rate is the gyro's noise (about 0.004 rad/s rms, within
 #: +-0.02 in the suite); a released pivot rises at 0.05-0.2 rad/s after a landing
