@@ -69,6 +69,7 @@ install(PROGRAMS
   scripts/bin/fivebar-robustness
   scripts/bin/fivebar-calibrate
   scripts/bin/fivebar-identify
+  scripts/bin/fivebar-emulator
   DESTINATION bin
 )
 

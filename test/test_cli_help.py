@@ -27,6 +27,7 @@ CLIS = {
     "fivebar-singularity-map": "fivebar_ros.cli.singularity_map",
     "fivebar-calibrate": "fivebar_ros.cli.calibrate",
     "fivebar-identify": "fivebar_ros.cli.identify",
+    "fivebar-emulator": "fivebar_ros.cli.emulator",
     "fivebar-demo": "fivebar_ros.cli.demo",  # `make demo` (python -m fivebar_ros.cli.demo)
 }
 #: a --help description: one paragraph of at most this many characters

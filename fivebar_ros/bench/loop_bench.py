@@ -3,10 +3,14 @@
 Two parts (``--only can,trials``):
 
 - ``can``: the robot's nodes (``fivebar_ros.nodes.robot``: RobotHost, the CAN driver part, the
-  estimator and the controller) in this process, ``backend: can`` on a python-can ``virtual`` bus
-  against a :class:`fivebar_ros.sim.emulator.RobotEmulator` streaming at 500 Hz from its own thread
-  (python-can's ``virtual`` bus connects buses of one process only, so the emulator shares the
-  process, as in driver_bench; its thread's CPU and this bench's main thread are left out). The plant
+  estimator and the controller) in this process, ``backend: can`` against a
+  :class:`fivebar_ros.sim.emulator.RobotEmulator` streaming at 500 Hz. ``--emulator process`` (the
+  default): the emulator in a process of its own (``fivebar-emulator``), the driver on python-can's
+  ``socketcand`` bus to it over localhost TCP, as the robot's devices are apart from its computer
+  (a machine without ``vcan`` has no other bus between processes); the emulator process' CPU is
+  printed beside. ``--emulator thread``: the emulator's thread in this process on a ``virtual`` bus
+  (python-can's ``virtual`` bus connects buses of one process only); its thread's CPU is left out,
+  its share of the GIL is not. This bench's main thread is left out in both. The plant
   is held at rest for ``--rest`` s (the estimator's gyro bias window), then released: a rolling step
   from rest under the law at 500 Hz. Over ``--seconds`` s after the release, per telemetry rate
   (``--telemetry`` Hz, 0 = every cycle): the CPU of the loop's threads from /proc (the loop thread,
@@ -22,7 +26,8 @@ Two parts (``--only can,trials``):
   plant, which the separate suite's mock_driver process does).
 
 Figures, never assertions. Run: ``python -m fivebar_ros.bench.loop_bench [--only can,trials]
-[--seconds 4] [--rest 1.2] [--idle 3] [--telemetry 0 100] [--phase-lead 0 0.0003] [--trials 1]
+[--seconds 4] [--rest 1.2] [--idle 3] [--telemetry 0 100] [--phase-lead 0 0.0003] [--emulator process]
+[--trials 1]
 [--realtime-priority 30] [--cpu-affinity 1] [--json PATH]``; under competing load:
 ``scripts/under-load 1 python -m fivebar_ros.bench.loop_bench`` (label the figures so).
 """
@@ -30,6 +35,11 @@ Figures, never assertions. Run: ``python -m fivebar_ros.bench.loop_bench [--only
 from __future__ import annotations
 
 import argparse
+import contextlib
+import json
+import os
+import subprocess
+import sys
 import tempfile
 import threading
 import time
@@ -43,6 +53,9 @@ from fivebar_ros.bench import harness
 
 NAME = "loop_bench"
 PERIOD_S = 0.002
+EMULATORS = ("process", "thread")
+EMULATOR_START_S = 60.0
+"""s the emulator process may take to import and listen (a loaded machine's imports are slow)."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -60,12 +73,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--realtime-priority", type=int, default=0,
                    help="SCHED_FIFO priority 1-99 of the robot's loop thread (robot:realtime_priority; 0: normal "
                         "scheduling, the default)")
+    p.add_argument("--emulator", choices=EMULATORS, default="process",
+                   help="where the CAN part's emulator runs (default %(default)s; module docstring)")
     p.add_argument("--cpu-affinity", type=int, nargs="+", default=[-1],
                    help="CPUs of the loop thread (robot:cpu_affinity; -1: none, the default)")
     return p
 
 
-def _robot_nodes(channel: str, telemetry_hz: float, phase_lead: float, read_wait: float,
+def _robot_nodes(interface: str, channel: str, telemetry_hz: float, phase_lead: float, read_wait: float,
                  rt: tuple[int, list[int]] = (0, [-1])) -> tuple[Any, list[Any]]:
     """The robot process' nodes in this process: host, CAN driver, estimator, controller."""
     from rclpy.parameter import Parameter
@@ -86,7 +101,7 @@ def _robot_nodes(channel: str, telemetry_hz: float, phase_lead: float, read_wait
     ctl = ControllerPart(host, namespace=ns, parameter_overrides=[Parameter("kappa", value=0.8),
                                                                   Parameter("start_rate", value=0.0)])
     drv = CanDriverPart(host, namespace=ns, parameter_overrides=[
-        Parameter("can_interface", value="virtual"), Parameter("can_channel", value=channel),
+        Parameter("can_interface", value=interface), Parameter("can_channel", value=channel),
         Parameter("device_timeout", value=1.0)])
     return host, [host, est, ctl, drv]
 
@@ -113,18 +128,96 @@ def _window(loop: Any, seconds: float, skip: set[int]) -> tuple[float, dict[str,
     return wall, _cpu(t0, harness.thread_cpu(), skip, wall), loop.stats.overruns - o0, loop.stats.cycles - c0
 
 
-def can_run(seconds: float, rest: float, idle: float, telemetry_hz: float, phase_lead: float = 0.0,
-            read_wait: float = 0.0, rt: tuple[int, list[int]] = (0, [-1])) -> dict[str, Any]:
-    """One run of the ``can`` part at one telemetry rate (module docstring)."""
-    from fivebar_ros.model.dynamics import RobotModel
-    from fivebar_ros.nodes.run import SPIN_TIMEOUT, make_executor
-    from fivebar_ros.sim.emulator import RobotEmulator
-    from fivebar_ros.sim.plant import PAPER_Q0, RollingPlant
+class _ThreadEmulator:
+    """The emulator's thread in this process, on a python-can ``virtual`` bus."""
 
-    channel = f"fivebar-loopbench-{uuid.uuid4().hex}"
-    plant = RollingPlant(RobotModel.load(), case="A", q0=PAPER_Q0, qd0=np.zeros(5))
-    emu = RobotEmulator(channel, plant=plant, hold=True).start()
-    host, nodes = _robot_nodes(channel, telemetry_hz, phase_lead, read_wait, rt)
+    interface = "virtual"
+
+    def __init__(self) -> None:
+        from fivebar_ros.model.dynamics import RobotModel
+        from fivebar_ros.sim.emulator import RobotEmulator
+        from fivebar_ros.sim.plant import PAPER_Q0, RollingPlant
+
+        self.channel = f"fivebar-loopbench-{uuid.uuid4().hex}"
+        plant = RollingPlant(RobotModel.load(), case="A", q0=PAPER_Q0, qd0=np.zeros(5))
+        self._emu = RobotEmulator(self.channel, plant=plant, hold=True).start()
+
+    def release(self) -> None:
+        self._emu.set_hold(False)
+
+    def cpu_s(self) -> float | None:
+        return None
+
+    def stop(self) -> None:
+        self._emu.stop()
+
+
+class _ProcessEmulator:
+    """``fivebar-emulator --port 0 --hold`` in a process of its own; the driver reaches it by socketcand."""
+
+    interface = "socketcand"
+    channel = "can0"
+
+    def __init__(self) -> None:
+        self._proc = subprocess.Popen([sys.executable, "-m", "fivebar_ros.cli.emulator", "--port", "0", "--hold"],
+                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        assert self._proc.stdout is not None
+        ready: list[str] = []
+        reader = threading.Thread(target=lambda: ready.append(self._proc.stdout.readline()), daemon=True)  # type: ignore[union-attr]
+        reader.start()
+        reader.join(EMULATOR_START_S)
+        line = ready[0].strip() if ready else ""
+        if not line.startswith("listening on "):
+            self.stop()
+            raise RuntimeError(f"fivebar-emulator did not start: {line or 'no output'}")
+        host, port = line.removeprefix("listening on ").rsplit(":", 1)
+        self.config = {"host": host, "port": int(port), "tcp_tune": True}
+
+    def release(self) -> None:
+        assert self._proc.stdin is not None
+        self._proc.stdin.write("release\n")
+        self._proc.stdin.flush()
+
+    def cpu_s(self) -> float | None:
+        from fivebar_ros.procstat import process_cpu_s
+
+        return process_cpu_s(self._proc.pid)
+
+    def stop(self) -> None:
+        with contextlib.suppress(OSError, ValueError):
+            if self._proc.stdin is not None:
+                self._proc.stdin.write("quit\n")
+                self._proc.stdin.close()
+        try:
+            self._proc.wait(timeout=10.0)
+        except subprocess.TimeoutExpired:
+            self._proc.kill()
+            self._proc.wait()
+
+
+@contextlib.contextmanager
+def _can_config(config: dict[str, Any] | None) -> Any:
+    """python-can's ``CAN_CONFIG`` (the socketcand server's host and port) while the driver opens its bus."""
+    old = os.environ.get("CAN_CONFIG")
+    if config is not None:
+        os.environ["CAN_CONFIG"] = json.dumps(config)
+    try:
+        yield
+    finally:
+        if config is not None:
+            if old is None:
+                os.environ.pop("CAN_CONFIG", None)
+            else:
+                os.environ["CAN_CONFIG"] = old
+
+
+def can_run(seconds: float, rest: float, idle: float, telemetry_hz: float, phase_lead: float = 0.0,
+            read_wait: float = 0.0, rt: tuple[int, list[int]] = (0, [-1]), emulator: str = "process") -> dict[str, Any]:
+    """One run of the ``can`` part at one telemetry rate (module docstring)."""
+    from fivebar_ros.nodes.run import SPIN_TIMEOUT, make_executor
+
+    emu: _ThreadEmulator | _ProcessEmulator = _ProcessEmulator() if emulator == "process" else _ThreadEmulator()
+    host, nodes = _robot_nodes(emu.interface, emu.channel, telemetry_hz, phase_lead, read_wait, rt)
     executor = make_executor("events")
     for n in nodes:
         executor.add_node(n)
@@ -132,7 +225,8 @@ def can_run(seconds: float, rest: float, idle: float, telemetry_hz: float, phase
     lat: list[float] = []
     try:
         drv, ctl = nodes[3], nodes[2]
-        drv.trigger_configure()
+        with _can_config(getattr(emu, "config", None)):
+            drv.trigger_configure()
         ctl.trigger_configure()
         ctl.trigger_activate()
         drv.trigger_activate()
@@ -150,9 +244,12 @@ def can_run(seconds: float, rest: float, idle: float, telemetry_hz: float, phase
         skip = {t.native_id for t in threading.enumerate()
                 if (t.name.startswith("emulator") or t is threading.main_thread()) and t.native_id is not None}
         _, idle_cpu, idle_over, idle_cycles = _window(loop, idle, skip)  # held at rest, the law commanding
-        emu.set_hold(False)  # the rolling step from rest
+        emu.release()  # the rolling step from rest
         lat.clear()
+        e0 = emu.cpu_s()
         wall, cpu, over, cycles = _window(loop, seconds, skip)
+        e1 = emu.cpu_s()
+        emu_cpu = (e1 - e0) / wall if e0 is not None and e1 is not None else None
         tel = host.telemetry.counters() if host.telemetry is not None else {}
         valid = host.estimator is not None and host.estimator.status().phase == "tracking"
     finally:
@@ -168,6 +265,7 @@ def can_run(seconds: float, rest: float, idle: float, telemetry_hz: float, phase
         emu.stop()
     periods = np.asarray(lat) / PERIOD_S
     return {"telemetry_hz": telemetry_hz, "phase_lead": phase_lead, "read_wait": read_wait, "realtime": host.rt_line,
+            "emulator": emulator, "emulator_cpu": emu_cpu,
             "wall": wall, "cpu": cpu, "idle_cpu": idle_cpu, "cycles": cycles,
             "overruns": over, "overrun_pct": 100.0 * over / max(1, cycles + over),
             "idle_cycles": idle_cycles, "idle_overruns": idle_over,
@@ -224,11 +322,13 @@ def measure(args: argparse.Namespace) -> dict[str, Any]:
         out["can"] = []
         for hz, lead in [(hz, lead) for lead in args.phase_lead for hz in args.telemetry]:
             with harness.rclpy_context(own=False):
-                r = can_run(args.seconds, args.rest, args.idle, hz, lead, 2.0 * lead, rt)
+                r = can_run(args.seconds, args.rest, args.idle, hz, lead, 2.0 * lead, rt, args.emulator)
             out["can"].append(r)
             c = r["cpu"]
             label = ("every cycle" if hz <= 0 else f"{hz:g} Hz") + (f", phase lead {lead * 1e3:g} ms" if lead else "")
-            print(f"  CAN backend, telemetry {label} ({r['realtime']}): rolling step {r['wall']:.1f} s: robot process {c['total']:.3f} core "
+            emu_cpu = (f"emulator process {r['emulator_cpu']:.3f} core" if r["emulator_cpu"] is not None
+                       else "emulator thread in this process")
+            print(f"  CAN backend, telemetry {label} ({r['realtime']}; {emu_cpu}): rolling step {r['wall']:.1f} s: robot process {c['total']:.3f} core "
                   f"(loop {c['robot-loop']:.3f}, telemetry {c['robot-telemetry']:.3f}, executor {c['executor']:.3f}, "
                   f"native/DDS {c['native']:.3f}); overruns {r['overruns']} of {r['cycles']} ({r['overrun_pct']:.2f} %); "
                   f"sensor frame -> command median {r['latency_median_periods']:.2f}, p99 {r['latency_p99_periods']:.2f} "
