@@ -289,6 +289,31 @@ def test_the_law_waits_for_the_roll_then_runs_through_the_sequence(model: RobotM
         make(model, start_rate=math.nan)
 
 
+def test_warm_up_sets_every_case_up_and_changes_nothing(model: RobotModel) -> None:
+    """warm_up builds and steps a law of each case (counted through the law factory), and the
+    cycles after it are bit for bit those of a supervisor without it: waiting, starting, the COG law's
+    torques and the switch to shape mode."""
+    built: list[str] = []
+
+    def counting(case_model: Any, params: Any, next_model: Any = None) -> SwitchingController:
+        built.append(case_model.case.name)
+        return SwitchingController(case_model, params, next_model)
+
+    values = settings_values(ControllerSettings())
+    warm = Supervisor(model, settings_from_values(values, model.cases), epoch_ns=T0, law=counting)
+    warm.warm_up()
+    assert sorted(built) == sorted(model.cases)
+    assert warm.law is None and not warm.started and warm.steps_done == 0
+    cold = make(model)
+    t = T0
+    for scale, phi in [(0.0, PHI_COG_DEG)] * 2 + [(1.0, PHI_COG_DEG)] * 3 + [(1.0, PHI_SHAPE_DEG)] * 2:
+        a, b = warm.cycle(t, inp(t, "A", phi_deg=phi, qd_scale=scale)), cold.cycle(t, inp(t, "A", phi_deg=phi,
+                                                                                     qd_scale=scale))
+        assert (a.mode, a.torque.tolist(), a.fault_code) == (b.mode, b.torque.tolist(), b.fault_code)
+        t += PERIOD_NS
+    assert a.mode == "shape"
+
+
 def test_fixed_contact_case_against_the_inputs(model: RobotModel) -> None:
     sup = make(model, contact_case="A", strategy="shape")
     t = T0

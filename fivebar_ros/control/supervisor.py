@@ -42,7 +42,7 @@ from typing import Any
 import numpy as np
 
 from fivebar_ros.control import floor_guard
-from fivebar_ros.control.law import ControlParams, StepResult, SwitchingController, saturate
+from fivebar_ros.control.law import PAPER_SHAPE, ControlParams, StepResult, SwitchingController, saturate
 from fivebar_ros.model.dynamics import CaseModel, RobotModel
 from fivebar_ros.errors import ConfigError, FivebarError, InputError
 
@@ -91,6 +91,10 @@ DEFAULT_RATE_HZ = 500.0
 TRIGGERS = ("timer", "input")
 
 #: what a raising law may raise (anything else is a bug and propagates)
+#: rad and rad/s: phi and its rate of the state :meth:`Supervisor.warm_up` steps each case's law on
+#: (with the paper's initial shape): the paper's start, a robot rolling forward
+WARM_UP_PHI = math.radians(20.0)
+WARM_UP_PHI_DOT = 1.0
 LAW_ERRORS: tuple[type[BaseException], ...] = (FivebarError, ArithmeticError, ValueError,
                                                np.linalg.LinAlgError)
 
@@ -545,6 +549,26 @@ class Supervisor:
             if params != self._law.params:
                 self._law.set_params(params)
         return True
+
+    def warm_up(self) -> None:
+        """Build and step a throwaway law of every case once; nothing of the running step changes.
+
+        The first law a process builds imports and initialises what the law's cycle needs (measured
+        13.7 ms for the build, 0.8 ms for its first step, against 0.1 ms for every later build), and
+        the rolling step's law is built at its first rolling cycle: done there, that cycle misses
+        control periods (a 16 ms cycle, 9 periods without a command, in a wall-clock trial). The
+        nodes call this when they are built, before any cycle runs; never while another thread runs
+        a cycle (the laws share the case models' data)."""
+        s = self._settings
+        q = np.array([*PAPER_SHAPE, WARM_UP_PHI])
+        qd = np.array([0.0, 0.0, 0.0, 0.0, WARM_UP_PHI_DOT])
+        for case in self._models:
+            law = self._law_factory(self._models[case], s.control_for(case, 1, case),
+                                    self._models[self.model.cases[case].next_case])
+            try:
+                law.step(0.0, q, qd)
+            except LAW_ERRORS:
+                pass  # a state the case's law refuses still went through its set-up
 
     # -- rolling step ------------------------------------------------------------------------------
     def reset(self) -> None:

@@ -255,6 +255,7 @@ class ControllerNode(LifecycleNode):
             self.supervisor = Supervisor(self.model, settings_from_values(values, self.model.cases),
                                          epoch_ns=self.get_clock().now().nanoseconds,
                                          log=self.get_logger().info)
+            self.supervisor.warm_up()  # the first law's set-up here, not in the first rolling cycle
         except BaseException:
             self.destroy_node()  # a bad parameter or config: leave no half-built node behind
             raise

@@ -401,6 +401,7 @@ class ControllerPart(LifecycleNode):
         values = declare(self, controller_node.SCHEMA, context)
         self.supervisor = Supervisor(self.model, controller_settings(values, self.model.cases),
                                      epoch_ns=host.now_ns(), log=self.get_logger().info)
+        self.supervisor.warm_up()  # the first law's set-up here, not in the first rolling cycle
         host.supervisor = self.supervisor
         add_on_set_check(self, controller_node.SCHEMA, self._apply, context)
         self.active = False
