@@ -492,10 +492,10 @@ class MockDriverNode(LifecycleNode):
             # nobody has answered yet (the chain is still coming up): the same sample again
             js, imu = self._tick_msgs
             self._publish_clock(now_ns)
-            if js is not None and robot.active:
-                self.pub_joints.publish(js)
             if imu is not None and robot.active:
                 self.pub_imu.publish(imu)
+            if js is not None and robot.active:
+                self.pub_joints.publish(js)
             robot.counters["lockstep_resends"] += 1
             answered = self._await_command(now_ns)
         if self._clock_stop.is_set():
@@ -612,16 +612,18 @@ class MockDriverNode(LifecycleNode):
     def _publish_samples(self, robot: MockRobot, samples: Samples, sec: int, nsec: int) -> None:
         """The tick's joint_states and imu/data_raw (those not dropped) and ~/ground_truth."""
         msgs = self._msgs
-        if samples.joints is not None:
-            js = msgs.joint_state(samples.joints, sec, nsec)
-            self.pub_joints.publish(js)
-            self._tick_msgs = (js, self._tick_msgs[1])
-            robot.counters["joint_states_published"] += 1
+        # the gyro first: an estimator that takes each input as it arrives (not pairing by stamp)
+        # then estimates the tick's joints with the tick's gyro rate, not the one before
         if samples.gyro is not None:
             imu = msgs.imu(samples.gyro, sec, nsec)
             self.pub_imu.publish(imu)
             self._tick_msgs = (self._tick_msgs[0], imu)
             robot.counters["imu_published"] += 1
+        if samples.joints is not None:
+            js = msgs.joint_state(samples.joints, sec, nsec)
+            self.pub_joints.publish(js)
+            self._tick_msgs = (js, self._tick_msgs[1])
+            robot.counters["joint_states_published"] += 1
         assert samples.truth is not None
         self.pub_truth.publish(msgs.ground_truth(samples.truth, robot.plant.case, sec, nsec))
 
