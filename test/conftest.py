@@ -52,6 +52,9 @@ INTEGRATION_TESTS: dict[str, frozenset[str]] = {
     "test_trial_plant": frozenset({
         "test_a_sampled_plants_single_step_through_the_suite_is_its_replay",
     }),
+    "test_socketcand": frozenset({
+        "test_the_driver_process_runs_the_emulator_process_over_socketcand",
+    }),
     "test_mock_plant_config": frozenset({
         "test_node_lockstep_starts_under_a_sensor_latency",
         "test_node_publishes_the_plants_offset_and_gain",
@@ -65,6 +68,10 @@ INTEGRATION_FIXTURES = frozenset({"rclpy_context", "rclpy_module_context", "ros"
 #: rest of the ROS-free tests take about 12 s together (plus 6 s of collection). Re-measure when adding a test that runs
 #: a simulation: ``pytest test/ -m "not integration and not slow" --durations=15``.
 SLOW_TESTS: dict[str, frozenset[str]] = {
+    "test_socketcand": frozenset({
+        "test_the_emulator_process_serves_the_devices",
+        "test_the_driver_process_runs_the_emulator_process_over_socketcand",
+    }),
     "test_bag": frozenset({
         "test_topics_filter_and_keep_messages",
     }),

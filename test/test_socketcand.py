@@ -13,7 +13,9 @@ import sys
 import threading
 import time
 import uuid
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
 
 import can
 import pytest
@@ -207,3 +209,121 @@ def test_the_emulator_process_serves_the_devices() -> None:
             proc.wait()
     assert proc.returncode == 0
     assert "release: done" in out and "plant running" in out
+
+
+class _Emulator:
+    """``fivebar-emulator --port 0 --hold`` as a child process, its stdout lines on a queue."""
+
+    def __init__(self) -> None:
+        import queue
+
+        self.proc = subprocess.Popen([sys.executable, "-m", "fivebar_ros.cli.emulator", "--port", "0", "--hold"],
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        self.lines: queue.Queue[str] = queue.Queue()
+        threading.Thread(target=self._read, daemon=True).start()
+        first = self.lines.get(timeout=60.0)
+        assert first.startswith("listening on 127.0.0.1:"), first
+        self.port = int(first.rsplit(":", 1)[1])
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.lines.put(line.strip())
+
+    def ask(self, word: str, prefix: str) -> str:
+        """Send one stdin command; the first answer line starting with ``prefix``."""
+        assert self.proc.stdin is not None
+        self.proc.stdin.write(word + "\n")
+        self.proc.stdin.flush()
+        while True:
+            line = self.lines.get(timeout=WAIT_S)
+            if line.startswith(prefix):
+                return line
+
+    def truth(self) -> dict[str, Any]:
+        import json
+
+        return json.loads(self.ask("truth", "truth: ")[len("truth: "):])
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            try:
+                self.ask("quit", "status: ")
+            except Exception:  # noqa: BLE001 - a child that does not answer is killed below
+                pass
+        try:
+            self.proc.wait(timeout=30.0)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+
+
+def test_the_driver_process_runs_the_emulator_process_over_socketcand(rclpy_context: Any,
+                                                                      node_executable: Callable[[str], Path]) -> None:
+    """The bench set-up of docs/nodes.md, three processes: fivebar-emulator, the driver executable on
+    ``can_interface: socketcand`` (host and port in python-can's CAN_CONFIG), and this test on DDS.
+    The encoders reach joint_states, the gyro imu/data_raw, the commands the motors (the emulator's
+    applied torques), and a SIGINT to the driver leaves them disabled at zero torque."""
+    import json
+    import os
+    import signal
+
+    import rclpy
+    from sensor_msgs.msg import Imu, JointState
+
+    exe = node_executable("driver")
+    emu = _Emulator()
+    ns = f"/sock_{uuid.uuid4().hex[:10]}"
+    env = dict(os.environ, CAN_CONFIG=json.dumps({"host": "127.0.0.1", "port": emu.port, "tcp_tune": True}))
+    # timeouts far above this shared machine's stalls, as in the driver's signal test: the path is tested here
+    driver = subprocess.Popen([sys.executable, str(exe), "--ros-args", "-r", f"__ns:={ns}",
+                               "-p", "can_interface:=socketcand", "-p", "can_channel:=can0", "-p", "autostart:=true",
+                               "-p", "command_timeout:=1.0", "-p", "device_timeout:=10.0"],
+                              env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    node = rclpy.create_node(f"sock_probe_{uuid.uuid4().hex[:8]}", namespace=ns, context=rclpy_context)
+    joints: list[JointState] = []
+    imus: list[Imu] = []
+    node.create_subscription(JointState, "joint_states", joints.append, 10)
+    node.create_subscription(Imu, "imu/data_raw", imus.append, 10)
+    pub = node.create_publisher(JointState, "effort_command", 10)
+    executor = rclpy.executors.SingleThreadedExecutor(context=rclpy_context)
+    executor.add_node(node)
+    try:
+        # a bound only for a child that never gets there (start, DDS discovery, the enable); nothing is
+        # decided by how soon
+        deadline = time.monotonic() + 120.0
+        applied: dict[str, float] = {}
+        while time.monotonic() < deadline:
+            assert driver.poll() is None, f"the driver exited: {driver.stderr.read() if driver.stderr else ''}"
+            msg = JointState()
+            msg.header.stamp = node.get_clock().now().to_msg()
+            msg.name, msg.effort = ["left_motor_joint", "right_motor_joint"], [2.0, -2.0]
+            pub.publish(msg)
+            executor.spin_once(timeout_sec=0.01)
+            if joints and imus and len(joints) % 25 == 0:
+                applied = emu.truth()["applied"]
+                if all(abs(v) > 0.5 for v in applied.values()):
+                    break
+        assert applied and all(abs(v) > 0.5 for v in applied.values()), f"no torque reached the motors: {applied}"
+        encoders = {"left_base_joint", "left_motor_joint", "right_base_joint", "right_motor_joint"}
+        assert encoders <= set(joints[-1].name)
+        held = [dict(zip(m.name, m.position, strict=True)) for m in joints[-5:]]
+        assert all(abs(h[j] - held[0][j]) < 1e-9 for h in held for j in encoders)  # the held robot, read over TCP
+        assert all(abs(m.angular_velocity.z) < 0.05 for m in imus[-5:])
+        driver.send_signal(signal.SIGINT)
+        assert driver.wait(timeout=60.0) == 0
+        # the last frames cross the TCP hop and the emulator's next period after the driver has gone
+        truth = emu.truth()
+        deadline = time.monotonic() + WAIT_S
+        while any(truth["enabled"].values()) and time.monotonic() < deadline:
+            time.sleep(0.05)
+            truth = emu.truth()
+        assert truth["enabled"] == {"left_motor": False, "right_motor": False}
+        assert all(v == 0.0 for v in truth["applied"].values())
+    finally:
+        executor.shutdown()
+        node.destroy_node()
+        if driver.poll() is None:
+            driver.kill()
+            driver.wait()
+        emu.close()

@@ -16,13 +16,15 @@ one): the driver's process and the devices' process apart, as on the robot.
 
 The first line on stdout is ``listening on HOST:PORT`` (``--port 0``: a free port, chosen by the
 system). Commands on stdin, a line each: ``hold`` (the plant stands still), ``release`` (the plant
-integrates), ``status`` (the emulator's and the server's counters as one line), ``quit``; end of input
-quits too. SIGINT or SIGTERM quit.
+integrates), ``status`` (the emulator's and the server's counters as one line), ``truth`` (the
+actuators' enabled state and applied torque, N m, as ``truth: {json}``), ``quit``; end of input quits
+too. SIGINT or SIGTERM quit.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import signal
 import sys
 import threading
@@ -66,10 +68,13 @@ def _commands(emu: Any, server: Any, done: threading.Event) -> None:
             print(f"{word}: done", flush=True)
         elif word == "status":
             print(_status(emu, server), flush=True)
+        elif word == "truth":
+            truth = emu.truth()
+            print("truth: " + json.dumps({"enabled": truth.enabled, "applied": truth.applied}), flush=True)
         elif word == "quit":
             break
         elif word:
-            print(f"unknown command {word!r} (hold, release, status, quit)", flush=True)
+            print(f"unknown command {word!r} (hold, release, status, truth, quit)", flush=True)
     done.set()
 
 
