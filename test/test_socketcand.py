@@ -10,7 +10,6 @@ from __future__ import annotations
 import socket
 import subprocess
 import sys
-import threading
 import time
 import uuid
 from collections.abc import Callable, Iterator
@@ -22,6 +21,7 @@ import pytest
 
 from fivebar_ros.can.devices import DeviceKind, load_device_table
 from fivebar_ros.can.socketcand import SETTLE_S, SocketcandServer, frame_to_ascii, parse_send
+from fivebar_ros.cli.emulator import EmulatorProcess
 
 #: s: the bound of every wait for a frame (a loaded machine delays a thread by tens of ms)
 WAIT_S = 10.0
@@ -178,17 +178,9 @@ def test_a_second_client_after_the_first_left(served: tuple[SocketcandServer, ca
 def test_the_emulator_process_serves_the_devices() -> None:
     """fivebar-emulator as its own process: the device table's encoders and gyro stream to a client,
     and the plant is held and released by its stdin commands."""
-    proc = subprocess.Popen([sys.executable, "-m", "fivebar_ros.cli.emulator", "--port", "0", "--hold"],
-                            stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
-    assert proc.stdin is not None and proc.stdout is not None
+    emu = EmulatorProcess("--hold")
     try:
-        first: list[str] = []
-        reader = threading.Thread(target=lambda: first.append(proc.stdout.readline()), daemon=True)  # type: ignore[union-attr]
-        reader.start()
-        reader.join(60.0)
-        assert first and first[0].startswith("listening on 127.0.0.1:"), first
-        port = int(first[0].strip().rsplit(":", 1)[1])
-        client = can.Bus(interface="socketcand", channel="can0", host="127.0.0.1", port=port)
+        client = can.Bus(interface="socketcand", channel="can0", host=emu.host, port=emu.port)
         table = load_device_table(None)
         streamed = {d.can_ids["rate" if d.kind == DeviceKind.GYRO else "feedback"]
                     for d in table.devices.values() if d.kind in (DeviceKind.ENCODER, DeviceKind.GYRO)}
@@ -200,62 +192,11 @@ def test_the_emulator_process_serves_the_devices() -> None:
                 seen.add(msg.arbitration_id)
         client.shutdown()
         assert streamed <= seen, f"no frames of {sorted(streamed - seen)}"
-        proc.stdin.write("release\nstatus\nquit\n")
-        proc.stdin.flush()
-        out, _ = proc.communicate(timeout=60.0)
+        assert emu.ask("release", "release: ") == "release: done"
+        assert "plant running" in emu.ask("status", "status: ")
     finally:
-        if proc.poll() is None:
-            proc.kill()
-            proc.wait()
-    assert proc.returncode == 0
-    assert "release: done" in out and "plant running" in out
-
-
-class _Emulator:
-    """``fivebar-emulator --port 0 --hold`` as a child process, its stdout lines on a queue."""
-
-    def __init__(self) -> None:
-        import queue
-
-        self.proc = subprocess.Popen([sys.executable, "-m", "fivebar_ros.cli.emulator", "--port", "0", "--hold"],
-                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
-        self.lines: queue.Queue[str] = queue.Queue()
-        threading.Thread(target=self._read, daemon=True).start()
-        first = self.lines.get(timeout=60.0)
-        assert first.startswith("listening on 127.0.0.1:"), first
-        self.port = int(first.rsplit(":", 1)[1])
-
-    def _read(self) -> None:
-        assert self.proc.stdout is not None
-        for line in self.proc.stdout:
-            self.lines.put(line.strip())
-
-    def ask(self, word: str, prefix: str) -> str:
-        """Send one stdin command; the first answer line starting with ``prefix``."""
-        assert self.proc.stdin is not None
-        self.proc.stdin.write(word + "\n")
-        self.proc.stdin.flush()
-        while True:
-            line = self.lines.get(timeout=WAIT_S)
-            if line.startswith(prefix):
-                return line
-
-    def truth(self) -> dict[str, Any]:
-        import json
-
-        return json.loads(self.ask("truth", "truth: ")[len("truth: "):])
-
-    def close(self) -> None:
-        if self.proc.poll() is None:
-            try:
-                self.ask("quit", "status: ")
-            except Exception:  # noqa: BLE001 - a child that does not answer is killed below
-                pass
-        try:
-            self.proc.wait(timeout=30.0)
-        except subprocess.TimeoutExpired:
-            self.proc.kill()
-            self.proc.wait()
+        emu.close()
+    assert emu.proc.returncode == 0
 
 
 def test_the_driver_process_runs_the_emulator_process_over_socketcand(rclpy_context: Any,
@@ -272,9 +213,9 @@ def test_the_driver_process_runs_the_emulator_process_over_socketcand(rclpy_cont
     from sensor_msgs.msg import Imu, JointState
 
     exe = node_executable("driver")
-    emu = _Emulator()
+    emu = EmulatorProcess("--hold")
     ns = f"/sock_{uuid.uuid4().hex[:10]}"
-    env = dict(os.environ, CAN_CONFIG=json.dumps({"host": "127.0.0.1", "port": emu.port, "tcp_tune": True}))
+    env = dict(os.environ, CAN_CONFIG=json.dumps(emu.can_config))
     # timeouts far above this shared machine's stalls, as in the driver's signal test: the path is tested here
     driver = subprocess.Popen([sys.executable, str(exe), "--ros-args", "-r", f"__ns:={ns}",
                                "-p", "can_interface:=socketcand", "-p", "can_channel:=can0", "-p", "autostart:=true",

@@ -38,8 +38,6 @@ import argparse
 import contextlib
 import json
 import os
-import subprocess
-import sys
 import tempfile
 import threading
 import time
@@ -54,8 +52,6 @@ from fivebar_ros.bench import harness
 NAME = "loop_bench"
 PERIOD_S = 0.002
 EMULATORS = ("process", "thread")
-EMULATOR_START_S = 60.0
-"""s the emulator process may take to import and listen (a loaded machine's imports are slow)."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -153,46 +149,27 @@ class _ThreadEmulator:
 
 
 class _ProcessEmulator:
-    """``fivebar-emulator --port 0 --hold`` in a process of its own; the driver reaches it by socketcand."""
+    """``fivebar-emulator --hold`` in a process of its own; the driver reaches it by socketcand."""
 
     interface = "socketcand"
     channel = "can0"
 
     def __init__(self) -> None:
-        self._proc = subprocess.Popen([sys.executable, "-m", "fivebar_ros.cli.emulator", "--port", "0", "--hold"],
-                                      stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
-        assert self._proc.stdout is not None
-        ready: list[str] = []
-        reader = threading.Thread(target=lambda: ready.append(self._proc.stdout.readline()), daemon=True)  # type: ignore[union-attr]
-        reader.start()
-        reader.join(EMULATOR_START_S)
-        line = ready[0].strip() if ready else ""
-        if not line.startswith("listening on "):
-            self.stop()
-            raise RuntimeError(f"fivebar-emulator did not start: {line or 'no output'}")
-        host, port = line.removeprefix("listening on ").rsplit(":", 1)
-        self.config = {"host": host, "port": int(port), "tcp_tune": True}
+        from fivebar_ros.cli.emulator import EmulatorProcess
+
+        self._child = EmulatorProcess("--hold")
+        self.config = self._child.can_config
 
     def release(self) -> None:
-        assert self._proc.stdin is not None
-        self._proc.stdin.write("release\n")
-        self._proc.stdin.flush()
+        self._child.ask("release", "release: ")
 
     def cpu_s(self) -> float | None:
         from fivebar_ros.procstat import process_cpu_s
 
-        return process_cpu_s(self._proc.pid)
+        return process_cpu_s(self._child.proc.pid)
 
     def stop(self) -> None:
-        with contextlib.suppress(OSError, ValueError):
-            if self._proc.stdin is not None:
-                self._proc.stdin.write("quit\n")
-                self._proc.stdin.close()
-        try:
-            self._proc.wait(timeout=10.0)
-        except subprocess.TimeoutExpired:
-            self._proc.kill()
-            self._proc.wait()
+        self._child.close()
 
 
 @contextlib.contextmanager

@@ -24,8 +24,11 @@ too. SIGINT or SIGTERM quit.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
+import queue
 import signal
+import subprocess
 import sys
 import threading
 import uuid
@@ -35,6 +38,67 @@ import numpy as np
 
 from fivebar_ros.cli.common import load_model, run_cli
 from fivebar_ros.errors import InputError
+
+
+#: s the child process may take to import and listen (a loaded machine's imports are slow)
+START_TIMEOUT_S = 60.0
+#: s to wait for the answer to one stdin command
+ANSWER_TIMEOUT_S = 10.0
+
+
+class EmulatorProcess:
+    """``fivebar-emulator --port 0 [ARGS]`` as a child process of this one, driven by its stdin commands.
+
+    :attr:`port` is the port it listens on and :attr:`can_config` the python-can configuration a
+    ``socketcand`` bus needs to reach it (``CAN_CONFIG``). Raises ``RuntimeError`` if it does not
+    start listening within :data:`START_TIMEOUT_S`."""
+
+    def __init__(self, *args: str) -> None:
+        self.proc = subprocess.Popen([sys.executable, "-m", "fivebar_ros.cli.emulator", "--port", "0", *args],
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
+        self.lines: queue.Queue[str] = queue.Queue()
+        threading.Thread(target=self._read, name="emulator-stdout", daemon=True).start()
+        try:
+            first = self.lines.get(timeout=START_TIMEOUT_S)
+        except queue.Empty:
+            first = ""
+        if not first.startswith("listening on "):
+            self.close()
+            raise RuntimeError(f"fivebar-emulator did not start: {first or 'no output'}")
+        host, port = first.removeprefix("listening on ").rsplit(":", 1)
+        self.host, self.port = host, int(port)
+        self.can_config = {"host": host, "port": self.port, "tcp_tune": True}
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        for line in self.proc.stdout:
+            self.lines.put(line.strip())
+
+    def ask(self, word: str, prefix: str) -> str:
+        """Send the stdin command ``word``; its answer, the next line starting with ``prefix``
+        (``queue.Empty`` after :data:`ANSWER_TIMEOUT_S` without one)."""
+        assert self.proc.stdin is not None
+        self.proc.stdin.write(word + "\n")
+        self.proc.stdin.flush()
+        while True:
+            line = self.lines.get(timeout=ANSWER_TIMEOUT_S)
+            if line.startswith(prefix):
+                return line
+
+    def truth(self) -> dict[str, Any]:
+        """The actuators' ``enabled`` state and ``applied`` torque (N m), by device name."""
+        return dict(json.loads(self.ask("truth", "truth: ")[len("truth: "):]))
+
+    def close(self) -> None:
+        """``quit`` (the final status line read), or a kill if it does not exit."""
+        with contextlib.suppress(OSError, ValueError, queue.Empty):
+            if self.proc.poll() is None:
+                self.ask("quit", "status: ")
+        try:
+            self.proc.wait(timeout=ANSWER_TIMEOUT_S)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
 
 
 def build_parser() -> argparse.ArgumentParser:
