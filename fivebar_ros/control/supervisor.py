@@ -90,11 +90,11 @@ DEFAULT_RATE_HZ = 500.0
 #: values of the ``trigger`` setting: a cycle per timer period, or a cycle per new input (lockstep)
 TRIGGERS = ("timer", "input")
 
-#: what a raising law may raise (anything else is a bug and propagates)
 #: rad and rad/s: phi and its rate of the state :meth:`Supervisor.warm_up` steps each case's law on
 #: (with the paper's initial shape): the paper's start, a robot rolling forward
 WARM_UP_PHI = math.radians(20.0)
 WARM_UP_PHI_DOT = 1.0
+#: what a raising law may raise (anything else is a bug and propagates)
 LAW_ERRORS: tuple[type[BaseException], ...] = (FivebarError, ArithmeticError, ValueError,
                                                np.linalg.LinAlgError)
 
